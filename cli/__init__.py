@@ -1,0 +1,1 @@
+"""The ``suction`` command: thin typer commands over the library."""

@@ -1,0 +1,62 @@
+"""Entry point of the ``suction`` command.
+
+Library errors (``SuctionError``) become one line on stderr and exit code 1; warnings become one
+line each. Anything else is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from typing import Annotated
+
+import typer
+
+from cli import episode
+from cli.console import err
+from suction_data import SuctionError, __version__
+
+app = typer.Typer(
+    name="suction",
+    help="Self-supervised suction grasp learning: record pick attempts, build datasets, train.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(episode.app, name="episode")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"suction-toolkit {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
+    ] = False,
+) -> None:
+    """Self-supervised suction grasp learning in dense clutter (FRE-Net + SGPA-Net)."""
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # type: ignore[no-untyped-def]
+    err.print(f"warning: {message}", markup=False)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run the CLI; exits with 0 on success, 1 on a toolkit error, 2 on a usage error."""
+    warnings.showwarning = _show_warning
+    try:
+        app(args=argv, prog_name="suction")
+    except SuctionError as exc:
+        err.print(f"error: {exc}", markup=False)
+        sys.exit(1)
+    except KeyboardInterrupt:
+        err.print("interrupted", markup=False)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
