@@ -47,9 +47,12 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits with 0 on success, 1 on a toolkit error, 2 on a usage error."""
-    warnings.showwarning = _show_warning
     try:
-        app(args=argv, prog_name="suction")
+        with warnings.catch_warnings():
+            # Every warning of the toolkit matters to the user: show each one, as one line.
+            warnings.simplefilter("default")
+            warnings.showwarning = _show_warning
+            app(args=argv, prog_name="suction")
     except SuctionError as exc:
         err.print(f"error: {exc}", markup=False)
         sys.exit(1)

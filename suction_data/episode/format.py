@@ -63,7 +63,7 @@ JSON_SCHEMAS: dict[str, dict] = {
             "u": {"type": "integer", "description": "pixel column of the pick"},
             "v": {"type": "integer", "description": "pixel row of the pick"},
             "point": {**_VEC3, "description": "pick point, metres, camera frame"},
-            "normal": {**_VEC3, "description": "approach normal (unit), camera frame"},
+            "normal": {**_VEC3, "description": "unit surface normal out of the surface, camera frame"},
             "frame_id": {"type": "string"},
             "region_index": {"type": ["integer", "null"]},
             "policy": {"type": "string", "description": "random, greedy, heuristic, ..."},

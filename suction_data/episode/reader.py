@@ -12,6 +12,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO
 
+import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
@@ -44,8 +45,8 @@ _EXPECTED_SCHEMAS = {
 
 # What a damaged or cut file can raise from inside the mcap library, the decompressors (lz4
 # raises RuntimeError) and protobuf.
-_DAMAGE = (McapError, CRCValidationError, DecodeError, struct.error, ValueError, EOFError,
-           zlib.error, UnicodeDecodeError, IndexError, KeyError, RuntimeError)  # fmt: skip
+_DAMAGE = (McapError, CRCValidationError, DecodeError, zstandard.ZstdError, struct.error, ValueError,
+           EOFError, zlib.error, UnicodeDecodeError, IndexError, KeyError, RuntimeError)  # fmt: skip
 
 
 class _BoundedFile:

@@ -183,7 +183,11 @@ def _vec3(name: str, value: tuple[float, ...]) -> tuple[float, float, float]:
 
 @dataclass(frozen=True)
 class PickAction:
-    """Where the cup went down and what chose it. Point and normal are in the camera frame."""
+    """Where the cup went down and what chose it.
+
+    ``point`` (metres) and ``normal`` (unit, out of the surface, so ``(0, 0, -1)`` faces the
+    camera) are in the camera optical frame; ``pixel`` is (u, v) = (column, row).
+    """
 
     pixel: tuple[int, int]
     point: tuple[float, float, float]

@@ -33,8 +33,8 @@ _CHANNELS = (
 class EpisodeWriter:
     """Write the attempts of one episode; use it as a context manager.
 
-    Each ``write`` ends with its own compressed MCAP chunk flushed to the OS (and fsynced when
-    ``fsync`` is set), so a collector killed mid-episode leaves a file that ``EpisodeReader``
+    Each ``write`` ends with its own compressed MCAP chunk, flushed and (unless ``fsync=False``)
+    fsynced, so a collector killed mid-episode leaves a file that ``EpisodeReader``
     reads up to the last completed attempt. Leaving the ``with`` block writes the summary and
     index that make the file complete; leaving it by an exception still does, keeping every
     attempt written so far.
@@ -46,7 +46,7 @@ class EpisodeWriter:
         meta: EpisodeMeta,
         *,
         overwrite: bool = False,
-        fsync: bool = False,
+        fsync: bool = True,
         compression: str = "zstd",
     ) -> None:
         self.path = Path(path)

@@ -1,0 +1,79 @@
+"""Small episodes that tests build for themselves."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from suction_data.episode import (
+    Attempt,
+    CameraIntrinsics,
+    DepthImage,
+    DepthUnit,
+    EpisodeMeta,
+    EpisodeWriter,
+    Frame,
+    PickAction,
+    Pose,
+    SimGroundTruth,
+    VacuumReading,
+)
+from suction_data.geometry import PixelBox
+
+
+def tiny_intrinsics(width: int = 48, height: int = 36) -> CameraIntrinsics:
+    return CameraIntrinsics(width, height, fx=50.0, fy=50.0, cx=width / 2, cy=height / 2)
+
+
+def tiny_meta(source: str = "sim", **kw: object) -> EpisodeMeta:
+    base: dict[str, object] = dict(
+        source=source, robot="test-arm", camera="test-cam", object_set="test-objects",
+        seed=7, created="2026-01-01T00:00:00+00:00", lab="test-lab", operator="pytest",
+        bin_roi=PixelBox(4, 4, 44, 32),
+    )  # fmt: skip
+    base.update(kw)
+    return EpisodeMeta(**base)  # type: ignore[arg-type]
+
+
+def tiny_attempt(
+    rng: np.random.Generator,
+    index: int,
+    *,
+    intrinsics: CameraIntrinsics | None = None,
+    unit: DepthUnit = DepthUnit.MILLIMETRES,
+    source: str = "sim",
+) -> Attempt:
+    k = intrinsics or tiny_intrinsics()
+    rgb = rng.integers(0, 256, size=(k.height, k.width, 3), dtype=np.uint8)
+    if unit is DepthUnit.MILLIMETRES:
+        depth = DepthImage(rng.integers(0, 2000, size=(k.height, k.width), dtype=np.uint16), unit)
+    else:
+        depth = DepthImage(rng.uniform(0.2, 2.0, size=(k.height, k.width)).astype(np.float32), unit)
+    t = 1_000_000_000 * (index + 1)
+    u, v = int(rng.integers(k.width)), int(rng.integers(k.height))
+    held = bool(rng.integers(2))
+    return Attempt(
+        index=index,
+        frame=Frame(rgb, depth, k, Pose((0.0, 0.1, 0.8), (1.0, 0.0, 0.0, 0.0)), t),
+        action=PickAction(
+            pixel=(u, v), point=k.deproject(u, v, 0.7), normal=(0.0, 0.0, -1.0), policy="random",
+            region_index=int(rng.integers(12)), model_id="m-1", scores={"sgpa": float(rng.random())},
+            stamp_ns=t + 10,
+        ),  # fmt: skip
+        vacuum=VacuumReading(held, pressure_kpa=float(rng.uniform(0, 80)), stamp_ns=t + 20),
+        sim=SimGroundTruth("held" if held else "edge", object_id=3, object_name="box",
+                           values={"seal_gap_mm": 0.5}, stamp_ns=t + 30)  # fmt: skip
+        if source == "sim"
+        else None,
+    )
+
+
+def write_tiny_episode(path: Path, n: int, seed: int = 0, **meta_kw: object) -> list[Attempt]:
+    rng = np.random.default_rng(seed)
+    meta = tiny_meta(**meta_kw)
+    attempts = [tiny_attempt(rng, i, source=meta.source) for i in range(n)]
+    with EpisodeWriter(path, meta) as writer:
+        for attempt in attempts:
+            writer.write(attempt)
+    return attempts
