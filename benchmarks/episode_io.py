@@ -65,15 +65,19 @@ def main() -> None:
     frames = {"clean render": clean, "sensor noise": [noisy(a, rng) for a in clean]}
     raw_kb = (640 * 480 * 3 + 640 * 480 * 2) / 1e3
     print(f"{args.attempts} attempts x {args.repeats} repeats; raw RGB + 16-bit depth = {raw_kb:.0f} kB\n")
-    print("| frames | chunk compression | fsync | write ms/attempt | read ms/attempt | "
-          "write+read attempts/s | kB/attempt |")  # fmt: skip
+    print(
+        "| frames | chunk compression | fsync | write ms/attempt | read ms/attempt | "
+        "write+read attempts/s | kB/attempt |"
+    )
     print("|---|---|---|---|---|---|---|")
     for name, attempts in frames.items():
         for compression, fsync in (("zstd", False), ("zstd", True), ("lz4", False), ("none", False)):
             m = measure(attempts, compression, fsync, args.repeats)
             rate = 1e3 / (m["write_ms"] + m["read_ms"])
-            print(f"| {name} | {compression} | {'yes' if fsync else 'no'} | {m['write_ms']:.1f} | "
-                  f"{m['read_ms']:.1f} | {rate:.0f} | {m['kb']:.0f} |")  # fmt: skip
+            print(
+                f"| {name} | {compression} | {'yes' if fsync else 'no'} | {m['write_ms']:.1f} | "
+                f"{m['read_ms']:.1f} | {rate:.0f} | {m['kb']:.0f} |"
+            )
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from cli import episode
+from cli import dataset, episode
 from cli.console import err
 from suction_data import SuctionError, __version__
 
@@ -24,6 +24,8 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(episode.app, name="episode")
+app.add_typer(dataset.app, name="dataset")
+app.command("build-dataset")(dataset.build)
 
 
 def _version(value: bool) -> None:

@@ -113,20 +113,30 @@ def synthetic_attempts(
             index=i,
             frame=frame,
             action=PickAction(
-                pixel=(u, v), point=INTRINSICS.deproject(u, v, z), normal=(0.0, 0.0, -1.0),
-                policy="random", stamp_ns=t + 100_000_000,
-            ),  # fmt: skip
+                pixel=(u, v),
+                point=INTRINSICS.deproject(u, v, z),
+                normal=(0.0, 0.0, -1.0),
+                policy="random",
+                stamp_ns=t + 100_000_000,
+            ),
             vacuum=VacuumReading(held, pressure_kpa=55.0 if held else 2.0, stamp_ns=t + 1_200_000_000),
-            sim=SimGroundTruth(outcome, object_id=int(ids[v, u]) or None, values=values,
-                               stamp_ns=t + 1_200_000_000),  # fmt: skip
+            sim=SimGroundTruth(
+                outcome, object_id=int(ids[v, u]) or None, values=values, stamp_ns=t + 1_200_000_000
+            ),
         )
 
 
 def synthetic_meta(seed: int) -> EpisodeMeta:
     return EpisodeMeta(
-        source="sim", robot="synthetic", camera="synthetic-d435", object_set="synthetic-boxes",
-        cup=SuctionCup(20.0, 60.0), bin_roi=PixelBox(*BIN_BOX), seed=seed, created="2026-01-01T00:00:00+00:00",
-    )  # fmt: skip
+        source="sim",
+        robot="synthetic",
+        camera="synthetic-d435",
+        object_set="synthetic-boxes",
+        cup=SuctionCup(20.0, 60.0),
+        bin_roi=PixelBox(*BIN_BOX),
+        seed=seed,
+        created="2026-01-01T00:00:00+00:00",
+    )
 
 
 def write_synthetic_episode(

@@ -28,10 +28,16 @@ def tiny_intrinsics(width: int = 48, height: int = 36) -> CameraIntrinsics:
 
 def tiny_meta(source: str = "sim", **kw: object) -> EpisodeMeta:
     base: dict[str, object] = dict(
-        source=source, robot="test-arm", camera="test-cam", object_set="test-objects",
-        seed=7, created="2026-01-01T00:00:00+00:00", lab="test-lab", operator="pytest",
+        source=source,
+        robot="test-arm",
+        camera="test-cam",
+        object_set="test-objects",
+        seed=7,
+        created="2026-01-01T00:00:00+00:00",
+        lab="test-lab",
+        operator="pytest",
         bin_roi=PixelBox(4, 4, 44, 32),
-    )  # fmt: skip
+    )
     base.update(kw)
     return EpisodeMeta(**base)  # type: ignore[arg-type]
 
@@ -57,13 +63,23 @@ def tiny_attempt(
         index=index,
         frame=Frame(rgb, depth, k, Pose((0.0, 0.1, 0.8), (1.0, 0.0, 0.0, 0.0)), t),
         action=PickAction(
-            pixel=(u, v), point=k.deproject(u, v, 0.7), normal=(0.0, 0.0, -1.0), policy="random",
-            region_index=int(rng.integers(12)), model_id="m-1", scores={"sgpa": float(rng.random())},
+            pixel=(u, v),
+            point=k.deproject(u, v, 0.7),
+            normal=(0.0, 0.0, -1.0),
+            policy="random",
+            region_index=int(rng.integers(12)),
+            model_id="m-1",
+            scores={"sgpa": float(rng.random())},
             stamp_ns=t + 10,
-        ),  # fmt: skip
+        ),
         vacuum=VacuumReading(held, pressure_kpa=float(rng.uniform(0, 80)), stamp_ns=t + 20),
-        sim=SimGroundTruth("held" if held else "edge", object_id=3, object_name="box",
-                           values={"seal_gap_mm": 0.5}, stamp_ns=t + 30)  # fmt: skip
+        sim=SimGroundTruth(
+            "held" if held else "edge",
+            object_id=3,
+            object_name="box",
+            values={"seal_gap_mm": 0.5},
+            stamp_ns=t + 30,
+        )
         if source == "sim"
         else None,
     )

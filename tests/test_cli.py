@@ -33,7 +33,9 @@ def test_episode_info_text_and_json(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert code == 0
     assert f"attempts    4  successes {successes}" in out
     assert "/camera/depth/image_raw (4)" in out
-    code, out, _ = run(["episode", "info", "--json", str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap")], capsys)
+    code, out, _ = run(
+        ["episode", "info", "--json", str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap")], capsys
+    )
     rows = json.loads(out)
     assert [r["attempts"] for r in rows] == [4, 2]
     assert [r["source"] for r in rows] == ["sim", "real"]
@@ -72,5 +74,5 @@ def test_synth_writes_a_readable_episode(tmp_path: Path, capsys: pytest.CaptureF
 
 
 def test_usage_error_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
-    code, _, err = run(["episode", "info"], capsys)
+    code, _, _err = run(["episode", "info"], capsys)
     assert code == 2

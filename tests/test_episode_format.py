@@ -22,13 +22,14 @@ from suction_data.episode import (
     DepthUnit,
     EpisodeReader,
     EpisodeWriter,
+    codec,
     read_episode,
 )
-from suction_data.episode import codec
 from suction_data.episode import format as fmt
 from suction_data.errors import (
     CalibrationMismatchError,
     ConfigError,
+    CorruptEpisodeError,
     EpisodeError,
     EpisodeVersionError,
     MissingChannelError,
@@ -49,8 +50,9 @@ from suction_data.errors import (
     unit=st.sampled_from(list(DepthUnit)),
     source=st.sampled_from(["sim", "real"]),
 )
-def test_round_trip_is_exact(tmp_path: Path, seed: int, n: int, width: int, height: int,
-                             unit: DepthUnit, source: str) -> None:  # fmt: skip
+def test_round_trip_is_exact(
+    tmp_path: Path, seed: int, n: int, width: int, height: int, unit: DepthUnit, source: str
+) -> None:
     rng = np.random.default_rng(seed)
     k = tiny_intrinsics(width, height)
     meta = tiny_meta(source, seed=seed, extra={"gripper": "piab-20"})
@@ -116,9 +118,9 @@ def test_cut_file_reads_up_to_last_complete_attempt(tmp_path: Path, episode_byte
     cut = int(len(data) * fraction)
     try:
         episode, warned = _read_bytes(tmp_path, data[:cut], f"cut-{cut}.mcap")
-    except NotAnEpisodeError:
+    except (NotAnEpisodeError, CorruptEpisodeError) as exc:
         # Cut before the metadata: nothing to read, said clearly.
-        assert cut < 400
+        assert cut < 400 and ("cut short" in str(exc) or "not an MCAP" in str(exc) or "empty" in str(exc))
         return
     if episode.report.complete:
         # Cut inside the summary, after the data: nothing was lost.
@@ -139,8 +141,10 @@ def test_cut_points_lose_at_most_the_attempt_in_progress(tmp_path: Path, episode
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(positions=st.lists(st.floats(0.0, 1.0, exclude_max=True), min_size=1, max_size=4),
-       value=st.integers(1, 255))  # fmt: skip
+@given(
+    positions=st.lists(st.floats(0.0, 1.0, exclude_max=True), min_size=1, max_size=4),
+    value=st.integers(1, 255),
+)
 def test_damaged_bytes_never_give_wrong_data(tmp_path: Path, episode_bytes, positions, value) -> None:
     data, attempts = episode_bytes
     damaged = bytearray(data)
@@ -271,12 +275,14 @@ def _hand_written(path: Path, *, skip: str | None = None, image_size=(48, 36), c
             fmt.TOPIC_COLOR: (fmt.SCHEMA_RAW_IMAGE, codec.encode_rgb(attempt.frame.rgb, 0)),
             fmt.TOPIC_DEPTH: (fmt.SCHEMA_RAW_IMAGE, codec.encode_depth(attempt.frame.depth, 0)),
             fmt.TOPIC_CALIBRATION: (
-                fmt.SCHEMA_CALIBRATION, codec.encode_calibration(tiny_intrinsics(*calib_size), 0)),
+                fmt.SCHEMA_CALIBRATION,
+                codec.encode_calibration(tiny_intrinsics(*calib_size), 0),
+            ),
             fmt.TOPIC_TF: (fmt.SCHEMA_TRANSFORM, codec.encode_transform(attempt.frame.extrinsics, 0)),
             fmt.TOPIC_ACTION: (fmt.SCHEMA_ACTION, codec.encode_action(attempt.action, 0)),
             fmt.TOPIC_SIM_TRUTH: (fmt.SCHEMA_SIM_TRUTH, codec.encode_sim_truth(attempt.sim, 0)),
             fmt.TOPIC_VACUUM: (fmt.SCHEMA_VACUUM, codec.encode_vacuum(attempt.vacuum, 0)),
-        }  # fmt: skip
+        }
         for topic, (schema, data) in payloads.items():
             if topic == skip:
                 continue
@@ -357,9 +363,7 @@ def test_plain_mcap_reader_sees_foxglove_schemas(tmp_path: Path) -> None:
         depth = [m for _, c, m in reader.iter_messages(topics=[fmt.TOPIC_DEPTH])]
     msg = RawImage.FromString(depth[0].data)
     assert (msg.encoding, msg.width, msg.height) == ("16UC1", 48, 36)
-    assert np.array_equal(
-        np.frombuffer(msg.data, "<u2").reshape(36, 48), written[0].frame.depth.data
-    )
+    assert np.array_equal(np.frombuffer(msg.data, "<u2").reshape(36, 48), written[0].frame.depth.data)
 
 
 def test_reader_is_lazy_and_counts_channels(tmp_path: Path) -> None:

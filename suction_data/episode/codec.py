@@ -7,7 +7,6 @@ from typing import Any
 
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.CircleAnnotation_pb2 import CircleAnnotation
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
@@ -68,9 +67,14 @@ def _ns(stamp: Timestamp) -> int:
 def encode_rgb(rgb: np.ndarray, stamp_ns: int) -> bytes:
     h, w, _ = rgb.shape
     return RawImage(
-        timestamp=_stamp(stamp_ns), frame_id=FRAME_CAMERA, width=w, height=h,
-        encoding="rgb8", step=w * 3, data=np.ascontiguousarray(rgb).tobytes(),
-    ).SerializeToString()  # fmt: skip
+        timestamp=_stamp(stamp_ns),
+        frame_id=FRAME_CAMERA,
+        width=w,
+        height=h,
+        encoding="rgb8",
+        step=w * 3,
+        data=np.ascontiguousarray(rgb).tobytes(),
+    ).SerializeToString()
 
 
 def encode_depth(depth: DepthImage, stamp_ns: int) -> bytes:
@@ -80,9 +84,14 @@ def encode_depth(depth: DepthImage, stamp_ns: int) -> bytes:
     else:
         encoding, data = "32FC1", depth.data.astype("<f4", copy=False)
     return RawImage(
-        timestamp=_stamp(stamp_ns), frame_id=FRAME_CAMERA, width=w, height=h,
-        encoding=encoding, step=w * data.itemsize, data=np.ascontiguousarray(data).tobytes(),
-    ).SerializeToString()  # fmt: skip
+        timestamp=_stamp(stamp_ns),
+        frame_id=FRAME_CAMERA,
+        width=w,
+        height=h,
+        encoding=encoding,
+        step=w * data.itemsize,
+        data=np.ascontiguousarray(data).tobytes(),
+    ).SerializeToString()
 
 
 def _pixels(msg: RawImage, dtype: str, channels: int) -> np.ndarray:
@@ -90,8 +99,7 @@ def _pixels(msg: RawImage, dtype: str, channels: int) -> np.ndarray:
     row = msg.width * channels * itemsize
     if msg.step < row or len(msg.data) < msg.step * msg.height:
         raise CorruptEpisodeError(
-            f"{msg.encoding} image {msg.width}x{msg.height} with step {msg.step} "
-            f"has {len(msg.data)} bytes"
+            f"{msg.encoding} image {msg.width}x{msg.height} with step {msg.step} has {len(msg.data)} bytes"
         )
     rows = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height)
     rows = rows.reshape(msg.height, msg.step)[:, :row]
@@ -121,9 +129,7 @@ def decode_depth(data: bytes) -> tuple[DepthImage, int]:
             f"depth image encoding {msg.encoding!r} is not one of {', '.join(DEPTH_ENCODINGS)}"
         )
     if unit == "mm":
-        return DepthImage(_pixels(msg, "<u2", 1).astype(np.uint16), DepthUnit.MILLIMETRES), _ns(
-            msg.timestamp
-        )
+        return DepthImage(_pixels(msg, "<u2", 1).astype(np.uint16), DepthUnit.MILLIMETRES), _ns(msg.timestamp)
     return DepthImage(_pixels(msg, "<f4", 1).astype(np.float32), DepthUnit.METRES), _ns(msg.timestamp)
 
 
@@ -132,12 +138,16 @@ def decode_depth(data: bytes) -> tuple[DepthImage, int]:
 
 def encode_calibration(k: CameraIntrinsics, stamp_ns: int) -> bytes:
     return CameraCalibration(
-        timestamp=_stamp(stamp_ns), frame_id=FRAME_CAMERA, width=k.width, height=k.height,
-        distortion_model=k.distortion_model, D=list(k.distortion),
+        timestamp=_stamp(stamp_ns),
+        frame_id=FRAME_CAMERA,
+        width=k.width,
+        height=k.height,
+        distortion_model=k.distortion_model,
+        D=list(k.distortion),
         K=[k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
         R=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
         P=[k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-    ).SerializeToString()  # fmt: skip
+    ).SerializeToString()
 
 
 def decode_calibration(data: bytes) -> CameraIntrinsics:
@@ -145,9 +155,15 @@ def decode_calibration(data: bytes) -> CameraIntrinsics:
     if len(msg.K) != 9:
         raise CorruptEpisodeError(f"camera calibration K has {len(msg.K)} values, not 9")
     return CameraIntrinsics(
-        width=msg.width, height=msg.height, fx=msg.K[0], fy=msg.K[4], cx=msg.K[2], cy=msg.K[5],
-        distortion_model=msg.distortion_model, distortion=tuple(msg.D),
-    )  # fmt: skip
+        width=msg.width,
+        height=msg.height,
+        fx=msg.K[0],
+        fy=msg.K[4],
+        cx=msg.K[2],
+        cy=msg.K[5],
+        distortion_model=msg.distortion_model,
+        distortion=tuple(msg.D),
+    )
 
 
 def encode_transform(pose: Pose, stamp_ns: int) -> bytes:
@@ -163,9 +179,11 @@ def decode_transform(data: bytes) -> Pose:
     msg = FrameTransform.FromString(data)
     t, q = msg.translation, msg.rotation
     return Pose(
-        translation=(t.x, t.y, t.z), rotation=(q.x, q.y, q.z, q.w),
-        parent_frame=msg.parent_frame_id, child_frame=msg.child_frame_id,
-    )  # fmt: skip
+        translation=(t.x, t.y, t.z),
+        rotation=(q.x, q.y, q.z, q.w),
+        parent_frame=msg.parent_frame_id,
+        child_frame=msg.child_frame_id,
+    )
 
 
 def encode_annotation(action: PickAction, held: bool, stamp_ns: int) -> bytes:
@@ -198,22 +216,35 @@ def _loads(data: bytes, what: str) -> dict[str, Any]:
 
 
 def encode_action(action: PickAction, attempt: int) -> bytes:
-    return _dumps({
-        "attempt": attempt, "u": action.pixel[0], "v": action.pixel[1],
-        "point": list(action.point), "normal": list(action.normal), "frame_id": FRAME_CAMERA,
-        "region_index": action.region_index, "policy": action.policy,
-        "model_id": action.model_id, "scores": dict(action.scores),
-    })  # fmt: skip
+    return _dumps(
+        {
+            "attempt": attempt,
+            "u": action.pixel[0],
+            "v": action.pixel[1],
+            "point": list(action.point),
+            "normal": list(action.normal),
+            "frame_id": FRAME_CAMERA,
+            "region_index": action.region_index,
+            "policy": action.policy,
+            "model_id": action.model_id,
+            "scores": dict(action.scores),
+        }
+    )
 
 
 def decode_action(data: bytes, stamp_ns: int) -> PickAction:
     obj = _loads(data, "action")
     try:
         return PickAction(
-            pixel=(obj["u"], obj["v"]), point=tuple(obj["point"]), normal=tuple(obj["normal"]),
-            policy=obj["policy"], region_index=obj.get("region_index"),
-            model_id=obj.get("model_id"), scores=obj.get("scores") or {}, stamp_ns=stamp_ns,
-        )  # fmt: skip
+            pixel=(obj["u"], obj["v"]),
+            point=tuple(obj["point"]),
+            normal=tuple(obj["normal"]),
+            policy=obj["policy"],
+            region_index=obj.get("region_index"),
+            model_id=obj.get("model_id"),
+            scores=obj.get("scores") or {},
+            stamp_ns=stamp_ns,
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise CorruptEpisodeError(f"action message is missing or has a bad field: {exc}") from None
 
@@ -232,18 +263,26 @@ def decode_vacuum(data: bytes, stamp_ns: int) -> VacuumReading:
 
 
 def encode_sim_truth(truth: SimGroundTruth, attempt: int) -> bytes:
-    return _dumps({
-        "attempt": attempt, "object_id": truth.object_id, "object_name": truth.object_name,
-        "outcome": truth.outcome, "values": dict(truth.values),
-    })  # fmt: skip
+    return _dumps(
+        {
+            "attempt": attempt,
+            "object_id": truth.object_id,
+            "object_name": truth.object_name,
+            "outcome": truth.outcome,
+            "values": dict(truth.values),
+        }
+    )
 
 
 def decode_sim_truth(data: bytes, stamp_ns: int) -> SimGroundTruth:
     obj = _loads(data, "sim ground truth")
     try:
         return SimGroundTruth(
-            outcome=str(obj["outcome"]), object_id=obj.get("object_id"),
-            object_name=obj.get("object_name"), values=obj.get("values") or {}, stamp_ns=stamp_ns,
-        )  # fmt: skip
+            outcome=str(obj["outcome"]),
+            object_id=obj.get("object_id"),
+            object_name=obj.get("object_name"),
+            values=obj.get("values") or {},
+            stamp_ns=stamp_ns,
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise CorruptEpisodeError(f"sim ground truth is missing or has a bad field: {exc}") from None

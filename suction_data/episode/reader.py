@@ -45,8 +45,20 @@ _EXPECTED_SCHEMAS = {
 
 # What a damaged or cut file can raise from inside the mcap library, the decompressors (lz4
 # raises RuntimeError) and protobuf.
-_DAMAGE = (McapError, CRCValidationError, DecodeError, zstandard.ZstdError, struct.error, ValueError,
-           EOFError, zlib.error, UnicodeDecodeError, IndexError, KeyError, RuntimeError)  # fmt: skip
+_DAMAGE = (
+    McapError,
+    CRCValidationError,
+    DecodeError,
+    zstandard.ZstdError,
+    struct.error,
+    ValueError,
+    EOFError,
+    zlib.error,
+    UnicodeDecodeError,
+    IndexError,
+    KeyError,
+    RuntimeError,
+)
 
 
 class _BoundedFile:
@@ -88,7 +100,7 @@ class EpisodeReader:
         self.report = ReadReport()
         try:
             size = self.path.stat().st_size
-            self._file: BinaryIO = open(self.path, "rb")
+            self._file: BinaryIO = open(self.path, "rb")  # noqa: SIM115 (closed by close())
         except OSError as exc:
             raise EpisodeError(f"cannot open episode {self.path}: {exc.strerror}") from None
         self._records = StreamReader(
@@ -137,10 +149,10 @@ class EpisodeReader:
                 record = next(self._records)
             except StopIteration:
                 raise self._error(NotAnEpisodeError, "MCAP file has no episode metadata") from None
+            except EndOfFile:
+                raise self._error(CorruptEpisodeError, "cut short before the episode metadata") from None
             except _DAMAGE as exc:
-                raise self._error(
-                    CorruptEpisodeError, f"damaged before the episode metadata ({exc})"
-                ) from None
+                raise self._error(CorruptEpisodeError, f"damaged before the episode metadata ({exc})") from None
             if isinstance(record, Metadata) and record.name == fmt.METADATA_NAME:
                 break
             if isinstance(record, Message):
@@ -152,7 +164,8 @@ class EpisodeReader:
         data = record.metadata
         if data.get("format_name") != fmt.FORMAT_NAME:
             raise self._error(
-                NotAnEpisodeError, f"metadata names format {data.get('format_name')!r}, not {fmt.FORMAT_NAME!r}"
+                NotAnEpisodeError,
+                f"metadata names format {data.get('format_name')!r}, not {fmt.FORMAT_NAME!r}",
             )
         version = fmt.parse_version(data.get("format_version", ""))
         fmt.check_readable(version, path=str(self.path))

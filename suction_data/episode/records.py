@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
-from enum import Enum
+from datetime import UTC, datetime
+from enum import StrEnum
 from typing import Literal
 
 import numpy as np
@@ -39,8 +39,7 @@ class CameraIntrinsics:
             raise ConfigError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
         if not (0 <= self.cx <= self.width and 0 <= self.cy <= self.height):
             raise ConfigError(
-                f"principal point ({self.cx}, {self.cy}) lies outside the "
-                f"{self.width}x{self.height} image"
+                f"principal point ({self.cx}, {self.cy}) lies outside the {self.width}x{self.height} image"
             )
 
     @property
@@ -83,7 +82,7 @@ class Pose:
         return m
 
 
-class DepthUnit(str, Enum):
+class DepthUnit(StrEnum):
     """How depth values are stored: 16-bit integer millimetres or 32-bit float metres."""
 
     MILLIMETRES = "mm"
@@ -278,7 +277,7 @@ class SuctionCup:
 
 
 def utc_now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 @dataclass(frozen=True)
@@ -310,9 +309,17 @@ class EpisodeMeta:
         object.__setattr__(self, "extra", {str(k): str(v) for k, v in self.extra.items()})
 
     _KEYS = (
-        "format_name", "format_version", "toolkit_version", "created", "source", "robot",
-        "camera", "object_set", "lab", "operator",
-    )  # fmt: skip
+        "format_name",
+        "format_version",
+        "toolkit_version",
+        "created",
+        "source",
+        "robot",
+        "camera",
+        "object_set",
+        "lab",
+        "operator",
+    )
 
     def to_record(self) -> dict[str, str]:
         """The MCAP metadata map (string to string); ``extra`` keys go under ``extra.``."""

@@ -53,8 +53,11 @@ class EpisodeWriter:
         self.meta = meta
         self._fsync = fsync
         try:
-            self._compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                                 "none": CompressionType.NONE}[compression]  # fmt: skip
+            self._compression = {
+                "zstd": CompressionType.ZSTD,
+                "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE,
+            }[compression]
         except KeyError:
             raise ConfigError(f"compression must be zstd, lz4 or none, got {compression!r}") from None
         if self.path.exists() and not overwrite:
@@ -81,7 +84,7 @@ class EpisodeWriter:
         if self._writer is not None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "wb")  # noqa: SIM115 (closed by close())
         # Chunks are finished by hand after each attempt, so the size limit only bounds memory.
         writer = Writer(
             self._file,
@@ -135,9 +138,7 @@ class EpisodeWriter:
         if self._writer is None:
             raise EpisodeError("the episode writer is not open; use it in a with block")
         if attempt.index != self._next_index:
-            raise EpisodeError(
-                f"attempt index {attempt.index} out of order; expected {self._next_index}"
-            )
+            raise EpisodeError(f"attempt index {attempt.index} out of order; expected {self._next_index}")
         if (attempt.sim is None) == (self.meta.source == "sim"):
             raise EpisodeError(
                 "simulated attempts need sim ground truth and real ones must not carry it "

@@ -1,0 +1,441 @@
+"""Episodes to a dataset folder: SGPA patches (relabelled, 16x rotated) and FRE frames.
+
+Each source episode becomes its own shards (one per sample kind and split), named by the
+episode's hash. That makes the build incremental for free (a new episode adds files and touches
+nothing else), makes ``--workers`` give the same bytes as one worker, and makes an incremental
+build equal a full one. Row groups of a fixed size are the unit that loaders split across ranks
+and workers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from suction_data._version import __version__
+from suction_data.dataset.card import write_card
+from suction_data.dataset.config import BuildConfig
+from suction_data.dataset.format import (
+    MANIFEST,
+    SCHEMAS,
+    SHARD_TEMPLATE,
+    DatasetError,
+    parquet_metadata,
+)
+from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_regions
+from suction_data.dataset.manifest import (
+    empty_counts,
+    read_manifest,
+    sha256_file,
+    totals,
+    write_atomic,
+    write_manifest,
+)
+from suction_data.dataset.normalize import depth_to_metres
+from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
+from suction_data.dataset.relabel import gradient_measure, relabel
+from suction_data.episode import Attempt, EpisodeMeta, EpisodeReader
+from suction_data.episode.records import utc_now
+from suction_data.errors import SuctionError, TruncatedEpisodeWarning
+from suction_data.geometry import PixelBox, region_candidates
+
+Progress = Callable[[int, int, str], None]
+
+
+def split_of(key: str, seed: int, val_fraction: float) -> str:
+    """Train or val for a key (an episode hash, or hash and attempt), by a seeded hash.
+
+    A key's split never depends on which other episodes exist, so adding episodes never moves
+    one across the split (the loop adds 100 picks at a time and keeps validating on the same
+    data); the achieved fraction is recorded in the manifest.
+    """
+    h = hashlib.sha256(f"{seed}:{key}".encode()).digest()
+    return "val" if int.from_bytes(h[:8], "big") / 2**64 < val_fraction else "train"
+
+
+def stored_depth(attempt: Attempt, unit: str) -> np.ndarray:
+    """The frame's depth in the dataset's unit; exact when the units agree."""
+    depth = attempt.frame.depth
+    if depth.unit.value == unit:
+        return depth.data
+    metres = depth.metres()
+    if unit == "mm":
+        return np.rint(np.nan_to_num(metres, nan=0.0) * 1000).clip(0, 65535).astype(np.uint16)
+    return np.nan_to_num(metres, nan=0.0).astype(np.float32)
+
+
+def _provenance(meta: EpisodeMeta, sha: str) -> dict[str, Any]:
+    return {
+        "episode_sha256": sha,
+        "source": meta.source,
+        "lab": meta.lab,
+        "robot": meta.robot,
+        "camera": meta.camera,
+        "cup_diameter_mm": float(meta.cup.diameter_mm),
+        "object_set": meta.object_set,
+        "recorded": meta.created,
+    }
+
+
+def write_shard(
+    root: Path, rel: str, kind: str, columns: dict[str, list], cfg: BuildConfig
+) -> dict[str, Any]:
+    """Write one Parquet shard atomically; returns its manifest entry."""
+    schema = SCHEMAS[kind].with_metadata(
+        parquet_metadata(kind, cfg.digest, cfg.patch_size, cfg.depth_unit, cfg.grid_size)
+    )
+    table = pa.Table.from_pydict(columns, schema=schema)
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd", row_group_size=cfg.row_group_rows)
+    data = sink.getvalue().to_pybytes()
+    write_atomic(root / rel, data)
+    return {
+        "path": rel,
+        "kind": kind,
+        "rows": table.num_rows,
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "bytes": len(data),
+    }
+
+
+@dataclass
+class _Columns:
+    sgpa: dict[str, dict[str, list]] = field(default_factory=dict)
+    fre: dict[str, dict[str, list]] = field(default_factory=dict)
+
+    def add(self, kind: str, split: str, row: dict[str, Any]) -> None:
+        table = getattr(self, kind).setdefault(split, {name: [] for name in SCHEMAS[kind].names})
+        for name, value in row.items():
+            table[name].append(value)
+
+
+def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, strict: bool) -> dict[str, Any]:
+    """Build the shards of one episode; returns its manifest entry (a worker-process entry point)."""
+    cfg = BuildConfig.from_json(cfg_json)
+    out = Path(root)
+    entry: dict[str, Any] = {
+        "name": Path(path).name,
+        "sha256": sha,
+        "attempts": 0,
+        "border_skipped": 0,
+        "counts": {},
+        "shards": [],
+        "complete": False,
+        "problem": None,
+    }
+    angles = rotation_angles(cfg.rotations)
+    side, half = cfg.rotated_crop, cfg.rotated_crop // 2
+    lo = half - cfg.patch_size // 2
+    cols = _Columns()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TruncatedEpisodeWarning)
+            reader = EpisodeReader(path, strict=strict)
+            with reader:
+                meta = reader.meta
+                entry.update(_provenance(meta, sha))
+                entry.pop("episode_sha256")
+                regions = _regions(meta, cfg, entry)
+                for attempt in reader:
+                    entry["attempts"] += 1
+                    _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions)
+                entry["complete"] = reader.report.complete
+                entry["problem"] = reader.report.problem
+    except SuctionError as exc:
+        if strict or (entry["attempts"] == 0 and "source" not in entry):
+            if strict:
+                raise
+            entry["problem"] = str(exc)
+            entry["skipped"] = True
+            return entry
+        entry["problem"] = str(exc)
+    for kind in ("sgpa", "fre"):
+        for split, columns in sorted(getattr(cols, kind).items()):
+            rel = SHARD_TEMPLATE.format(kind=kind, split=split, episode=sha[:16])
+            shard = write_shard(out, rel, kind, columns, cfg)
+            shard.update(split=split, episode_sha256=sha)
+            entry["shards"].append(shard)
+    return entry
+
+
+def _regions(meta: EpisodeMeta, cfg: BuildConfig, entry: dict[str, Any]) -> list[PixelBox] | None:
+    """The episode's FRE regions, or None (with a note) when its bin region cannot hold them."""
+    if meta.bin_roi is None:
+        entry["fre_note"] = "no bin_roi in the episode metadata: no FRE frames"
+        return None
+    try:
+        return region_candidates(
+            meta.bin_roi, rows=cfg.region_rows, cols=cfg.region_cols, size=cfg.region_size
+        )
+    except SuctionError as exc:
+        entry["fre_note"] = f"no FRE frames: {exc}"
+        return None
+
+
+def _add_attempt(
+    attempt: Attempt,
+    meta: EpisodeMeta,
+    sha: str,
+    cfg: BuildConfig,
+    cols: _Columns,
+    entry: dict[str, Any],
+    angles: np.ndarray,
+    side: int,
+    lo: int,
+    regions: list[PixelBox] | None,
+) -> None:
+    frame = attempt.frame
+    k = frame.intrinsics
+    key = sha if cfg.split_by == "episode" else f"{sha}:{attempt.index}"
+    split = split_of(key, cfg.split_seed, cfg.val_fraction)
+    counts = entry["counts"].setdefault(split, empty_counts())
+    raw = stored_depth(attempt, cfg.depth_unit)
+    base = {**_provenance(meta, sha), "attempt": attempt.index, "split": split}
+    if regions is not None and meta.bin_roi is not None:
+        crop = cut_frame(frame.rgb, raw, meta.bin_roi, cfg.patch_size)
+        cols.add(
+            "fre",
+            split,
+            {
+                **base,
+                "roi": list(meta.bin_roi.as_tuple()),
+                "crop_u0": crop.origin[0],
+                "crop_v0": crop.origin[1],
+                "crop_width": crop.rgb.shape[1],
+                "crop_height": crop.rgb.shape[0],
+                "rgb": crop.rgb.tobytes(),
+                "depth": crop.depth.astype(_dtype(cfg.depth_unit)).tobytes(),
+                "regions": [list(r.as_tuple()) for r in regions],
+                "labels": None,
+                "good_maps": None,
+                "score_maps": None,
+                "label_model": None,
+            },
+        )
+        counts["fre_frames"] += 1
+    u, v = attempt.action.pixel
+    if not fits(k.width, k.height, u, v, side):
+        entry["border_skipped"] += 1
+        return
+    crop_rgb = crop_centred(frame.rgb, u, v, side)
+    crop_depth = crop_centred(raw, u, v, side)
+    centre_m = depth_to_metres(crop_depth[lo : lo + cfg.patch_size, lo : lo + cfg.patch_size], cfg.depth_unit)
+    measure, valid = gradient_measure(
+        centre_m, (k.fx + k.fy) / 2, cfg.gradient_radius_px, cfg.gradient_percentile
+    )
+    held = bool(attempt.vacuum.held)
+    label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
+    counts["attempts"] += 1
+    counts["held"] += held
+    counts["positive"] += label
+    counts["relabelled"] += relabelled
+    counts["sgpa_rows"] += len(angles)
+    rgb_rot = rotate_patches(crop_rgb, angles, cfg.patch_size, nearest=False)
+    depth_rot = rotate_patches(
+        crop_depth.astype(_dtype(cfg.depth_unit)), angles, cfg.patch_size, nearest=True
+    )
+    sim_outcome = attempt.sim.outcome if attempt.sim is not None else None
+    for r, angle in enumerate(angles):
+        cols.add(
+            "sgpa",
+            split,
+            {
+                **base,
+                "rotation": r,
+                "angle_deg": float(angle),
+                "u": u,
+                "v": v,
+                "rgb": rgb_rot[r].tobytes(),
+                "depth": depth_rot[r].tobytes(),
+                "label": int(label),
+                "label_original": int(held),
+                "relabelled": relabelled,
+                "gradient_deg": measure,
+                "depth_valid_fraction": valid,
+                "policy": attempt.action.policy,
+                "sim_outcome": sim_outcome,
+            },
+        )
+
+
+def _dtype(unit: str) -> np.dtype:
+    return np.dtype("<u2") if unit == "mm" else np.dtype("<f4")
+
+
+@dataclass
+class BuildReport:
+    root: Path
+    added: list[str]
+    already_present: list[str]
+    problems: list[str]
+    manifest: dict[str, Any]
+    fre_relabelled_frames: int = 0
+
+
+def build_dataset(
+    episodes: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    config: BuildConfig | None = None,
+    *,
+    scorer: PatchScorer | None = None,
+    workers: int = 1,
+    strict: bool = False,
+    license: str = "cc-by-4.0",
+    progress: Progress | None = None,
+) -> BuildReport:
+    """Build a dataset from episodes, or add new episodes to an existing one.
+
+    Episodes already in the dataset (same sha256) are not processed again. A truncated episode is
+    used up to its last complete attempt; an unreadable one is reported and skipped; with
+    ``strict`` either is an error. With a ``scorer``, FRE regions are labelled; frames labelled
+    by another model are labelled again, so the labels always come from one model.
+    """
+    root = Path(out)
+    config = config or BuildConfig()
+    if workers < 1:
+        raise DatasetError(f"workers must be at least 1, got {workers}")
+    manifest: dict[str, Any]
+    if (root / MANIFEST).exists():
+        manifest = read_manifest(root)
+        old = BuildConfig.from_json(manifest["build_config"])
+        if old != config:
+            raise DatasetError(
+                f"{root} was built with a different build config (digest {old.digest}, this one "
+                f"{config.digest}); build into a new folder"
+            )
+    elif root.exists() and any(root.iterdir()):
+        raise DatasetError(f"{root} exists, is not empty and holds no {MANIFEST}; choose another folder")
+    else:
+        manifest = {"episodes": [], "skipped": [], "fre_label_model": None, "created": utc_now()}
+
+    known = {e["sha256"] for e in manifest["episodes"]} | {e["sha256"] for e in manifest["skipped"]}
+    todo: list[tuple[str, str]] = []
+    present: list[str] = []
+    for path in episodes:
+        p = Path(path)
+        if not p.is_file():
+            raise DatasetError(f"episode {p} does not exist or is not a file")
+        sha = sha256_file(p)
+        if sha in known:
+            present.append(str(p))
+            continue
+        known.add(sha)
+        todo.append((str(p), sha))
+
+    entries: list[dict[str, Any]] = []
+    args = [(path, sha, config.to_json(), str(root), strict) for path, sha in todo]
+    if workers == 1 or len(args) <= 1:
+        for i, a in enumerate(args):
+            entries.append(process_episode(*a))
+            if progress:
+                progress(i + 1, len(args), Path(a[0]).name)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(process_episode, *a) for a in args]
+            for i, fut in enumerate(futures):
+                entries.append(fut.result())
+                if progress:
+                    progress(i + 1, len(args), Path(args[i][0]).name)
+
+    problems = [f"{e['name']}: {e['problem']}" for e in entries if e["problem"]]
+    for e in entries:
+        (manifest["skipped"] if e.get("skipped") else manifest["episodes"]).append(e)
+    manifest["episodes"].sort(key=lambda e: e["sha256"])
+    manifest["skipped"].sort(key=lambda e: e["sha256"])
+
+    relabelled = 0
+    if scorer is not None:
+        relabelled = label_fre_shards(root, manifest, scorer, config)
+    _finish(root, manifest, config, license)
+    return BuildReport(root, [p for p, _ in todo], present, problems, manifest, relabelled)
+
+
+def _finish(root: Path, manifest: dict[str, Any], config: BuildConfig, license: str) -> None:
+    manifest.update(totals(manifest["episodes"]))
+    manifest["build_config"] = config.to_json()
+    manifest["build_config_digest"] = config.digest
+    manifest["toolkit_version"] = __version__
+    manifest["updated"] = utc_now()
+    manifest["license"] = manifest.get("license", license)
+    manifest["split"] = {
+        "unit": config.split_by,
+        "seed": config.split_seed,
+        "val_fraction": config.val_fraction,
+        "rule": "val if the first 8 bytes of sha256('<seed>:<key>') / 2**64 < val_fraction; "
+        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt)",
+    }
+    manifest["shards"] = sorted(
+        (s for e in manifest["episodes"] for s in e["shards"]), key=lambda s: s["path"]
+    )
+    fre = [s for s in manifest["shards"] if s["kind"] == "fre"]
+    models = {s.get("label_model") for s in fre}
+    manifest["fre_label_model"] = (
+        {"id": models.pop(), "good_threshold": config.fre_good_threshold}
+        if len(models) == 1 and None not in models
+        else None
+    )
+    manifest["fre_unlabelled_frames"] = sum(s["rows"] for s in fre if s.get("label_model") is None)
+    write_card(root, manifest)
+    write_manifest(root, manifest)
+
+
+def label_fre_shards(
+    root: Path,
+    manifest: dict[str, Any],
+    scorer: PatchScorer,
+    config: BuildConfig,
+    progress: Progress | None = None,
+) -> int:
+    """Label every FRE frame not yet labelled by ``scorer``; returns the number of frames labelled."""
+    todo = [
+        s
+        for e in manifest["episodes"]
+        for s in e["shards"]
+        if s["kind"] == "fre" and s.get("label_model") != scorer.id
+    ]
+    frames = 0
+    for i, shard in enumerate(todo):
+        table = pq.read_table(root / shard["path"])
+        cols = table.to_pydict()
+        labels, goods, scores = [], [], []
+        for j in range(table.num_rows):
+            h, w = cols["crop_height"][j], cols["crop_width"][j]
+            raw = np.frombuffer(cols["depth"][j], _dtype(config.depth_unit)).reshape(h, w)
+            crop = FrameCrop(
+                np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3),
+                raw,
+                (cols["crop_u0"][j], cols["crop_v0"][j]),
+                PixelBox(*cols["roi"][j]),
+            )
+            regions = [PixelBox(*r) for r in cols["regions"][j]]
+            lab, good, score = score_regions(
+                crop,
+                depth_to_metres(raw, config.depth_unit),
+                regions,
+                scorer,
+                grid=config.grid_size,
+                patch=config.patch_size,
+                good_threshold=config.fre_good_threshold,
+            )
+            labels.append(lab.tolist())
+            goods.append(good.tobytes())
+            scores.append(score.astype("<f4").tobytes())
+        cols.update(
+            labels=labels, good_maps=goods, score_maps=scores, label_model=[scorer.id] * table.num_rows
+        )
+        new = write_shard(root, shard["path"], "fre", cols, config)
+        shard.update(rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id)
+        frames += table.num_rows
+        if progress:
+            progress(i + 1, len(todo), shard["path"])
+    return frames

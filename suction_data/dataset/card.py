@@ -1,0 +1,126 @@
+"""The dataset card: ``README.md`` with Hugging Face dataset-card YAML and a human summary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from suction_data.dataset.format import CARD, DATASET_FORMAT_VERSION
+from suction_data.dataset.manifest import write_atomic
+
+CITATION = """@article{han2019suction,
+  title   = {Object-Agnostic Suction Grasp Affordance Detection in Dense Cluster Using Self-Supervised Learning},
+  author  = {Han, Mingshuo and Liu, Wenhai and Pan, Zhenyu and Xue, Teng and Shao, Quanquan and Ma, Jin and Wang, Weiming},
+  journal = {arXiv preprint arXiv:1906.02995},
+  year    = {2019}
+}"""
+
+_SPLIT_NAMES = {"train": "train", "val": "validation"}
+
+
+def _yaml(manifest: dict[str, Any]) -> str:
+    kinds: dict[str, set[str]] = {}
+    for shard in manifest["shards"]:
+        kinds.setdefault(shard["kind"], set()).add(shard["split"])
+    lines = [
+        "---",
+        f"license: {manifest.get('license', 'cc-by-4.0')}",
+        "task_categories:",
+        "- robotics",
+        "tags:",
+        "- suction-grasping",
+        "- grasp-affordance",
+        "- self-supervised",
+        "- rgb-d",
+        "pretty_name: Suction grasp attempts (SGPA patches and FRE regions)",
+        "configs:",
+    ]
+    for kind in sorted(kinds):
+        lines.append(f"- config_name: {kind}")
+        lines.append("  data_files:")
+        for split in ("train", "val"):
+            if split in kinds[kind]:
+                lines.append(f"  - split: {_SPLIT_NAMES[split]}")
+                lines.append(f"    path: {kind}/{split}/*.parquet")
+        if kind == "sgpa":
+            lines.append("  default: true")
+    lines.append("---")
+    return "\n".join(lines)
+
+
+def render_card(manifest: dict[str, Any]) -> str:
+    counts, balance = manifest["counts"], manifest["class_balance"]
+    per = counts["per_split"]
+    sources = sorted({e["source"] for e in manifest["episodes"]})
+    labs = sorted({e["lab"] or "-" for e in manifest["episodes"]})
+    objects = sorted({e["object_set"] for e in manifest["episodes"]})
+    cfg = manifest["build_config"]
+    fre_model = manifest.get("fre_label_model")
+    after, before = balance["all"]["after_relabel"], balance["all"]["before_relabel"]
+
+    def pct(x: float | None) -> str:
+        return "n/a" if x is None else f"{x:.1%}"
+
+    return f"""{_yaml(manifest)}
+
+# Suction grasp dataset
+
+Pick attempts of a vacuum suction cup in dense clutter, turned into training samples for the two
+networks of Han et al. (2019): **SGPA** samples (32 x 32 px RGB-D patches around a pick point,
+labelled by the vacuum sensor) and **FRE** samples (the bin's 12 candidate regions of 100 x 100 px,
+labelled by the fraction of their 17 x 17 points that an SGPA-Net calls good). Built with
+suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VERSION}.
+
+## Where it came from
+
+- {counts["episodes"]} episodes, {counts["attempts_read"]} pick attempts; sources: {", ".join(sources) or "-"};
+  labs: {", ".join(labs) or "-"}; object sets: {", ".join(objects) or "-"}.
+- Every sample keeps its provenance (episode sha256, attempt, source, lab, robot, camera, cup,
+  object set, recording date); `manifest.json` lists every source episode with its sha256.
+
+## What is in it
+
+| | train | validation |
+|---|---|---|
+| attempts used | {per["train"]["attempts"]} | {per["val"]["attempts"]} |
+| SGPA rows (x{cfg["rotations"]} rotations) | {per["train"]["sgpa_rows"]} | {per["val"]["sgpa_rows"]} |
+| FRE frames (x{cfg["region_rows"] * cfg["region_cols"]} regions) | {per["train"]["fre_frames"]} | {per["val"]["fre_frames"]} |
+
+Class balance: {pct(before["positive_fraction"])} held before relabelling, {pct(after["positive_fraction"])}
+positive after ({balance["all"]["relabelled"]} held samples relabelled negative on steep or broken
+surfaces). {counts["border_skipped"]} attempts were too close to the image border for a patch.
+FRE labels: {("SGPA model `" + fre_model["id"] + "`") if fre_model else "not (all) labelled yet"}.
+
+## How it was built
+
+- SGPA: the {cfg["patch_size"]} x {cfg["patch_size"]} px patch around each pick; label 1 if the object
+  was held after the lift. A held sample whose depth slope under the cup (the
+  {cfg["gradient_percentile"]:g}th percentile within {cfg["gradient_radius_px"]} px) exceeds
+  {cfg["gradient_threshold_deg"]:g} degrees is relabelled 0 (`label_original` and `relabelled` keep
+  the record). Each sample appears in {cfg["rotations"]} rotations, cut from a larger crop so no
+  corner is blank (depth by nearest neighbour: every stored depth was measured).
+- Depth is stored losslessly as {"uint16 millimetres" if cfg["depth_unit"] == "mm" else "float32 metres"}, 0 = no reading.
+- Split {1 - cfg["val_fraction"]:.0%} / {cfg["val_fraction"]:.0%} by {cfg["split_by"]}, by a seeded hash
+  (seed {cfg["split_seed"]}), so rotations of one attempt never straddle the split.
+
+## Reading it without the toolkit
+
+```python
+import numpy as np, pyarrow.parquet as pq
+t = pq.read_table("sgpa/train").to_pandas()
+rgb = np.frombuffer(t.rgb[0], np.uint8).reshape({cfg["patch_size"]}, {cfg["patch_size"]}, 3)
+depth = np.frombuffer(t.depth[0], {'"<u2"' if cfg["depth_unit"] == "mm" else '"<f4"'}).reshape({cfg["patch_size"]}, {cfg["patch_size"]})
+```
+
+The full column reference is the toolkit's `docs/dataset-format.md`.
+
+## Citation
+
+```bibtex
+{CITATION}
+```
+"""
+
+
+def write_card(root: Path, manifest: dict[str, Any]) -> None:
+    write_atomic(root / CARD, render_card(manifest).encode())

@@ -1,0 +1,98 @@
+"""The build configuration: every number that shapes a dataset, named, checked and recorded."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal
+
+from suction_data.errors import ConfigError
+from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
+
+SplitUnit = Literal["episode", "attempt"]
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """How episodes become SGPA and FRE samples.
+
+    The gradient measure is the surface slope under the cup in degrees (depth gradient scaled by
+    focal length over depth, so it means the same for any camera and distance);
+    ``gradient_threshold_deg`` was chosen from the histogram in ``docs/dataset-format.md``.
+    """
+
+    patch_size: int = PATCH_SIZE
+    rotations: int = 16
+    #: Radius (px) of the disc around the pick in which the depth gradient is measured; about the
+    #: footprint of a 20 mm cup seen from 0.7 m by a D435 colour camera.
+    gradient_radius_px: int = 9
+    #: A held sample whose gradient measure exceeds this is relabelled negative (paper III.C).
+    gradient_threshold_deg: float = 35.0
+    #: The gradient measure: this percentile of the slope inside the disc (high, so that a thin
+    #: edge crossing the disc counts).
+    gradient_percentile: float = 95.0
+    #: Stored unit of depth patches: uint16 millimetres, or float32 metres.
+    depth_unit: Literal["mm", "m"] = "mm"
+    val_fraction: float = 0.3
+    split_seed: int = 0
+    split_by: SplitUnit = "episode"
+    region_size: int = REGION_SIZE
+    region_rows: int = REGION_ROWS
+    region_cols: int = REGION_COLS
+    grid_size: int = GRID_SIZE
+    #: Probability above which the SGPA scorer calls a point good when labelling FRE regions.
+    fre_good_threshold: float = 0.5
+    #: Rows per Parquet row group: the unit of random access and of splitting across workers.
+    row_group_rows: int = 256
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ConfigError:
+            return ConfigError(f"build config {name}={getattr(self, name)!r}: {why}")
+
+        if self.patch_size < 8 or self.patch_size % 2:
+            raise bad("patch_size", "must be an even number of pixels, at least 8")
+        if not 1 <= self.rotations <= 360:
+            raise bad("rotations", "must be between 1 and 360")
+        if not 0 < self.gradient_radius_px <= self.patch_size // 2:
+            raise bad("gradient_radius_px", f"must be in 1..{self.patch_size // 2}")
+        if not 0 < self.gradient_threshold_deg < 90:
+            raise bad("gradient_threshold_deg", "must be between 0 and 90 degrees")
+        if not 0 < self.gradient_percentile <= 100:
+            raise bad("gradient_percentile", "must be in (0, 100]")
+        if self.depth_unit not in ("mm", "m"):
+            raise bad("depth_unit", "must be 'mm' or 'm'")
+        if not 0 <= self.val_fraction < 1:
+            raise bad("val_fraction", "must be in [0, 1)")
+        if self.split_by not in ("episode", "attempt"):
+            raise bad("split_by", "must be 'episode' or 'attempt'")
+        if self.region_size < self.patch_size:
+            raise bad("region_size", "must be at least the patch size")
+        if min(self.region_rows, self.region_cols, self.grid_size) < 1:
+            raise bad("grid_size", "region rows, columns and grid size must be at least 1")
+        if not 0 < self.fre_good_threshold < 1:
+            raise bad("fre_good_threshold", "must be in (0, 1)")
+        if self.row_group_rows < 1:
+            raise bad("row_group_rows", "must be at least 1")
+
+    @property
+    def rotated_crop(self) -> int:
+        """Side of the crop that is rotated before its centre is cut, so no corner is blank."""
+        side = int(-(-self.patch_size * 2**0.5 // 1)) + 2
+        return side + side % 2
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> BuildConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(f"unknown build config keys: {', '.join(sorted(unknown))}")
+        return cls(**data)
+
+    @property
+    def digest(self) -> str:
+        """A short hash of the config: datasets built with different configs do not mix."""
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]

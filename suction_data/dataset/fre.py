@@ -1,0 +1,94 @@
+"""FRE region labels (paper III.C): the fraction of a region's 17 x 17 candidate points that the
+current SGPA-Net calls good.
+
+The scorer is any callable that scores 32 x 32 RGB-D patches, so this module knows nothing of
+torch; ``suction_train`` passes a trained SGPA-Net wrapped as one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+
+from suction_data.geometry import PixelBox, grid_points
+
+
+class PatchScorer(Protocol):
+    """Scores patches: ``(N, P, P, 3)`` uint8 RGB and ``(N, P, P)`` float32 metres (NaN = no
+    reading) to ``(N,)`` probabilities that the cup holds there. ``id`` names the model (a hash)
+    and is recorded in the dataset manifest."""
+
+    id: str
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class FrameCrop:
+    """The bin's region of interest plus a margin of half a patch, cut from one frame, so that
+    every candidate point's patch can be cut again later without the episode."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray  # (H, W) raw stored depth (uint16 mm or float32 m)
+    origin: tuple[int, int]  # image (u, v) of the crop's pixel (0, 0)
+    roi: PixelBox  # in image coordinates
+
+
+def cut_frame(rgb: np.ndarray, depth_raw: np.ndarray, roi: PixelBox, patch: int) -> FrameCrop:
+    """Cut the ROI with a margin of ``patch // 2``; parts outside the image are zero."""
+    m = patch // 2
+    u0, v0 = roi.u0 - m, roi.v0 - m
+    w, h = roi.width + 2 * m, roi.height + 2 * m
+    out_rgb = np.zeros((h, w, 3), np.uint8)
+    out_depth = np.zeros((h, w), depth_raw.dtype)
+    H, W = depth_raw.shape
+    su0, sv0, su1, sv1 = max(u0, 0), max(v0, 0), min(u0 + w, W), min(v0 + h, H)
+    out_rgb[sv0 - v0 : sv1 - v0, su0 - u0 : su1 - u0] = rgb[sv0:sv1, su0:su1]
+    out_depth[sv0 - v0 : sv1 - v0, su0 - u0 : su1 - u0] = depth_raw[sv0:sv1, su0:su1]
+    return FrameCrop(out_rgb, out_depth, (u0, v0), roi)
+
+
+def patches_at(
+    rgb: np.ndarray, depth_m: np.ndarray, points_uv: np.ndarray, patch: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Patches centred (at index ``patch // 2``) on each (u, v), without a Python loop.
+
+    All windows must lie inside the image (the crop's margin guarantees it for region points).
+    """
+    lo = patch // 2
+    us, vs = points_uv[:, 0] - lo, points_uv[:, 1] - lo
+    if (
+        (us < 0).any()
+        or (vs < 0).any()
+        or (us + patch > rgb.shape[1]).any()
+        or (vs + patch > rgb.shape[0]).any()
+    ):
+        raise ValueError("a patch window falls outside the image")
+    rgb_win = sliding_window_view(rgb, (patch, patch, 3))[:, :, 0]
+    depth_win = sliding_window_view(depth_m, (patch, patch))
+    return np.ascontiguousarray(rgb_win[vs, us]), np.ascontiguousarray(depth_win[vs, us])
+
+
+def score_regions(
+    crop: FrameCrop,
+    depth_m: np.ndarray,
+    regions: list[PixelBox],
+    scorer: PatchScorer,
+    *,
+    grid: int,
+    patch: int,
+    good_threshold: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(labels (R,), good maps (R, grid, grid) uint8, score maps (R, grid, grid) float32).
+
+    All ``R * grid * grid`` patches go to the scorer in one call.
+    """
+    ou, ov = crop.origin
+    points = np.concatenate([grid_points(r, grid) for r in regions]) - np.array([ou, ov])
+    rgb_p, depth_p = patches_at(crop.rgb, depth_m, points, patch)
+    scores = np.asarray(scorer(rgb_p, depth_p), dtype=np.float32).reshape(len(regions), grid, grid)
+    good = (scores > good_threshold).astype(np.uint8)
+    return good.reshape(len(regions), -1).mean(axis=1).astype(np.float32), good, scores

@@ -1,0 +1,232 @@
+"""Dataset build end to end: episodes to shards, manifests, cards, foreign readers, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from suction_data.dataset import BuildConfig, DatasetError, build_dataset, read_manifest, split_of
+from suction_data.dataset.validate import validate_dataset
+from suction_data.synthetic import write_synthetic_episode
+
+ROT = 16
+
+
+@pytest.fixture(scope="module")
+def episodes(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    root = tmp_path_factory.mktemp("episodes")
+    return [write_synthetic_episode(root / f"ep-{i}.mcap", 6, seed=i) for i in range(5)]
+
+
+def shard_bytes(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.glob("*/*/*.parquet"))}
+
+
+def stable(manifest: dict) -> dict:
+    return {k: v for k, v in manifest.items() if k not in ("created", "updated")}
+
+
+def test_build_counts_rows_and_provenance(tmp_path: Path, episodes: list[Path]) -> None:
+    report = build_dataset(episodes, tmp_path / "ds")
+    m = report.manifest
+    assert m["counts"]["episodes"] == 5 and m["counts"]["attempts_read"] == 30
+    per = m["counts"]["per_split"]
+    assert per["train"]["attempts"] + per["val"]["attempts"] == 30
+    assert per["train"]["sgpa_rows"] == ROT * per["train"]["attempts"]
+    table = pq.read_table(tmp_path / "ds" / "sgpa").to_pandas()
+    assert len(table) == 30 * ROT
+    assert set(table.columns) >= {"rgb", "depth", "label", "label_original", "relabelled", "episode_sha256"}
+    assert (table.source == "sim").all() and (table.object_set == "synthetic-boxes").all()
+    row = table.iloc[0]
+    assert len(row.rgb) == 32 * 32 * 3 and len(row.depth) == 32 * 32 * 2
+    # Class balance in the manifest is counted from the data.
+    positives = int(table.label.sum()) // ROT
+    assert m["class_balance"]["all"]["after_relabel"]["positive"] == positives
+    assert m["class_balance"]["all"]["before_relabel"]["positive"] == int(table.label_original.sum()) // ROT
+    assert (table[table.relabelled].label_original == 1).all() and (table[table.relabelled].label == 0).all()
+    assert validate_dataset(tmp_path / "ds").ok
+
+
+def test_pick_patch_is_cut_around_the_pick(tmp_path: Path, episodes: list[Path]) -> None:
+    from suction_data.episode import read_episode
+
+    build_dataset(episodes[:1], tmp_path / "ds")
+    table = pq.read_table(tmp_path / "ds" / "sgpa").to_pandas()
+    ep = read_episode(episodes[0])
+    row = table[(table.attempt == 2) & (table.rotation == 0)].iloc[0]
+    a = ep.attempts[2]
+    u, v = a.action.pixel
+    assert (row.u, row.v) == (u, v)
+    depth = np.frombuffer(row.depth, "<u2").reshape(32, 32)
+    assert np.array_equal(depth, a.frame.depth.data[v - 16 : v + 16, u - 16 : u + 16])
+    rgb = np.frombuffer(row.rgb, np.uint8).reshape(32, 32, 3)
+    assert np.array_equal(rgb, a.frame.rgb[v - 16 : v + 16, u - 16 : u + 16])
+    assert row.label_original == int(a.vacuum.held)
+
+
+def test_split_never_leaks(tmp_path: Path, episodes: list[Path]) -> None:
+    for unit in ("episode", "attempt"):
+        root = tmp_path / unit
+        build_dataset(episodes, root, BuildConfig(split_by=unit, val_fraction=0.5))
+        t = pq.read_table(root / "sgpa").to_pandas()
+        key = ["episode_sha256"] if unit == "episode" else ["episode_sha256", "attempt"]
+        assert (t.groupby(key).split.nunique() == 1).all()
+        assert validate_dataset(root).ok
+    assert split_of("abc", 0, 0.3) == split_of("abc", 0, 0.3)
+    fractions = np.mean([split_of(f"k{i}", 3, 0.3) == "val" for i in range(4000)])
+    assert 0.27 < fractions < 0.33
+
+
+def test_same_inputs_give_identical_shards_with_any_worker_count(tmp_path: Path, episodes: list[Path]) -> None:
+    build_dataset(episodes, tmp_path / "a")
+    build_dataset(list(reversed(episodes)), tmp_path / "b", workers=2)
+    assert shard_bytes(tmp_path / "a") == shard_bytes(tmp_path / "b")
+    assert stable(read_manifest(tmp_path / "a")) == stable(read_manifest(tmp_path / "b"))
+
+
+def test_incremental_build_equals_full_build(tmp_path: Path, episodes: list[Path]) -> None:
+    full = build_dataset(episodes, tmp_path / "full")
+    build_dataset(episodes[:2], tmp_path / "inc")
+    second = build_dataset(episodes[1:], tmp_path / "inc")
+    assert len(second.added) == 3 and second.already_present == [str(episodes[1])]
+    assert shard_bytes(tmp_path / "full") == shard_bytes(tmp_path / "inc")
+    assert stable(full.manifest) == stable(read_manifest(tmp_path / "inc"))
+    assert (tmp_path / "full" / "README.md").read_text() == (tmp_path / "inc" / "README.md").read_text()
+
+
+def test_other_config_into_existing_dataset_is_refused(tmp_path: Path, episodes: list[Path]) -> None:
+    build_dataset(episodes[:1], tmp_path / "ds")
+    with pytest.raises(DatasetError, match="different build config"):
+        build_dataset(episodes[1:2], tmp_path / "ds", BuildConfig(gradient_threshold_deg=20))
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetError, match="not empty"):
+        build_dataset(episodes[:1], tmp_path / "other")
+
+
+def test_bad_episodes_are_reported_and_skipped(tmp_path: Path, episodes: list[Path]) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = episodes[0].read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an episode at all")
+    report = build_dataset([cut, junk, episodes[1]], tmp_path / "ds")
+    names = " ".join(report.problems)
+    assert "cut.mcap" in names and "junk.mcap" in names
+    m = report.manifest
+    entry = {e["name"]: e for e in m["episodes"]}
+    assert 0 < entry["cut.mcap"]["attempts"] < 6 and not entry["cut.mcap"]["complete"]
+    assert [s["name"] for s in m["skipped"]] == ["junk.mcap"]
+    assert validate_dataset(tmp_path / "ds").ok
+    with pytest.raises(Exception, match="junk.mcap"):
+        build_dataset([junk], tmp_path / "strict", strict=True)
+    with pytest.raises(DatasetError, match="does not exist"):
+        build_dataset([tmp_path / "missing.mcap"], tmp_path / "ds2")
+
+
+def test_picks_near_the_border_are_counted(tmp_path: Path) -> None:
+    from helpers import write_tiny_episode
+
+    write_tiny_episode(tmp_path / "tiny.mcap", 4)  # a 48 x 36 image: no pick fits a 48 px crop
+    report = build_dataset([tmp_path / "tiny.mcap"], tmp_path / "ds")
+    m = report.manifest
+    assert m["counts"]["border_skipped"] == 4 and m["counts"]["attempts_used"] == 0
+    assert "no FRE frames" in m["episodes"][0]["fre_note"]
+
+
+class FlatTopScorer:
+    id = "test-flat-top"
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        centre = depth_m[:, 12:20, 12:20]
+        return ((np.nanmax(centre, axis=(1, 2)) - np.nanmin(centre, axis=(1, 2)) < 0.003) & (centre[:, 4, 4] < 0.79)).astype(
+            np.float32
+        )
+
+
+class EverythingScorer:
+    id = "test-everything"
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        return np.ones(len(rgb), np.float32)
+
+
+def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, episodes: list[Path]) -> None:
+    root = tmp_path / "ds"
+    report = build_dataset(episodes[:2], root, scorer=FlatTopScorer())
+    assert report.fre_relabelled_frames == 12
+    m = report.manifest
+    assert m["fre_label_model"]["id"] == "test-flat-top" and m["fre_unlabelled_frames"] == 0
+    fre = pq.read_table(root / "fre").to_pandas()
+    assert len(fre) == 12
+    labels = np.stack(fre.labels.to_numpy())
+    assert labels.shape == (12, 12) and (0 <= labels).all() and (labels <= 1).all() and labels.max() > 0
+    maps = np.frombuffer(fre.good_maps.iloc[0], np.uint8).reshape(12, 17, 17)
+    assert np.allclose(maps.reshape(12, -1).mean(axis=1), labels[0])
+    # Adding an episode with another model relabels every frame with that model.
+    report = build_dataset(episodes[2:3], root, scorer=EverythingScorer())
+    assert report.fre_relabelled_frames == 18
+    fre = pq.read_table(root / "fre").to_pandas()
+    assert set(fre.label_model) == {"test-everything"} and (np.stack(fre.labels.to_numpy()) == 1).all()
+    assert validate_dataset(root).ok
+    # Without a scorer, new frames are stored unlabelled and the manifest says so.
+    report = build_dataset(episodes[3:4], root)
+    assert report.manifest["fre_label_model"] is None and report.manifest["fre_unlabelled_frames"] == 6
+
+
+def test_shards_load_without_our_code(tmp_path: Path, episodes: list[Path]) -> None:
+    import pandas as pd
+    import pyarrow.dataset as pads
+
+    root = tmp_path / "ds"
+    build_dataset(episodes, root, BuildConfig(val_fraction=0.5))
+    n = sum(1 for _ in root.glob("sgpa/*/*.parquet"))
+    assert n >= 2
+    assert pads.dataset(root / "sgpa", format="parquet").count_rows() == 30 * ROT
+    frame = pd.read_parquet(root / "sgpa" / "train")
+    assert len(frame) > 0 and frame.label.isin([0, 1]).all()
+    meta = pq.read_schema(next(root.glob("sgpa/train/*.parquet"))).metadata[b"suction.dataset"]
+    assert json.loads(meta)["version"] == "1.0"
+
+
+def test_hugging_face_datasets_reads_the_card_configs(tmp_path: Path, episodes: list[Path]) -> None:
+    datasets = pytest.importorskip("datasets")
+    root = tmp_path / "ds"
+    build_dataset(episodes, root, BuildConfig(val_fraction=0.5))
+    card = (root / "README.md").read_text()
+    assert card.startswith("---\nlicense: cc-by-4.0") and "task_categories:\n- robotics" in card
+    ds = datasets.load_dataset(str(root), "sgpa", cache_dir=str(tmp_path / "hf-cache"))
+    m = read_manifest(root)
+    assert ds["train"].num_rows == m["counts"]["per_split"]["train"]["sgpa_rows"]
+    assert ds["validation"].num_rows == m["counts"]["per_split"]["val"]["sgpa_rows"]
+    fre = datasets.load_dataset(str(root), "fre", cache_dir=str(tmp_path / "hf-cache"))
+    assert fre["train"].num_rows + fre["validation"].num_rows == 30
+
+
+def test_validate_catches_tampering(tmp_path: Path, episodes: list[Path]) -> None:
+    root = tmp_path / "ds"
+    build_dataset(episodes[:2], root)
+    shard = next(root.glob("sgpa/*/*.parquet"))
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    (root / "sgpa" / "train" / "stray.parquet").write_bytes(b"x")
+    m = json.loads((root / "manifest.json").read_text())
+    m["counts"]["attempts_used"] += 1
+    (root / "manifest.json").write_text(json.dumps(m))
+    problems = " | ".join(validate_dataset(root).problems)
+    assert "sha256 differs" in problems and "stray.parquet" in problems and "do not add up" in problems
+
+
+def test_newer_dataset_version_is_refused(tmp_path: Path, episodes: list[Path]) -> None:
+    root = tmp_path / "ds"
+    build_dataset(episodes[:1], root)
+    m = json.loads((root / "manifest.json").read_text())
+    m["format"]["version"] = "2.0"
+    (root / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(DatasetError, match="upgrade"):
+        read_manifest(root)
