@@ -30,8 +30,13 @@ def episode_files(paths: list[Path]) -> list[Path]:
 
 
 def build(
-    episodes: Annotated[list[Path], typer.Argument(help="Episode files, or folders of them.", exists=True)],
-    out_dir: Annotated[Path, typer.Option("--out", help="Dataset folder (created, or extended).")],
+    episodes: Annotated[
+        list[Path] | None, typer.Argument(help="Episode files, or folders of them (none: relabel only).", exists=True)
+    ] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Dataset folder (created, or extended).")] = Path("dataset"),
+    sgpa_model: Annotated[
+        Path | None, typer.Option("--sgpa-model", help="SGPA run whose model labels the FRE regions.", exists=True)
+    ] = None,
     workers: Annotated[int, typer.Option(min=1, help="Episodes processed in parallel.")] = 1,
     strict: Annotated[bool, typer.Option(help="Fail on a truncated or unreadable episode.")] = False,
     gradient_threshold: Annotated[
@@ -51,13 +56,19 @@ def build(
         split_by=split_by,
         depth_unit=depth_unit,  # type: ignore[arg-type]
     )
-    files = episode_files(episodes)
+    files = episode_files(episodes or [])
+    scorer = None
+    if sgpa_model is not None:
+        from suction_train.scorer import SGPAScorer
+
+        scorer = SGPAScorer(sgpa_model)
     with progress() as bar:
         task = bar.add_task("episodes", total=len(files))
         report = build_dataset(
             files,
             out_dir,
             config,
+            scorer=scorer,
             workers=workers,
             strict=strict,
             license=license,
@@ -68,9 +79,11 @@ def build(
         err.print(f"warning: {line}", markup=False)
     c = report.manifest["counts"]
     out.print(
-        f"{out_dir}: added {len(report.added)} episodes ({len(report.already_present)} already present); "
+        f"{out_dir}: added {len(report.added)} episodes ({len(report.already_present)} already present, "
+        f"{len(report.skipped)} unreadable); "
         f"{c['episodes']} episodes, {c['attempts_used']} attempts, "
-        f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows",
+        f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
+        + (f"; {report.fre_relabelled_frames} FRE frames labelled by {scorer.id}" if scorer else ""),
         markup=False,
     )
 

@@ -276,6 +276,7 @@ def _dtype(unit: str) -> np.dtype:
 class BuildReport:
     root: Path
     added: list[str]
+    skipped: list[str]
     already_present: list[str]
     problems: list[str]
     manifest: dict[str, Any]
@@ -357,7 +358,9 @@ def build_dataset(
     if scorer is not None:
         relabelled = label_fre_shards(root, manifest, scorer, config)
     _finish(root, manifest, config, license)
-    return BuildReport(root, [p for p, _ in todo], present, problems, manifest, relabelled)
+    added = [p for (p, _), e in zip(todo, entries, strict=True) if not e.get("skipped")]
+    skipped = [p for (p, _), e in zip(todo, entries, strict=True) if e.get("skipped")]
+    return BuildReport(root, added, skipped, present, problems, manifest, relabelled)
 
 
 def _finish(root: Path, manifest: dict[str, Any], config: BuildConfig, license: str) -> None:

@@ -43,6 +43,29 @@ def depth_input(depth_m: np.ndarray) -> np.ndarray:
     return rel[:, None].astype(np.float32)
 
 
+def region_input(rgb: np.ndarray, depth_m: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """FRE-Net input from (N, S, S, 3) RGB regions and (N, S, S) depth: normalised at full
+    resolution (depth relative to the region's median), then area-resized to ``size``."""
+    x_rgb, x_depth = rgb_input(rgb), depth_input(depth_m)
+    if rgb.shape[1] == size:
+        return x_rgb, x_depth
+    import cv2
+
+    def resize(x: np.ndarray) -> np.ndarray:
+        n, c, h, w = x.shape
+        if h % size == 0 and w % size == 0:  # area resize by a whole factor is a block mean
+            f = h // size
+            return np.ascontiguousarray(x.reshape(n, c, size, f, size, f).mean(axis=(3, 5)))
+        planes = x.reshape(n * c, h, w).transpose(1, 2, 0)
+        out = np.empty((size, size, n * c), np.float32)
+        for i in range(0, n * c, 4):  # OpenCV area-resizes at most 4 channels at once
+            chunk = cv2.resize(np.ascontiguousarray(planes[..., i : i + 4]), (size, size), interpolation=cv2.INTER_AREA)
+            out[..., i : i + 4] = chunk.reshape(size, size, -1)
+        return np.ascontiguousarray(out.transpose(2, 0, 1).reshape(n, c, size, size))
+
+    return resize(x_rgb), resize(x_depth)
+
+
 def depth_to_metres(raw: np.ndarray, unit: str) -> np.ndarray:
     """Stored depth (uint16 mm or float32 m, 0 = missing) to float32 metres with NaN missing."""
     if unit == "mm":

@@ -1,0 +1,76 @@
+"""``suction train sgpa|fre``: train one network on a dataset, resumably."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import TextColumn
+
+from cli.console import out, progress
+from suction_train.config import PRESETS, preset
+from suction_train.train import train as run_training
+
+app = typer.Typer(help="Train SGPA-Net or FRE-Net (paper Table I, or a faster preset).", no_args_is_help=True)
+
+DatasetArg = Annotated[Path, typer.Argument(help="Dataset folder (from build-dataset).", exists=True, file_okay=False)]
+OutOpt = Annotated[Path, typer.Option("--out", help="Run folder; rerun the same command to resume.")]
+PresetOpt = Annotated[str, typer.Option("--preset", help=f"Starting point: {', '.join(PRESETS)}.")]
+EpochsOpt = Annotated[int | None, typer.Option(help="Override the preset's epochs.")]
+BatchOpt = Annotated[int | None, typer.Option("--batch-size", help="Override the batch size.")]
+LrOpt = Annotated[float | None, typer.Option(help="Override the learning rate.")]
+ModelOpt = Annotated[str | None, typer.Option(help="Override the model (see the registry).")]
+SeedOpt = Annotated[int | None, typer.Option(help="Seed of initialisation and data order.")]
+WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Data loader worker processes.")]
+PrecisionOpt = Annotated[str | None, typer.Option(help="auto, fp32 or bf16.")]
+PretrainedOpt = Annotated[
+    str | None, typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'.")
+]
+
+
+def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
+    no_weights = overrides.get("pretrained") == "none"
+    config = preset(preset_name, task, **{k: v for k, v in overrides.items() if not (k == "pretrained" and no_weights)})  # type: ignore[arg-type]
+    if no_weights:
+        config = replace(config, pretrained=None)
+    metric = "val_accuracy" if task == "sgpa" else "val_mse"
+    with progress(TextColumn("{task.fields[stats]}")) as bar:
+        bars: dict[int, Any] = {}
+
+        def show(epoch: int, step: int, steps: int, stats: dict[str, Any]) -> None:
+            if epoch not in bars:
+                bars[epoch] = bar.add_task(f"epoch {epoch}/{config.epochs}", total=steps, stats="")
+            text = f"loss {stats['loss']:.4f}"
+            if metric in stats and stats[metric] is not None:
+                text += f"  {metric} {stats[metric]:.4f}"
+            bar.update(bars[epoch], completed=step, stats=text)
+
+        result = run_training(dataset, out_dir, config, preset=preset_name, progress=show)
+    best = result.best or {}
+    resumed = f" (resumed after epoch {result.resumed_from})" if result.resumed_from else ""
+    score = best.get(metric)
+    out.print(
+        f"{out_dir}: {result.epochs_done}/{config.epochs} epochs{resumed}; best epoch {best.get('epoch')} "
+        f"{metric} {score if score is None else round(score, 4)}",
+        markup=False,
+    )
+
+
+@app.command("sgpa")
+def sgpa(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
+         batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
+         workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
+    """Train SGPA-Net (SGD, cross-entropy) on the dataset's SGPA patches."""
+    _run("sgpa", dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
+         seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip
+
+
+@app.command("fre")
+def fre(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
+        batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
+        workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
+    """Train FRE-Net (Adam, MSE) on the dataset's labelled FRE regions."""
+    _run("fre", dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
+         seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip

@@ -1,0 +1,114 @@
+"""Run folders: weights in safetensors, everything else in JSON. No pickles.
+
+    run/config.json       what was trained on what (format version, model, preset, dataset hash)
+    run/model.safetensors the best weights by validation (metadata: model name, epoch, metric)
+    run/metrics.jsonl     one line per epoch
+    run/last.safetensors  model, optimizer tensors and RNG state after the last finished epoch
+    run/last.json         the rest of that state (epoch, best so far, optimizer hyper-parameters)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from suction_data.dataset.manifest import write_atomic
+from suction_train.errors import CheckpointError
+from suction_train.models import TwoStreamNet, create_model
+
+RUN_FORMAT = "suction-run"
+RUN_VERSION = "1.0"
+CONFIG, WEIGHTS, METRICS, LAST, LAST_JSON = "config.json", "model.safetensors", "metrics.jsonl", "last.safetensors", "last.json"
+
+
+def _plain(model: torch.nn.Module) -> torch.nn.Module:
+    return model.module if hasattr(model, "module") else model
+
+
+def _save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp), metadata=metadata)
+    os.replace(tmp, path)
+
+
+def save_weights(path: Path, model: torch.nn.Module, metadata: dict[str, str]) -> None:
+    _save_tensors(path, _plain(model).state_dict(), metadata)
+
+
+def file_id(path: Path) -> str:
+    """A model's id: the first 16 hex digits of its weights file's sha256."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
+def save_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
+    """Everything needed to resume after ``state['epoch']``, written so a crash leaves the old."""
+    tensors = {f"model.{k}": v for k, v in _plain(model).state_dict().items()}
+    opt = optimizer.state_dict()
+    scalars: dict[str, dict[str, Any]] = {}
+    for idx, values in opt["state"].items():
+        for key, value in values.items():
+            if torch.is_tensor(value):
+                tensors[f"optim.{idx}.{key}"] = value
+            else:
+                scalars.setdefault(str(idx), {})[key] = value
+    tensors["rng.torch"] = torch.get_rng_state()
+    _save_tensors(run / LAST, tensors, {"format": RUN_FORMAT, "version": RUN_VERSION})
+    doc = {**state, "param_groups": opt["param_groups"], "optim_scalars": scalars}
+    write_atomic(run / LAST_JSON, json.dumps(doc, indent=2, sort_keys=True).encode())
+
+
+def load_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> dict[str, Any]:
+    try:
+        tensors = load_file(str(run / LAST))
+        doc = json.loads((run / LAST_JSON).read_text())
+    except (OSError, SafetensorError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"cannot resume from {run}: {exc}") from None
+    _plain(model).load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        if key.startswith("optim."):
+            _, idx, name = key.split(".", 2)
+            state.setdefault(int(idx), {})[name] = value
+    for idx, values in doc.pop("optim_scalars").items():
+        state.setdefault(int(idx), {}).update(values)
+    optimizer.load_state_dict({"state": state, "param_groups": doc.pop("param_groups")})
+    torch.set_rng_state(tensors["rng.torch"])
+    return doc
+
+
+def read_config(run: Path) -> dict[str, Any]:
+    try:
+        config = json.loads((run / CONFIG).read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{run} is not a run folder: no {CONFIG}") from None
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{run / CONFIG} is not valid JSON: {exc}") from None
+    if config.get("format") != RUN_FORMAT:
+        raise CheckpointError(f"{run / CONFIG} is not a {RUN_FORMAT} config")
+    major = int(str(config.get("version", "0")).split(".")[0])
+    if major > int(RUN_VERSION.split(".")[0]):
+        raise CheckpointError(f"{run} was written by a newer toolkit (run format {config['version']}); upgrade")
+    return config
+
+
+def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[TwoStreamNet, dict[str, Any]]:
+    """The best model of a run, in eval mode, and the run's config."""
+    run = Path(run)
+    config = read_config(run)
+    path = run / WEIGHTS
+    if not path.is_file():
+        raise CheckpointError(f"{run} has no {WEIGHTS} yet (has an epoch finished?)")
+    model = create_model(config["model"]["name"])
+    try:
+        model.load_state_dict(load_file(str(path)))
+    except (SafetensorError, RuntimeError) as exc:
+        raise CheckpointError(f"{path} does not fit model {config['model']['name']}: {exc}") from None
+    config["model_id"] = file_id(path)
+    return model.to(device).eval(), config

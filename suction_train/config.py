@@ -1,0 +1,104 @@
+"""Training configurations and their presets: the paper's Table I, a CPU preset, a smoke preset."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Literal
+
+from suction_train.errors import TrainError
+from suction_train.models import Task, model_spec
+
+Precision = Literal["auto", "fp32", "bf16"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    task: Task
+    model: str
+    optimizer: Literal["sgd", "adam"]
+    lr: float
+    epochs: int
+    batch_size: int
+    momentum: float = 0.0
+    weight_decay: float = 0.0
+    #: "auto": bf16 autocast with channels-last on a CPU with AMX or on CUDA; else fp32.
+    precision: Precision = "auto"
+    seed: int = 0
+    num_workers: int = 0
+    #: ImageNet weights: "auto" (torchvision's file if already in torch's hub cache), a path, or None.
+    pretrained: str | None = "auto"
+    #: Weight the loss by inverse class frequency (SGPA only); the paper uses plain cross-entropy.
+    balance_classes: bool = False
+    shuffle_buffer: int = 4096
+
+    def __post_init__(self) -> None:
+        spec = model_spec(self.model)
+        if spec.task != self.task:
+            raise TrainError(f"model {self.model!r} is a {spec.task} model, not {self.task}")
+        checks = {
+            "optimizer": self.optimizer in ("sgd", "adam"),
+            "lr": self.lr > 0,
+            "epochs": self.epochs >= 1,
+            "batch_size": self.batch_size >= 2,
+            "momentum": 0 <= self.momentum < 1,
+            "weight_decay": self.weight_decay >= 0,
+            "precision": self.precision in ("auto", "fp32", "bf16"),
+            "num_workers": self.num_workers >= 0,
+            "balance_classes": not (self.balance_classes and self.task == "fre"),
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise TrainError(f"train config {name}={getattr(self, name)!r} is not valid")
+
+    @property
+    def loss(self) -> str:
+        return "CrossEntropyLoss" if self.task == "sgpa" else "MSELoss"
+
+    def to_json(self) -> dict[str, Any]:
+        return {**asdict(self), "loss": self.loss}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+def paper(task: Task) -> TrainConfig:
+    """Table I of the paper, with VGG-16. Batch size is not given there; 64 is our choice."""
+    if task == "sgpa":
+        return TrainConfig("sgpa", "sgpa-vgg16", "sgd", lr=1e-3, momentum=0.9, weight_decay=1e-5, epochs=100, batch_size=64)
+    return TrainConfig("fre", "fre-vgg16", "adam", lr=1e-3, epochs=300, batch_size=64)
+
+
+def cpu(task: Task) -> TrainConfig:
+    """Best validation accuracy we measured within minutes on the 2-core CPU (docs/training.md):
+    the compact trunk with batch norm, bf16 + channels-last, fewer epochs, balanced classes."""
+    if task == "sgpa":
+        return TrainConfig("sgpa", "sgpa-compact", "sgd", lr=1e-2, momentum=0.9, weight_decay=1e-5, epochs=12,
+                           batch_size=128, balance_classes=True)  # fmt: skip
+    return TrainConfig("fre", "fre-compact", "adam", lr=1e-3, epochs=20, batch_size=64)
+
+
+def smoke(task: Task) -> TrainConfig:
+    """Seconds, for tests: the tiny trunk, two epochs."""
+    if task == "sgpa":
+        return TrainConfig("sgpa", "sgpa-tiny", "adam", lr=3e-3, epochs=2, batch_size=32, precision="fp32",
+                           pretrained=None, shuffle_buffer=512)  # fmt: skip
+    return TrainConfig("fre", "fre-tiny", "adam", lr=3e-3, epochs=2, batch_size=16, precision="fp32",
+                       pretrained=None, shuffle_buffer=512)  # fmt: skip
+
+
+PRESETS = {"paper": paper, "cpu": cpu, "smoke": smoke}
+
+
+def preset(name: str, task: Task, **overrides: Any) -> TrainConfig:
+    """A preset for a task, with options overriding its fields (None means: keep the preset's)."""
+    try:
+        base = PRESETS[name](task)
+    except KeyError:
+        raise TrainError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(changes) - {f.name for f in fields(TrainConfig)}
+    if unknown:
+        raise TrainError(f"unknown train options: {', '.join(sorted(unknown))}")
+    return replace(base, **changes)

@@ -1,0 +1,180 @@
+"""The loader over dataset shards: decode whole row groups, shuffle by row group and buffer,
+deal row groups out by rank and worker.
+
+A row group (256 rows) is the unit of reading, caching and dealing. Each epoch the row groups are
+permuted with a seed derived from the run's seed and the epoch (so a resumed run sees the same
+order as an uninterrupted one), dealt round-robin to ranks and then to loader workers, decoded in
+one ``np.frombuffer`` per column, mixed in a shuffle buffer and cut into batches. Decoded row
+groups are kept in memory (``cache``): a derived, rebuildable cache that never leaves the process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+from torch.utils.data import IterableDataset, get_worker_info
+
+from suction_data.dataset import read_manifest
+from suction_data.dataset.normalize import depth_input, depth_to_metres, region_input, rgb_input
+from suction_train.errors import TrainError
+
+Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
+
+
+@dataclass(frozen=True)
+class RowGroup:
+    path: str
+    index: int
+    rows: int
+
+
+def row_groups(root: Path, kind: str, split: str) -> list[RowGroup]:
+    """Every row group of the dataset's ``kind`` shards in ``split``, in manifest order."""
+    manifest = read_manifest(root)
+    out: list[RowGroup] = []
+    for shard in manifest["shards"]:
+        if shard["kind"] != kind or shard["split"] != split:
+            continue
+        meta = pq.ParquetFile(root / shard["path"]).metadata
+        out += [RowGroup(shard["path"], i, meta.row_group(i).num_rows) for i in range(meta.num_row_groups)]
+    return out
+
+
+def decode_sgpa(table, patch: int, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rgb (N, P, P, 3) uint8, depth (N, P, P) float32 metres, label (N,) int64)."""
+    n = table.num_rows
+    rgb = np.frombuffer(b"".join(table.column("rgb").to_pylist()), np.uint8).reshape(n, patch, patch, 3)
+    dtype = "<u2" if unit == "mm" else "<f4"
+    raw = np.frombuffer(b"".join(table.column("depth").to_pylist()), dtype).reshape(n, patch, patch)
+    label = table.column("label").to_numpy().astype(np.int64)
+    return rgb, depth_to_metres(raw, unit), label
+
+
+def decode_fre(table, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every region of every frame: (rgb (N, S, S, 3), depth (N, S, S) metres, label (N,) float32)."""
+    cols = table.to_pydict()
+    if any(labels is None for labels in cols["labels"]):
+        raise TrainError("FRE frames are not labelled yet: build the dataset with an SGPA model (--sgpa-model)")
+    dtype = "<u2" if unit == "mm" else "<f4"
+    rgbs, depths, labels = [], [], []
+    for j in range(table.num_rows):
+        h, w = cols["crop_height"][j], cols["crop_width"][j]
+        rgb = np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3)
+        depth = np.frombuffer(cols["depth"][j], dtype).reshape(h, w)
+        u0, v0 = cols["crop_u0"][j], cols["crop_v0"][j]
+        for (ru0, rv0, ru1, rv1), label in zip(cols["regions"][j], cols["labels"][j], strict=True):
+            rgbs.append(rgb[rv0 - v0 : rv1 - v0, ru0 - u0 : ru1 - u0])
+            depths.append(depth[rv0 - v0 : rv1 - v0, ru0 - u0 : ru1 - u0])
+            labels.append(label)
+    return np.stack(rgbs), depth_to_metres(np.stack(depths), unit), np.asarray(labels, np.float32)
+
+
+class ShardStream(IterableDataset):
+    """Batches ``(rgb, depth, target)`` of normalised network input from a dataset's shards.
+
+    Use with ``DataLoader(stream, batch_size=None, num_workers=k)``. ``steps`` fixes the number of
+    batches per epoch (DDP needs every rank to take the same number of steps); ranks that run
+    out of data start another pass over theirs.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        kind: str,
+        split: str,
+        batch_size: int,
+        *,
+        input_size: int,
+        shuffle: bool = True,
+        seed: int = 0,
+        start_epoch: int = 0,
+        rank: int = 0,
+        world: int = 1,
+        steps: int | None = None,
+        shuffle_buffer: int = 4096,
+        cache: bool = True,
+    ) -> None:
+        self.root = Path(root)
+        manifest = read_manifest(self.root)
+        self.unit = manifest["build_config"]["depth_unit"]
+        self.patch = manifest["build_config"]["patch_size"]
+        self.kind, self.split, self.batch_size = kind, split, batch_size
+        self.input_size, self.shuffle, self.seed = input_size, shuffle, seed
+        self.rank, self.world, self.steps = rank, world, steps
+        self.shuffle_buffer, self.cache = shuffle_buffer, cache
+        self.groups = row_groups(self.root, kind, split)
+        if not self.groups:
+            raise TrainError(f"{self.root} has no {kind} samples in the {split} split")
+        self._epoch = start_epoch
+        self._cache: dict[RowGroup, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    @property
+    def rows(self) -> int:
+        """Samples in this split (regions, for FRE)."""
+        per_row = 12 if self.kind == "fre" else 1
+        return sum(g.rows for g in self.groups) * per_row
+
+    def _load(self, group: RowGroup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hit = self._cache.get(group)
+        if hit is not None:
+            return hit
+        table = pq.ParquetFile(self.root / group.path).read_row_group(group.index)
+        arrays = decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
+        if self.cache:
+            self._cache[group] = arrays
+        return arrays
+
+    def _to_batch(self, rgb: np.ndarray, depth: np.ndarray, target: np.ndarray) -> Batch:
+        if self.kind == "sgpa":
+            x_rgb, x_depth = rgb_input(rgb), depth_input(depth)
+        else:
+            x_rgb, x_depth = region_input(rgb, depth, self.input_size)
+        return torch.from_numpy(x_rgb), torch.from_numpy(x_depth), torch.from_numpy(target)
+
+    def __iter__(self) -> Iterator[Batch]:
+        epoch = self._epoch
+        self._epoch += 1  # persistent workers each count epochs the same way
+        info = get_worker_info()
+        wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+        steps = None
+        if self.steps is not None:
+            steps = self.steps // nw + (wid < self.steps % nw)
+        emitted, pass_ = 0, 0
+        while True:
+            rng = np.random.default_rng([self.seed, epoch, pass_])
+            order = rng.permutation(len(self.groups)) if self.shuffle else np.arange(len(self.groups))
+            mine = [self.groups[i] for i in order[self.rank :: self.world]][wid::nw]
+            for batch in self._batches(mine, rng):
+                yield batch
+                emitted += 1
+                if steps is not None and emitted >= steps:
+                    return
+            pass_ += 1
+            if steps is None or not mine:
+                return
+
+    def _batches(self, groups: list[RowGroup], rng: np.random.Generator) -> Iterator[Batch]:
+        buf: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        held = 0
+        for i, group in enumerate(groups):
+            arrays = self._load(group)
+            buf.append(arrays)
+            held += len(arrays[2])
+            last = i == len(groups) - 1
+            if held < self.shuffle_buffer and not last:
+                continue
+            rgb, depth, target = (np.concatenate([b[k] for b in buf]) for k in range(3))
+            if self.shuffle:
+                perm = rng.permutation(len(target))
+                rgb, depth, target = rgb[perm], depth[perm], target[perm]
+            full = len(target) // self.batch_size * self.batch_size
+            cut = len(target) if last else full
+            for s in range(0, cut, self.batch_size):
+                yield self._to_batch(rgb[s : s + self.batch_size], depth[s : s + self.batch_size], target[s : s + self.batch_size])
+            buf = [(rgb[cut:], depth[cut:], target[cut:])] if cut < len(target) else []
+            held = len(target) - cut

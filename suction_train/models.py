@@ -1,0 +1,205 @@
+"""SGPA-Net and FRE-Net: one two-stream builder, one registry.
+
+Both networks follow the paper (section III.B): an RGB stream and a (depth, depth, depth) stream,
+each through a VGG-style convolutional trunk; one convolutional layer integrates the two; fully
+connected layers lead to a 2-class output (SGPA-Net) or one regression output in [0, 1]
+(FRE-Net). Trunks are data, as in torchvision (``cfgs``): a list of channel widths and ``"M"``
+for max-pooling, built by torchvision's own ``make_layers`` so that ImageNet weights map onto
+VGG-16's layers as they are.
+
+What the paper leaves open, and what we chose (also in ``docs/training.md``):
+- the streams do not share weights (the paper draws two streams);
+- the integrating layer is a 3 x 3 convolution to 256 channels with ReLU, then global average
+  pooling (so one head serves 32 x 32 patches and 100 x 100 regions alike);
+- the fully connected layers are 256 -> 128 -> output with ReLU and dropout 0.5.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+from torch import nn
+from torchvision.models.vgg import cfgs as VGG_CFGS
+from torchvision.models.vgg import make_layers
+
+from suction_train.errors import CheckpointError, TrainError
+
+Task = Literal["sgpa", "fre"]
+
+#: Trunks as data. ``vgg16`` is torchvision's configuration "D" (the paper's); ``compact`` is a
+#: smaller VGG-style trunk for CPU work; ``tiny`` keeps model tests fast.
+TRUNKS: dict[str, tuple[list[int | str], bool]] = {
+    "vgg16": (VGG_CFGS["D"], False),
+    "vgg16_bn": (VGG_CFGS["D"], True),
+    "compact": ([32, "M", 64, "M", 128, 128, "M"], True),
+    "tiny": ([8, "M", 16, "M"], False),
+}
+
+#: File names of torchvision's ImageNet weights, looked for in torch's hub cache (never fetched).
+IMAGENET_FILES = {"vgg16": "vgg16-397923af.pth", "vgg16_bn": "vgg16_bn-6c64b313.pth"}
+
+#: Side of the network input. SGPA-Nets see the 32 px patch; FRE-Net sees the 100 px region, which
+#: CPU-sized trunks see resized to 50 px (four times fewer pixels; see docs/training.md).
+def input_size(task: str, trunk: str) -> int:
+    if task == "sgpa":
+        return 32
+    return 100 if trunk.startswith("vgg16") else 50
+MODEL_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    name: str
+    task: Task
+    trunk: str
+    fuse_channels: int = 256
+    hidden: tuple[int, ...] = (256, 128)
+    dropout: float = 0.5
+    version: int = MODEL_VERSION
+
+    @property
+    def input_size(self) -> int:
+        return input_size(self.task, self.trunk)
+
+
+def _width(cfg: list[int | str]) -> int:
+    return [c for c in cfg if c != "M"][-1]  # type: ignore[return-value]
+
+
+class TwoStreamNet(nn.Module):
+    """RGB and depth streams, a fusing convolution, and a fully connected head."""
+
+    def __init__(self, spec: ModelSpec) -> None:
+        super().__init__()
+        cfg, bn = TRUNKS[spec.trunk]
+        self.spec = spec
+        self.rgb = make_layers(cfg, batch_norm=bn)
+        self.depth = make_layers(cfg, batch_norm=bn)
+        width = _width(cfg)
+        self.fuse = nn.Sequential(
+            nn.Conv2d(2 * width, spec.fuse_channels, kernel_size=3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.AdaptiveAvgPool2d(1),
+            nn.Flatten(),
+        )
+        layers: list[nn.Module] = []
+        prev = spec.fuse_channels
+        for h in spec.hidden:
+            layers += [nn.Linear(prev, h), nn.ReLU(inplace=True), nn.Dropout(spec.dropout)]
+            prev = h
+        layers.append(nn.Linear(prev, 2 if spec.task == "sgpa" else 1))
+        self.head = nn.Sequential(*layers)
+        self._init()
+
+    def _init(self) -> None:
+        # torchvision's VGG initialisation: it is what makes random initialisation train.
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+                nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+            elif isinstance(m, nn.Linear):
+                nn.init.normal_(m.weight, 0, 0.01)
+                nn.init.zeros_(m.bias)
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """``rgb`` (N, 3, S, S) standardised; ``depth`` (N, 1, S, S) relative depth.
+
+        Returns logits (N, 2) for SGPA-Net, or the predicted good-point fraction (N,) in [0, 1]
+        for FRE-Net.
+        """
+        # The paper's (depth, depth, depth); contiguous, or convolutions take a slow path.
+        d = depth.expand(-1, 3, -1, -1).contiguous(memory_format=_layout(depth))
+        x = torch.cat([self.rgb(rgb), self.depth(d)], dim=1)
+        out = self.head(self.fuse(x))
+        if self.spec.task == "fre":
+            return torch.sigmoid(out.squeeze(1))
+        return out
+
+    def probability(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """P(good) for SGPA-Net; the fraction itself for FRE-Net."""
+        out = self(rgb, depth)
+        return out.softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else out
+
+
+_REGISTRY: dict[str, Callable[[], ModelSpec]] = {}
+
+
+def register_model(name: str, factory: Callable[[], ModelSpec]) -> None:
+    if name in _REGISTRY:
+        raise TrainError(f"model {name!r} is already registered")
+    _REGISTRY[name] = factory
+
+
+for _task in ("sgpa", "fre"):
+    for _trunk in TRUNKS:
+        register_model(
+            f"{_task}-{_trunk}",
+            lambda task=_task, trunk=_trunk: ModelSpec(f"{task}-{trunk}", task, trunk),  # type: ignore[misc]
+        )
+
+
+def list_models() -> list[str]:
+    return sorted(_REGISTRY)
+
+
+def model_spec(name: str) -> ModelSpec:
+    try:
+        return _REGISTRY[name]()
+    except KeyError:
+        raise TrainError(f"unknown model {name!r}; known: {', '.join(list_models())}") from None
+
+
+def create_model(name: str, *, pretrained: str | Path | None = None) -> TwoStreamNet:
+    """Build a registered model. ``pretrained``: ImageNet weights for both streams' trunks, as a
+    local file (torchvision ``.pth`` or ``.safetensors``), or ``"auto"`` to use torchvision's
+    weights if they are already in torch's hub cache. Nothing is ever downloaded."""
+    model = TwoStreamNet(model_spec(name))
+    if pretrained is not None:
+        path = find_imagenet_weights(model.spec.trunk) if pretrained == "auto" else Path(pretrained)
+        if path is not None:
+            load_imagenet_trunks(model, path)
+    return model
+
+
+def find_imagenet_weights(trunk: str) -> Path | None:
+    """torchvision's ImageNet weights for a trunk, if a user already has them in the hub cache."""
+    name = IMAGENET_FILES.get(trunk)
+    if name is None:
+        return None
+    path = Path(torch.hub.get_dir()) / "checkpoints" / name
+    return path if path.is_file() else None
+
+
+def load_imagenet_trunks(model: TwoStreamNet, path: Path) -> None:
+    """Copy the ``features.*`` weights of a torchvision VGG state dict into both streams."""
+    if model.spec.trunk not in IMAGENET_FILES:
+        raise CheckpointError(f"trunk {model.spec.trunk!r} has no ImageNet weights")
+    if not path.is_file():
+        raise CheckpointError(f"ImageNet weights {path} not found")
+    try:
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
+
+            state = load_file(str(path))
+        else:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch and safetensors raise several kinds for a bad file
+        raise CheckpointError(f"cannot read ImageNet weights {path}: {exc}") from None
+    features = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
+    for stream in (model.rgb, model.depth):
+        try:
+            stream.load_state_dict(features)
+        except RuntimeError as exc:
+            first = str(exc).strip().splitlines()[1:2] or [str(exc)]
+            raise CheckpointError(f"{path} does not fit trunk {model.spec.trunk}: {first[0].strip()}") from None
+
+
+def _layout(x: torch.Tensor) -> torch.memory_format:
+    return torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous() else torch.contiguous_format

@@ -1,0 +1,269 @@
+"""Training SGPA-Net and FRE-Net on a dataset folder, resumably, on one process or under torchrun."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader
+
+from suction_data._version import __version__
+from suction_data.dataset import read_manifest
+from suction_data.dataset.manifest import manifest_digest, write_atomic
+from suction_data.episode.records import utc_now
+from suction_train import checkpoint as ck
+from suction_train.config import TrainConfig
+from suction_train.data import ShardStream
+from suction_train.errors import TrainError
+from suction_train.metrics import classification, regression
+from suction_train.models import TwoStreamNet, create_model
+
+#: progress(epoch, step, steps, stats): stats holds "loss" and, once an epoch ends, validation.
+Progress = Callable[[int, int, int, dict[str, Any]], None]
+
+
+@dataclass
+class RunResult:
+    run: Path
+    epochs_done: int
+    best: dict[str, Any] | None
+    resumed_from: int
+    complete: bool
+    #: The model after the last epoch run (the best one is in the run folder).
+    model: TwoStreamNet | None = None
+
+
+@dataclass(frozen=True)
+class Runtime:
+    device: torch.device
+    bf16: bool
+    channels_last: bool
+    rank: int
+    world: int
+
+
+def runtime(precision: str) -> Runtime:
+    """Device, precision and ranks. bf16 + channels-last are chosen where measured faster
+    (a CPU with AMX tiles, or CUDA); see docs/benchmarks.md."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    if torch.cuda.is_available():
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        fast = torch.cuda.is_bf16_supported()
+    else:
+        device = torch.device("cpu")
+        fast = bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
+    bf16 = precision == "bf16" or (precision == "auto" and fast)
+    return Runtime(device, bf16, bf16 and device.type == "cpu", rank, world)
+
+
+def _init_distributed(rt: Runtime) -> None:
+    if rt.world > 1 and not dist.is_initialized():
+        dist.init_process_group("nccl" if rt.device.type == "cuda" else "gloo")
+        if rt.device.type == "cuda":
+            torch.cuda.set_device(rt.device)
+
+
+def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStreamNet, rt: Runtime) -> dict[str, Any]:
+    manifest = read_manifest(dataset)
+    return {
+        "format": ck.RUN_FORMAT,
+        "version": ck.RUN_VERSION,
+        "toolkit_version": __version__,
+        "task": config.task,
+        "model": {"name": config.model, "version": model.spec.version, "input_size": model.spec.input_size,
+                  "trunk": model.spec.trunk},
+        "preset": preset,
+        "train": config.to_json(),
+        "seed": config.seed,
+        "dataset": {
+            "path": str(dataset),
+            "manifest_sha256": manifest_digest(dataset),
+            "class_balance": manifest["class_balance"],
+            "counts": manifest["counts"],
+        },
+        "runtime": {"device": rt.device.type, "bf16": rt.bf16, "channels_last": rt.channels_last, "world_size": rt.world},
+        "created": utc_now(),
+    }  # fmt: skip
+
+
+def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
+        if old.get(key) != new.get(key):
+            return what
+    if old["dataset"]["manifest_sha256"] != new["dataset"]["manifest_sha256"]:
+        return "dataset (its manifest changed)"
+    return None
+
+
+def _optimizer(config: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
+    if config.optimizer == "sgd":
+        return torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay)
+    return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+
+
+def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module:
+    if config.task == "fre":
+        return nn.MSELoss()
+    if not config.balance_classes:
+        return nn.CrossEntropyLoss()
+    train = read_manifest(dataset)["counts"]["per_split"]["train"]
+    pos = max(train["positive"], 1)
+    neg = max(train["attempts"] - train["positive"], 1)
+    weights = torch.tensor([0.5 * (pos + neg) / neg, 0.5 * (pos + neg) / pos], device=device)
+    return nn.CrossEntropyLoss(weight=weights)
+
+
+def evaluate(model: TwoStreamNet, stream: ShardStream, rt: Runtime, loss_fn: nn.Module) -> dict[str, Any]:
+    """Validation over the whole split (every rank computes the same numbers)."""
+    model.eval()
+    outs, targets, losses, n = [], [], 0.0, 0
+    with torch.no_grad(), _autocast(rt):
+        for rgb, depth, target in stream:
+            rgb, depth, target = _to(rt, rgb, depth, target)
+            out = model(rgb, depth).float()
+            losses += float(loss_fn(out, target)) * len(target)
+            n += len(target)
+            outs.append(out.softmax(1)[:, 1] if model.spec.task == "sgpa" else out)
+            targets.append(target)
+    pred = torch.cat(outs).cpu().numpy()
+    truth = torch.cat(targets).cpu().numpy()
+    metrics: dict[str, Any] = {"val_loss": losses / max(n, 1), "val_samples": n}
+    if model.spec.task == "sgpa":
+        metrics.update({f"val_{k}": v for k, v in classification(pred, truth).items()})
+    else:
+        metrics.update({f"val_{k}": v for k, v in regression(pred, truth).items()})
+    return metrics
+
+
+def _autocast(rt: Runtime):
+    return torch.autocast(rt.device.type, dtype=torch.bfloat16) if rt.bf16 else nullcontext()
+
+
+def _to(rt: Runtime, rgb: torch.Tensor, depth: torch.Tensor, target: torch.Tensor):
+    fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
+    return (rgb.to(rt.device, memory_format=fmt), depth.to(rt.device, memory_format=fmt), target.to(rt.device))
+
+
+def _better(task: str, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
+    if best is None:
+        return True
+    if task == "fre":
+        return new["val_mse"] < best["val_mse"]
+    a, b = new["val_accuracy"] or 0.0, best["val_accuracy"] or 0.0
+    return a > b or (a == b and new["val_loss"] < best["val_loss"])
+
+
+def train(
+    dataset: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: TrainConfig,
+    *,
+    preset: str = "custom",
+    progress: Progress | None = None,
+    stop_after: int | None = None,
+) -> RunResult:
+    """Train one network; rerunning the same call on the same ``out`` resumes after the last
+    finished epoch (``stop_after`` ends this call after that many epochs, as a kill would)."""
+    dataset, run = Path(dataset), Path(out)
+    rt = runtime(config.precision)
+    _init_distributed(rt)
+    torch.manual_seed(config.seed)
+    model = create_model(config.model, pretrained=config.pretrained).to(rt.device)
+    doc = _config_doc(config, preset, dataset, model, rt)
+    resumed_from = 0
+    optimizer = _optimizer(config, model)
+    state: dict[str, Any] = {"epoch": 0, "best": None}
+    if (run / ck.CONFIG).exists():
+        old = ck.read_config(run)
+        differs = _same_run(old, doc)
+        if differs:
+            raise TrainError(f"{run} holds a run with another {differs}; choose a new --out or delete it")
+        doc["created"] = old["created"]
+        if (run / ck.LAST_JSON).exists():
+            state = ck.load_state(run, model, optimizer)
+            resumed_from = state["epoch"]
+    if rt.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    if rt.rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        write_atomic(run / ck.CONFIG, json.dumps(doc, indent=2, sort_keys=True).encode())
+        _trim_metrics(run, state["epoch"])
+    net: nn.Module = model
+    if rt.world > 1:
+        net = nn.parallel.DistributedDataParallel(model, device_ids=[rt.device.index] if rt.device.type == "cuda" else None)
+    loss_fn = _loss(config, dataset, rt.device)
+    size = model.spec.input_size
+    train_stream = ShardStream(
+        dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
+        start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
+    )  # fmt: skip
+    if rt.world > 1:
+        train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
+    val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False)
+    loader = DataLoader(train_stream, batch_size=None, num_workers=config.num_workers,
+                        persistent_workers=config.num_workers > 0)  # fmt: skip
+    steps = train_stream.steps or -(-train_stream.rows // config.batch_size)
+    done_now = 0
+    for epoch in range(state["epoch"] + 1, config.epochs + 1):
+        net.train()
+        t0, seen, total_loss, correct = time.perf_counter(), 0, 0.0, 0
+        for step, (rgb, depth, target) in enumerate(loader, 1):
+            if len(target) < 2:
+                continue  # batch norm cannot train on one sample
+            rgb, depth, target = _to(rt, rgb, depth, target)
+            with _autocast(rt):
+                out = net(rgb, depth)
+            loss = loss_fn(out.float(), target)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            seen += len(target)
+            total_loss += float(loss.detach()) * len(target)
+            if config.task == "sgpa":
+                correct += int((out.argmax(1) == target).sum())
+            if progress:
+                progress(epoch, step, steps, {"loss": total_loss / seen})
+        elapsed = time.perf_counter() - t0
+        record = {"epoch": epoch, "train_loss": total_loss / max(seen, 1), "train_samples": seen,
+                  "epoch_seconds": elapsed, "samples_per_second": seen * rt.world / elapsed if elapsed else None}  # fmt: skip
+        if config.task == "sgpa":
+            record["train_accuracy"] = correct / max(seen, 1)
+        record.update(evaluate(model, val_stream, rt, loss_fn))
+        is_best = _better(config.task, record, state["best"])
+        if is_best:
+            state["best"] = record
+        state["epoch"] = epoch
+        if rt.rank == 0:
+            if is_best:
+                ck.save_weights(run / ck.WEIGHTS, model, {"model": config.model, "epoch": str(epoch), "format": ck.RUN_FORMAT})
+            with open(run / ck.METRICS, "a") as f:
+                f.write(json.dumps({**record, "best": is_best}, sort_keys=True) + "\n")
+            ck.save_state(run, model, optimizer, state)
+        if progress:
+            progress(epoch, steps, steps, {"loss": record["train_loss"], **record})
+        done_now += 1
+        if stop_after is not None and done_now >= stop_after and epoch < config.epochs:
+            break
+    if rt.world > 1:
+        dist.barrier()
+    return RunResult(run, state["epoch"], state["best"], resumed_from, state["epoch"] >= config.epochs, model)
+
+
+def _trim_metrics(run: Path, epoch: int) -> None:
+    """Drop metric lines of epochs after the checkpoint (a kill between the two writes)."""
+    path = run / ck.METRICS
+    if not path.exists():
+        return
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["epoch"] <= epoch]
+    write_atomic(path, ("\n".join(lines) + "\n" if lines else "").encode())

@@ -1,0 +1,176 @@
+"""Models, loader, trainers, checkpoints and DDP on tiny data the tests make."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from suction_data.dataset import build_dataset
+from suction_data.synthetic import write_synthetic_episode
+from suction_train.checkpoint import load_run
+from suction_train.config import preset
+from suction_train.data import ShardStream
+from suction_train.errors import TrainError
+from suction_train.models import create_model, list_models, load_imagenet_trunks
+from suction_train.scorer import SGPAScorer
+from suction_train.train import train
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("train")
+    eps = [write_synthetic_episode(root / "eps" / f"ep-{i}.mcap", 10, seed=100 + i) for i in range(6)]
+    build_dataset(eps, root / "ds")
+    return root / "ds"
+
+
+@pytest.mark.parametrize("name", [n for n in list_models() if "vgg16" not in n])
+def test_every_small_model_runs_forward_and_backward(name: str) -> None:
+    model = create_model(name)
+    s = model.spec.input_size
+    out = model(torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    assert out.shape == ((3, 2) if model.spec.task == "sgpa" else (3,))
+    out.float().sum().backward()
+    assert all(p.grad is not None for p in model.parameters())
+    if model.spec.task == "fre":
+        assert ((out >= 0) & (out <= 1)).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in list_models() if "vgg16" in n])
+def test_vgg16_models_run_forward_and_backward(name: str) -> None:
+    test_every_small_model_runs_forward_and_backward(name)
+
+
+def test_vgg16_takes_torchvision_imagenet_weights(tmp_path: Path) -> None:
+    from torchvision.models import vgg16
+
+    reference = vgg16(weights=None).state_dict()
+    path = tmp_path / "vgg16-397923af.pth"
+    torch.save(reference, path)
+    model = create_model("sgpa-vgg16")
+    load_imagenet_trunks(model, path)
+    for stream in (model.rgb, model.depth):
+        assert torch.equal(stream[0].weight, reference["features.0.weight"])
+        assert torch.equal(stream[28].bias, reference["features.28.bias"])
+    with pytest.raises(TrainError, match="does not fit"):
+        load_imagenet_trunks(create_model("sgpa-vgg16_bn"), path)
+
+
+def test_registry_refuses_unknown_and_duplicates() -> None:
+    from suction_train.models import register_model
+
+    with pytest.raises(TrainError, match="unknown model"):
+        create_model("sgpa-resnet")
+    with pytest.raises(TrainError, match="already registered"):
+        register_model("sgpa-tiny", lambda: None)  # type: ignore[arg-type, return-value]
+
+
+def test_loader_covers_every_row_once_per_epoch_and_splits_by_rank(dataset: Path) -> None:
+    full = ShardStream(dataset, "sgpa", "train", 32, input_size=32, shuffle_buffer=300)
+    labels = [t for _, _, t in full]
+    assert sum(len(t) for t in labels) == full.rows
+    first = torch.cat(labels)
+    second = torch.cat([t for _, _, t in full])  # next epoch: same rows, new order
+    assert sorted(first.tolist()) == sorted(second.tolist())
+    ranks = [ShardStream(dataset, "sgpa", "train", 32, input_size=32, rank=r, world=2) for r in range(2)]
+    counts = [sum(len(t) for _, _, t in s) for s in ranks]
+    assert sum(counts) == full.rows
+    fixed = ShardStream(dataset, "sgpa", "train", 32, input_size=32, rank=1, world=2, steps=7)
+    assert sum(1 for _ in fixed) == 7
+    rgb, depth, _ = next(iter(full))
+    assert rgb.shape[1:] == (3, 32, 32) and depth.shape[1:] == (1, 32, 32)
+    assert depth.abs().max() <= 1.0
+
+
+def test_a_network_fits_a_tiny_dataset(tmp_path: Path, dataset: Path) -> None:
+    config = preset("smoke", "sgpa", epochs=6)
+    result = train(dataset, tmp_path / "run", config, preset="smoke")
+    lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert len(lines) == 6 and result.complete
+    assert lines[-1]["train_loss"] < 0.7 * lines[0]["train_loss"]
+    chance = max(lines[-1]["val_positive_fraction"], 1 - lines[-1]["val_positive_fraction"])
+    assert result.best["train_accuracy"] > chance + 0.03 or result.best["val_accuracy"] > chance
+    for key in ("val_precision", "val_recall", "val_average_precision", "val_loss"):
+        assert key in lines[-1]
+    # The run folder holds no pickles: weights are safetensors, everything else JSON.
+    files = {p.name for p in (tmp_path / "run").iterdir()}
+    assert files == {"config.json", "model.safetensors", "metrics.jsonl", "last.safetensors", "last.json"}
+    config_doc = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config_doc["model"]["name"] == "sgpa-tiny" and config_doc["preset"] == "smoke"
+    assert len(config_doc["dataset"]["manifest_sha256"]) == 64 and "class_balance" in config_doc["dataset"]
+    model, _ = load_run(tmp_path / "run")
+    assert set(model.state_dict()) == set(load_file(str(tmp_path / "run" / "model.safetensors")))
+
+
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path, dataset: Path) -> None:
+    config = preset("smoke", "sgpa", epochs=4)
+    train(dataset, tmp_path / "whole", config)
+    first = train(dataset, tmp_path / "killed", config, stop_after=2)
+    assert first.epochs_done == 2 and not first.complete
+    second = train(dataset, tmp_path / "killed", config)
+    assert second.resumed_from == 2 and second.complete
+    a = load_file(str(tmp_path / "whole" / "last.safetensors"))
+    b = load_file(str(tmp_path / "killed" / "last.safetensors"))
+    assert a.keys() == b.keys()
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    assert len((tmp_path / "killed" / "metrics.jsonl").read_text().splitlines()) == 4
+    with pytest.raises(TrainError, match="another training config"):
+        train(dataset, tmp_path / "killed", preset("smoke", "sgpa", epochs=4, lr=0.5))
+
+
+def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) -> None:
+    import shutil
+
+    sgpa = train(dataset, tmp_path / "sgpa", preset("smoke", "sgpa", epochs=1)).run
+    labelled = tmp_path / "ds"
+    shutil.copytree(dataset, labelled)
+    with pytest.raises(TrainError, match="not labelled"):
+        train(labelled, tmp_path / "fre0", preset("smoke", "fre"))
+    scorer = SGPAScorer(sgpa, precision="fp32")
+    probs = scorer(np.zeros((5, 32, 32, 3), np.uint8), np.full((5, 32, 32), 0.7, np.float32))
+    assert probs.shape == (5,) and ((probs >= 0) & (probs <= 1)).all()
+    report = build_dataset([], labelled, scorer=scorer)
+    assert report.manifest["fre_label_model"]["id"] == scorer.id
+    result = train(labelled, tmp_path / "fre", preset("smoke", "fre"))
+    assert result.complete and "val_mse" in result.best and "val_mae" in result.best
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="gloo over loopback")
+def test_ddp_two_processes_agree(tmp_path: Path, dataset: Path) -> None:
+    """torchrun with 2 CPU processes (gloo): both ranks end with the same weights."""
+    script = tmp_path / "ddp.py"
+    script.write_text(
+        f"""
+import os, torch
+from safetensors.torch import save_file
+from suction_train.config import preset
+from suction_train.train import train
+torch.set_num_threads(1)
+result = train({str(dataset)!r}, {str(tmp_path / "ddp-run")!r}, preset("smoke", "sgpa", epochs=2))
+state = {{k: v.contiguous() for k, v in result.model.state_dict().items()}}
+save_file(state, os.path.join({str(tmp_path)!r}, "rank-" + os.environ["RANK"] + ".safetensors"))
+"""
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517", str(script)],
+        env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dumps = sorted(tmp_path.glob("rank-*.safetensors"))
+    assert len(dumps) == 2
+    a, b = (load_file(str(p)) for p in dumps)
+    for key in a:
+        assert torch.equal(a[key], b[key]), key
+    lines = (tmp_path / "ddp-run" / "metrics.jsonl").read_text().splitlines()
+    assert len(lines) == 2 and json.loads(lines[0])["train_samples"] > 0
