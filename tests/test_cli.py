@@ -76,3 +76,35 @@ def test_synth_writes_a_readable_episode(tmp_path: Path, capsys: pytest.CaptureF
 def test_usage_error_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
     code, _, _err = run(["episode", "info"], capsys)
     assert code == 2
+
+
+def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from suction_data.synthetic import write_synthetic_episode
+
+    eps = tmp_path / "episodes"
+    for i in range(3):
+        write_synthetic_episode(eps / f"ep-{i}.mcap", 4, seed=i)
+    (tmp_path / "broken.mcap").write_bytes(b"oops")
+    ds = tmp_path / "ds"
+    code, out, err = run(["build-dataset", str(eps), str(tmp_path / "broken.mcap"), "--out", str(ds)], capsys)
+    assert code == 0 and "added 3 episodes" in out and "12 attempts" in out
+    assert "warning: broken.mcap" in err
+    code, out, _ = run(["build-dataset", str(eps), "--out", str(ds)], capsys)
+    assert code == 0 and "added 0 episodes (3 already present, 0 unreadable)" in out
+    code, out, _ = run(["dataset", "info", str(ds)], capsys)
+    assert code == 0 and "episodes      3 (1 skipped)" in out
+    code, out, _ = run(["dataset", "info", "--json", str(ds)], capsys)
+    assert json.loads(out)["counts"]["attempts_used"] == 12
+    code, out, _ = run(["dataset", "validate", str(ds)], capsys)
+    assert code == 0 and ": ok (" in out
+    next(ds.glob("sgpa/*/*.parquet")).write_bytes(b"tampered")
+    code, _, err = run(["dataset", "validate", str(ds)], capsys)
+    assert code == 1 and "problem: sgpa/" in err and err.strip().endswith("1 problem(s) found")
+
+
+def test_bad_build_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from suction_data.synthetic import write_synthetic_episode
+
+    write_synthetic_episode(tmp_path / "ep.mcap", 2)
+    code, _, err = run(["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--split-by", "frame"], capsys)
+    assert code == 1 and err.startswith("error: build config split_by='frame'")
