@@ -59,7 +59,7 @@ def main() -> None:
             t = statistics.median(times)
             print(f"| build (SGPA x16 + FRE crops) | {workers} | {t:.1f} | {attempts / t:.0f} attempts/s = {sgpa / t:.0f} SGPA samples/s |")
         fre_times = []
-        for r in range(args.repeats):
+        for _ in range(args.repeats):
             out = tmp_path / "ds-1-0"
             manifest = read_manifest(out)
             for shard in (s for e in manifest["episodes"] for s in e["shards"]):

@@ -31,30 +31,43 @@ def episode_files(paths: list[Path]) -> list[Path]:
 
 def build(
     episodes: Annotated[
-        list[Path] | None, typer.Argument(help="Episode files, or folders of them (none: relabel only).", exists=True)
+        list[Path] | None,
+        typer.Argument(help="Episode files, or folders of them (none: relabel only).", exists=True),
     ] = None,
-    out_dir: Annotated[Path, typer.Option("--out", help="Dataset folder (created, or extended).")] = Path("dataset"),
+    out_dir: Annotated[Path, typer.Option("--out", help="Dataset folder (created, or extended).")] = Path(
+        "dataset"
+    ),
     sgpa_model: Annotated[
-        Path | None, typer.Option("--sgpa-model", help="SGPA run whose model labels the FRE regions.", exists=True)
+        Path | None,
+        typer.Option("--sgpa-model", help="SGPA run whose model labels the FRE regions.", exists=True),
     ] = None,
     workers: Annotated[int, typer.Option(min=1, help="Episodes processed in parallel.")] = 1,
     strict: Annotated[bool, typer.Option(help="Fail on a truncated or unreadable episode.")] = False,
     gradient_threshold: Annotated[
-        float, typer.Option(help="Relabel held samples steeper than this (degrees).")
-    ] = BuildConfig.gradient_threshold_deg,
-    val_fraction: Annotated[float, typer.Option(help="Share of episodes for validation.")] = 0.3,
-    split_seed: Annotated[int, typer.Option(help="Seed of the train/validation split.")] = 0,
-    split_by: Annotated[str, typer.Option(help="Split unit: episode or attempt.")] = "episode",
-    depth_unit: Annotated[str, typer.Option(help="Stored depth: mm (uint16) or m (float32).")] = "mm",
+        float | None, typer.Option(help="Relabel held samples steeper than this (degrees; default 35).")
+    ] = None,
+    val_fraction: Annotated[
+        float | None, typer.Option(help="Share of episodes for validation (default 0.3).")
+    ] = None,
+    split_seed: Annotated[
+        int | None, typer.Option(help="Seed of the train/validation split (default 0).")
+    ] = None,
+    split_by: Annotated[str | None, typer.Option(help="Split unit: episode (default) or attempt.")] = None,
+    depth_unit: Annotated[
+        str | None, typer.Option(help="Stored depth: mm (uint16, default) or m (float32).")
+    ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
-    config = BuildConfig(
-        gradient_threshold_deg=gradient_threshold,
-        val_fraction=val_fraction,
-        split_seed=split_seed,
-        split_by=split_by,
-        depth_unit=depth_unit,  # type: ignore[arg-type]
+    given = {
+        "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
+        "split_by": split_by, "depth_unit": depth_unit,
+    }  # fmt: skip
+    # No build option: an existing dataset keeps its own config (a new one gets the defaults).
+    config = (
+        BuildConfig(**{k: v for k, v in given.items() if v is not None})
+        if any(v is not None for v in given.values())
+        else None
     )
     files = episode_files(episodes or [])
     scorer = None

@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from cli import dataset, episode
+from cli import collect, dataset, episode, train
 from cli.console import err
 from suction_data import SuctionError, __version__
 
@@ -24,8 +24,10 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(episode.app, name="episode")
+app.command("collect")(collect.collect)
 app.add_typer(dataset.app, name="dataset")
 app.command("build-dataset")(dataset.build)
+app.add_typer(train.app, name="train")
 
 
 def _version(value: bool) -> None:

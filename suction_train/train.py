@@ -11,7 +11,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
@@ -52,12 +51,13 @@ class Runtime:
     world: int
 
 
-def runtime(precision: str) -> Runtime:
-    """Device, precision and ranks. bf16 + channels-last are chosen where measured faster
-    (a CPU with AMX tiles, or CUDA); see docs/benchmarks.md."""
+def runtime(precision: str, device: str | None = None) -> Runtime:
+    """Device (CUDA when there is one, unless ``device`` says otherwise), precision and ranks.
+    bf16 + channels-last are chosen where measured faster (a CPU with AMX tiles, or CUDA); see
+    docs/benchmarks.md."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    if torch.cuda.is_available():
+    if device != "cpu" and torch.cuda.is_available():
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
         fast = torch.cuda.is_bf16_supported()
     else:

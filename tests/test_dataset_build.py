@@ -11,6 +11,7 @@ import pytest
 
 from suction_data.dataset import BuildConfig, DatasetError, build_dataset, read_manifest, split_of
 from suction_data.dataset.validate import validate_dataset
+from suction_data.errors import SuctionError
 from suction_data.synthetic import write_synthetic_episode
 
 ROT = 16
@@ -122,7 +123,7 @@ def test_bad_episodes_are_reported_and_skipped(tmp_path: Path, episodes: list[Pa
     assert 0 < entry["cut.mcap"]["attempts"] < 6 and not entry["cut.mcap"]["complete"]
     assert [s["name"] for s in m["skipped"]] == ["junk.mcap"]
     assert validate_dataset(tmp_path / "ds").ok
-    with pytest.raises(Exception, match="junk.mcap"):
+    with pytest.raises(SuctionError, match=r"junk\.mcap"):
         build_dataset([junk], tmp_path / "strict", strict=True)
     with pytest.raises(DatasetError, match="does not exist"):
         build_dataset([tmp_path / "missing.mcap"], tmp_path / "ds2")
@@ -164,7 +165,7 @@ def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, 
     fre = pq.read_table(root / "fre").to_pandas()
     assert len(fre) == 12
     labels = np.stack(fre.labels.to_numpy())
-    assert labels.shape == (12, 12) and (0 <= labels).all() and (labels <= 1).all() and labels.max() > 0
+    assert labels.shape == (12, 12) and (labels >= 0).all() and (labels <= 1).all() and labels.max() > 0
     maps = np.frombuffer(fre.good_maps.iloc[0], np.uint8).reshape(12, 17, 17)
     assert np.allclose(maps.reshape(12, -1).mean(axis=1), labels[0])
     # Adding an episode with another model relabels every frame with that model.

@@ -13,7 +13,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from suction_data.dataset import build_dataset
+from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.synthetic import write_synthetic_episode
 from suction_train.checkpoint import load_run
 from suction_train.config import preset
@@ -129,11 +129,11 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path, d
 
 
 def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) -> None:
-    import shutil
-
     sgpa = train(dataset, tmp_path / "sgpa", preset("smoke", "sgpa", epochs=1)).run
+    # FRE labelling scores 3,468 patches a frame: keep this dataset to a few frames.
+    eps = [write_synthetic_episode(tmp_path / f"ep-{i}.mcap", 3, seed=200 + i) for i in range(2)]
     labelled = tmp_path / "ds"
-    shutil.copytree(dataset, labelled)
+    build_dataset(eps, labelled, BuildConfig(split_by="attempt", val_fraction=0.5))
     with pytest.raises(TrainError, match="not labelled"):
         train(labelled, tmp_path / "fre0", preset("smoke", "fre"))
     scorer = SGPAScorer(sgpa, precision="fp32")

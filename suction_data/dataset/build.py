@@ -296,19 +296,20 @@ def build_dataset(
 ) -> BuildReport:
     """Build a dataset from episodes, or add new episodes to an existing one.
 
-    Episodes already in the dataset (same sha256) are not processed again. A truncated episode is
+    Without ``config``, an existing dataset's own config is used (else the defaults). Episodes
+    already in the dataset (same sha256) are not processed again. A truncated episode is
     used up to its last complete attempt; an unreadable one is reported and skipped; with
     ``strict`` either is an error. With a ``scorer``, FRE regions are labelled; frames labelled
     by another model are labelled again, so the labels always come from one model.
     """
     root = Path(out)
-    config = config or BuildConfig()
     if workers < 1:
         raise DatasetError(f"workers must be at least 1, got {workers}")
     manifest: dict[str, Any]
     if (root / MANIFEST).exists():
         manifest = read_manifest(root)
         old = BuildConfig.from_json(manifest["build_config"])
+        config = config or old
         if old != config:
             raise DatasetError(
                 f"{root} was built with a different build config (digest {old.digest}, this one "
@@ -318,6 +319,7 @@ def build_dataset(
         raise DatasetError(f"{root} exists, is not empty and holds no {MANIFEST}; choose another folder")
     else:
         manifest = {"episodes": [], "skipped": [], "fre_label_model": None, "created": utc_now()}
+    config = config or BuildConfig()
 
     known = {e["sha256"] for e in manifest["episodes"]} | {e["sha256"] for e in manifest["skipped"]}
     todo: list[tuple[str, str]] = []

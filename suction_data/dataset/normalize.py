@@ -5,7 +5,8 @@ see is derived here:
 
 - RGB: scaled to [0, 1] and standardised with the ImageNet mean and deviation, which is what
   VGG-16's pretrained weights expect (and harmless for random initialisation).
-- Depth: *relative to the local surface*: the patch's median depth minus each pixel's depth,
+- Depth: *relative to the local surface*: the median depth of the patch's central half (for a
+  32 px patch, about the cup's footprint) minus each pixel's depth,
   divided by ``DEPTH_SCALE_M`` and clipped to [-1, 1]; so a surface nearer the camera than the
   patch's middle is positive, the absolute distance to the camera (which differs between rigs)
   drops out, and a 5 cm step spans the full range. Missing readings become 0 (the median).
@@ -21,19 +22,26 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 DEPTH_SCALE_M = 0.05
 
 
+# Standardising a uint8 is a table look-up: (256 values x 3 channels), laid out channel-first.
+_RGB_TABLE = ((np.arange(256, dtype=np.float32)[None, :] / 255 - IMAGENET_MEAN[:, None]) / IMAGENET_STD[:, None]).astype(
+    np.float32
+)
+
+
 def rgb_input(rgb: np.ndarray) -> np.ndarray:
     """(N, H, W, 3) uint8 RGB to (N, 3, H, W) float32, ImageNet-standardised."""
-    x = rgb.astype(np.float32) * np.float32(1 / 255)
-    x = (x - IMAGENET_MEAN) / IMAGENET_STD
-    return np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+    planes = np.moveaxis(rgb, -1, 1)  # (N, 3, H, W) view
+    return np.stack([_RGB_TABLE[c][planes[:, c]] for c in range(3)], axis=1)
 
 
 def depth_input(depth_m: np.ndarray) -> np.ndarray:
     """(N, H, W) depth in metres (NaN or 0 = missing) to (N, 1, H, W) float32 in [-1, 1]."""
     d = np.asarray(depth_m, dtype=np.float32)
     d = np.where(d > 0, d, np.nan)
-    n = d.shape[0]
-    flat = d.reshape(n, -1)
+    n, h, w = d.shape
+    # The reference surface: the median of the central half of the patch (for a 32 px patch, the
+    # cup's footprint), which is also four times cheaper than the whole patch's.
+    flat = d[:, h // 4 : h - h // 4, w // 4 : w - w // 4].reshape(n, -1)
     known = np.isfinite(flat).any(axis=1)
     ref = np.zeros(n, np.float32)
     if known.any():

@@ -1,0 +1,82 @@
+"""Detection latency per stage: the two-step detector against fully covered SGPA, on CPU (and on
+CUDA where there is one), for VGG-16 and the compact trunk.
+
+    .venv/bin/python benchmarks/detect.py [--frames 20]
+
+Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is
+set so that the first region always has a good point, which is the common case of a trained
+detector (a fallback costs one more SGPA batch). Frames are synthetic 640 x 480 RGB-D.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from suction_data.geometry import GRID_SIZE, REGION_SIZE, PixelBox
+from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
+from suction_train.detector import TwoStepDetector
+from suction_train.models import create_model
+from suction_train.selection import select_point
+
+
+def full_coverage_points(roi: PixelBox) -> np.ndarray:
+    """Every point of the bin at the two-step grid's spacing (100 px / 17)."""
+    step = REGION_SIZE / GRID_SIZE
+    us = np.floor(np.arange(roi.u0 + step / 2, roi.u1, step)).astype(int)
+    vs = np.floor(np.arange(roi.v0 + step / 2, roi.v1, step)).astype(int)
+    vv, uu = np.meshgrid(vs, us, indexing="ij")
+    return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
+
+
+def p(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=20)
+    args = parser.parse_args()
+    rng = np.random.default_rng(0)
+    frames = [synthetic_scene(rng)[:2] for _ in range(4)]
+    roi = PixelBox(*BIN_BOX)
+    pts, shape = full_coverage_points(roi)
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    print(f"{args.frames} frames; bin {roi.width}x{roi.height} px; full coverage = {len(pts)} points "
+          f"({shape[0]}x{shape[1]}), two-step = 12 regions + 289 points\n")  # fmt: skip
+    print("| device | trunk | precision | FRE ms | SGPA ms | select ms | two-step total ms (median / p95) | "
+          "full coverage ms (median) | speed-up |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    for device in devices:
+        for trunk in ("compact", "vgg16"):
+            for precision in ("fp32", "bf16"):
+                if device == "cuda" and precision == "fp32":
+                    continue
+                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"),
+                                      good_threshold=-1.0, precision=precision, device=device)  # fmt: skip
+                for rgb, depth in frames[:2]:  # warm-up: oneDNN and cuDNN pick their kernels
+                    det.detect(rgb, depth, INTRINSICS, roi)
+                    det.score_points(rgb, depth, pts)
+                stages: dict[str, list[float]] = {"fre": [], "sgpa": [], "select": [], "total": []}
+                full: list[float] = []
+                for i in range(args.frames):
+                    rgb, depth = frames[i % len(frames)]
+                    d = det.detect(rgb, depth, INTRINSICS, roi)
+                    for k in stages:
+                        stages[k].append(d.timings[k])
+                    t0 = time.perf_counter()
+                    prob = det.score_points(rgb, depth, pts).reshape(shape)
+                    select_point((prob > 0.5).astype(np.uint8), prob)
+                    full.append(time.perf_counter() - t0)
+                two = statistics.median(stages["total"])
+                print(f"| {device} | {trunk} | {precision} | {p(stages['fre'], 50):.1f} | {p(stages['sgpa'], 50):.1f} | "
+                      f"{p(stages['select'], 50):.2f} | {two * 1e3:.1f} / {p(stages['total'], 95):.1f} | "
+                      f"{statistics.median(full) * 1e3:.1f} | {statistics.median(full) / two:.1f}x |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

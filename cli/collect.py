@@ -1,0 +1,72 @@
+"""``suction collect``: record pick attempts in the simulated bin."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import TextColumn
+
+from cli.console import out, progress
+from sim_collect.camera import CAMERA_PRESETS
+from sim_collect.collector import CollectConfig, Progress
+from sim_collect.collector import collect as run_collect
+from sim_collect.cup import CupConfig
+from sim_collect.policies import POLICIES
+from sim_collect.scene import SceneConfig
+
+
+def collect(
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the episodes (one MCAP file per bin arrangement).",
+                                          file_okay=False)],
+    picks: Annotated[int, typer.Option(min=1, help="Pick attempts to make, over all workers.")] = 100,
+    objects: Annotated[str, typer.Option(
+        help="Object catalog: seen, unseen (YCB), primitives, primitives-unseen, or a folder of URDF/OBJ/STL.")] = "seen",
+    seed: Annotated[int, typer.Option(help="Seed; the same seed, workers and --created give the same files.")] = 0,
+    workers: Annotated[int, typer.Option(min=1, max=64, help="Simulator processes side by side.")] = 1,
+    policy: Annotated[str, typer.Option(help=f"Exploration policy: {', '.join(POLICIES)}.")] = "random",
+    camera: Annotated[str, typer.Option(help=f"Camera preset: {', '.join(CAMERA_PRESETS)}.")] = "d435-overhead",
+    rearrange_every: Annotated[int, typer.Option(min=1, help="Refill the bin after this many picks.")] = 50,
+    min_objects: Annotated[int, typer.Option(min=1, help="Fewest objects per arrangement.")] = 20,
+    max_objects: Annotated[int, typer.Option(min=1, help="Most objects per arrangement.")] = 30,
+    cup_diameter_mm: Annotated[float, typer.Option(help="Suction cup diameter.")] = 20.0,
+    vacuum_kpa: Annotated[float, typer.Option(help="Gauge vacuum when sealed.")] = 60.0,
+    created: Annotated[str | None, typer.Option(
+        help="ISO 8601 time recorded as the collection time (default: now); fix it for byte-identical files.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the collection in --out.")] = False,
+    gui: Annotated[bool, typer.Option("--gui", help="Show the simulator (one worker only).")] = False,
+    cache_dir: Annotated[Path | None, typer.Option(
+        help="Cache for processed meshes (default $SUCTION_CACHE_DIR or ~/.cache/suction-toolkit).")] = None,
+) -> None:  # fmt: skip
+    """Collect pick attempts in a simulated bin whose suction outcomes come from a physical seal model."""
+    config = CollectConfig(
+        out=out_dir, picks=picks, objects=objects, seed=seed, workers=workers, policy=policy, camera=camera,
+        rearrange_every=rearrange_every, scene=SceneConfig(objects=(min_objects, max_objects)),
+        cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa), created=created,
+        resume=resume, gui=gui, cache_dir=cache_dir,
+    )  # fmt: skip
+    # The bar starts with the first attempt, so that a bad option fails without a dead bar.
+    bar = progress(TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[speed]}"))
+    task = bar.add_task("collecting", total=picks, rate="success -", speed="- picks/s", start=False)
+
+    def show(p: Progress) -> None:
+        if not bar.live.is_started:
+            bar.start()
+            bar.start_task(task)
+        rate = "-" if p.success_rate is None else f"{p.success_rate:.1%}"
+        bar.update(task, completed=p.picks, rate=f"success {rate}", speed=f"{p.picks_per_s:.2f} picks/s")
+
+    try:
+        result = run_collect(config, progress=show)
+    finally:
+        bar.stop()
+    rate = "n/a" if result.success_rate is None else f"{result.success_rate:.1%}"
+    outcomes = ", ".join(f"{k}={v}" for k, v in result.outcomes.most_common())
+    kept = f" ({result.resumed_picks} kept from before)" if result.resumed_picks else ""
+    out.print(
+        f"wrote {result.picks} attempts{kept} in {len(result.episodes)} episodes to {out_dir}: "
+        f"success {rate}; outcomes {outcomes}",
+        markup=False,
+    )

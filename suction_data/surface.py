@@ -1,0 +1,46 @@
+"""From a depth pixel to a 3-D pick: the point and the surface normal, in the camera frame.
+
+Shared by the detector (``suction_train``) and the simulated collector, so both turn a pixel into a
+pick the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from suction_data.episode.records import CameraIntrinsics
+
+
+def pick_point(depth_m: np.ndarray, k: CameraIntrinsics, u: int, v: int, half: int = 2) -> tuple[float, float, float] | None:
+    """The pixel's 3-D point; its depth is the median of the known readings within ``half`` px
+    (a single missing or noisy reading does not lose the pick). None if all are missing."""
+    win = depth_m[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]
+    known = win[np.isfinite(win) & (win > 0)]
+    if known.size == 0:
+        return None
+    return k.deproject(u, v, float(np.median(known)))
+
+
+def surface_normal(
+    depth_m: np.ndarray, k: CameraIntrinsics, u: int, v: int, half: int = 3, band_m: float = 0.005
+) -> tuple[float, float, float]:
+    """Unit surface normal at a pixel, pointing towards the camera: a plane fitted to the
+    neighbours within ``half`` px whose depth lies within ``band_m`` of the pixel's, so that an
+    object across an edge does not bend it. Straight at the camera when too few are known."""
+    v0, u0 = max(v - half, 0), max(u - half, 0)
+    win = depth_m[v0 : v + half + 1, u0 : u + half + 1]
+    centre = depth_m[v, u]
+    if not np.isfinite(centre):
+        known = win[np.isfinite(win)]
+        if known.size == 0:
+            return (0.0, 0.0, -1.0)
+        centre = float(np.median(known))
+    vv, uu = np.mgrid[v0 : v0 + win.shape[0], u0 : u0 + win.shape[1]]
+    keep = np.isfinite(win) & (np.abs(win - centre) < band_m)
+    if keep.sum() < 4:
+        return (0.0, 0.0, -1.0)
+    zz = win[keep]
+    pts = np.stack([(uu[keep] - k.cx) * zz / k.fx, (vv[keep] - k.cy) * zz / k.fy, zz], axis=1)
+    _, _, vt = np.linalg.svd(pts - pts.mean(axis=0))
+    n = vt[2] if vt[2][2] < 0 else -vt[2]
+    return (float(n[0]), float(n[1]), float(n[2]))

@@ -1,0 +1,58 @@
+"""Choosing the point in a region (paper III.C, "Test"): the binary map of good points from
+SGPA-Net is convolved with the kernel E, and the highest value wins, which prefers the most
+centred good point of a good area over an isolated one at its edge.
+
+The kernel as printed in the paper is not symmetric: its last row reads 0.1 0.5 0.8 0.3 0.1 where
+its first reads 0.1 0.3 0.5 0.3 0.1. That looks like a typo, so the symmetric kernel is the
+default and the printed one is kept as an option (``kernel="printed"``).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from suction_train.errors import TrainError
+
+KERNEL_SYMMETRIC = np.array(
+    [
+        [0.1, 0.3, 0.5, 0.3, 0.1],
+        [0.3, 0.5, 0.8, 0.5, 0.3],
+        [0.5, 0.8, 1.0, 0.8, 0.5],
+        [0.3, 0.5, 0.8, 0.5, 0.3],
+        [0.1, 0.3, 0.5, 0.3, 0.1],
+    ],
+    dtype=np.float32,
+)
+KERNEL_PRINTED = KERNEL_SYMMETRIC.copy()
+KERNEL_PRINTED[4] = [0.1, 0.5, 0.8, 0.3, 0.1]
+KERNELS = {"symmetric": KERNEL_SYMMETRIC, "printed": KERNEL_PRINTED}
+
+
+def kernel(name: str) -> np.ndarray:
+    try:
+        return KERNELS[name]
+    except KeyError:
+        raise TrainError(f"unknown selection kernel {name!r}; known: {', '.join(KERNELS)}") from None
+
+
+def selection_map(good: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC) -> np.ndarray:
+    """The good map (1 = good) convolved with E; points outside the map count as not good.
+
+    Only good points may win, so the map is masked to them.
+    """
+    flipped = cv2.flip(e, -1)  # filter2D correlates; flipping makes it a true convolution
+    conv = cv2.filter2D(good.astype(np.float32), -1, flipped, borderType=cv2.BORDER_CONSTANT)
+    return np.where(good > 0, conv, 0.0).astype(np.float32)
+
+
+def select_point(good: np.ndarray, prob: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC) -> tuple[int, int] | None:
+    """(row, col) of the chosen point, or None when no point is good. Ties in the convolved map go
+    to the higher SGPA probability, then to the first in row-major order."""
+    if not good.any():
+        return None
+    scores = selection_map(good, e)
+    best = scores.max()
+    tied = np.argwhere(np.isclose(scores, best) & (good > 0))
+    row, col = max(tied, key=lambda rc: (prob[rc[0], rc[1]], -rc[0], -rc[1]))
+    return int(row), int(col)

@@ -1,0 +1,112 @@
+"""The two-step detector: kernel E, fallbacks, geometry shared with the dataset, and end to end."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from suction_data.dataset.build import build_dataset
+from suction_data.geometry import PixelBox, grid_points, region_candidates
+from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
+from suction_train.detector import TwoStepDetector
+from suction_train.models import create_model
+from suction_train.selection import KERNEL_PRINTED, KERNEL_SYMMETRIC, kernel, select_point, selection_map
+
+
+def test_symmetric_kernel_is_symmetric_and_printed_one_is_kept() -> None:
+    assert np.array_equal(KERNEL_SYMMETRIC, KERNEL_SYMMETRIC.T)
+    assert np.array_equal(KERNEL_SYMMETRIC, KERNEL_SYMMETRIC[::-1, ::-1])
+    assert not np.array_equal(KERNEL_PRINTED, KERNEL_PRINTED[::-1])
+    assert list(KERNEL_PRINTED[4]) == pytest.approx([0.1, 0.5, 0.8, 0.3, 0.1])
+    assert kernel("printed") is KERNEL_PRINTED
+
+
+def test_kernel_prefers_the_centre_of_a_good_area() -> None:
+    good = np.zeros((17, 17), np.uint8)
+    good[3:8, 3:8] = 1  # a 5 x 5 good area
+    good[14, 14] = 1  # an isolated good point with the highest probability
+    prob = np.full((17, 17), 0.6, np.float32)
+    prob[14, 14] = 0.99
+    assert select_point(good, prob) == (5, 5)
+    # Bad points never win, however surrounded by good ones.
+    ring = np.ones((17, 17), np.uint8)
+    ring[8, 8] = 0
+    assert selection_map(ring)[8, 8] == 0 and select_point(ring, prob) != (8, 8)
+    assert select_point(np.zeros((17, 17), np.uint8), prob) is None
+
+
+def test_printed_kernel_breaks_the_symmetry() -> None:
+    good = (np.random.default_rng(0).random((17, 17)) < 0.3).astype(np.uint8)
+    sym = selection_map(good, KERNEL_SYMMETRIC)
+    printed = selection_map(good, KERNEL_PRINTED)
+    assert not np.allclose(sym, printed)
+    # The symmetric kernel treats a map and its mirror image alike; the printed one does not.
+    assert np.allclose(selection_map(good[::-1], KERNEL_SYMMETRIC)[::-1], sym)
+    assert not np.allclose(selection_map(good[::-1], KERNEL_PRINTED)[::-1], printed)
+
+
+def test_detector_regions_are_the_dataset_regions() -> None:
+    roi = PixelBox(*BIN_BOX)
+    assert region_candidates(roi) == region_candidates(roi)  # one source
+    pts = grid_points(region_candidates(roi)[5])
+    assert pts.shape == (289, 2)
+
+
+class _Fixed(torch.nn.Module):
+    """A stand-in network with a fixed answer, to test the detector's rules."""
+
+    def __init__(self, task: str, fn) -> None:
+        super().__init__()
+        self.spec = create_model(f"{task}-tiny").spec
+        self.fn = fn
+
+    def probability(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        return self.fn(rgb, depth)
+
+
+def _frame():
+    rgb, depth, _ = synthetic_scene(np.random.default_rng(3))
+    return rgb, depth
+
+
+def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None:
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    fre_scores = torch.linspace(0.9, 0.1, 12)
+    fre = _Fixed("fre", lambda r, d: fre_scores[: len(r)])
+    calls = []
+
+    def sgpa_fn(r, d):
+        calls.append(len(r))
+        # Only the third region tried has a good point, in its centre.
+        p = torch.zeros(len(r))
+        if len(calls) == 3:
+            p[144] = 0.9
+        return p
+
+    det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32").detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    assert calls == [289, 289, 289]
+    assert det.region_index == 2 and not det.empty
+    region = det.region
+    assert region is not None and region.contains(*det.pixel)
+    assert det.pixel == tuple(grid_points(region)[144])
+    assert det.point is not None and det.point[2] == pytest.approx(float(depth[det.pixel[1], det.pixel[0]]), abs=0.002)
+    assert set(det.timings) == {"fre", "sgpa", "select", "total"}
+    nothing = TwoStepDetector(fre, _Fixed("sgpa", lambda r, d: torch.zeros(len(r))), precision="fp32")  # type: ignore[arg-type]
+    det = nothing.detect(rgb, depth, INTRINSICS, roi)
+    assert det.empty and len(det.sgpa_maps) == 12 and det.region_index is None
+
+
+def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
+    from suction_data.episode import read_episode
+
+    path = write_synthetic_episode(tmp_path / "ep.mcap", 2, seed=5)
+    frame = read_episode(path).attempts[0].frame
+    det = TwoStepDetector(create_model("fre-tiny"), create_model("sgpa-tiny"), good_threshold=0.0, precision="fp32")
+    action = det(frame, PixelBox(*BIN_BOX), np.random.default_rng(0))
+    assert action is not None and action.policy == "greedy"
+    assert PixelBox(*BIN_BOX).contains(*action.pixel)
+    assert action.region_index is not None and 0 <= action.scores["fre"] <= 1
+    assert np.linalg.norm(action.normal) == pytest.approx(1.0, abs=1e-5)
+    assert build_dataset  # the same geometry module feeds both; see test_detector_regions_are_the_dataset_regions

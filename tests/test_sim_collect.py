@@ -1,0 +1,152 @@
+"""The collector: reproducible episodes, resume after a cut, early errors, workers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from sim_collect import seal
+from sim_collect.collector import COLLECTION_FILE, CollectConfig, collect, episode_finished, worker_budget
+from sim_collect.errors import CatalogError
+from sim_collect.scene import SceneConfig
+from suction_data.episode import read_episode
+from suction_data.errors import ConfigError, SuctionError
+
+CREATED = "2026-01-01T00:00:00+00:00"
+
+
+def small(out: Path, **kw) -> CollectConfig:
+    base = dict(out=out, picks=8, objects="primitives", seed=7, rearrange_every=4, created=CREATED,
+                scene=SceneConfig(objects=(5, 6)))  # fmt: skip
+    base.update(kw)
+    return CollectConfig(**base)
+
+
+def files(folder: Path) -> dict[str, bytes]:
+    return {f.name: f.read_bytes() for f in sorted(folder.glob("*.mcap"))}
+
+
+def test_same_seed_gives_bit_identical_episodes(tmp_path):
+    a = collect(small(tmp_path / "a"))
+    b = collect(small(tmp_path / "b"))
+    assert (a.picks, a.successes, a.outcomes) == (b.picks, b.successes, b.outcomes)
+    fa, fb = files(tmp_path / "a"), files(tmp_path / "b")
+    assert a.picks == 8 and len(fa) == 2
+    assert fa == fb
+    c = collect(small(tmp_path / "c", seed=8))
+    assert files(tmp_path / "c") != fa
+    assert sum(c.outcomes.values()) == c.picks
+
+
+def test_episode_contents(tmp_path):
+    result = collect(small(tmp_path))
+    ep = read_episode(result.episodes[0])
+    assert ep.report.complete
+    meta = ep.meta
+    assert meta.source == "sim" and meta.camera == "d435-overhead" and meta.object_set == "primitives"
+    assert meta.created == CREATED and meta.seed == 7 and meta.extra["planned_attempts"] == "4"
+    assert meta.bin_roi is not None and 250 <= meta.bin_roi.width <= 350 and 150 <= meta.bin_roi.height <= 250
+    stamps = [a.frame.stamp_ns for a in ep.attempts]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)  # the sim clock moves on
+    for a in ep.attempts:
+        assert a.sim is not None and a.sim.outcome in seal.OUTCOMES
+        assert a.vacuum.held == (a.sim.outcome == seal.HELD)
+        assert meta.bin_roi.contains(*a.action.pixel)
+        assert a.action.point[2] > 0.8  # metres in front of the camera: the bin, not the lens
+        assert a.frame.depth.data.dtype.name == "uint16"
+    assert result.successes == sum(a.vacuum.held for e in result.episodes for a in read_episode(e).attempts)
+
+
+def test_resume_recollects_a_cut_episode_and_keeps_finished_ones(tmp_path):
+    out = tmp_path / "run"
+    collect(small(out))
+    reference = files(out)
+    first, second = sorted(out.glob("*.mcap"))
+    data = second.read_bytes()
+    second.write_bytes(data[: len(data) // 2])  # killed in the middle of episode 1
+    assert episode_finished(second) is None
+    assert episode_finished(first) == 4
+    mtime = first.stat().st_mtime_ns
+    result = collect(small(out, resume=True))
+    assert files(out) == reference
+    assert first.stat().st_mtime_ns == mtime  # the finished episode was kept, not redone
+    assert result.resumed_picks == 4 and result.picks == 8
+
+
+def test_resume_refuses_other_options(tmp_path):
+    out = tmp_path / "run"
+    collect(small(out, picks=4))
+    with pytest.raises(ConfigError, match="seed"):
+        collect(small(out, picks=4, seed=9, resume=True))
+    with pytest.raises(ConfigError, match="already holds a collection"):
+        collect(small(out, picks=4))
+    manifest = json.loads((out / COLLECTION_FILE).read_text())
+    assert manifest["config"]["seed"] == 7 and manifest["created"] == CREATED
+
+
+@pytest.mark.parametrize(
+    ("kw", "error", "match"),
+    [
+        ({"objects": "no-such-catalog"}, CatalogError, "unknown object catalog"),
+        ({"camera": "kinect"}, ConfigError, "unknown camera preset"),
+        ({"policy": "psychic"}, ConfigError, "unknown policy"),
+        ({"picks": 0}, ConfigError, "picks"),
+        ({"created": "yesterday"}, ConfigError, "ISO 8601"),
+    ],
+)
+def test_bad_input_fails_before_simulating(tmp_path, kw, error, match):
+    with pytest.raises(error, match=match):
+        collect(small(tmp_path / "x", **kw))
+    assert not list((tmp_path / "x").glob("*.mcap")) if (tmp_path / "x").exists() else True
+
+
+def test_a_learned_policy_is_any_callable(tmp_path):
+    calls = []
+
+    def centre_policy(frame, roi, rng):
+        from sim_collect.policies import RandomPolicy
+
+        action = RandomPolicy()(frame, roi, rng)
+        calls.append(action)
+        return (
+            None
+            if action is None
+            else type(action)(
+                pixel=action.pixel,
+                point=action.point,
+                policy="greedy",
+                model_id="test-model",
+                scores={"sgpa": 0.9},
+            )
+        )
+
+    result = collect(small(tmp_path, picks=3, rearrange_every=3), policy=centre_policy)
+    ep = read_episode(result.episodes[0])
+    assert len(calls) == 3 and all(a.action.policy == "greedy" for a in ep.attempts)
+    assert ep.attempts[0].action.model_id == "test-model" and ep.attempts[0].action.scores == {"sgpa": 0.9}
+
+
+def test_policy_that_sees_nothing_ends_the_episode(tmp_path):
+    result = collect(small(tmp_path, picks=2, rearrange_every=2), policy=lambda frame, roi, rng: None)
+    assert result.picks == 0
+
+
+def test_worker_budgets_add_up():
+    assert [worker_budget(10, 3, w) for w in range(3)] == [4, 3, 3]
+
+
+def test_two_workers_write_separate_episodes(tmp_path):
+    result = collect(small(tmp_path, picks=8, workers=2))
+    names = sorted(f.name for f in tmp_path.glob("*.mcap"))
+    assert names == ["episode-00000.mcap", "episode-00001.mcap"]  # one arrangement per worker
+    assert result.picks == 8
+    # Episode 0 is made by worker 0 either way: the same seed gives the same first episode.
+    one = collect(small(tmp_path / "one", picks=4))
+    assert (tmp_path / "episode-00000.mcap").read_bytes() == one.episodes[0].read_bytes()
+
+
+def test_errors_are_suction_errors(tmp_path):
+    with pytest.raises(SuctionError):
+        collect(small(tmp_path, objects=str(tmp_path / "missing")))
