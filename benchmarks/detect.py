@@ -17,20 +17,11 @@ import time
 import numpy as np
 import torch
 
-from suction_data.geometry import GRID_SIZE, REGION_SIZE, PixelBox
+from suction_data.geometry import PixelBox
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
-from suction_train.detector import TwoStepDetector
+from suction_train.detector import TwoStepDetector, full_coverage_points
 from suction_train.models import create_model
 from suction_train.selection import select_point
-
-
-def full_coverage_points(roi: PixelBox) -> np.ndarray:
-    """Every point of the bin at the two-step grid's spacing (100 px / 17)."""
-    step = REGION_SIZE / GRID_SIZE
-    us = np.floor(np.arange(roi.u0 + step / 2, roi.u1, step)).astype(int)
-    vs = np.floor(np.arange(roi.v0 + step / 2, roi.v1, step)).astype(int)
-    vv, uu = np.meshgrid(vs, us, indexing="ij")
-    return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
 
 
 def p(values: list[float], q: float) -> float:

@@ -44,7 +44,7 @@ def build(
     workers: Annotated[int, typer.Option(min=1, help="Episodes processed in parallel.")] = 1,
     strict: Annotated[bool, typer.Option(help="Fail on a truncated or unreadable episode.")] = False,
     gradient_threshold: Annotated[
-        float | None, typer.Option(help="Relabel held samples steeper than this (degrees; default 35).")
+        float | None, typer.Option(help="Relabel held samples steeper than this (degrees; default 60).")
     ] = None,
     val_fraction: Annotated[
         float | None, typer.Option(help="Share of episodes for validation (default 0.3).")

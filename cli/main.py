@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from cli import collect, dataset, episode, train
+from cli import collect, dataset, episode, learn, train
 from cli.console import err
 from suction_data import SuctionError, __version__
 
@@ -28,6 +28,10 @@ app.command("collect")(collect.collect)
 app.add_typer(dataset.app, name="dataset")
 app.command("build-dataset")(dataset.build)
 app.add_typer(train.app, name="train")
+app.command("learn")(learn.learn)
+app.command("report")(learn.report)
+app.command("evaluate")(learn.evaluate)
+app.command("detect")(learn.detect)
 
 
 def _version(value: bool) -> None:

@@ -15,7 +15,9 @@ from suction_train.train import train as run_training
 
 app = typer.Typer(help="Train SGPA-Net or FRE-Net (paper Table I, or a faster preset).", no_args_is_help=True)
 
-DatasetArg = Annotated[Path, typer.Argument(help="Dataset folder (from build-dataset).", exists=True, file_okay=False)]
+DatasetArg = Annotated[
+    Path, typer.Argument(help="Dataset folder (from build-dataset).", exists=True, file_okay=False)
+]
 OutOpt = Annotated[Path, typer.Option("--out", help="Run folder; rerun the same command to resume.")]
 PresetOpt = Annotated[str, typer.Option("--preset", help=f"Starting point: {', '.join(PRESETS)}.")]
 EpochsOpt = Annotated[int | None, typer.Option(help="Override the preset's epochs.")]
@@ -26,16 +28,19 @@ SeedOpt = Annotated[int | None, typer.Option(help="Seed of initialisation and da
 WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Data loader worker processes.")]
 PrecisionOpt = Annotated[str | None, typer.Option(help="auto, fp32 or bf16.")]
 PretrainedOpt = Annotated[
-    str | None, typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'.")
+    str | None,
+    typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'."),
 ]
 
 
 def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
     no_weights = overrides.get("pretrained") == "none"
-    config = preset(preset_name, task, **{k: v for k, v in overrides.items() if not (k == "pretrained" and no_weights)})  # type: ignore[arg-type]
+    config = preset(
+        preset_name, task, **{k: v for k, v in overrides.items() if not (k == "pretrained" and no_weights)}
+    )  # type: ignore[arg-type]
     if no_weights:
         config = replace(config, pretrained=None)
-    metric = "val_accuracy" if task == "sgpa" else "val_mse"
+    metric = "val_average_precision" if task == "sgpa" else "val_mse"
     with progress(TextColumn("{task.fields[stats]}")) as bar:
         bars: dict[int, Any] = {}
 

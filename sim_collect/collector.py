@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_collect import seal
-from sim_collect.camera import CameraPreset, camera_preset, observe
+from sim_collect.camera import CameraPreset, RenderedFrame, camera_preset, observe
 from sim_collect.catalog import Catalog, load_catalog
 from sim_collect.cup import CupConfig, attempt_pick
 from sim_collect.errors import SimulationError
@@ -52,6 +52,7 @@ from suction_data.episode.records import (
 )
 from suction_data.episode.writer import EpisodeWriter
 from suction_data.errors import ConfigError, SuctionError
+from suction_data.geometry import region_candidates
 from suction_data.surface import pick_point
 
 COLLECTION_FILE = "collection.json"
@@ -213,6 +214,16 @@ def _descent_xy(
     return world[:3], tuple(float(x) for x in point)
 
 
+def _region_object_pixels(scene: BinScene, clean: RenderedFrame, index: int) -> float:
+    """Pixels of the region (as the detector draws regions) that show an object, not the bin."""
+    regions = region_candidates(scene.roi)
+    if not 0 <= index < len(regions):
+        return 0.0
+    r = regions[index]
+    ids = clean.body_ids[r.v0 : r.v1, r.u0 : r.u1]
+    return float(np.isin(ids, list(scene.objects)).sum())
+
+
 def run_episode(
     ctx: _Context, scene: BinScene, k: int, budget: int, path: Path, on_attempt: Callable[[str], None]
 ) -> int:
@@ -250,6 +261,9 @@ def run_episode(
             values = dict(result.values)
             values.update(pick_x_m=float(world[0]), pick_y_m=float(world[1]), pick_z_m=float(world[2]),
                           objects_remaining=float(len(scene.objects)))  # fmt: skip
+            if action.region_index is not None:
+                # Ground truth for the region's omission rate: object pixels in the chosen region.
+                values["region_object_pixels"] = _region_object_pixels(scene, clean, action.region_index)
             writer.write(Attempt(
                 index=i, frame=frame,
                 action=replace(action, point=point, stamp_ns=t_frame + 1),

@@ -14,6 +14,7 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
+from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import Frame, PickAction
 from suction_data.errors import ConfigError
 from suction_data.geometry import PixelBox
@@ -90,7 +91,98 @@ class RandomPolicy:
                           normal=surface_normal(frame.depth.metres(), frame.intrinsics, u, v), policy=self.name)  # fmt: skip
 
 
-POLICIES: dict[str, Callable[[], Policy]] = {"random": RandomPolicy}
+class FlattestPolicy(RandomPolicy):
+    """A geometric heuristic without learning (the kind of rule APC teams and Dex-Net's baselines
+    used): among the object pixels, the one whose surroundings are flattest (smallest mean slope
+    within the cup's footprint, from depth) and, among near-equals, highest in the pile.
+
+    ``footprint_px`` is the side of the window the slope is averaged over; ``height_weight`` trades
+    degrees of slope against centimetres of height.
+    """
+
+    name = "heuristic"
+
+    def __init__(self, *, footprint_px: int = 11, height_weight_deg_per_cm: float = 1.0, **kw: float) -> None:
+        super().__init__(**kw)  # type: ignore[arg-type]
+        if footprint_px < 3:
+            raise ConfigError(f"heuristic policy: footprint_px must be at least 3, got {footprint_px}")
+        self.footprint_px = footprint_px
+        self.height_weight = height_weight_deg_per_cm
+
+    accepts_exclude = True
+
+    def __call__(
+        self, frame: Frame, roi: PixelBox, rng: np.random.Generator, exclude: tuple[tuple[int, int], ...] = ()
+    ) -> PickAction | None:
+        cand = self.candidates(frame, roi)
+        if exclude and len(cand):
+            near = np.zeros(len(cand), bool)
+            for u, v in exclude:
+                near |= np.hypot(cand[:, 0] - u, cand[:, 1] - v) <= EXCLUDE_RADIUS_PX
+            cand = cand[~near]
+        if len(cand) == 0:
+            return None
+        depth = frame.depth.metres()
+        k = frame.intrinsics
+        slope = slope_degrees(depth, (k.fx + k.fy) / 2)
+        known = np.isfinite(slope)
+        size = (self.footprint_px, self.footprint_px)
+        # Mean slope over the footprint; unknown slopes (edges, holes) count as vertical.
+        mean_slope = cv2.blur(np.where(known, slope, 90.0).astype(np.float32), size)
+        height_cm = (np.nanmax(depth[roi.v0 : roi.v1, roi.u0 : roi.u1]) - depth) * 100
+        score = -mean_slope + self.height_weight * np.nan_to_num(height_cm, nan=-100.0)
+        values = score[cand[:, 1], cand[:, 0]]
+        best = np.flatnonzero(values >= values.max() - 1e-6)
+        u, v = (int(x) for x in cand[int(best[rng.integers(len(best))])])
+        z = float(depth[v, u])
+        return PickAction(pixel=(u, v), point=k.deproject(u, v, z), normal=surface_normal(depth, k, u, v),
+                          policy=self.name, scores={"heuristic": float(score[v, u])})  # fmt: skip
+
+
+#: Pixels around a pick that failed in an unchanged scene that a deterministic policy must avoid.
+EXCLUDE_RADIUS_PX = 6
+
+
+class AvoidRepeats:
+    """Keeps a deterministic policy from trying a failed spot again in a scene that did not move.
+
+    A failed seal leaves the bin as it was, so a deterministic policy would choose the same pixel
+    forever. This wrapper notices an unchanged scene (the colour image differs from the last by
+    less than ``tolerance`` grey levels on average), remembers the picks made in it, and passes
+    them to the policy as ``exclude``; a scene that moved clears the memory. Policies without
+    ``accepts_exclude`` are called as they are.
+    """
+
+    def __init__(self, policy: Policy, *, tolerance: float = 1.0) -> None:
+        self.policy = policy
+        self.name = getattr(policy, "name", getattr(policy, "policy_name", "policy"))
+        self.tolerance = tolerance
+        self._last_rgb: np.ndarray | None = None
+        self._tried: list[tuple[int, int]] = []
+
+    def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
+        rgb = frame.rgb
+        same = (
+            self._last_rgb is not None
+            and self._last_rgb.shape == rgb.shape
+            and float(np.abs(self._last_rgb.astype(np.int16) - rgb).mean()) < self.tolerance
+        )
+        if not same:
+            self._tried = []
+        self._last_rgb = rgb
+        if getattr(self.policy, "accepts_exclude", False):
+            action = self.policy(frame, roi, rng, exclude=tuple(self._tried))  # type: ignore[call-arg]
+        else:
+            action = self.policy(frame, roi, rng)
+        if action is not None:
+            self._tried.append(action.pixel)
+        return action
+
+
+POLICIES: dict[str, Callable[[], Policy]] = {
+    "random": RandomPolicy,
+    "heuristic": lambda: AvoidRepeats(FlattestPolicy()),
+}
 
 
 def make_policy(name: str) -> Policy:

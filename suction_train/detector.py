@@ -30,6 +30,12 @@ from suction_train.models import TwoStreamNet
 from suction_train.selection import kernel, select_point
 from suction_train.train import Runtime, runtime
 
+#: How far from a failed pick (px) the detector keeps away in a scene that did not move.
+EXCLUDE_RADIUS_PX = 6
+#: Detector modes and the policy name each records in episodes: the paper's method, and the two
+#: baselines that use SGPA-Net without FRE-Net (Figure 13 c and Table II).
+MODES = {"two-step": "greedy", "random-region": "random-region", "full-coverage": "full-coverage"}
+
 
 @dataclass
 class Detection:
@@ -43,7 +49,9 @@ class Detection:
     fre_scores: np.ndarray  # (12,)
     sgpa_maps: dict[int, np.ndarray] = field(default_factory=dict)  # region index -> (17, 17) P(good)
     good_maps: dict[int, np.ndarray] = field(default_factory=dict)
+    points: dict[int, np.ndarray] = field(default_factory=dict)  # (u, v) of each map's points
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
+    scores: dict[str, float] = field(default_factory=dict)  # the numbers that chose the pick
 
     @property
     def empty(self) -> bool:
@@ -59,7 +67,9 @@ class _Net:
 
     def __init__(self, model: TwoStreamNet, rt: Runtime) -> None:
         self.rt = rt
-        self.model = model.to(rt.device, memory_format=torch.channels_last if rt.channels_last else torch.contiguous_format)
+        self.model = model.to(
+            rt.device, memory_format=torch.channels_last if rt.channels_last else torch.contiguous_format
+        )
 
     def __call__(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
         fmt = torch.channels_last if self.rt.channels_last else torch.contiguous_format
@@ -74,46 +84,62 @@ class _Net:
 
 
 class TwoStepDetector:
-    """FRE-Net + SGPA-Net + kernel E. Build with ``from_runs`` or from models."""
+    """FRE-Net + SGPA-Net + kernel E (``mode="two-step"``), or SGPA-Net on a random region
+    (``"random-region"``) or over the whole bin (``"full-coverage"``). Build with ``from_runs``."""
 
-    policy_name = "greedy"
+    accepts_exclude = True
 
     def __init__(
         self,
-        fre: TwoStreamNet,
+        fre: TwoStreamNet | None,
         sgpa: TwoStreamNet,
         *,
+        mode: str = "two-step",
         kernel_name: str = "symmetric",
         good_threshold: float = 0.5,
         precision: str = "auto",
         device: str | None = None,
         model_id: str | None = None,
+        best_guess: bool = True,
     ) -> None:
-        if fre.spec.task != "fre" or sgpa.spec.task != "sgpa":
+        if mode not in MODES:
+            raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
+        if sgpa.spec.task != "sgpa" or (mode == "two-step" and (fre is None or fre.spec.task != "fre")):
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
         rt = runtime(precision, device)
-        self.fre, self.sgpa = _Net(fre.eval(), rt), _Net(sgpa.eval(), rt)
-        self.fre_size = fre.spec.input_size
+        self.mode, self.policy_name = mode, MODES[mode]
+        self.fre = _Net(fre.eval(), rt) if fre is not None else None
+        self.sgpa = _Net(sgpa.eval(), rt)
+        self.fre_size = fre.spec.input_size if fre is not None else 0
         self.kernel = kernel(kernel_name)
         self.good_threshold = good_threshold
         self.model_id = model_id
+        self.last: Detection | None = None
+        #: As a policy: with no good point anywhere, still pick the most probable one (True), or
+        #: report the bin as empty (False).
+        self.best_guess = best_guess
 
     @classmethod
-    def from_runs(cls, fre_run: str | os.PathLike[str], sgpa_run: str | os.PathLike[str], **kw: object) -> TwoStepDetector:
-        fre, fre_cfg = load_run(fre_run)
+    def from_runs(
+        cls, fre_run: str | os.PathLike[str] | None, sgpa_run: str | os.PathLike[str], **kw: object
+    ) -> TwoStepDetector:
         sgpa, sgpa_cfg = load_run(sgpa_run)
-        return cls(fre, sgpa, model_id=f"fre:{fre_cfg['model_id']}+sgpa:{sgpa_cfg['model_id']}", **kw)  # type: ignore[arg-type]
+        model_id = f"sgpa:{sgpa_cfg['model_id']}"
+        fre = None
+        if fre_run is not None:
+            fre, fre_cfg = load_run(fre_run)
+            model_id = f"fre:{fre_cfg['model_id']}+{model_id}"
+        return cls(fre, sgpa, model_id=model_id, **kw)  # type: ignore[arg-type]
 
     # -- stages -----------------------------------------------------------------------------------
 
     def score_regions(self, rgb: np.ndarray, depth_m: np.ndarray, regions: list[PixelBox]) -> np.ndarray:
         """FRE-Net on every region candidate, one batch."""
-        crops_rgb, crops_depth = [], []
-        for r in regions:
-            box = cut_frame(rgb, depth_m, r, 0)
-            crops_rgb.append(box.rgb)
-            crops_depth.append(box.depth)
-        x_rgb, x_depth = region_input(np.stack(crops_rgb), np.stack(crops_depth), self.fre_size)
+        assert self.fre is not None
+        crops = [cut_frame(rgb, depth_m, r, 0) for r in regions]
+        x_rgb, x_depth = region_input(
+            np.stack([c.rgb for c in crops]), np.stack([c.depth for c in crops]), self.fre_size
+        )
         return self.fre(x_rgb, x_depth)
 
     def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -124,26 +150,51 @@ class TwoStepDetector:
         p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, PATCH_SIZE)
         return self.sgpa(rgb_input(p_rgb), depth_input(p_depth))
 
+    def _choose(self, prob: np.ndarray, points: np.ndarray, exclude: tuple[tuple[int, int], ...]):  # type: ignore[no-untyped-def]
+        """(good map, chosen (row, col) or None) for a probability map over ``points``."""
+        good = (prob > self.good_threshold).astype(np.uint8)
+        flat = good.reshape(-1)
+        for u, v in exclude:
+            flat[np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX] = 0
+        return good, select_point(good, prob, self.kernel)
+
     # -- the detector -----------------------------------------------------------------------------
 
-    def detect(self, rgb: np.ndarray, depth_m: np.ndarray, k: CameraIntrinsics, roi: PixelBox) -> Detection:
-        """Detect a pick in one frame. ``depth_m``: float metres, NaN where unknown."""
+    def detect(
+        self,
+        rgb: np.ndarray,
+        depth_m: np.ndarray,
+        k: CameraIntrinsics,
+        roi: PixelBox,
+        exclude: tuple[tuple[int, int], ...] = (),
+        rng: np.random.Generator | None = None,
+    ) -> Detection:
+        """Detect a pick in one frame. ``depth_m``: float metres, NaN where unknown. Points within
+        ``EXCLUDE_RADIUS_PX`` of an ``exclude`` pixel (picks that failed in this same scene) are
+        not chosen; ``rng`` orders the regions of the random-region baseline."""
         t0 = time.perf_counter()
         regions = region_candidates(roi)
-        fre_scores = self.score_regions(rgb, depth_m, regions)
-        t1 = time.perf_counter()
-        det = Detection(None, None, None, None, regions, fre_scores, timings={"fre": t1 - t0})
+        if self.mode == "full-coverage":
+            return self._full_coverage(rgb, depth_m, k, roi, regions, exclude, t0)
+        if self.mode == "two-step":
+            fre_scores = self.score_regions(rgb, depth_m, regions)
+            order = np.argsort(-fre_scores, kind="stable")
+        else:
+            fre_scores = np.full(len(regions), np.nan, np.float32)
+            order = (rng if rng is not None else np.random.default_rng()).permutation(len(regions))
+        det = Detection(
+            None, None, None, None, regions, fre_scores, timings={"fre": time.perf_counter() - t0}
+        )
         sgpa_time = select_time = 0.0
-        for index in np.argsort(-fre_scores, kind="stable"):
+        for index in order:
             ts = time.perf_counter()
             points = grid_points(regions[index])
             prob = self.score_points(rgb, depth_m, points).reshape(GRID_SIZE, GRID_SIZE)
             tm = time.perf_counter()
-            good = (prob > self.good_threshold).astype(np.uint8)
+            good, choice = self._choose(prob, points, exclude)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
-            choice = select_point(good, prob, self.kernel)
-            te = time.perf_counter()
-            sgpa_time, select_time = sgpa_time + (tm - ts), select_time + (te - tm)
+            det.points[int(index)] = points
+            sgpa_time, select_time = sgpa_time + (tm - ts), select_time + (time.perf_counter() - tm)
             if choice is None:
                 continue  # no good point here: fall back to the next best region
             u, v = (int(x) for x in points[choice[0] * GRID_SIZE + choice[1]])
@@ -152,17 +203,68 @@ class TwoStepDetector:
                 continue
             det.pixel, det.point, det.region_index = (u, v), point, int(index)
             det.normal = surface_normal(depth_m, k, u, v)
+            det.scores = {"sgpa": float(prob[choice])}
+            if self.mode == "two-step":
+                det.scores["fre"] = float(fre_scores[index])
             break
         det.timings.update(sgpa=sgpa_time, select=select_time, total=time.perf_counter() - t0)
         return det
 
-    def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
+    def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, t0) -> Detection:  # type: ignore[no-untyped-def]
+        """SGPA-Net over the whole bin at the two-step grid's spacing, one batch; the kernel E
+        then chooses over the whole map (the paper's Table II, third column)."""
+        points, shape = full_coverage_points(roi)
+        prob = self.score_points(rgb, depth_m, points).reshape(shape)
+        t1 = time.perf_counter()
+        good, choice = self._choose(prob, points, exclude)
+        det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
+        det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points
+        if choice is not None:
+            u, v = (int(x) for x in points[choice[0] * shape[1] + choice[1]])
+            point = pick_point(depth_m, k, u, v)
+            if point is not None:
+                det.pixel, det.point, det.normal = (u, v), point, surface_normal(depth_m, k, u, v)
+                det.scores = {"sgpa": float(prob[choice])}
+        t2 = time.perf_counter()
+        det.timings = {"fre": 0.0, "sgpa": t1 - t0, "select": t2 - t1, "total": t2 - t0}
+        return det
+
+    def _best_guess(self, det: Detection, depth_m: np.ndarray, k: CameraIntrinsics, exclude) -> bool:  # type: ignore[no-untyped-def]
+        """When no point is good, take the most probable point seen (marked ``best_guess``):
+        a robot facing a full bin must still pick. Returns whether one was found."""
+        best: tuple[float, int, int] | None = None
+        for index, prob in det.sgpa_maps.items():
+            flat = prob.reshape(-1).copy()
+            pts = det.points[index]
+            for u, v in exclude:
+                flat[np.hypot(pts[:, 0] - u, pts[:, 1] - v) <= EXCLUDE_RADIUS_PX] = -1
+            i = int(np.argmax(flat))
+            if flat[i] >= 0 and (best is None or flat[i] > best[0]):
+                best = (float(flat[i]), index, i)
+        if best is None:
+            return False
+        p, index, i = best
+        u, v = (int(x) for x in det.points[index][i])
+        point = pick_point(depth_m, k, u, v)
+        if point is None:
+            return False
+        det.pixel, det.point, det.normal = (u, v), point, surface_normal(depth_m, k, u, v)
+        det.region_index = index if index >= 0 else None
+        det.scores = {"sgpa": p, "best_guess": 1.0}
+        if index >= 0 and np.isfinite(det.fre_scores[index]):
+            det.scores["fre"] = float(det.fre_scores[index])
+        return True
+
+    def __call__(
+        self, frame: Frame, roi: PixelBox, rng: np.random.Generator, exclude: tuple[tuple[int, int], ...] = ()
+    ) -> PickAction | None:
         """The collector's policy interface: the detected pick, or None when the bin looks empty."""
-        det = self.detect(frame.rgb, frame.depth.metres(), frame.intrinsics, roi)
-        if det.empty:
+        depth = frame.depth.metres()
+        det = self.detect(frame.rgb, depth, frame.intrinsics, roi, exclude, rng)
+        self.last = det
+        if det.empty and not (self.best_guess and self._best_guess(det, depth, frame.intrinsics, exclude)):
             return None
-        assert det.pixel and det.point and det.normal and det.region_index is not None
-        r, c = _grid_index(det)
+        assert det.pixel is not None and det.point is not None and det.normal is not None
         return PickAction(
             pixel=det.pixel,
             point=det.point,
@@ -170,16 +272,18 @@ class TwoStepDetector:
             policy=self.policy_name,
             region_index=det.region_index,
             model_id=self.model_id,
-            scores={"fre": float(det.fre_scores[det.region_index]), "sgpa": float(det.sgpa_maps[det.region_index][r, c])},
+            scores=det.scores,
         )
 
 
-def _grid_index(det: Detection) -> tuple[int, int]:
-    region = det.region
-    assert region is not None and det.pixel is not None
-    pts = grid_points(region).reshape(GRID_SIZE, GRID_SIZE, 2)
-    hit = np.argwhere((pts[..., 0] == det.pixel[0]) & (pts[..., 1] == det.pixel[1]))[0]
-    return int(hit[0]), int(hit[1])
+def full_coverage_points(roi: PixelBox) -> tuple[np.ndarray, tuple[int, int]]:
+    """Every point of the bin at the two-step grid's spacing (region size / 17), row-major, and
+    the (rows, cols) of that grid."""
+    step = REGION_SIZE / GRID_SIZE
+    us = np.floor(np.arange(roi.u0 + step / 2, roi.u1, step)).astype(int)
+    vs = np.floor(np.arange(roi.v0 + step / 2, roi.v1, step)).astype(int)
+    vv, uu = np.meshgrid(vs, us, indexing="ij")
+    return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
 
 
-__all__ = ["REGION_SIZE", "Detection", "TwoStepDetector"]
+__all__ = ["EXCLUDE_RADIUS_PX", "MODES", "Detection", "TwoStepDetector", "full_coverage_points"]

@@ -160,7 +160,9 @@ def _better(task: str, new: dict[str, Any], best: dict[str, Any] | None) -> bool
         return True
     if task == "fre":
         return new["val_mse"] < best["val_mse"]
-    a, b = new["val_accuracy"] or 0.0, best["val_accuracy"] or 0.0
+    # Average precision, not accuracy: with 20 % positives, "always fail" is 80 % accurate, and
+    # the detector uses the ranking of points, which is what AP measures.
+    a, b = new["val_average_precision"] or 0.0, best["val_average_precision"] or 0.0
     return a > b or (a == b and new["val_loss"] < best["val_loss"])
 
 

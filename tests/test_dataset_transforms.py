@@ -35,8 +35,8 @@ def test_flat_patch_keeps_its_label_and_step_edge_is_relabelled() -> None:
     flat = np.full((32, 32), 0.7, np.float32)
     step = flat.copy()
     step[:, 20:] = 0.74  # a 4 cm step 4 px right of the pick: the cup straddles an edge
-    flat_m, _ = gradient_measure(flat, F, cfg.gradient_radius_px, cfg.gradient_percentile)
-    step_m, _ = gradient_measure(step, F, cfg.gradient_radius_px, cfg.gradient_percentile)
+    flat_m, _ = gradient_measure(flat, F, 9, cfg.gradient_percentile)
+    step_m, _ = gradient_measure(step, F, 9, cfg.gradient_percentile)
     assert relabel(True, flat_m, cfg.gradient_threshold_deg) == (True, False)
     assert relabel(True, step_m, cfg.gradient_threshold_deg) == (False, True)
     # Negatives never change, whatever the surface.
@@ -193,3 +193,14 @@ def test_build_config_names_the_bad_value() -> None:
         BuildConfig(split_by="frame")  # type: ignore[arg-type]
     assert BuildConfig().rotated_crop >= 32 * 2**0.5
     assert BuildConfig(val_fraction=0.2).digest != BuildConfig().digest
+
+
+def test_measuring_disc_is_the_cup_footprint() -> None:
+    from suction_data.dataset.build import cup_radius_px
+    from suction_data.episode import EpisodeMeta, SuctionCup
+
+    meta = EpisodeMeta("sim", "r", "c", "o", cup=SuctionCup(20.0, 60.0))
+    depth = np.full((32, 32), 1.1, np.float32)
+    assert cup_radius_px(BuildConfig(), meta, depth, 615.0) == pytest.approx(0.01 * 615 / 1.1)
+    assert cup_radius_px(BuildConfig(gradient_radius_px=7), meta, depth, 615.0) == 7
+    assert cup_radius_px(BuildConfig(), meta, np.full((32, 32), 0.1, np.float32), 615.0) == 16

@@ -230,8 +230,9 @@ def _add_attempt(
     crop_rgb = crop_centred(frame.rgb, u, v, side)
     crop_depth = crop_centred(raw, u, v, side)
     centre_m = depth_to_metres(crop_depth[lo : lo + cfg.patch_size, lo : lo + cfg.patch_size], cfg.depth_unit)
+    focal = (k.fx + k.fy) / 2
     measure, valid = gradient_measure(
-        centre_m, (k.fx + k.fy) / 2, cfg.gradient_radius_px, cfg.gradient_percentile
+        centre_m, focal, cup_radius_px(cfg, meta, centre_m, focal), cfg.gradient_percentile
     )
     held = bool(attempt.vacuum.held)
     label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
@@ -266,6 +267,25 @@ def _add_attempt(
                 "sim_outcome": sim_outcome,
             },
         )
+
+
+def cup_radius_px(cfg: BuildConfig, meta: EpisodeMeta, depth_m: np.ndarray, focal_px: float) -> float:
+    """The disc the gradient is measured in: the configured radius, or the cup's footprint at the
+    depth of the pick (its radius over the depth, times the focal length)."""
+    if cfg.gradient_radius_px is not None:
+        return float(cfg.gradient_radius_px)
+    c = depth_m.shape[0] // 2
+    centre = depth_m[c - 2 : c + 3, c - 2 : c + 3]
+    known = centre[np.isfinite(centre)]
+    z = (
+        float(np.median(known))
+        if known.size
+        else float(np.nanmedian(depth_m))
+        if np.isfinite(depth_m).any()
+        else 1.0
+    )
+    radius = meta.cup.diameter_mm / 2000 * focal_px / max(z, 1e-3)
+    return float(np.clip(radius, 2.0, cfg.patch_size // 2))
 
 
 def _dtype(unit: str) -> np.dtype:

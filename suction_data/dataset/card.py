@@ -95,7 +95,7 @@ FRE labels: {("SGPA model `" + fre_model["id"] + "`") if fre_model else "not (al
 
 - SGPA: the {cfg["patch_size"]} x {cfg["patch_size"]} px patch around each pick; label 1 if the object
   was held after the lift. A held sample whose depth slope under the cup (the
-  {cfg["gradient_percentile"]:g}th percentile within {cfg["gradient_radius_px"]} px) exceeds
+  {cfg["gradient_percentile"]:g}th percentile within {f"{cfg['gradient_radius_px']} px" if cfg["gradient_radius_px"] else "the cup's footprint"}) exceeds
   {cfg["gradient_threshold_deg"]:g} degrees is relabelled 0 (`label_original` and `relabelled` keep
   the record). Each sample appears in {cfg["rotations"]} rotations, cut from a larger crop so no
   corner is blank (depth by nearest neighbour: every stored depth was measured).

@@ -24,11 +24,11 @@ class BuildConfig:
 
     patch_size: int = PATCH_SIZE
     rotations: int = 16
-    #: Radius (px) of the disc around the pick in which the depth gradient is measured; about the
-    #: footprint of a 20 mm cup seen from 0.7 m by a D435 colour camera.
-    gradient_radius_px: int = 9
+    #: Radius (px) of the disc around the pick in which the depth gradient is measured. None: the
+    #: cup's own footprint, from its diameter, the focal length and the depth at the pick.
+    gradient_radius_px: int | None = None
     #: A held sample whose gradient measure exceeds this is relabelled negative (paper III.C).
-    gradient_threshold_deg: float = 35.0
+    gradient_threshold_deg: float = 60.0
     #: The gradient measure: this percentile of the slope inside the disc (high, so that a thin
     #: edge crossing the disc counts).
     gradient_percentile: float = 95.0
@@ -54,7 +54,7 @@ class BuildConfig:
             raise bad("patch_size", "must be an even number of pixels, at least 8")
         if not 1 <= self.rotations <= 360:
             raise bad("rotations", "must be between 1 and 360")
-        if not 0 < self.gradient_radius_px <= self.patch_size // 2:
+        if self.gradient_radius_px is not None and not 0 < self.gradient_radius_px <= self.patch_size // 2:
             raise bad("gradient_radius_px", f"must be in 1..{self.patch_size // 2}")
         if not 0 < self.gradient_threshold_deg < 90:
             raise bad("gradient_threshold_deg", "must be between 0 and 90 degrees")

@@ -47,11 +47,40 @@ _PROVENANCE = [
 ]
 
 SGPA_SCHEMA = pa.schema(
-    [*_PROVENANCE, pa.field("rotation", pa.int16()), pa.field("angle_deg", pa.float32()), pa.field("u", pa.int32()), pa.field("v", pa.int32()), pa.field("rgb", pa.binary()), pa.field("depth", pa.binary()), pa.field("label", pa.int8()), pa.field("label_original", pa.int8()), pa.field("relabelled", pa.bool_()), pa.field("gradient_deg", pa.float32()), pa.field("depth_valid_fraction", pa.float32()), pa.field("policy", pa.string()), pa.field("sim_outcome", pa.string())]
+    [
+        *_PROVENANCE,
+        pa.field("rotation", pa.int16()),
+        pa.field("angle_deg", pa.float32()),
+        pa.field("u", pa.int32()),
+        pa.field("v", pa.int32()),
+        pa.field("rgb", pa.binary()),
+        pa.field("depth", pa.binary()),
+        pa.field("label", pa.int8()),
+        pa.field("label_original", pa.int8()),
+        pa.field("relabelled", pa.bool_()),
+        pa.field("gradient_deg", pa.float32()),
+        pa.field("depth_valid_fraction", pa.float32()),
+        pa.field("policy", pa.string()),
+        pa.field("sim_outcome", pa.string()),
+    ]
 )
 
 FRE_SCHEMA = pa.schema(
-    [*_PROVENANCE, pa.field("roi", pa.list_(pa.int32(), 4)), pa.field("crop_u0", pa.int32()), pa.field("crop_v0", pa.int32()), pa.field("crop_width", pa.int32()), pa.field("crop_height", pa.int32()), pa.field("rgb", pa.binary()), pa.field("depth", pa.binary()), pa.field("regions", pa.list_(pa.list_(pa.int32(), 4))), pa.field("labels", pa.list_(pa.float32())), pa.field("good_maps", pa.binary()), pa.field("score_maps", pa.binary()), pa.field("label_model", pa.string())]
+    [
+        *_PROVENANCE,
+        pa.field("roi", pa.list_(pa.int32(), 4)),
+        pa.field("crop_u0", pa.int32()),
+        pa.field("crop_v0", pa.int32()),
+        pa.field("crop_width", pa.int32()),
+        pa.field("crop_height", pa.int32()),
+        pa.field("rgb", pa.binary()),
+        pa.field("depth", pa.binary()),
+        pa.field("regions", pa.list_(pa.list_(pa.int32(), 4))),
+        pa.field("labels", pa.list_(pa.float32())),
+        pa.field("good_maps", pa.binary()),
+        pa.field("score_maps", pa.binary()),
+        pa.field("label_model", pa.string()),
+    ]
 )
 
 SCHEMAS = {"sgpa": SGPA_SCHEMA, "fre": FRE_SCHEMA}

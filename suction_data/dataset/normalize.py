@@ -23,9 +23,9 @@ DEPTH_SCALE_M = 0.05
 
 
 # Standardising a uint8 is a table look-up: (256 values x 3 channels), laid out channel-first.
-_RGB_TABLE = ((np.arange(256, dtype=np.float32)[None, :] / 255 - IMAGENET_MEAN[:, None]) / IMAGENET_STD[:, None]).astype(
-    np.float32
-)
+_RGB_TABLE = (
+    (np.arange(256, dtype=np.float32)[None, :] / 255 - IMAGENET_MEAN[:, None]) / IMAGENET_STD[:, None]
+).astype(np.float32)
 
 
 def rgb_input(rgb: np.ndarray) -> np.ndarray:
@@ -67,7 +67,9 @@ def region_input(rgb: np.ndarray, depth_m: np.ndarray, size: int) -> tuple[np.nd
         planes = x.reshape(n * c, h, w).transpose(1, 2, 0)
         out = np.empty((size, size, n * c), np.float32)
         for i in range(0, n * c, 4):  # OpenCV area-resizes at most 4 channels at once
-            chunk = cv2.resize(np.ascontiguousarray(planes[..., i : i + 4]), (size, size), interpolation=cv2.INTER_AREA)
+            chunk = cv2.resize(
+                np.ascontiguousarray(planes[..., i : i + 4]), (size, size), interpolation=cv2.INTER_AREA
+            )
             out[..., i : i + 4] = chunk.reshape(size, size, -1)
         return np.ascontiguousarray(out.transpose(2, 0, 1).reshape(n, c, size, size))
 

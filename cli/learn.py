@@ -1,0 +1,144 @@
+"""``suction learn``, ``suction report``, ``suction evaluate``, ``suction detect``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import TextColumn
+
+from cli.console import err, out, progress
+
+
+def learn(
+    out_dir: Annotated[
+        Path, typer.Option("--out", help="Run folder; rerun the same command to resume.")
+    ] = Path("runs/learn"),
+    preset_name: Annotated[str, typer.Option("--preset", help="paper, cpu, demo or smoke.")] = "cpu",
+    config_file: Annotated[
+        Path | None, typer.Option("--config", help="A learn.toml to reproduce.", exists=True)
+    ] = None,
+    budget: Annotated[int | None, typer.Option(help="Training picks in all.")] = None,
+    round_picks: Annotated[int | None, typer.Option(help="Picks between trainings.")] = None,
+    test_picks: Annotated[int | None, typer.Option(help="Greedy test picks after each training.")] = None,
+    final_picks: Annotated[
+        int | None, typer.Option(help="Final test picks per policy and object set.")
+    ] = None,
+    target: Annotated[
+        float | None, typer.Option(help="Stop when a round's test reaches this success rate.")
+    ] = None,
+    objects: Annotated[
+        str | None, typer.Option(help="Training objects: seen, primitives, or a folder.")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the whole run.")] = None,
+    schedule: Annotated[str | None, typer.Option(help="Equation (1): intended or printed.")] = None,
+) -> None:
+    """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
+    from suction_loop.config import learn_preset
+    from suction_loop.learn import learn as run_learn
+    from suction_loop.learn import prepare_run
+
+    config = None
+    if config_file is None:
+        config = learn_preset(preset_name, budget=budget, round_picks=round_picks, test_picks=test_picks,
+                              final_picks=final_picks, target_success=target, objects=objects, seed=seed,
+                              schedule=schedule)  # fmt: skip
+    config = prepare_run(out_dir, config, config_file)
+    with progress(TextColumn("{task.fields[info]}")) as bar:
+        task = bar.add_task("starting", total=config.budget, info="")
+        picks_before = {"n": 0, "round": 0}
+
+        def show(stage: str, info: dict[str, Any]) -> None:
+            if stage == "pick":
+                if info["round"] != picks_before["round"]:
+                    picks_before.update(round=info["round"], n=(info["round"] - 1) * config.round_picks)
+                rate = info["successes"] / max(info["done"], 1)
+                bar.update(task, completed=picks_before["n"] + info["done"], info=f"success {rate:.0%}")
+            else:
+                bar.update(task, description=stage)
+
+        summary = run_learn(config, out_dir, progress=show)
+    final = {(r["policy"], r["objects"]): r for r in summary["final"]}
+    for (policy, objects), r in final.items():
+        out.print(
+            f"{policy:>14} on {objects:<10} {(r['success_rate'] or 0):.1%} ({r['successes']}/{r['picks']})",
+            markup=False,
+        )
+    out.print(f"report: {out_dir / 'report' / 'report.md'}", markup=False)
+
+
+def report(
+    run: Annotated[Path, typer.Argument(help="A suction learn run folder.", exists=True, file_okay=False)],
+) -> None:
+    """Write the run's figures and Markdown page (report/report.md)."""
+    from suction_loop.report import write_report
+
+    out.print(str(write_report(run)), markup=False)
+
+
+def evaluate(
+    models: Annotated[
+        list[Path] | None,
+        typer.Option("--model", help="Run folders (an SGPA run, and an FRE run for two-step)."),
+    ] = None,
+    policy: Annotated[
+        list[str] | None,
+        typer.Option("--policy", help="two-step, random-region, full-coverage, heuristic, random."),
+    ] = None,
+    objects: Annotated[str, typer.Option(help="seen, unseen, primitives, or a folder.")] = "seen",
+    picks: Annotated[int, typer.Option(min=1, help="Test picks per policy and seed.")] = 50,
+    seeds: Annotated[
+        list[int] | None, typer.Option("--seeds", help="Test scene seeds (repeat the option).")
+    ] = None,
+    out_dir: Annotated[Path, typer.Option("--out", help="Where episodes and results go.")] = Path(
+        "runs/evaluate"
+    ),
+) -> None:
+    """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
+    from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
+    from suction_train.checkpoint import read_config
+    from suction_train.errors import TrainError
+
+    runs = {read_config(m)["task"]: m for m in models or []}
+    results = []
+    for name in policy or ["two-step"]:
+        for seed in seeds or [0]:
+            pol = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"))
+            err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
+            results.append(
+                evaluate_policy(
+                    pol,
+                    name,
+                    objects=objects,
+                    picks=picks,
+                    seed=seed,
+                    out=out_dir / f"{name}-{objects}-{seed}",
+                )
+            )
+    if not results:
+        raise TrainError("nothing to evaluate")
+    write_results(results, out_dir, f"Evaluation on {objects}")
+    out.print((out_dir / "results.md").read_text(), markup=False)
+
+
+def detect(
+    rgb: Annotated[Path, typer.Option(help="Colour image (PNG/JPEG, any camera).", exists=True)],
+    depth: Annotated[
+        Path, typer.Option(help="Depth image: 16-bit PNG in mm, or .npy in metres.", exists=True)
+    ],
+    calib: Annotated[
+        Path, typer.Option(help="JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1].", exists=True)
+    ],
+    models: Annotated[list[Path], typer.Option("--model", help="The FRE and SGPA run folders.")],
+    out_file: Annotated[Path, typer.Option("--out", help="Overlay image to write.")] = Path("detection.png"),
+) -> None:
+    """Run the two-step detector on one frame from disk and draw the result."""
+    from suction_loop.detect_file import detect_file
+
+    det = detect_file(rgb, depth, calib, models, out_file)
+    info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
+            "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
+            "overlay": str(out_file)}  # fmt: skip
+    out.print(json.dumps(info, indent=2), markup=False)

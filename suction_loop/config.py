@@ -1,0 +1,139 @@
+"""The loop's configuration, its presets, and its TOML form (the run folder's ``learn.toml``)."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from suction_train.config import PRESETS as TRAIN_PRESETS
+from suction_train.errors import TrainError
+
+
+@dataclass(frozen=True)
+class LearnConfig:
+    """Everything a self-supervised run depends on; ``learn.toml`` in the run folder is this."""
+
+    preset: str = "cpu"
+    objects: str = "seen"
+    unseen_objects: str = "unseen"
+    #: Stop after this many training picks (the paper: 1000 in simulation)...
+    budget: int = 1000
+    #: ...or as soon as a round's test reaches this success rate (None: run the whole budget).
+    target_success: float | None = None
+    #: Picks between trainings (the paper: 100), and greedy test picks after each training (50).
+    round_picks: int = 100
+    test_picks: int = 50
+    #: The final test on seen and on unseen objects (the paper: 150 each), and the baselines'.
+    final_picks: int = 150
+    baselines: tuple[str, ...] = ("random-region", "full-coverage", "heuristic", "random")
+    sgpa_preset: str = "cpu"
+    fre_preset: str = "cpu"
+    sgpa_epochs: int | None = None
+    fre_epochs: int | None = None
+    #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
+    #: the most recent frames (None: all, as in the paper).
+    fre_max_frames: int | None = 300
+    #: Equation (1): "intended" (the default) or "printed" (see suction_loop/schedule.py).
+    schedule: str = "intended"
+    seed: int = 0
+    rearrange_every: int = 50
+    #: The simulated clock's start, fixed so that a run is reproducible byte for byte.
+    created: str = "2026-01-01T00:00:00+00:00"
+
+    def __post_init__(self) -> None:
+        checks = {
+            "budget": self.budget >= 1,
+            "round_picks": 1 <= self.round_picks <= self.budget,
+            "test_picks": self.test_picks >= 1,
+            "final_picks": self.final_picks >= 1,
+            "target_success": self.target_success is None or 0 < self.target_success <= 1,
+            "sgpa_preset": self.sgpa_preset in TRAIN_PRESETS,
+            "fre_preset": self.fre_preset in TRAIN_PRESETS,
+            "fre_max_frames": self.fre_max_frames is None or self.fre_max_frames >= 1,
+            "schedule": self.schedule in ("intended", "printed"),
+            "rearrange_every": self.rearrange_every >= 1,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise TrainError(f"learn config {name}={getattr(self, name)!r} is not valid")
+        from suction_loop.evaluate import POLICY_NAMES
+
+        unknown = set(self.baselines) - set(POLICY_NAMES)
+        if unknown:
+            raise TrainError(f"learn config baselines: unknown {', '.join(sorted(unknown))}")
+
+    @property
+    def rounds(self) -> int:
+        return -(-self.budget // self.round_picks)
+
+
+def _demo() -> LearnConfig:
+    return LearnConfig(preset="demo", budget=200, round_picks=100, test_picks=30, final_picks=50,
+                       sgpa_epochs=6, fre_epochs=6, fre_max_frames=100)  # fmt: skip
+
+
+def _smoke() -> LearnConfig:
+    return LearnConfig(preset="smoke", objects="primitives", unseen_objects="primitives-unseen", budget=12,
+                       round_picks=6, test_picks=3, final_picks=3, baselines=("random",), sgpa_preset="smoke",
+                       fre_preset="smoke", fre_max_frames=6, rearrange_every=6)  # fmt: skip
+
+
+LEARN_PRESETS = {
+    "paper": lambda: LearnConfig(
+        preset="paper", sgpa_preset="paper", fre_preset="paper", fre_max_frames=None
+    ),
+    "cpu": lambda: LearnConfig(preset="cpu", fre_epochs=10),
+    "demo": _demo,
+    "smoke": _smoke,
+}
+
+
+def learn_preset(name: str, **overrides: Any) -> LearnConfig:
+    """A preset with options overriding it (None: keep the preset's value)."""
+    try:
+        base = LEARN_PRESETS[name]()
+    except KeyError:
+        raise TrainError(f"unknown learn preset {name!r}; known: {', '.join(LEARN_PRESETS)}") from None
+    changes = {k: v for k, v in overrides.items() if v is not None}
+    unknown = set(changes) - {f.name for f in fields(LearnConfig)}
+    if unknown:
+        raise TrainError(f"unknown learn options: {', '.join(sorted(unknown))}")
+    return replace(base, **changes)
+
+
+def to_toml(config: LearnConfig) -> str:
+    """The config as TOML (``None`` values are written as comments: TOML has no null)."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, tuple | list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return repr(v)
+
+    lines = [
+        "# suction learn: the fully resolved configuration of this run.",
+        "# Reproduce: suction learn --config learn.toml --out DIR",
+        "",
+    ]
+    for key, v in asdict(config).items():
+        lines.append(f"# {key} = (none)" if v is None else f"{key} = {value(v)}")
+    return "\n".join(lines) + "\n"
+
+
+def from_toml(path: Path) -> LearnConfig:
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise TrainError(f"cannot read learn config {path}: {exc}") from None
+    names = {f.name for f in fields(LearnConfig)}
+    unknown = set(data) - names
+    if unknown:
+        raise TrainError(f"{path}: unknown keys {', '.join(sorted(unknown))}")
+    if "baselines" in data:
+        data["baselines"] = tuple(data["baselines"])
+    return LearnConfig(**data)

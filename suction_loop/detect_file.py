@@ -1,0 +1,96 @@
+"""``suction detect``: the detector on one frame from disk, from any camera, with an overlay."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from suction_data.episode.records import CameraIntrinsics
+from suction_data.errors import ConfigError
+from suction_data.geometry import GRID_SIZE, PixelBox, grid_points
+from suction_train.checkpoint import read_config
+from suction_train.detector import Detection, TwoStepDetector
+
+
+def read_frame(
+    rgb_path: Path, depth_path: Path, calib_path: Path
+) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics, PixelBox]:
+    bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ConfigError(f"{rgb_path} is not an image OpenCV can read")
+    rgb = np.ascontiguousarray(bgr[..., ::-1])
+    if depth_path.suffix == ".npy":
+        depth = np.load(depth_path, allow_pickle=False).astype(np.float32)
+    else:
+        raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
+        if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
+            raise ConfigError(
+                f"{depth_path}: depth must be a 16-bit single-channel PNG in millimetres, or .npy metres"
+            )
+        depth = raw.astype(np.float32) / 1000.0
+    depth[~(depth > 0)] = np.nan
+    if depth.shape != rgb.shape[:2]:
+        raise ConfigError(
+            f"depth is {depth.shape[1]}x{depth.shape[0]} but the colour image is {rgb.shape[1]}x{rgb.shape[0]}"
+        )
+    try:
+        c = json.loads(calib_path.read_text())
+        k = CameraIntrinsics(
+            rgb.shape[1], rgb.shape[0], float(c["fx"]), float(c["fy"]), float(c["cx"]), float(c["cy"])
+        )
+        roi = PixelBox(*(int(x) for x in c["roi"]))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(
+            f"{calib_path}: needs JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1] ({exc})"
+        ) from None
+    if not roi.inside(k.width, k.height):
+        raise ConfigError(f"roi {roi} lies outside the {k.width}x{k.height} image")
+    return rgb, depth, k, roi
+
+
+def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
+    """Regions (the chosen one thick), the SGPA map of the tried regions, and the chosen point."""
+    img = np.ascontiguousarray(rgb[..., ::-1]).copy()
+    for i, r in enumerate(det.regions):
+        cv2.rectangle(img, (r.u0, r.v0), (r.u1 - 1, r.v1 - 1), (200, 200, 200), 1)
+        if np.isfinite(det.fre_scores[i]):
+            cv2.putText(
+                img,
+                f"{det.fre_scores[i]:.2f}",
+                (r.u0 + 3, r.v0 + 12),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.35,
+                (255, 255, 255),
+                1,
+            )
+    for index, prob in det.sgpa_maps.items():
+        if index < 0:
+            continue
+        for (u, v), p in zip(grid_points(det.regions[index]), prob.reshape(-1), strict=True):
+            colour = (0, int(255 * p), int(255 * (1 - p)))
+            cv2.circle(img, (int(u), int(v)), 1, colour, -1)
+    if det.region is not None:
+        r = det.region
+        cv2.rectangle(img, (r.u0, r.v0), (r.u1 - 1, r.v1 - 1), (0, 255, 255), 2)
+    if det.pixel is not None:
+        cv2.circle(img, det.pixel, 7, (0, 255, 0), 2)
+    return img
+
+
+def detect_file(
+    rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path
+) -> Detection:
+    runs = {read_config(m)["task"]: m for m in models}
+    if set(runs) != {"sgpa", "fre"}:
+        raise ConfigError("--model needs an FRE run and an SGPA run")
+    rgb, depth, k, roi = read_frame(rgb_path, depth_path, calib_path)
+    det = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"]).detect(rgb, depth, k, roi)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), overlay(rgb, det))
+    return det
+
+
+__all__ = ["GRID_SIZE", "detect_file", "overlay", "read_frame"]

@@ -1,0 +1,230 @@
+"""Test picks in fresh scenes (``suction evaluate``): success with a Wilson interval, region
+omission from simulation ground truth, detection time per stage, picks per hour.
+
+The test picks are recorded as episodes like any other (open them in Foxglove); the numbers are
+computed back from those files, so what is reported is what was recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_collect import CollectConfig, collect
+from sim_collect.policies import AvoidRepeats, Policy, make_policy
+from suction_data.episode import read_episode
+from suction_data.episode.records import Frame, PickAction
+from suction_data.geometry import PixelBox
+from suction_train.detector import TwoStepDetector
+from suction_train.errors import TrainError
+
+#: Seeds of test scenes live far from training seeds, so no test scene is ever trained on.
+TEST_SEED_OFFSET = 1_000_000
+#: A fixed clock for evaluation episodes, so that the same seed gives the same files.
+EVAL_CREATED = "2026-01-01T00:00:00+00:00"
+
+#: Policies ``suction evaluate`` knows: the paper's method, the baselines of Figure 13 and Table II.
+POLICY_NAMES = ("two-step", "random-region", "full-coverage", "heuristic", "random")
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of a success rate."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+class _Timed:
+    """Times each decision and keeps the detector's per-stage timings."""
+
+    def __init__(self, policy: Policy) -> None:
+        self.policy = policy
+        self.name = getattr(policy, "name", "policy")
+        self.seconds: list[float] = []
+        self.stages: list[dict[str, float]] = []
+
+    def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
+        t0 = time.perf_counter()
+        action = self.policy(frame, roi, rng)
+        self.seconds.append(time.perf_counter() - t0)
+        inner = getattr(self.policy, "policy", self.policy)
+        det = getattr(inner, "last", None)
+        if det is not None:
+            self.stages.append(dict(det.timings))
+        return action
+
+
+@dataclass
+class PolicyResult:
+    policy: str
+    objects: str
+    picks: int
+    successes: int
+    success_rate: float | None
+    ci95: tuple[float, float]
+    #: Share of region-choosing picks whose region holds no object (simulation ground truth).
+    omission_rate: float | None
+    decision_ms: dict[str, dict[str, float]] = field(default_factory=dict)
+    picks_per_hour: float | None = None
+    outcomes: dict[str, int] = field(default_factory=dict)
+    episodes: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _quantiles(values: list[float]) -> dict[str, float]:
+    arr = np.asarray(values) * 1e3
+    return {"median": float(np.median(arr)), "p95": float(np.percentile(arr, 95))} if len(arr) else {}
+
+
+def make_eval_policy(
+    name: str, sgpa_run: Path | None = None, fre_run: Path | None = None, **detector_kw: Any
+) -> Policy:
+    """A policy by name; learned ones are built from run folders and never repeat a failed spot in
+    a scene that did not move."""
+    if name in ("random", "heuristic"):
+        return make_policy(name)
+    if name not in POLICY_NAMES:
+        raise TrainError(f"unknown policy {name!r}; known: {', '.join(POLICY_NAMES)}")
+    if sgpa_run is None or (name == "two-step" and fre_run is None):
+        raise TrainError(f"policy {name} needs --model runs: an SGPA run (and an FRE run for two-step)")
+    det = TwoStepDetector.from_runs(
+        fre_run if name == "two-step" else None, sgpa_run, mode=name, **detector_kw
+    )
+    return AvoidRepeats(det)
+
+
+def evaluate_policy(
+    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path
+) -> PolicyResult:
+    """Run ``picks`` test picks with ``policy`` in the scenes of ``seed`` (offset away from
+    training seeds); the episodes go to ``out``. Rerunning continues a cut evaluation."""
+    timed = _Timed(policy)
+    resume = (out / "collection.json").exists()
+    config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,
+                           created=EVAL_CREATED, resume=resume)  # fmt: skip
+    collect(config, policy=timed)
+    successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
+    outcomes: Counter[str] = Counter()
+    for path in sorted(out.glob("*.mcap")):
+        episode = read_episode(path)
+        prev = None
+        for a in episode.attempts:
+            attempts += 1
+            successes += a.vacuum.held
+            if a.sim is not None:
+                outcomes[a.sim.outcome] += 1
+                if a.action.region_index is not None and "region_object_pixels" in a.sim.values:
+                    with_region += 1
+                    omitted += a.sim.values["region_object_pixels"] == 0
+            start = a.frame.stamp_ns if prev is None else prev
+            sim_seconds += (a.vacuum.stamp_ns - start) / 1e9
+            prev = a.vacuum.stamp_ns
+    decide = sum(timed.seconds) / max(len(timed.seconds), 1)
+    per_pick = sim_seconds / max(attempts, 1) + decide
+    decision = {"decide": _quantiles(timed.seconds)}
+    for stage in ("fre", "sgpa", "select", "total"):
+        values = [s[stage] for s in timed.stages if stage in s]
+        if values:
+            decision[stage] = _quantiles(values)
+    return PolicyResult(
+        policy=name,
+        objects=objects,
+        picks=attempts,
+        successes=successes,
+        success_rate=successes / attempts if attempts else None,
+        ci95=wilson(successes, attempts),
+        omission_rate=omitted / with_region if with_region else None,
+        decision_ms=decision,
+        picks_per_hour=3600 / per_pick if per_pick > 0 else None,
+        outcomes=dict(outcomes.most_common()),
+        episodes=str(out),
+    )
+
+
+def results_markdown(results: list[PolicyResult]) -> str:
+    lines = [
+        "| policy | objects | picks | success | 95 % CI | region omission | decision ms (median / p95) | picks/hour |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        rate = "n/a" if r.success_rate is None else f"{r.success_rate:.1%}"
+        om = "-" if r.omission_rate is None else f"{r.omission_rate:.1%}"
+        d = r.decision_ms.get("decide", {})
+        dm = f"{d['median']:.0f} / {d['p95']:.0f}" if d else "-"
+        pph = "-" if r.picks_per_hour is None else f"{r.picks_per_hour:.0f}"
+        lines.append(
+            f"| {r.policy} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {dm} | {pph} |"
+        )
+    return "\n".join(lines)
+
+
+def table_ii(results: list[PolicyResult]) -> str:
+    """The paper's Table II analogue: region detection time and omission rate."""
+    rows = {
+        "two-step": "FRE-Net (two-step)",
+        "full-coverage": "Fully covered SGPA-Net",
+        "random-region": "Random region",
+    }
+    lines = ["| region detection | time per detection (median) | omission rate |", "|---|---|---|"]
+    for key, label in rows.items():
+        for r in results:
+            if r.policy == key:
+                t = r.decision_ms.get("total", r.decision_ms.get("decide", {}))
+                om = "≈ 0 (no region)" if key == "full-coverage" else (
+                    "-" if r.omission_rate is None else f"{r.omission_rate:.1%}")  # fmt: skip
+                lines.append(
+                    f"| {label} ({r.objects}) | {t.get('median', float('nan')) / 1e3:.3f} s | {om} |"
+                )
+    return "\n".join(lines)
+
+
+def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluation") -> None:
+    """results.json, results.md and a bar chart PNG comparing policies (as the paper's Figure 13)."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "results.json").write_text(json.dumps([r.to_json() for r in results], indent=2) + "\n")
+    md = f"# {title}\n\n{results_markdown(results)}\n\n## Region detection (Table II analogue)\n\n{table_ii(results)}\n"
+    md += "\n![success by policy](success.png)\n"
+    (out / "results.md").write_text(md)
+    bar_chart(results, out / "success.png", title)
+
+
+def bar_chart(results: list[PolicyResult], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = [f"{r.policy}\n({r.objects})" for r in results]
+    rates = [100 * (r.success_rate or 0) for r in results]
+    err = [
+        [100 * ((r.success_rate or 0) - r.ci95[0]) for r in results],
+        [100 * (r.ci95[1] - (r.success_rate or 0)) for r in results],
+    ]
+    fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(results)), 3.6), dpi=110)
+    ax.bar(
+        labels,
+        rates,
+        yerr=err,
+        capsize=4,
+        color=["tab:green" if r.policy == "two-step" else "tab:gray" for r in results],
+    )
+    ax.set_ylabel("suction success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(title)
+    for i, v in enumerate(rates):
+        ax.text(i, v + 2, f"{v:.0f}%", ha="center", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,261 @@
+"""The self-supervised loop (paper, Figure 4): greedy-policy sampling, and every round of picks:
+add the new episodes to the dataset, train SGPA-Net, label FRE regions with it, train FRE-Net,
+test greedily in scenes never trained on; then the final tests and the baselines.
+
+Every stage records its completion in ``state.json`` after its outputs are written, and every
+stage can be rerun on partial outputs (the collector resumes a cut collection, the dataset build
+is incremental, the trainers resume), so a killed ``suction learn`` rerun with the same command
+continues from the last completed stage, losing at most the attempt in progress.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from sim_collect import CollectConfig, collect
+from sim_collect.policies import AvoidRepeats, RandomPolicy
+from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset.manifest import write_atomic
+from suction_data.episode import read_episode
+from suction_loop.config import LearnConfig, from_toml, to_toml
+from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
+from suction_loop.policies import MixedPolicy
+from suction_loop.schedule import greedy_probability
+from suction_train.config import preset
+from suction_train.detector import TwoStepDetector
+from suction_train.errors import TrainError
+from suction_train.scorer import SGPAScorer
+from suction_train.train import train
+
+#: progress(stage, info): a stage starts ("round 3: train SGPA") or a pick is made.
+Progress = Callable[[str, dict[str, Any]], None]
+
+#: The loop's dataset splits by attempt: a round of 100 picks is only two episodes, and every
+#: training needs a validation side (the real test is the greedy test in unseen scenes).
+DATASET_CONFIG = BuildConfig(split_by="attempt")
+FINAL_SEED = 10_000
+
+
+class _State:
+    """``state.json``: completed stages and their results, written atomically."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"done": {}}
+
+    def done(self, stage: str) -> bool:
+        return stage in self.data["done"]
+
+    def get(self, stage: str) -> Any:
+        return self.data["done"][stage]
+
+    def finish(self, stage: str, result: Any) -> Any:
+        self.data["done"][stage] = result
+        write_atomic(self.path, (json.dumps(self.data, indent=2, sort_keys=True) + "\n").encode())
+        return result
+
+
+def _stage(state: _State, name: str, fn: Callable[[], Any], progress: Progress | None) -> Any:
+    if state.done(name):
+        return state.get(name)
+    if progress:
+        progress(name, {})
+    t0 = time.perf_counter()
+    result = fn()
+    if isinstance(result, dict):
+        result["seconds"] = time.perf_counter() - t0
+    return state.finish(name, result)
+
+
+def _fresh(folder: Path) -> Path:
+    """A folder for a stage that cannot continue partial output: emptied first."""
+    if folder.exists():
+        shutil.rmtree(folder)
+    return folder
+
+
+def _episodes(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*.mcap"))
+
+
+def _picks_summary(folder: Path) -> dict[str, Any]:
+    picks = successes = greedy = greedy_held = 0
+    for path in _episodes(folder):
+        for a in read_episode(path).attempts:
+            picks += 1
+            successes += a.vacuum.held
+            if a.action.policy == "greedy":
+                greedy += 1
+                greedy_held += a.vacuum.held
+    return {"picks": picks, "successes": successes, "greedy_picks": greedy, "greedy_successes": greedy_held}
+
+
+def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None) -> LearnConfig:
+    """The run's config: from ``--config``, or the given one; a rerun must match ``learn.toml``."""
+    if config_file is not None:
+        config = from_toml(config_file)
+    assert config is not None
+    stored = out / "learn.toml"
+    if stored.exists():
+        old = from_toml(stored)
+        if old != config:
+            diff = [k for k, v in asdict(config).items() if asdict(old)[k] != v]
+            raise TrainError(
+                f"{out} holds a run with other settings ({', '.join(diff)}); resume with the same options or use a new --out"
+            )
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        write_atomic(stored, to_toml(config).encode())
+    return config
+
+
+def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = None) -> dict[str, Any]:
+    """Run (or resume) the loop into ``out``; returns the summary that the report is made from."""
+    run = Path(out)
+    state = _State(run / "state.json")
+    detector: TwoStepDetector | None = None
+    picks_done = 0
+    rounds: list[dict[str, Any]] = []
+    for r in range(1, config.rounds + 1):
+        entry, detector = _round(config, run, state, r, picks_done, detector, progress)
+        picks_done = entry["picks"]
+        rounds.append(entry)
+        if (
+            config.target_success is not None
+            and (entry["test"]["success_rate"] or 0) >= config.target_success
+        ):
+            break
+    last = run / "rounds" / f"r{len(rounds):02d}"
+    final = _final(config, run, state, last, progress)
+    summary = {"config": asdict(config), "rounds": rounds, "final": final}
+    write_atomic(run / "summary.json", (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
+    from suction_loop.report import write_report
+
+    write_report(run)
+    return summary
+
+
+def _round(
+    config: LearnConfig,
+    run: Path,
+    state: _State,
+    r: int,
+    picks_done: int,
+    detector: TwoStepDetector | None,
+    progress: Progress | None,
+) -> tuple[dict[str, Any], TwoStepDetector]:
+    """One round: collect, build, SGPA, FRE labels, FRE, test. Returns its log entry and the
+    round's detector."""
+    rd = run / "rounds" / f"r{r:02d}"
+    dataset = run / "dataset"
+    picks = min(config.round_picks, config.budget - picks_done)
+
+    def p(n: int) -> float:
+        return greedy_probability(n, form=config.schedule)
+
+    def do_collect() -> dict[str, Any]:
+        greedy = AvoidRepeats(detector) if detector is not None else None
+        policy = MixedPolicy(greedy, RandomPolicy(), p, start=picks_done)
+        folder = rd / "collect"
+        cfg = CollectConfig(out=folder, picks=picks, objects=config.objects, seed=config.seed * 1000 + r,
+                            rearrange_every=config.rearrange_every, created=config.created,
+                            resume=(folder / "collection.json").exists())  # fmt: skip
+
+        def tick(pr: Any) -> None:
+            if progress:
+                progress("pick", {"round": r, "done": pr.picks, "total": pr.total, "successes": pr.successes})
+
+        collect(cfg, policy=policy, progress=tick)
+        return {**_picks_summary(folder), "greedy_probability_at_start": p(picks_done)}
+
+    def do_build() -> dict[str, Any]:
+        report = build_dataset(_episodes(rd / "collect"), dataset, DATASET_CONFIG)
+        return {"problems": report.problems, "counts": report.manifest["counts"],
+                "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
+
+    def do_sgpa() -> dict[str, Any]:
+        result = train(dataset, rd / "sgpa", preset(config.sgpa_preset, "sgpa", epochs=config.sgpa_epochs),
+                       preset=config.sgpa_preset)  # fmt: skip
+        return {"best": result.best}
+
+    def do_fre_data() -> dict[str, Any]:
+        # The most recent frames, up to fre_max_frames, labelled by this round's SGPA-Net.
+        eps: list[Path] = []
+        frames = 0
+        for rr in range(r, 0, -1):
+            for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
+                n = len(read_episode(path).attempts)
+                if config.fre_max_frames is not None and frames + n > config.fre_max_frames and eps:
+                    break
+                eps.append(path)
+                frames += n
+        report = build_dataset(eps, _fresh(rd / "fre-data"), DATASET_CONFIG, scorer=SGPAScorer(rd / "sgpa"))
+        return {
+            "frames": report.manifest["counts"]["attempts_read"],
+            "label_model": report.manifest["fre_label_model"],
+        }
+
+    def do_fre() -> dict[str, Any]:
+        result = train(rd / "fre-data", rd / "fre", preset(config.fre_preset, "fre", epochs=config.fre_epochs),
+                       preset=config.fre_preset)  # fmt: skip
+        return {"best": result.best}
+
+    collected = _stage(state, f"r{r:02d}.collect", do_collect, progress)
+    built = _stage(state, f"r{r:02d}.build", do_build, progress)
+    sgpa = _stage(state, f"r{r:02d}.sgpa", do_sgpa, progress)
+    fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
+    fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
+    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa")
+
+    def do_test() -> dict[str, Any]:
+        result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
+                                 picks=config.test_picks, seed=r, out=rd / "test")  # fmt: skip
+        return result.to_json()
+
+    test = _stage(state, f"r{r:02d}.test", do_test, progress)
+    entry = {"round": r, "picks": picks_done + collected["picks"], "collect": collected, "build": built,
+             "sgpa": sgpa, "fre_data": fre_data, "fre": fre, "test": test}  # fmt: skip
+    return entry, new_detector
+
+
+def _final(
+    config: LearnConfig, run: Path, state: _State, last: Path, progress: Progress | None
+) -> list[dict[str, Any]]:
+    """The final tests of the latest networks on seen and unseen objects, and the baselines on
+    the very scenes the networks were tested in."""
+    plan = [("two-step", config.objects), ("two-step", config.unseen_objects)]
+    plan += [(b, config.objects) for b in config.baselines]
+    results = []
+    for name, objects in plan:
+        side = "seen" if objects == config.objects else "unseen"
+
+        def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
+            policy = make_eval_policy(name, last / "sgpa", last / "fre")
+            return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
+                                   out=run / "final" / side / name).to_json()  # fmt: skip
+
+        results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
+    write_results([_as_result(r) for r in results], run / "final", "Final test")
+    return results
+
+
+def _as_result(d: dict[str, Any]) -> PolicyResult:
+    d = {k: v for k, v in d.items() if k != "seconds"}
+    d["ci95"] = tuple(d["ci95"])
+    return PolicyResult(**d)
+
+
+def load_summary(run: Path) -> dict[str, Any]:
+    path = run / "summary.json"
+    if not path.exists():
+        raise TrainError(f"{run} has no summary.json: is it a finished `suction learn` run?")
+    return json.loads(path.read_text())
+
+
+__all__ = ["DATASET_CONFIG", "learn", "load_summary", "prepare_run", "read_manifest"]
