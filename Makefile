@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# The main job: a complete small self-supervised run in the simulator, with its report
+# (rerunning continues it, or, once finished, prints its results again).
 demo: $(STAMP)
-	$(BIN)/suction episode synth --out demo/episodes/synthetic-0000.mcap --attempts 30 --seed 0 --overwrite
-	$(BIN)/suction episode info demo/episodes/synthetic-0000.mcap
+	$(BIN)/suction learn --preset demo --out demo/learn
 
 test: $(STAMP)
 	$(BIN)/pytest -q
@@ -31,6 +32,10 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/episode_io.py
+	$(BIN)/python benchmarks/collect.py
+	$(BIN)/python benchmarks/build_dataset.py
+	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/detect.py
 
 clean:
 	rm -rf demo .pytest_cache .ruff_cache .mypy_cache

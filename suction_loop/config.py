@@ -71,7 +71,7 @@ class LearnConfig:
 
 def _demo() -> LearnConfig:
     return LearnConfig(preset="demo", budget=200, round_picks=100, test_picks=30, final_picks=50,
-                       sgpa_epochs=6, fre_epochs=6, fre_max_frames=100)  # fmt: skip
+                       sgpa_epochs=6, fre_epochs=6, fre_max_frames=50)  # fmt: skip
 
 
 def _smoke() -> LearnConfig:
@@ -84,7 +84,7 @@ LEARN_PRESETS = {
     "paper": lambda: LearnConfig(
         preset="paper", sgpa_preset="paper", fre_preset="paper", fre_max_frames=None
     ),
-    "cpu": lambda: LearnConfig(preset="cpu", fre_epochs=10),
+    "cpu": lambda: LearnConfig(preset="cpu", fre_epochs=10, fre_max_frames=150),
     "demo": _demo,
     "smoke": _smoke,
 }

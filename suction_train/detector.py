@@ -183,7 +183,13 @@ class TwoStepDetector:
             fre_scores = np.full(len(regions), np.nan, np.float32)
             order = (rng if rng is not None else np.random.default_rng()).permutation(len(regions))
         det = Detection(
-            None, None, None, None, regions, fre_scores, timings={"fre": time.perf_counter() - t0}
+            None,
+            None,
+            None,
+            None,
+            regions,
+            fre_scores,
+            timings={"fre": time.perf_counter() - t0 if self.mode == "two-step" else 0.0},
         )
         sgpa_time = select_time = 0.0
         for index in order:

@@ -88,7 +88,7 @@ def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStrea
         "seed": config.seed,
         "dataset": {
             "path": str(dataset),
-            "manifest_sha256": manifest_digest(dataset),
+            "manifest_digest": manifest_digest(dataset),
             "class_balance": manifest["class_balance"],
             "counts": manifest["counts"],
         },
@@ -101,7 +101,7 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
     for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
         if old.get(key) != new.get(key):
             return what
-    if old["dataset"]["manifest_sha256"] != new["dataset"]["manifest_sha256"]:
+    if old["dataset"]["manifest_digest"] != new["dataset"]["manifest_digest"]:
         return "dataset (its manifest changed)"
     return None
 

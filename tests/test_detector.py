@@ -110,3 +110,52 @@ def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
     assert action.region_index is not None and 0 <= action.scores["fre"] <= 1
     assert np.linalg.norm(action.normal) == pytest.approx(1.0, abs=1e-5)
     assert build_dataset  # the same geometry module feeds both; see test_detector_regions_are_the_dataset_regions
+
+
+def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty() -> None:
+    from suction_data.episode import DepthImage, Frame
+    from suction_data.synthetic import EXTRINSICS
+
+    rgb, depth = _frame()
+    frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
+    roi = PixelBox(*BIN_BOX)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    calls = []
+
+    def low(r, d):
+        calls.append(1)
+        p = torch.full((len(r),), 0.1)
+        if len(calls) == 2:
+            p[100] = 0.3  # the most probable point, in the second region tried, still below 0.5
+        return p
+
+    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32")  # type: ignore[arg-type]
+    action = guess(frame, roi, np.random.default_rng(0))
+    assert action is not None and action.scores["best_guess"] == 1.0 and action.scores["sgpa"] == pytest.approx(0.3)
+    assert action.region_index == 1 and action.pixel == tuple(grid_points(region_candidates(roi)[1])[100])
+    # A spot that failed in this unchanged scene is not chosen again.
+    calls.clear()
+    again = guess(frame, roi, np.random.default_rng(0), exclude=(action.pixel,))
+    assert again is not None and again.pixel != action.pixel
+    calls.clear()
+    strict = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", best_guess=False)  # type: ignore[arg-type]
+    assert strict(frame, roi, np.random.default_rng(0)) is None
+
+
+def test_baseline_modes() -> None:
+    from suction_train.detector import full_coverage_points
+
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    pts, shape = full_coverage_points(roi)
+    assert shape[0] * shape[1] == len(pts) and all(roi.contains(u, v) for u, v in pts)
+    assert abs(pts[1, 0] - pts[0, 0] - 100 / 17) <= 1
+    sgpa = _Fixed("sgpa", lambda r, d: torch.linspace(0, 1, len(r)))
+    full = TwoStepDetector(None, sgpa, mode="full-coverage", precision="fp32").detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    assert full.pixel is not None and full.region_index is None and full.sgpa_maps[-1].shape == shape
+    assert full.timings["fre"] == 0.0
+    rand = TwoStepDetector(None, sgpa, mode="random-region", precision="fp32")  # type: ignore[arg-type]
+    picked = {rand.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)}
+    assert len(picked) > 1
+    with pytest.raises(Exception, match="FRE model"):
+        TwoStepDetector(None, sgpa, precision="fp32")  # type: ignore[arg-type]

@@ -106,7 +106,7 @@ def test_a_network_fits_a_tiny_dataset(tmp_path: Path, dataset: Path) -> None:
     assert files == {"config.json", "model.safetensors", "metrics.jsonl", "last.safetensors", "last.json"}
     config_doc = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config_doc["model"]["name"] == "sgpa-tiny" and config_doc["preset"] == "smoke"
-    assert len(config_doc["dataset"]["manifest_sha256"]) == 64 and "class_balance" in config_doc["dataset"]
+    assert len(config_doc["dataset"]["manifest_digest"]) == 64 and "class_balance" in config_doc["dataset"]
     model, _ = load_run(tmp_path / "run")
     assert set(model.state_dict()) == set(load_file(str(tmp_path / "run" / "model.safetensors")))
 

@@ -116,5 +116,9 @@ def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
 
 
 def manifest_digest(root: Path) -> str:
-    """The sha256 of ``manifest.json``: what a training run records as its dataset's identity."""
-    return sha256_file(root / MANIFEST)
+    """The dataset's identity, recorded by training runs: the sha256 of its manifest's canonical
+    JSON without the times it was created and updated (a rebuild of the same data is the same
+    dataset; any change to a shard, count or setting is not)."""
+    manifest = read_manifest(root)
+    stable = {k: v for k, v in manifest.items() if k not in ("created", "updated")}
+    return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()

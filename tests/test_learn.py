@@ -1,0 +1,167 @@
+"""The self-supervised loop: the schedule, the mixed policy, a smoke run end to end, resume after
+a kill at each stage, the report, and evaluation."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from suction_loop.config import LearnConfig, from_toml, learn_preset, to_toml
+from suction_loop.evaluate import wilson
+from suction_loop.learn import learn, prepare_run
+from suction_loop.policies import MixedPolicy
+from suction_loop.schedule import greedy_probability
+from suction_train.errors import TrainError
+
+
+def test_schedule_matches_equation_one() -> None:
+    a_e, a_s, a_d = 0.05, 0.8, 2000
+    for n in (0, 100, 1000, 5000, 50_000):
+        assert greedy_probability(n) == pytest.approx(1 - (a_e + (a_s - a_e) * math.exp(-n / a_d)))
+        assert greedy_probability(n, form="printed") == pytest.approx(1 - (a_e + (a_s - a_e)) * math.exp(-n / a_d))
+    assert greedy_probability(0) == pytest.approx(0.2)
+    assert greedy_probability(10**7) == pytest.approx(0.95)  # 5 % exploration for ever
+    assert greedy_probability(10**7, form="printed") == pytest.approx(1.0)
+    with pytest.raises(TrainError):
+        greedy_probability(0, form="typo")
+
+
+def test_mixed_policy_follows_the_schedule_and_explores_when_greedy_sees_nothing() -> None:
+    from suction_data.episode import PickAction
+
+    calls = {"greedy": 0, "explore": 0}
+
+    def greedy(frame, roi, rng):
+        calls["greedy"] += 1
+        return None if calls["greedy"] % 2 else PickAction(pixel=(1, 1), point=(0, 0, 1), policy="greedy")
+
+    def explore(frame, roi, rng):
+        calls["explore"] += 1
+        return PickAction(pixel=(2, 2), point=(0, 0, 1), policy="random")
+
+    policy = MixedPolicy(greedy, explore, lambda n: 0.7)
+    rng = np.random.default_rng(0)
+    actions = [policy(None, None, rng) for _ in range(2000)]  # type: ignore[arg-type]
+    share = calls["greedy"] / 2000
+    assert 0.66 < share < 0.74 and policy.n == 2000
+    assert sum(a.policy == "greedy" for a in actions) == calls["greedy"] // 2
+    none_first = MixedPolicy(None, explore, lambda n: 1.0)
+    assert none_first(None, None, rng).policy == "random"  # type: ignore[arg-type, union-attr]
+
+
+def test_wilson_interval() -> None:
+    lo, hi = wilson(93, 100)
+    assert lo == pytest.approx(0.8625, abs=1e-3) and hi == pytest.approx(0.9657, abs=1e-3)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_config_round_trips_through_toml(tmp_path: Path) -> None:
+    config = learn_preset("demo", seed=3, target_success=0.9)
+    path = tmp_path / "learn.toml"
+    path.write_text(to_toml(config))
+    assert from_toml(path) == config
+    with pytest.raises(TrainError, match="budget"):
+        LearnConfig(budget=0)
+    with pytest.raises(TrainError, match="unknown learn preset"):
+        learn_preset("turbo")
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("learn") / "run"
+    config = prepare_run(run, learn_preset("smoke"), None)
+    learn(config, run)
+    return run
+
+
+def test_smoke_run_end_to_end(smoke_run: Path) -> None:
+    summary = json.loads((smoke_run / "summary.json").read_text())
+    rounds = summary["rounds"]
+    assert [r["picks"] for r in rounds] == [6, 12]
+    assert rounds[0]["collect"]["greedy_picks"] == 0  # before the first training, every pick explores
+    for r in rounds:
+        assert r["test"]["picks"] == 3 and r["sgpa"]["best"] and r["fre"]["best"]
+        assert r["fre_data"]["label_model"]["id"].startswith("sgpa-tiny:")
+    final = {(f["policy"], f["objects"]) for f in summary["final"]}
+    assert final == {("two-step", "primitives"), ("two-step", "primitives-unseen"), ("random", "primitives")}
+    report = (smoke_run / "report" / "report.md").read_text()
+    assert "Figure 10" in report and "Table II" in report
+    for png in ("fig10_learning.png", "fig11_12_final.png", "fig13_comparison.png", "class_balance.png", "training.png"):
+        assert (smoke_run / "report" / png).stat().st_size > 1000
+    assert (smoke_run / "final" / "results.json").exists()
+    assert from_toml(smoke_run / "learn.toml") == learn_preset("smoke")
+    # Test scenes are never training scenes: their episodes carry other seeds.
+    from suction_data.episode import read_episode
+
+    train_seeds = {read_episode(p).meta.seed for p in smoke_run.glob("rounds/*/collect/*.mcap")}
+    test_seeds = {read_episode(p).meta.seed for p in smoke_run.glob("rounds/*/test/*.mcap")}
+    assert train_seeds and test_seeds and not train_seeds & test_seeds
+
+
+class Killed(Exception):
+    """Stands for a kill: raised from the progress callback, it unwinds the loop mid-stage."""
+
+
+def _outcome(s: dict) -> list:
+    return [(r["picks"], r["collect"]["successes"], r["test"]["successes"]) for r in s["rounds"]] + [
+        (f["policy"], f["objects"], f["picks"], f["successes"]) for f in s["final"]
+    ]
+
+
+QUICK = ["pick:4", "r01.fre-data", "final.seen.two-step"]
+SLOW = ["r01.build", "r01.sgpa", "r01.fre", "r01.test", "r02.collect", "pick:9", "final.unseen.two-step"]
+
+
+@pytest.mark.parametrize(
+    "kill_at", QUICK + [pytest.param(s, marks=pytest.mark.slow) for s in SLOW]
+)
+def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill_at: str) -> None:
+    """Kill the loop as a stage starts (or at the n-th pick), rerun the same command, and end
+    with the same results as the run that was never killed."""
+    run = tmp_path / "run"
+    config = prepare_run(run, learn_preset("smoke"), None)
+    picks = {"n": 0}
+
+    def killer(stage: str, info: dict) -> None:
+        if stage == "pick":
+            picks["n"] += 1
+            if kill_at == f"pick:{picks['n']}":
+                raise Killed(kill_at)
+        elif stage == kill_at:
+            raise Killed(kill_at)
+
+    with pytest.raises(Killed):
+        learn(config, run, progress=killer)
+    assert not (run / "summary.json").exists()
+    learn(prepare_run(run, learn_preset("smoke"), None), run)
+    before = json.loads((smoke_run / "summary.json").read_text())
+    after = json.loads((run / "summary.json").read_text())
+    assert _outcome(after) == _outcome(before)
+
+
+def test_a_rerun_with_other_settings_is_refused(smoke_run: Path) -> None:
+    with pytest.raises(TrainError, match="other settings"):
+        prepare_run(smoke_run, learn_preset("smoke", budget=24), None)
+
+
+def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from cli.main import main
+
+    last = smoke_run / "rounds" / "r02"
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--policy", "two-step",
+              "--policy", "random-region", "--policy", "heuristic", "--objects", "primitives", "--picks", "2",
+              "--out", str(tmp_path / "eval")])  # fmt: skip
+    assert e.value.code in (0, None)
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
+    assert all(r["picks"] == 2 for r in results)
+    assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
+    assert (tmp_path / "eval" / "success.png").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", "--policy", "two-step", "--objects", "primitives", "--picks", "1", "--out", str(tmp_path / "x")])
+    assert e.value.code == 1 and "needs --model" in capsys.readouterr().err
