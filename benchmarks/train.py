@@ -53,22 +53,21 @@ def loader_rate(root: Path, kind: str, batch: int, size: int) -> tuple[float, fl
     return rates[0], statistics.median(rates[1:])
 
 
-def step_rate(name: str, bf16: bool, batch: int, steps: int, stream: ShardStream) -> float:
+def step_rate(name: str, bf16: bool, batch: int, steps: int) -> float:
+    """Training steps per second on random input of the model's size (speed does not depend on
+    the pixels), as samples per second."""
     torch.manual_seed(0)
     model = create_model(name)
+    s = model.spec.input_size
     fmt = torch.channels_last if bf16 else torch.contiguous_format
     model = model.to(memory_format=fmt)
     opt = torch.optim.SGD(model.parameters(), lr=1e-3, momentum=0.9)
     loss_fn = torch.nn.CrossEntropyLoss() if model.spec.task == "sgpa" else torch.nn.MSELoss()
-    batches = []
-    for rgb, depth, target in stream:
-        if len(target) == batch:
-            batches.append((rgb.to(memory_format=fmt), depth.to(memory_format=fmt), target))
-        if len(batches) >= 4:
-            break
+    rgb = torch.randn(batch, 3, s, s).contiguous(memory_format=fmt)
+    depth = torch.randn(batch, 1, s, s).contiguous(memory_format=fmt)
+    target = torch.randint(0, 2, (batch,)) if model.spec.task == "sgpa" else torch.rand(batch)
     times = []
     for i in range(steps + 3):
-        rgb, depth, target = batches[i % len(batches)]
         t0 = time.perf_counter()
         with torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext():
             out = model(rgb, depth)
@@ -96,16 +95,18 @@ def main() -> None:
         print("|---|---|---|---|")
         rates: dict[str, float] = {}
         for name, batch in (("sgpa-compact", 128), ("sgpa-vgg16", 64), ("fre-compact", 64), ("fre-vgg16", 16)):
-            kind = name.split("-")[0]
             size = create_model(name).spec.input_size
-            stream = ShardStream(root, kind, "train", batch, input_size=size)
-            fp32 = step_rate(name, False, batch, args.steps, stream)
-            bf16 = step_rate(name, True, batch, args.steps, stream)
+            fp32 = step_rate(name, False, batch, args.steps)
+            bf16 = step_rate(name, True, batch, args.steps)
             rates[name] = max(fp32, bf16)
             print(f"| train step {name} (batch {batch}, {size} px) | {fp32:.0f} | {bf16:.0f} | {bf16 / fp32:.1f}x |")
         print("\n| loader | first pass samples/s | cached samples/s | x fastest training rate |")
         print("|---|---|---|---|")
+        labelled = read_manifest(root).get("fre_label_model") is not None
         for kind, batch, size, model in (("sgpa", 128, 32, "sgpa-compact"), ("fre", 64, 50, "fre-compact")):
+            if kind == "fre" and not labelled:
+                print("| fre | (dataset has no FRE labels) | | |")
+                continue
             cold, warm = loader_rate(root, kind, batch, size)
             print(f"| {kind} ({size} px) | {cold:.0f} | {warm:.0f} | {cold / rates[model]:.0f}x / {warm / rates[model]:.0f}x |")
         if not args.skip_full:

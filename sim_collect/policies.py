@@ -17,7 +17,7 @@ import numpy as np
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import Frame, PickAction
 from suction_data.errors import ConfigError
-from suction_data.geometry import PixelBox
+from suction_data.geometry import EXCLUDE_RADIUS_PX, PixelBox
 from suction_data.surface import surface_normal
 
 
@@ -137,10 +137,6 @@ class FlattestPolicy(RandomPolicy):
         z = float(depth[v, u])
         return PickAction(pixel=(u, v), point=k.deproject(u, v, z), normal=surface_normal(depth, k, u, v),
                           policy=self.name, scores={"heuristic": float(score[v, u])})  # fmt: skip
-
-
-#: Pixels around a pick that failed in an unchanged scene that a deterministic policy must avoid.
-EXCLUDE_RADIUS_PX = 6
 
 
 class AvoidRepeats:

@@ -18,6 +18,9 @@ REGION_SIZE = 100
 GRID_SIZE = 17
 REGION_ROWS = 3
 REGION_COLS = 4
+#: How far (px) a policy keeps from a pick that failed in a scene that did not move: about a
+#: patch's half-width, so the next try sees a different surface, not the same one shifted.
+EXCLUDE_RADIUS_PX = 12
 
 
 @dataclass(frozen=True)

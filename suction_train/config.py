@@ -71,11 +71,10 @@ def paper(task: Task) -> TrainConfig:
 
 
 def cpu(task: Task) -> TrainConfig:
-    """Best validation accuracy we measured within minutes on the 2-core CPU (docs/training.md):
-    the compact trunk with batch norm, bf16 + channels-last, fewer epochs, balanced classes."""
+    """The best validation we measured within minutes on the 2-core CPU (docs/training.md): the
+    compact trunk with batch norm, bf16 + channels-last, Adam, fewer epochs."""
     if task == "sgpa":
-        return TrainConfig("sgpa", "sgpa-compact", "sgd", lr=1e-2, momentum=0.9, weight_decay=1e-5, epochs=12,
-                           batch_size=128, balance_classes=True)  # fmt: skip
+        return TrainConfig("sgpa", "sgpa-compact", "adam", lr=1e-3, epochs=8, batch_size=128)
     return TrainConfig("fre", "fre-compact", "adam", lr=1e-3, epochs=20, batch_size=64)
 
 

@@ -22,7 +22,15 @@ import torch
 from suction_data.dataset.fre import cut_frame, patches_at
 from suction_data.dataset.normalize import depth_input, region_input, rgb_input
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction
-from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_SIZE, PixelBox, grid_points, region_candidates
+from suction_data.geometry import (
+    EXCLUDE_RADIUS_PX,
+    GRID_SIZE,
+    PATCH_SIZE,
+    REGION_SIZE,
+    PixelBox,
+    grid_points,
+    region_candidates,
+)
 from suction_data.surface import pick_point, surface_normal
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
@@ -30,8 +38,6 @@ from suction_train.models import TwoStreamNet
 from suction_train.selection import kernel, select_point
 from suction_train.train import Runtime, runtime
 
-#: How far from a failed pick (px) the detector keeps away in a scene that did not move.
-EXCLUDE_RADIUS_PX = 6
 #: Detector modes and the policy name each records in episodes: the paper's method, and the two
 #: baselines that use SGPA-Net without FRE-Net (Figure 13 c and Table II).
 MODES = {"two-step": "greedy", "random-region": "random-region", "full-coverage": "full-coverage"}

@@ -165,3 +165,32 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--policy", "two-step", "--objects", "primitives", "--picks", "1", "--out", str(tmp_path / "x")])
     assert e.value.code == 1 and "needs --model" in capsys.readouterr().err
+
+
+def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import cv2
+
+    from cli.main import main
+    from suction_data.episode import read_episode
+
+    episode = read_episode(next(smoke_run.glob("rounds/r01/collect/*.mcap")))
+    frame = episode.attempts[0].frame
+    cv2.imwrite(str(tmp_path / "rgb.png"), frame.rgb[..., ::-1])
+    cv2.imwrite(str(tmp_path / "depth.png"), frame.depth.data)
+    k, roi = frame.intrinsics, episode.meta.bin_roi
+    (tmp_path / "calib.json").write_text(json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "roi": list(roi.as_tuple())}))
+    last = smoke_run / "rounds" / "r02"
+    args = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"), "--calib",
+            str(tmp_path / "calib.json"), "--model", str(last / "fre"), "--model", str(last / "sgpa"),
+            "--out", str(tmp_path / "overlay.png")]  # fmt: skip
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code in (0, None)
+    info = json.loads(capsys.readouterr().out)
+    assert len(info["fre_scores"]) == 12 and set(info["timings_ms"]) == {"fre", "sgpa", "select", "total"}
+    overlay = cv2.imread(str(tmp_path / "overlay.png"))
+    assert overlay.shape == frame.rgb.shape
+    (tmp_path / "calib.json").write_text(json.dumps({"fx": k.fx}))
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 1 and "needs JSON with fx, fy, cx, cy and roi" in capsys.readouterr().err
