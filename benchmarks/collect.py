@@ -9,7 +9,6 @@ Prints a Markdown table; the numbers in docs/benchmarks.md come from this script
 from __future__ import annotations
 
 import argparse
-import math
 import platform
 import statistics
 import tempfile
@@ -18,18 +17,9 @@ from pathlib import Path
 
 from sim_collect.catalog import load_catalog
 from sim_collect.collector import CollectConfig, collect
+from suction_loop.evaluate import wilson
 
 CREATED = "2026-01-01T00:00:00+00:00"
-
-
-def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (centre - half, centre + half)
 
 
 def run(picks: int, workers: int, seed: int, objects: str) -> tuple[float, int, int, dict]:

@@ -10,7 +10,7 @@ import numpy as np
 
 from suction_data.episode.records import CameraIntrinsics
 from suction_data.errors import ConfigError
-from suction_data.geometry import GRID_SIZE, PixelBox, grid_points
+from suction_data.geometry import PixelBox, grid_points
 from suction_train.checkpoint import read_config
 from suction_train.detector import Detection, TwoStepDetector
 
@@ -93,4 +93,4 @@ def detect_file(
     return det
 
 
-__all__ = ["GRID_SIZE", "detect_file", "overlay", "read_frame"]
+__all__ = ["detect_file", "overlay", "read_frame"]

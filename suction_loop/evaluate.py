@@ -82,6 +82,14 @@ class PolicyResult:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> PolicyResult:
+        """Inverse of ``to_json`` (extra keys, such as a stage's ``seconds``, are ignored)."""
+        names = set(cls.__dataclass_fields__)
+        kept = {k: v for k, v in data.items() if k in names}
+        kept["ci95"] = tuple(kept["ci95"])
+        return cls(**kept)
+
 
 def _quantiles(values: list[float]) -> dict[str, float]:
     arr = np.asarray(values) * 1e3

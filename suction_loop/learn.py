@@ -20,7 +20,7 @@ from typing import Any
 
 from sim_collect import CollectConfig, collect
 from sim_collect.policies import AvoidRepeats, RandomPolicy
-from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import write_atomic
 from suction_data.episode import read_episode
 from suction_loop.config import LearnConfig, from_toml, to_toml
@@ -241,14 +241,8 @@ def _final(
                                    out=run / "final" / side / name).to_json()  # fmt: skip
 
         results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
-    write_results([_as_result(r) for r in results], run / "final", "Final test")
+    write_results([PolicyResult.from_json(r) for r in results], run / "final", "Final test")
     return results
-
-
-def _as_result(d: dict[str, Any]) -> PolicyResult:
-    d = {k: v for k, v in d.items() if k != "seconds"}
-    d["ci95"] = tuple(d["ci95"])
-    return PolicyResult(**d)
 
 
 def load_summary(run: Path) -> dict[str, Any]:
@@ -258,4 +252,4 @@ def load_summary(run: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-__all__ = ["DATASET_CONFIG", "learn", "load_summary", "prepare_run", "read_manifest"]
+__all__ = ["DATASET_CONFIG", "learn", "load_summary", "prepare_run"]

@@ -20,12 +20,6 @@ import matplotlib.pyplot as plt
 from suction_loop.evaluate import PolicyResult, bar_chart, results_markdown, table_ii
 
 
-def _result(d: dict[str, Any]) -> PolicyResult:
-    d = {k: v for k, v in d.items() if k != "seconds"}
-    d["ci95"] = tuple(d["ci95"])
-    return PolicyResult(**d)
-
-
 def _metrics(path: Path) -> list[dict[str, Any]]:
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.exists() else []
 
@@ -38,7 +32,7 @@ def write_report(run: str | Path) -> Path:
     summary = load_summary(run)
     out = run / "report"
     out.mkdir(exist_ok=True)
-    rounds, final = summary["rounds"], [_result(d) for d in summary["final"]]
+    rounds, final = summary["rounds"], [PolicyResult.from_json(d) for d in summary["final"]]
     floor = next((r for r in final if r.policy == "random"), None)
 
     # Figure 10: success against picks.

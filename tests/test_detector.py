@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from suction_data.dataset.build import build_dataset
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.detector import TwoStepDetector
@@ -46,11 +45,25 @@ def test_printed_kernel_breaks_the_symmetry() -> None:
     assert not np.allclose(selection_map(good[::-1], KERNEL_PRINTED)[::-1], printed)
 
 
-def test_detector_regions_are_the_dataset_regions() -> None:
-    roi = PixelBox(*BIN_BOX)
-    assert region_candidates(roi) == region_candidates(roi)  # one source
-    pts = grid_points(region_candidates(roi)[5])
-    assert pts.shape == (289, 2)
+def test_detector_regions_are_the_dataset_regions(tmp_path) -> None:
+    """The regions the builder labels are the regions the detector scores, on the same frame."""
+    import pyarrow.parquet as pq
+
+    from suction_data.dataset import build_dataset
+    from suction_data.episode import read_episode
+
+    path = write_synthetic_episode(tmp_path / "ep.mcap", 1, seed=2)
+    build_dataset([path], tmp_path / "ds")
+    stored = pq.read_table(tmp_path / "ds" / "fre").to_pylist()[0]["regions"]
+    episode = read_episode(path)
+    frame = episode.attempts[0].frame
+    fre = _Fixed("fre", lambda r, d: torch.zeros(len(r)))
+    sgpa = _Fixed("sgpa", lambda r, d: torch.zeros(len(r)))
+    det = TwoStepDetector(fre, sgpa, precision="fp32").detect(  # type: ignore[arg-type]
+        frame.rgb, frame.depth.metres(), frame.intrinsics, episode.meta.bin_roi
+    )
+    assert [list(r.as_tuple()) for r in det.regions] == stored and len(stored) == 12
+    assert all(np.array_equal(det.points[i], grid_points(det.regions[i])) for i in det.points)
 
 
 class _Fixed(torch.nn.Module):
@@ -109,7 +122,6 @@ def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
     assert PixelBox(*BIN_BOX).contains(*action.pixel)
     assert action.region_index is not None and 0 <= action.scores["fre"] <= 1
     assert np.linalg.norm(action.normal) == pytest.approx(1.0, abs=1e-5)
-    assert build_dataset  # the same geometry module feeds both; see test_detector_regions_are_the_dataset_regions
 
 
 def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty() -> None:

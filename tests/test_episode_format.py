@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import io
-import os
 import subprocess
 import sys
 import warnings
@@ -385,5 +383,3 @@ def test_bgr_and_padded_rows_decode() -> None:
     msg = RawImage(width=3, height=2, encoding="bgr8", step=12, data=bgr_padded.tobytes())
     decoded, _ = codec.decode_rgb(msg.SerializeToString())
     assert np.array_equal(decoded, rgb)
-    assert io  # keep import order stable for ruff's isort
-    assert os

@@ -1,0 +1,58 @@
+"""The self-supervised loop's results: success on seen and unseen objects after the budget, for
+several seeds, the baselines, the time per stage and the wall time.
+
+    .venv/bin/python benchmarks/learn.py --preset cpu --seeds 0 1 2 --out runs/bench-learn [--budget N]
+
+Each seed is a full `suction learn` run in OUT/seed-S (rerunning resumes them). Prints Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from suction_loop.config import learn_preset
+from suction_loop.evaluate import wilson
+from suction_loop.learn import learn, prepare_run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--budget", type=int)
+    parser.add_argument("--final-picks", type=int)
+    parser.add_argument("--out", type=Path, default=Path("runs/bench-learn"))
+    args = parser.parse_args()
+    pooled: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])
+    stage_seconds: dict[str, float] = defaultdict(float)
+    walls = []
+    print("| seed | policy | objects | success | 95 % CI |")
+    print("|---|---|---|---|---|")
+    for seed in args.seeds:
+        run = args.out / f"seed-{seed}"
+        config = prepare_run(run, learn_preset(args.preset, seed=seed, budget=args.budget, final_picks=args.final_picks), None)
+        t0 = time.perf_counter()
+        summary = learn(config, run)
+        walls.append(time.perf_counter() - t0)
+        for r in summary["rounds"]:
+            for stage in ("collect", "build", "sgpa", "fre_data", "fre", "test"):
+                stage_seconds[stage] += r[stage].get("seconds", 0.0)
+        for f in summary["final"]:
+            pooled[(f["policy"], f["objects"])][0] += f["successes"]
+            pooled[(f["policy"], f["objects"])][1] += f["picks"]
+            lo, hi = f["ci95"]
+            print(f"| {seed} | {f['policy']} | {f['objects']} | {f['success_rate']:.1%} | {lo:.1%} - {hi:.1%} |")
+    print("\n| pooled over seeds | objects | success | 95 % CI |\n|---|---|---|---|")
+    for (policy, objects), (k, n) in pooled.items():
+        lo, hi = wilson(k, n)
+        print(f"| {policy} | {objects} | {k / max(n, 1):.1%} ({k}/{n}) | {lo:.1%} - {hi:.1%} |")
+    print("\nseconds per stage, summed over rounds and seeds (resumed stages count their first run): "
+          + ", ".join(f"{k} {v:.0f}" for k, v in stage_seconds.items()))  # fmt: skip
+    print(f"wall time of this invocation per seed: {', '.join(f'{w / 60:.1f} min' for w in walls)}")
+
+
+if __name__ == "__main__":
+    main()
