@@ -50,7 +50,12 @@ class RandomPolicy:
     name = "random"
 
     def __init__(self, *, floor_z: float | None = 0.0, min_height_m: float = 0.01,
-                 max_slope_deg: float = 75.0) -> None:  # fmt: skip
+                 max_slope_deg: float = 75.0, anywhere: float = 0.0) -> None:  # fmt: skip
+        if not 0 <= anywhere <= 1:
+            raise ConfigError(f"random policy: anywhere must be in [0, 1], got {anywhere}")
+        #: Share of picks drawn from every pixel of the region with a depth reading (floor and
+        #: walls too), so that a network learning from these picks sees what failing there means.
+        self.anywhere = anywhere
         if min_height_m < 0 or not 0 < max_slope_deg <= 90:
             raise ConfigError(f"random policy: min_height_m >= 0 and 0 < max_slope_deg <= 90, got "
                               f"{min_height_m}, {max_slope_deg}")  # fmt: skip
@@ -85,6 +90,10 @@ class RandomPolicy:
         cand = self.candidates(frame, roi)
         if len(cand) == 0:
             return None
+        if self.anywhere and rng.random() < self.anywhere:
+            known = np.isfinite(frame.depth.metres()[roi.v0 : roi.v1, roi.u0 : roi.u1])
+            vs, us = np.nonzero(known)
+            cand = np.stack([us + roi.u0, vs + roi.v0], axis=1)
         u, v = (int(x) for x in cand[int(rng.integers(len(cand)))])
         z = float(frame.depth.metres()[v, u])
         return PickAction(pixel=(u, v), point=frame.intrinsics.deproject(u, v, z),

@@ -35,6 +35,9 @@ class LearnConfig:
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
+    #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
+    #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
+    explore_anywhere: float = 0.1
     #: Equation (1): "intended" (the default) or "printed" (see suction_loop/schedule.py).
     schedule: str = "intended"
     seed: int = 0
@@ -54,6 +57,7 @@ class LearnConfig:
             "fre_max_frames": self.fre_max_frames is None or self.fre_max_frames >= 1,
             "schedule": self.schedule in ("intended", "printed"),
             "rearrange_every": self.rearrange_every >= 1,
+            "explore_anywhere": 0 <= self.explore_anywhere <= 1,
         }
         for name, ok in checks.items():
             if not ok:

@@ -161,7 +161,7 @@ def _round(
 
     def do_collect() -> dict[str, Any]:
         greedy = AvoidRepeats(detector) if detector is not None else None
-        policy = MixedPolicy(greedy, RandomPolicy(), p, start=picks_done)
+        policy = MixedPolicy(greedy, RandomPolicy(anywhere=config.explore_anywhere), p, start=picks_done)
         folder = rd / "collect"
         cfg = CollectConfig(out=folder, picks=picks, objects=config.objects, seed=config.seed * 1000 + r,
                             rearrange_every=config.rearrange_every, created=config.created,

@@ -18,9 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
+from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.dataset.fre import cut_frame, patches_at
 from suction_data.dataset.normalize import depth_input, region_input, rgb_input
+from suction_data.dataset.relabel import disc_mask, slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction
 from suction_data.geometry import (
     EXCLUDE_RADIUS_PX,
@@ -107,6 +109,8 @@ class TwoStepDetector:
         device: str | None = None,
         model_id: str | None = None,
         best_guess: bool = True,
+        max_slope_deg: float | None = 60.0,
+        cup_diameter_mm: float = 20.0,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -124,6 +128,11 @@ class TwoStepDetector:
         #: As a policy: with no good point anywhere, still pick the most probable one (True), or
         #: report the bin as empty (False).
         self.best_guess = best_guess
+        #: The dataset's gradient relabelling, applied at detection: a point whose slope under the
+        #: cup exceeds the relabelling threshold is a negative by the training target's own
+        #: definition, so it is never chosen (None: off).
+        self.max_slope_deg = max_slope_deg
+        self.cup_diameter_mm = cup_diameter_mm
 
     @classmethod
     def from_runs(
@@ -156,10 +165,39 @@ class TwoStepDetector:
         p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, PATCH_SIZE)
         return self.sgpa(rgb_input(p_rgb), depth_input(p_depth))
 
-    def _choose(self, prob: np.ndarray, points: np.ndarray, exclude: tuple[tuple[int, int], ...]):  # type: ignore[no-untyped-def]
+    def steep(
+        self, depth_m: np.ndarray, k: CameraIntrinsics, points: np.ndarray, slope: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(N,) True where the gradient measure of the dataset's relabelling (95th percentile of
+        the slope within the cup's footprint) exceeds ``max_slope_deg``. ``slope``: the frame's
+        slope map (``slope_degrees``), when already computed."""
+        if self.max_slope_deg is None:
+            return np.zeros(len(points), bool)
+        focal = (k.fx + k.fy) / 2
+        at = depth_m[points[:, 1], points[:, 0]]
+        z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
+        r = int(np.clip(round(self.cup_diameter_mm / 2000 * focal / max(z, 1e-3)), 2, PATCH_SIZE // 2))
+        side = 2 * r + 1
+        padded = np.pad(slope_degrees(depth_m, focal) if slope is None else slope, r, constant_values=np.nan)
+        values = sliding_window_view(padded, (side, side))[points[:, 1], points[:, 0]][:, disc_mask(side, r)]
+        enough = np.isfinite(values).mean(axis=1) >= 0.5
+        measure = np.full(len(points), 90.0)
+        if enough.any():
+            measure[enough] = np.nanpercentile(values[enough], 95, axis=1)
+        return measure > self.max_slope_deg
+
+    def _choose(
+        self,
+        prob: np.ndarray,
+        points: np.ndarray,
+        exclude: tuple[tuple[int, int], ...],
+        steep: np.ndarray | None = None,
+    ):  # type: ignore[no-untyped-def]
         """(good map, chosen (row, col) or None) for a probability map over ``points``."""
         good = (prob > self.good_threshold).astype(np.uint8)
         flat = good.reshape(-1)
+        if steep is not None:
+            flat[steep] = 0
         for u, v in exclude:
             flat[np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX] = 0
         return good, select_point(good, prob, self.kernel)
@@ -198,12 +236,17 @@ class TwoStepDetector:
             timings={"fre": time.perf_counter() - t0 if self.mode == "two-step" else 0.0},
         )
         sgpa_time = select_time = 0.0
+        slope = None
         for index in order:
             ts = time.perf_counter()
             points = grid_points(regions[index])
             prob = self.score_points(rgb, depth_m, points).reshape(GRID_SIZE, GRID_SIZE)
             tm = time.perf_counter()
-            good, choice = self._choose(prob, points, exclude)
+            if slope is None and self.max_slope_deg is not None:
+                slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
+            steep = self.steep(depth_m, k, points, slope)
+            prob = np.where(steep.reshape(prob.shape), 0.0, prob).astype(np.float32)
+            good, choice = self._choose(prob, points, exclude, steep)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
             det.points[int(index)] = points
             sgpa_time, select_time = sgpa_time + (tm - ts), select_time + (time.perf_counter() - tm)
@@ -228,7 +271,9 @@ class TwoStepDetector:
         points, shape = full_coverage_points(roi)
         prob = self.score_points(rgb, depth_m, points).reshape(shape)
         t1 = time.perf_counter()
-        good, choice = self._choose(prob, points, exclude)
+        steep = self.steep(depth_m, k, points)
+        prob = np.where(steep.reshape(prob.shape), 0.0, prob).astype(np.float32)
+        good, choice = self._choose(prob, points, exclude, steep)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
         det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points
         if choice is not None:

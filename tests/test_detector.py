@@ -171,3 +171,26 @@ def test_baseline_modes() -> None:
     assert len(picked) > 1
     with pytest.raises(Exception, match="FRE model"):
         TwoStepDetector(None, sgpa, precision="fp32")  # type: ignore[arg-type]
+
+
+def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
+    """A point whose slope under the cup exceeds the relabelling threshold is not chosen, however
+    probable SGPA-Net thinks it is."""
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    region = region_candidates(roi)[0]
+    pts = grid_points(region)
+    tilted = depth.copy()
+    # A steep ramp under the first region's first rows of points.
+    tilted[region.v0 : region.v0 + 20, region.u0 : region.u1] = (
+        0.7 + 0.02 * np.arange(region.u1 - region.u0, dtype=np.float32)[None, :] * 0 + 0.01 * np.arange(20)[:, None]
+    )
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    favour_first_row = _Fixed("sgpa", lambda r, d: torch.cat([torch.full((17,), 0.99), torch.full((len(r) - 17,), 0.6)]))
+    det = TwoStepDetector(fre, favour_first_row, precision="fp32")  # type: ignore[arg-type]
+    steep = det.steep(tilted, INTRINSICS, pts)
+    assert steep[:17].all() and not steep[17 * 8 : 17 * 9].all()
+    chosen = det.detect(rgb, tilted, INTRINSICS, roi)
+    assert chosen.pixel is not None and chosen.pixel[1] > pts[16, 1]
+    off = TwoStepDetector(fre, favour_first_row, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    assert not off.steep(tilted, INTRINSICS, pts).any()

@@ -166,3 +166,22 @@ def test_builtin_catalogs_have_enough_kinds():
     from sim_collect.catalog import YCB_SEEN, YCB_UNSEEN
 
     assert len(YCB_SEEN) >= 10 and len(YCB_UNSEEN) >= 5 and not set(YCB_SEEN) & set(YCB_UNSEEN)
+
+
+def test_random_policy_explores_anywhere_when_asked() -> None:
+    import numpy as np
+
+    from sim_collect.policies import RandomPolicy
+    from suction_data.episode import DepthImage, Frame
+    from suction_data.geometry import PixelBox
+    from suction_data.synthetic import BIN_BOX, EXTRINSICS, INTRINSICS, synthetic_scene
+
+    rgb, depth, ids = synthetic_scene(np.random.default_rng(1))
+    frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
+    roi = PixelBox(*BIN_BOX)
+    rng = np.random.default_rng(0)
+    policy = RandomPolicy(floor_z=None, anywhere=1.0)
+    floor_hits = sum(ids[a.pixel[1], a.pixel[0]] == 0 for a in (policy(frame, roi, rng) for _ in range(200)))
+    assert floor_hits > 20  # the bin floor is drawn too
+    on_objects = RandomPolicy(floor_z=None)
+    assert all(ids[a.pixel[1], a.pixel[0]] > 0 for a in (on_objects(frame, roi, rng) for _ in range(50)))
