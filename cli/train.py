@@ -63,19 +63,20 @@ def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides:
     )
 
 
-@app.command("sgpa")
-def sgpa(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
-         batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
-         workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
-    """Train SGPA-Net (SGD, cross-entropy) on the dataset's SGPA patches."""
-    _run("sgpa", dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
-         seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip
+def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
+    """One typer command per task; both take the same options."""
+
+    def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
+                batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
+                workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
+        _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
+             seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip
+
+    command.__doc__ = doc
+    return command
 
 
-@app.command("fre")
-def fre(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
-        batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
-        workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
-    """Train FRE-Net (Adam, MSE) on the dataset's labelled FRE regions."""
-    _run("fre", dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
-         seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip
+app.command("sgpa")(
+    _command("sgpa", "Train SGPA-Net (cross-entropy; SGD in the paper preset) on the dataset's SGPA patches.")
+)
+app.command("fre")(_command("fre", "Train FRE-Net (Adam, MSE) on the dataset's labelled FRE regions."))

@@ -23,6 +23,7 @@ from sim_collect.policies import AvoidRepeats, RandomPolicy
 from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import write_atomic
 from suction_data.episode import read_episode
+from suction_data.episode.summary import attempt_count
 from suction_loop.config import LearnConfig, from_toml, to_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
 from suction_loop.policies import MixedPolicy
@@ -190,7 +191,7 @@ def _round(
         frames = 0
         for rr in range(r, 0, -1):
             for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
-                n = len(read_episode(path).attempts)
+                n = attempt_count(path)
                 if config.fre_max_frames is not None and frames + n > config.fre_max_frames and eps:
                     break
                 eps.append(path)

@@ -59,7 +59,9 @@ def decode_fre(table, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every region of every frame: (rgb (N, S, S, 3), depth (N, S, S) metres, label (N,) float32)."""
     cols = table.to_pydict()
     if any(labels is None for labels in cols["labels"]):
-        raise TrainError("FRE frames are not labelled yet: build the dataset with an SGPA model (--sgpa-model)")
+        raise TrainError(
+            "FRE frames are not labelled yet: build the dataset with an SGPA model (--sgpa-model)"
+        )
     dtype = "<u2" if unit == "mm" else "<f4"
     rgbs, depths, labels = [], [], []
     for j in range(table.num_rows):
@@ -103,6 +105,9 @@ class ShardStream(IterableDataset):
         manifest = read_manifest(self.root)
         self.unit = manifest["build_config"]["depth_unit"]
         self.patch = manifest["build_config"]["patch_size"]
+        self.regions_per_frame = (
+            manifest["build_config"]["region_rows"] * manifest["build_config"]["region_cols"]
+        )
         self.kind, self.split, self.batch_size = kind, split, batch_size
         self.input_size, self.shuffle, self.seed = input_size, shuffle, seed
         self.rank, self.world, self.steps = rank, world, steps
@@ -116,7 +121,7 @@ class ShardStream(IterableDataset):
     @property
     def rows(self) -> int:
         """Samples in this split (regions, for FRE)."""
-        per_row = 12 if self.kind == "fre" else 1
+        per_row = self.regions_per_frame if self.kind == "fre" else 1
         return sum(g.rows for g in self.groups) * per_row
 
     def _load(self, group: RowGroup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -124,7 +129,9 @@ class ShardStream(IterableDataset):
         if hit is not None:
             return hit
         table = pq.ParquetFile(self.root / group.path).read_row_group(group.index)
-        arrays = decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
+        arrays = (
+            decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
+        )
         if self.cache:
             self._cache[group] = arrays
         return arrays
@@ -175,6 +182,10 @@ class ShardStream(IterableDataset):
             full = len(target) // self.batch_size * self.batch_size
             cut = len(target) if last else full
             for s in range(0, cut, self.batch_size):
-                yield self._to_batch(rgb[s : s + self.batch_size], depth[s : s + self.batch_size], target[s : s + self.batch_size])
+                yield self._to_batch(
+                    rgb[s : s + self.batch_size],
+                    depth[s : s + self.batch_size],
+                    target[s : s + self.batch_size],
+                )
             buf = [(rgb[cut:], depth[cut:], target[cut:])] if cut < len(target) else []
             held = len(target) - cut

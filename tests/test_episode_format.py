@@ -383,3 +383,15 @@ def test_bgr_and_padded_rows_decode() -> None:
     msg = RawImage(width=3, height=2, encoding="bgr8", step=12, data=bgr_padded.tobytes())
     decoded, _ = codec.decode_rgb(msg.SerializeToString())
     assert np.array_equal(decoded, rgb)
+
+
+def test_attempt_count_reads_the_summary_or_falls_back(tmp_path: Path) -> None:
+    from suction_data.episode.summary import attempt_count
+
+    path = tmp_path / "ep.mcap"
+    write_tiny_episode(path, 4)
+    assert attempt_count(path) == 4
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size * 2 // 3])
+    with pytest.warns(TruncatedEpisodeWarning):
+        assert 0 < attempt_count(cut) < 4

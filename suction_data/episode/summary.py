@@ -44,6 +44,27 @@ class EpisodeSummary:
         return {**asdict(self), "success_rate": self.success_rate}
 
 
+def attempt_count(path: str | os.PathLike[str]) -> int:
+    """Complete attempts in an episode without decoding its images: from the MCAP summary's
+    message count on the vacuum channel (one per attempt) when the file was closed properly,
+    else by reading it."""
+    from mcap.reader import make_reader
+
+    from suction_data.episode.format import TOPIC_VACUUM
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None and summary.statistics is not None:
+            ids = [c.id for c in summary.channels.values() if c.topic == TOPIC_VACUUM]
+            if ids:
+                return int(summary.statistics.channel_message_counts.get(ids[0], 0))
+    except Exception:  # a cut or damaged file has no usable summary: read it instead
+        pass
+    with EpisodeReader(path) as reader:
+        return sum(1 for _ in reader)
+
+
 def summarize(path: str | os.PathLike[str]) -> EpisodeSummary:
     """Read an episode once and count what it holds; a cut-short file is summarised as read."""
     counts: Counter[str] = Counter()
