@@ -5,7 +5,8 @@ CUDA where there is one), for VGG-16 and the compact trunk.
 
 Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is
 set so that the first region always has a good point, which is the common case of a trained
-detector (a fallback costs one more SGPA batch). Frames are synthetic 640 x 480 RGB-D.
+detector (a fallback costs one more SGPA batch). Frames are synthetic 640 x 480 RGB-D. "bf16" is the detector as shipped (bf16 weights);
+"bf16 autocast" is the earlier way (fp32 weights under autocast), measured in the same run.
 """
 
 from __future__ import annotations
@@ -22,6 +23,24 @@ from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
 from suction_train.detector import TwoStepDetector, full_coverage_points
 from suction_train.models import create_model
 from suction_train.selection import select_point
+
+
+class AutocastNet:
+    """The detector's networks as they ran before bf16 weights: fp32 weights under autocast (the
+    baseline that the shipped ``InferenceNet`` is measured against)."""
+
+    def __init__(self, net) -> None:
+        self.rt, self.fmt = net.rt, net.fmt
+        self.model = net.model.float()
+
+    def __call__(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
+        with torch.no_grad(), torch.autocast(self.rt.device.type, dtype=torch.bfloat16):
+            r = torch.from_numpy(x_rgb).to(self.rt.device, memory_format=self.fmt)
+            d = torch.from_numpy(x_depth).to(self.rt.device, memory_format=self.fmt)
+            out = self.model.probability(r, d).float()
+        if self.rt.device.type == "cuda":
+            torch.cuda.synchronize()
+        return out.cpu().numpy()
 
 
 def p(values: list[float], q: float) -> float:
@@ -44,11 +63,13 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for device in devices:
         for trunk in ("compact", "vgg16"):
-            for precision in ("fp32", "bf16"):
+            for precision in ("fp32", "bf16 autocast", "bf16"):
                 if device == "cuda" and precision == "fp32":
                     continue
-                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"),
-                                      good_threshold=-1.0, precision=precision, device=device)  # fmt: skip
+                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"), good_threshold=-1.0,
+                                      precision=precision.split()[0], device=device)  # fmt: skip
+                if precision == "bf16 autocast":
+                    det.fre, det.sgpa = AutocastNet(det.fre), AutocastNet(det.sgpa)
                 for rgb, depth in frames[:2]:  # warm-up: oneDNN and cuDNN pick their kernels
                     det.detect(rgb, depth, INTRINSICS, roi)
                     det.score_points(rgb, depth, pts)

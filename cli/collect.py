@@ -1,7 +1,9 @@
-"""``suction collect``: record pick attempts in the simulated bin."""
+"""``suction collect``: record pick attempts in the simulated bin; ``suction replay``: play recorded
+episodes back through the same loop."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
@@ -10,11 +12,13 @@ import typer
 from rich.progress import TextColumn
 
 from cli.console import out, progress
+from cli.dataset import episode_files
 from sim_collect.camera import CAMERA_PRESETS
-from sim_collect.collector import CollectConfig, Progress
+from sim_collect.collector import CollectConfig, CollectResult, Progress
 from sim_collect.collector import collect as run_collect
 from sim_collect.cup import CupConfig
 from sim_collect.policies import POLICIES
+from sim_collect.replay import replay as run_replay
 from sim_collect.scene import SceneConfig
 
 
@@ -47,26 +51,64 @@ def collect(
         cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa), created=created,
         resume=resume, gui=gui, cache_dir=cache_dir,
     )  # fmt: skip
-    # The bar starts with the first attempt, so that a bad option fails without a dead bar.
-    bar = progress(TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[speed]}"))
-    task = bar.add_task("collecting", total=picks, rate="success -", speed="- picks/s", start=False)
-
-    def show(p: Progress) -> None:
-        if not bar.live.is_started:
-            bar.start()
-            bar.start_task(task)
-        rate = "-" if p.success_rate is None else f"{p.success_rate:.1%}"
-        bar.update(task, completed=p.picks, rate=f"success {rate}", speed=f"{p.picks_per_s:.2f} picks/s")
-
-    try:
-        result = run_collect(config, progress=show)
-    finally:
-        bar.stop()
+    result = _with_bar("collecting", picks, lambda show: run_collect(config, progress=show))
     rate = "n/a" if result.success_rate is None else f"{result.success_rate:.1%}"
     outcomes = ", ".join(f"{k}={v}" for k, v in result.outcomes.most_common())
     kept = f" ({result.resumed_picks} kept from before)" if result.resumed_picks else ""
     out.print(
         f"wrote {result.picks} attempts{kept} in {len(result.episodes)} episodes to {out_dir}: "
         f"success {rate}; outcomes {outcomes}",
+        markup=False,
+    )
+
+
+def _with_bar(
+    label: str, total: int | None, run: Callable[[Callable[[Progress], None]], CollectResult]
+) -> CollectResult:
+    # The bar starts with the first attempt, so that a bad option fails without a dead bar.
+    bar = progress(TextColumn("{task.fields[rate]}"), TextColumn("{task.fields[speed]}"))
+    task = bar.add_task(label, total=total, rate="success -", speed="- picks/s", start=False)
+
+    def show(p: Progress) -> None:
+        if not bar.live.is_started:
+            bar.start()
+            bar.start_task(task)
+        rate = "-" if p.success_rate is None else f"{p.success_rate:.1%}"
+        bar.update(task, total=p.total, completed=p.picks + p.unanswered, rate=f"success {rate}",
+                   speed=f"{p.picks_per_s:.2f} picks/s")  # fmt: skip
+
+    try:
+        return run(show)
+    finally:
+        bar.stop()
+
+
+def replay(
+    episodes: Annotated[list[Path], typer.Argument(help="Recorded episode files, or folders of them.", exists=True)],
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the replayed episodes.", file_okay=False)],
+    policy: Annotated[str, typer.Option(
+        help=f"replay (choose what the recording chose) or a policy: {', '.join(POLICIES)}.")] = "replay",
+    tolerance_px: Annotated[float, typer.Option(min=0.0,
+        help="Answer a pick within this many pixels of the recorded one with the recorded outcome.")] = 0.0,
+    seed: Annotated[int, typer.Option(help="Seed of the policy's choices.")] = 0,
+    created: Annotated[str | None, typer.Option(
+        help="ISO 8601 time recorded as the replay's time (default: now).")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the replay in --out.")] = False,
+) -> None:  # fmt: skip
+    """Play recorded episodes (simulated or real) back through the collector's loop with a policy."""
+    files = episode_files(episodes)
+    result = _with_bar("replaying", None, lambda show: run_replay(
+        files, out_dir, policy=policy, tolerance_px=tolerance_px, seed=seed, created=created, resume=resume,
+        progress=show))  # fmt: skip
+    rate = "n/a" if result.success_rate is None else f"{result.success_rate:.1%}"
+    outcomes = ", ".join(f"{k}={v}" for k, v in result.outcomes.most_common()) or "-"
+    unanswered = (
+        f"; {result.unanswered} picks unanswered (farther than {tolerance_px:g} px from the recorded pick)"
+        if result.unanswered
+        else ""
+    )
+    out.print(
+        f"replayed {result.picks} attempts of {len(files)} recordings into {len(result.episodes)} episodes "
+        f"in {out_dir}: success {rate}; outcomes {outcomes}{unanswered}",
         markup=False,
     )

@@ -12,7 +12,9 @@ from cli.console import err, out, progress
 from suction_data.dataset import BuildConfig, DatasetError, build_dataset, read_manifest
 from suction_data.dataset.validate import validate_dataset
 
-app = typer.Typer(help="Inspect and check dataset folders.", no_args_is_help=True)
+app = typer.Typer(
+    help="Inspect, check, merge, filter, export, push and upgrade dataset folders.", no_args_is_help=True
+)
 
 
 def episode_files(paths: list[Path]) -> list[Path]:
@@ -111,7 +113,9 @@ def _info_text(root: Path, m: dict[str, Any]) -> str:
     fre = m.get("fre_label_model")
     lines = [
         f"{root}",
-        f"  format        suction-dataset {m['format']['version']} (toolkit {m['toolkit_version']})",
+        f"  format        suction-dataset {m['format']['stored']}"
+        + (f" (read as {m['format']['version']})" if m["format"]["stored"] != m["format"]["version"] else "")
+        + f" (toolkit {m['toolkit_version']})",
         f"  episodes      {c['episodes']} ({len(m['skipped'])} skipped)  attempts {c['attempts_read']} read, "
         f"{c['attempts_used']} used, {c['border_skipped']} too near the border",
         f"  sgpa rows     train {per['train']['sgpa_rows']}  val {per['val']['sgpa_rows']}",
@@ -121,6 +125,12 @@ def _info_text(root: Path, m: dict[str, Any]) -> str:
         f"{frac(b['all']['after_relabel']['positive_fraction'])} after ({b['all']['relabelled']} relabelled)",
         f"  split         {m['split']['unit']}, val {m['split']['val_fraction']}, seed {m['split']['seed']}",
         f"  shards        {len(m['shards'])}, {sum(s['bytes'] for s in m['shards']) / 1e6:.1f} MB",
+        "  provenance    source/lab/robot/camera/cup/object set: episodes, attempts, held",
+        *(
+            f"    {g['source']}/{g['lab'] or '-'}/{g['robot']}/{g['camera']}/{g['cup_diameter_mm']:g} mm/"
+            f"{g['object_set']}: {g['episodes']}, {g['attempts']}, {g['held']}"
+            for g in m["provenance"]
+        ),
     ]
     return "\n".join(lines)
 
@@ -142,6 +152,8 @@ def info(
             "fre_label_model",
             "build_config",
             "build_config_digest",
+            "provenance",
+            "lineage",
         )
         out.print(json.dumps({k: m.get(k) for k in keys}, indent=2), markup=False)
     else:
@@ -160,3 +172,124 @@ def validate(
     for line in report.problems:
         err.print(f"problem: {line}", markup=False)
     raise DatasetError(f"{root}: {len(report.problems)} problem(s) found")
+
+
+@app.command("merge")
+def merge(
+    inputs: Annotated[
+        list[Path], typer.Argument(help="Dataset folders to merge (two or more).", exists=True)
+    ],
+    out_dir: Annotated[Path, typer.Option("--out", help="New dataset folder.")],
+    license: Annotated[
+        str | None, typer.Option(help="Licence of the merged dataset (required when the inputs' differ).")
+    ] = None,
+) -> None:
+    """One dataset from several: provenance kept, duplicates dropped, counts recounted."""
+    from suction_data.dataset.share import merge_datasets
+
+    report = merge_datasets(inputs, out_dir, license=license)
+    for sha, kept, dropped in report.duplicates:
+        err.print(f"duplicate: episode {sha[:16]} kept from {kept}, dropped from {dropped}", markup=False)
+    c = report.manifest["counts"]
+    out.print(
+        f"{out_dir}: {report.episodes} episodes from {len(report.inputs)} datasets "
+        f"({len(report.duplicates)} duplicates dropped), {c['attempts_used']} attempts, "
+        f"{report.shards} shards, {report.bytes / 1e6:.1f} MB",
+        markup=False,
+    )
+
+
+@app.command("filter")
+def filter_(
+    root: Annotated[Path, typer.Argument(help="Dataset folder to filter.", exists=True, file_okay=False)],
+    out_dir: Annotated[Path, typer.Option("--out", help="New dataset folder.")],
+    source: Annotated[
+        list[str] | None, typer.Option(help="Keep episodes from sim or real (repeatable).")
+    ] = None,
+    lab: Annotated[list[str] | None, typer.Option(help="Keep this lab's episodes (repeatable).")] = None,
+    robot: Annotated[list[str] | None, typer.Option(help="Keep this robot's episodes (repeatable).")] = None,
+    camera: Annotated[
+        list[str] | None, typer.Option(help="Keep this camera's episodes (repeatable).")
+    ] = None,
+    object_set: Annotated[list[str] | None, typer.Option(help="Keep this object set (repeatable).")] = None,
+    since: Annotated[str | None, typer.Option(help="Recorded on or after this ISO date/time.")] = None,
+    until: Annotated[str | None, typer.Option(help="Recorded on or before this ISO date/time.")] = None,
+    label: Annotated[int | None, typer.Option(help="Keep SGPA rows with this label (0 or 1).")] = None,
+    kind: Annotated[list[str] | None, typer.Option(help="Keep sgpa and/or fre samples (repeatable).")] = None,
+    split: Annotated[list[str] | None, typer.Option(help="Keep train and/or val (repeatable).")] = None,
+) -> None:
+    """A new dataset of the samples that match (fields combine with AND, repeats with OR)."""
+    from suction_data.dataset.share import DatasetFilter, filter_dataset
+
+    flt = DatasetFilter(
+        sources=tuple(source or ()), labs=tuple(lab or ()), robots=tuple(robot or ()),
+        cameras=tuple(camera or ()), object_sets=tuple(object_set or ()), since=since, until=until,
+        label=label, kinds=tuple(kind or ()), splits=tuple(split or ()),
+    )  # fmt: skip
+    report = filter_dataset(root, out_dir, flt)
+    out.print(
+        f"{out_dir}: kept {report.episodes_kept} episodes ({report.episodes_dropped} dropped), "
+        f"{report.rows_kept} rows ({report.rows_dropped} dropped); {report.shards_copied} shards copied, "
+        f"{report.shards_rewritten} rewritten",
+        markup=False,
+    )
+
+
+@app.command("export")
+def export(
+    root: Annotated[Path, typer.Argument(help="Dataset folder.", exists=True, file_okay=False)],
+    out_dir: Annotated[Path, typer.Option("--out", help="Folder to write the export into (new).")],
+    format: Annotated[
+        str, typer.Option(help="Export format: hf (a Hugging Face Hub dataset repository).")
+    ] = "hf",
+    license: Annotated[
+        str | None, typer.Option(help="Licence to publish under (default: the dataset's).")
+    ] = None,
+    name: Annotated[str | None, typer.Option(help="Pretty name shown on the Hub.")] = None,
+) -> None:
+    """A verified copy ready to publish (card with licence, configs and citation; LFS attributes)."""
+    from suction_data.dataset.share import export_dataset
+
+    report = export_dataset(root, out_dir, format=format, license=license, pretty_name=name)
+    out.print(
+        f"{out_dir}: {report.format} export, {report.shards} shards, {report.bytes / 1e6:.1f} MB; "
+        f"publish with `suction dataset push {out_dir} --repo OWNER/NAME`",
+        markup=False,
+    )
+
+
+@app.command("push")
+def push(
+    root: Annotated[Path, typer.Argument(help="Exported dataset folder.", exists=True, file_okay=False)],
+    repo: Annotated[str, typer.Option(help="Hub dataset repository, OWNER/NAME (created if missing).")],
+    token: Annotated[
+        str | None, typer.Option(help="Hub token (default: HF_TOKEN or `huggingface-cli login`).")
+    ] = None,
+    private: Annotated[bool, typer.Option(help="Create the repository as private.")] = False,
+    revision: Annotated[str | None, typer.Option(help="Branch to push to.")] = None,
+) -> None:
+    """Upload an export to the Hugging Face Hub (needs network and huggingface_hub)."""
+    from suction_data.dataset.hub import push_dataset
+
+    report = push_dataset(root, repo, token=token, private=private, revision=revision)
+    out.print(f"pushed {report.files} files ({report.bytes / 1e6:.1f} MB) to {report.url}", markup=False)
+
+
+@app.command("upgrade")
+def upgrade(
+    root: Annotated[Path, typer.Argument(help="Dataset folder.", exists=True, file_okay=False)],
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="Write the upgraded copy here (default: in place).")
+    ] = None,
+) -> None:
+    """Rewrite a dataset of an older format version as the current one."""
+    from suction_data.dataset.upgrade import upgrade_dataset
+
+    report = upgrade_dataset(root, out_dir)
+    if not report.changed and out_dir is None:
+        out.print(f"{root}: already format {report.version}", markup=False)
+        return
+    out.print(
+        f"{report.root}: format {report.stored} -> {report.version} ({', '.join(report.steps) or 'copied'})",
+        markup=False,
+    )

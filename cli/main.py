@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-from cli import collect, dataset, episode, learn, train
+from cli import collect, dataset, episode, learn, rosbag, train
 from cli.console import err
 from suction_data import SuctionError, __version__
 
@@ -25,6 +25,8 @@ app = typer.Typer(
 )
 app.add_typer(episode.app, name="episode")
 app.command("collect")(collect.collect)
+app.command("replay")(collect.replay)
+app.command("import-rosbag")(rosbag.import_bag)
 app.add_typer(dataset.app, name="dataset")
 app.command("build-dataset")(dataset.build)
 app.add_typer(train.app, name="train")

@@ -1,4 +1,8 @@
-"""The collection loop: arrange a bin, let a policy pick, record every attempt as an episode.
+"""The collection loop: a cell makes pick attempts chosen by a policy; every attempt is recorded.
+
+``run_episode`` is the loop (frame, policy, pick, vacuum, write) over any robot cell
+(``sim_collect.robot.Cell``): the pybullet bin (``SimCell``, here), a replay of recorded episodes
+(``sim_collect.replay``), or a lab's own robot (``collect_cell``, ``docs/real-robot.md``).
 
 One episode is one bin arrangement: the bin is (re)filled, then picked at most
 ``rearrange_every`` times or until it is empty. Episode ``k`` of a collection draws everything
@@ -13,7 +17,8 @@ the seed *and* the number of workers.
 
 ``collection.json`` in the output folder records the configuration. With ``resume`` the
 collector keeps every finished episode and collects again, deterministically the same, any
-episode that was cut short: a kill or Ctrl-C loses at most the attempt in progress.
+episode that was cut short: a kill or Ctrl-C loses at most the attempt in progress. A cell that
+cannot repeat an episode (a real bin) keeps a cut episode as it is and goes on with the next.
 """
 
 from __future__ import annotations
@@ -29,15 +34,27 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from sim_collect import seal
 from sim_collect.camera import CameraPreset, RenderedFrame, camera_preset, observe
 from sim_collect.catalog import Catalog, load_catalog
-from sim_collect.cup import CupConfig, attempt_pick
+from sim_collect.cup import CupConfig, PickResult, attempt_pick
 from sim_collect.errors import SimulationError
 from sim_collect.policies import Policy, make_policy
+from sim_collect.robot import (
+    HELD,
+    LOOP_KEYS,
+    Cell,
+    EpisodeInfo,
+    PickReport,
+    PickTarget,
+    RobotError,
+    check_cell,
+    outcome_of,
+)
 from sim_collect.scene import BinScene, SceneConfig, connect
 from suction_data._version import __version__
 from suction_data.episode.reader import read_episode
@@ -47,13 +64,13 @@ from suction_data.episode.records import (
     DepthUnit,
     EpisodeMeta,
     Frame,
+    PickAction,
     SimGroundTruth,
     VacuumReading,
 )
 from suction_data.episode.writer import EpisodeWriter
 from suction_data.errors import ConfigError, SuctionError
-from suction_data.geometry import region_candidates
-from suction_data.surface import pick_point
+from suction_data.geometry import PixelBox, region_candidates
 
 COLLECTION_FILE = "collection.json"
 COLLECTION_FORMAT = "suction-collection"
@@ -126,6 +143,29 @@ def _parse_created(text: str) -> int:
 
 
 @dataclass(frozen=True)
+class LoopConfig:
+    """What the loop needs besides the cell and the policy (``collect_cell``)."""
+
+    out: Path
+    picks: int
+    rearrange_every: int = 50
+    seed: int = 0
+    #: ISO 8601 time of the collection, in every header. None: now.
+    created: str | None = None
+    resume: bool = False
+    fsync: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "out", Path(self.out))
+        if self.picks < 1:
+            raise ConfigError(f"picks must be at least 1, got {self.picks}")
+        if self.rearrange_every < 1:
+            raise ConfigError(f"rearrange_every must be at least 1, got {self.rearrange_every}")
+        if self.created is not None:
+            _parse_created(self.created)
+
+
+@dataclass(frozen=True)
 class Progress:
     """Sent after every attempt: totals over all workers."""
 
@@ -133,6 +173,8 @@ class Progress:
     total: int
     successes: int
     elapsed_s: float
+    #: Picks the arm did not make (a replay asked for a pick it did not record).
+    unanswered: int = 0
 
     @property
     def success_rate(self) -> float | None:
@@ -154,6 +196,8 @@ class CollectResult:
     outcomes: Counter = field(default_factory=Counter)
     elapsed_s: float = 0.0
     resumed_picks: int = 0
+    #: Picks the policy chose that the arm did not make, so that were not recorded.
+    unanswered: int = 0
 
     @property
     def success_rate(self) -> float | None:
@@ -161,6 +205,7 @@ class CollectResult:
 
 
 ProgressCallback = Callable[[Progress], None]
+Report = Callable[[str, object], None]
 
 
 def episode_rng(seed: int, episode: int) -> np.random.Generator:
@@ -173,106 +218,75 @@ def worker_budget(picks: int, workers: int, worker: int) -> int:
     return picks // workers + (1 if worker < picks % workers else 0)
 
 
-# -- one episode ------------------------------------------------------------------------------
+# -- the loop, over any cell ----------------------------------------------------------------------
 
 
-@dataclass
-class _Context:
-    config: CollectConfig
-    catalog: Catalog
-    camera: CameraPreset
+@dataclass(frozen=True)
+class _Plan:
+    out: Path
+    picks: int
+    rearrange_every: int
+    seed: int
     created: str
-    base_ns: int
-    policy: Policy
     policy_name: str
+    resume: bool = False
+    fsync: bool = True
+    workers: int = 1
 
 
-def _episode_meta(ctx: _Context, scene: BinScene, k: int, budget: int) -> EpisodeMeta:
-    import pybullet as p
-
-    cfg = ctx.config
+def _episode_meta(info: EpisodeInfo, plan: _Plan, k: int, planned: int) -> EpisodeMeta:
+    extra = {"episode_index": str(k), "planned_attempts": str(planned), "policy": plan.policy_name,
+             "collector": "sim_collect"}  # fmt: skip
+    extra.update({key: value for key, value in info.extra.items() if key not in LOOP_KEYS})
     return EpisodeMeta(
-        source="sim", robot=cfg.robot, camera=ctx.camera.name, object_set=ctx.catalog.name,
-        cup=cfg.cup.record(), bin_roi=scene.roi, seed=cfg.seed, created=ctx.created,
-        extra={
-            "episode_index": str(k), "planned_attempts": str(budget),
-            "objects_placed": str(len(scene.objects)), "policy": ctx.policy_name,
-            "simulator": f"pybullet {p.getAPIVersion()}", "collector": "sim_collect",
-            "seal_params": json.dumps(asdict(cfg.cup.seal), sort_keys=True),
-            "depth_noise": "off" if ctx.camera.depth_noise is None else json.dumps(asdict(ctx.camera.depth_noise)),
-            "attribution": ctx.catalog.attribution,
-        },
+        source=info.source, robot=info.robot, camera=info.camera, object_set=info.object_set, cup=info.cup,
+        bin_roi=info.bin_roi, seed=info.seed, lab=info.lab, operator=info.operator, created=plan.created,
+        extra=extra,
     )  # fmt: skip
 
 
-def _descent_xy(
-    frame: Frame, u: int, v: int, fallback: tuple[float, float, float]
-) -> tuple[np.ndarray, tuple]:
-    """World xy under the chosen pixel, from the depth around it and the calibration."""
-    point = pick_point(frame.depth.metres(), frame.intrinsics, u, v, half=1) or fallback
-    world = frame.extrinsics.matrix @ np.array([*point, 1.0])
-    return world[:3], tuple(float(x) for x in point)
-
-
-def _region_object_pixels(scene: BinScene, clean: RenderedFrame, index: int) -> float:
-    """Pixels of the region (as the detector draws regions) that show an object, not the bin."""
-    regions = region_candidates(scene.roi)
-    if not 0 <= index < len(regions):
-        return 0.0
-    r = regions[index]
-    ids = clean.body_ids[r.v0 : r.v1, r.u0 : r.u1]
-    return float(np.isin(ids, list(scene.objects)).sum())
-
-
 def run_episode(
-    ctx: _Context, scene: BinScene, k: int, budget: int, path: Path, on_attempt: Callable[[str], None]
-) -> int:
-    """Arrange the bin, pick up to ``budget`` times into the episode file; returns attempts made."""
-    cfg = ctx.config
-    rng = episode_rng(cfg.seed, k)
-    scene.arrange(rng)
-    meta = _episode_meta(ctx, scene, k, budget)
-    unit = DepthUnit(cfg.depth_unit)
-    intr = ctx.camera.intrinsics
-    motion_ns = round(cfg.cup.approach_s * 1e9)
-    extra_ns = 0
-    clean = None
-    with EpisodeWriter(path, meta, overwrite=True, fsync=cfg.fsync) as writer:
-        for i in range(budget):
-            if not scene.objects:
+    cell: Cell, policy: Policy, plan: _Plan, k: int, budget: int, path: Path, report: Report
+) -> int | None:
+    """Episode ``k``: the cell readies the bin, then up to ``budget`` attempts go into ``path``.
+    Returns the attempts written, or None (and writes nothing) when the cell has no episode ``k``."""
+    rng = episode_rng(plan.seed, k)
+    info = cell.begin_episode(k, rng)
+    if info is None:
+        return None
+    if (cell.truth is None) == (info.source == "sim"):
+        raise RobotError(
+            f"episode {k}: a simulated episode needs the cell's ground truth and a real one must not "
+            f"have it (source {info.source!r}, truth {'absent' if cell.truth is None else 'present'})"
+        )
+    planned = budget if info.max_attempts is None else min(budget, info.max_attempts)
+    with EpisodeWriter(
+        path, _episode_meta(info, plan, k, planned), overwrite=True, fsync=plan.fsync
+    ) as writer:
+        for _ in range(planned):
+            if cell.bin_empty():
                 break
-            if clean is None:
-                clean = scene.render()
-            t_frame = ctx.base_ns + scene.sim_time_ns + extra_ns
-            depth = observe(clean, ctx.camera, rng)
-            frame = Frame(clean.rgb, DepthImage.from_metres(depth, unit), intr, scene.camera_pose, t_frame)
-            action = ctx.policy(frame, scene.roi, rng)
+            frame = cell.camera.capture()
+            intr = frame.intrinsics
+            roi = info.bin_roi or PixelBox(0, 0, intr.width, intr.height)
+            action = policy(frame, roi, rng)
             if action is None:
                 break
             u, v = action.pixel
             if not (0 <= u < intr.width and 0 <= v < intr.height):
-                raise SimulationError(
-                    f"policy {ctx.policy_name!r} chose pixel {action.pixel} outside the image"
-                )
-            world, point = _descent_xy(frame, u, v, action.point)
-            extra_ns += motion_ns
-            result = attempt_pick(scene, (float(world[0]), float(world[1])), cfg.cup)
-            t_done = ctx.base_ns + scene.sim_time_ns + extra_ns
-            values = dict(result.values)
-            values.update(pick_x_m=float(world[0]), pick_y_m=float(world[1]), pick_z_m=float(world[2]),
-                          objects_remaining=float(len(scene.objects)))  # fmt: skip
-            if action.region_index is not None:
-                # Ground truth for the region's omission rate: object pixels in the chosen region.
-                values["region_object_pixels"] = _region_object_pixels(scene, clean, action.region_index)
-            writer.write(Attempt(
-                index=i, frame=frame,
-                action=replace(action, point=point, stamp_ns=t_frame + 1),
-                vacuum=VacuumReading(result.held, result.pressure_kpa, stamp_ns=t_done),
-                sim=SimGroundTruth(result.outcome, result.object_index, result.object_name, values, t_done),
-            ))  # fmt: skip
-            on_attempt(result.outcome)
-            if result.outcome in (seal.HELD, seal.DROPPED):
-                clean = None  # the scene moved
+                raise RobotError(f"policy {plan.policy_name!r} chose pixel {action.pixel} outside the image")
+            decided = max(cell.now_ns(), frame.stamp_ns)
+            done = cell.arm.pick(PickTarget.from_action(frame, action))
+            if done is None:
+                report("unanswered", action.pixel)
+                continue
+            reading = cell.vacuum.read()
+            # The recorded point is where the cup went down, which the arm knows best.
+            action = replace(action, point=done.point, stamp_ns=decided)
+            truth = None if cell.truth is None else cell.truth.observe(action, reading)
+            writer.write(Attempt(writer.next_index, frame, action, reading, truth))
+            report("attempt", outcome_of(reading, truth))
+            cell.arm.place(reading.held)
         return writer.attempts_written
 
 
@@ -293,43 +307,181 @@ def episode_finished(path: Path) -> int | None:
     return None
 
 
-# -- a worker ----------------------------------------------------------------------------------
-
-
-def _worker(ctx: _Context, worker: int, report: Callable[[str, object], None]) -> None:
-    cfg = ctx.config
-    remaining = worker_budget(cfg.picks, cfg.workers, worker)
-    client = connect(cfg.gui)
+def _kept(path: Path, cell: Cell) -> int | None:
+    """On resume: the attempts of an episode to keep, or None to collect it (again)."""
+    if cell.repeatable:
+        return episode_finished(path)
+    if not path.exists():
+        return None
+    # A real bin cannot be put back as it was: a cut episode's complete attempts are kept.
     try:
-        scene = BinScene(client, cfg.scene, ctx.catalog, ctx.camera)
-        k = worker
-        while remaining > 0:
-            budget = min(cfg.rearrange_every, remaining)
-            path = cfg.out / EPISODE_PATTERN.format(k)
-            done = episode_finished(path) if cfg.resume else None
-            if done is not None:
-                report("kept", (path, done))
-            else:
-                tmp = path.with_suffix(".mcap.partial") if path.exists() else path
-                done = run_episode(ctx, scene, k, budget, tmp, lambda outcome: report("attempt", outcome))
-                if tmp != path:
-                    os.replace(tmp, path)
-                report("episode", (path, done))
-            if done == 0:
-                # An empty arrangement (every object bounced out, or the policy sees nothing):
-                # count it so that a broken setup cannot loop forever.
-                done = 1
-            remaining -= done
-            k += cfg.workers
+        return len(read_episode(path).attempts)
+    except SuctionError:
+        return None
+
+
+def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: int = 0) -> None:
+    """Worker ``worker``'s share of a collection: episodes ``worker``, ``worker + workers``, ..."""
+    remaining = worker_budget(plan.picks, plan.workers, worker)
+    k = worker
+    while remaining > 0:
+        budget = min(plan.rearrange_every, remaining)
+        path = plan.out / EPISODE_PATTERN.format(k)
+        done = _kept(path, cell) if plan.resume else None
+        if done is not None:
+            report("kept", (path, done))
+        else:
+            tmp = path.with_suffix(".mcap.partial") if path.exists() else path
+            done = run_episode(cell, policy, plan, k, budget, tmp, report)
+            if done is None:
+                return
+            if tmp != path:
+                os.replace(tmp, path)
+            report("episode", (path, done))
+        if done == 0:
+            # An empty arrangement (every object bounced out, or the policy sees nothing):
+            # count it so that a broken setup cannot loop forever.
+            done = 1
+        remaining -= done
+        k += plan.workers
+
+
+# -- the simulator as a cell ------------------------------------------------------------------------
+
+
+def _region_object_pixels(roi: PixelBox, clean: RenderedFrame, objects: list[int], index: int) -> float:
+    """Pixels of the region (as the detector draws regions) that show an object, not the bin, in
+    the frame the policy saw (``objects``: the bodies in the bin then, the picked one included)."""
+    regions = region_candidates(roi)
+    if not 0 <= index < len(regions):
+        return 0.0
+    r = regions[index]
+    ids = clean.body_ids[r.v0 : r.v1, r.u0 : r.u1]
+    return float(np.isin(ids, objects).sum())
+
+
+class SimCell:
+    """The pybullet bin as a robot cell: the overhead camera, the floating cup, the seal model's
+    vacuum sensor and the simulator's ground truth.
+
+    One scene plays every part and they share its state (the render, the last pick), so this
+    one object is the camera, the arm, the vacuum sensor and the truth. Its clock is the
+    simulation's, plus the moves the simulation skips (``CupConfig.approach_s``) and ``base_ns``.
+    """
+
+    repeatable = True
+
+    def __init__(self, scene: BinScene, config: CollectConfig, *, base_ns: int) -> None:
+        self.scene = scene
+        self.config = config
+        self.camera = self.arm = self.vacuum = self.truth = self
+        self._base_ns = base_ns
+        self._unit = DepthUnit(config.depth_unit)
+        self._motion_ns = round(config.cup.approach_s * 1e9)
+        self._extra_ns = 0
+        self._rng: np.random.Generator | None = None
+        # A failed seal leaves the scene as it was: the next frame reuses the render.
+        self._render: RenderedFrame | None = None
+        self._seen: RenderedFrame | None = None
+        self._seen_objects: list[int] = []
+        self._target: PickTarget | None = None
+        self._result: PickResult | None = None
+
+    def _clock(self) -> int:
+        return self._base_ns + self.scene.sim_time_ns + self._extra_ns
+
+    def begin_episode(self, index: int, rng: np.random.Generator) -> EpisodeInfo:
+        import pybullet as p
+
+        scene, cfg = self.scene, self.config
+        scene.arrange(rng)
+        # The camera's depth noise draws from the episode's generator, between the policy's draws.
+        self._rng, self._extra_ns, self._render = rng, 0, None
+        noise = scene.camera.depth_noise
+        return EpisodeInfo(
+            source="sim", robot=cfg.robot, camera=scene.camera.name, object_set=scene.catalog.name,
+            cup=cfg.cup.record(), bin_roi=scene.roi, seed=cfg.seed,
+            extra={
+                "objects_placed": str(len(scene.objects)), "simulator": f"pybullet {p.getAPIVersion()}",
+                "seal_params": json.dumps(asdict(cfg.cup.seal), sort_keys=True),
+                "depth_noise": "off" if noise is None else json.dumps(asdict(noise)),
+                "attribution": scene.catalog.attribution,
+            },
+        )  # fmt: skip
+
+    def bin_empty(self) -> bool:
+        return not self.scene.objects
+
+    def now_ns(self) -> int:
+        # A decision takes no simulated time; one nanosecond after the frame keeps the action
+        # after the frame it was made on.
+        return self._clock() + 1
+
+    def capture(self) -> Frame:
+        if self._render is None:
+            self._render = self.scene.render()
+        self._seen = self._render
+        # Counted now: a held pick takes its object out of the scene before ``observe``.
+        self._seen_objects = list(self.scene.objects)
+        assert self._rng is not None, "begin_episode first"
+        preset = self.scene.camera
+        depth = observe(self._render, preset, self._rng)
+        return Frame(self._render.rgb, DepthImage.from_metres(depth, self._unit), preset.intrinsics,
+                     self.scene.camera_pose, self._clock())  # fmt: skip
+
+    def pick(self, target: PickTarget) -> PickReport:
+        self._extra_ns += self._motion_ns
+        self._target = target
+        self._result = attempt_pick(self.scene, target.world_point[:2], self.config.cup)
+        if self._result.outcome in (seal.HELD, seal.DROPPED):
+            self._render = None  # the scene moved
+        return PickReport(target.point)
+
+    def place(self, held: bool) -> None:
+        """Nothing to do: ``attempt_pick`` took a held object out of the scene."""
+
+    def read(self) -> VacuumReading:
+        assert self._result is not None, "pick first"
+        return VacuumReading(self._result.held, self._result.pressure_kpa, stamp_ns=self._clock())
+
+    def observe(self, action: PickAction, reading: VacuumReading) -> SimGroundTruth:
+        r, target, scene = self._result, self._target, self.scene
+        assert r is not None and target is not None and self._seen is not None, "pick first"
+        values = dict(r.values)
+        x, y, z = target.world_point
+        values.update(pick_x_m=x, pick_y_m=y, pick_z_m=z, objects_remaining=float(len(scene.objects)))
+        if action.region_index is not None:
+            # Ground truth for the region's omission rate: object pixels in the chosen region.
+            values["region_object_pixels"] = _region_object_pixels(
+                scene.roi, self._seen, self._seen_objects, action.region_index
+            )
+        return SimGroundTruth(r.outcome, r.object_index, r.object_name, values, self._clock())
+
+
+@dataclass(frozen=True)
+class _SimSetup:
+    """What a simulator worker process needs to build its cell."""
+
+    config: CollectConfig
+    catalog: Catalog
+    camera: CameraPreset
+    base_ns: int
+
+
+def _sim_worker(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, report: Report) -> None:
+    client = connect(setup.config.gui)
+    try:
+        scene = BinScene(client, setup.config.scene, setup.catalog, setup.camera)
+        run_cell(SimCell(scene, setup.config, base_ns=setup.base_ns), policy, plan, report, worker)
     finally:
         import pybullet as p
 
         p.disconnect(physicsClientId=client)
 
 
-def _worker_process(ctx: _Context, worker: int, events: mp.Queue) -> None:
+def _worker_process(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, events: mp.Queue) -> None:
     try:
-        _worker(ctx, worker, lambda kind, data: events.put((worker, kind, data)))
+        _sim_worker(setup, plan, policy, worker, lambda kind, data: events.put((worker, kind, data)))
         events.put((worker, "done", None))
     except KeyboardInterrupt:
         events.put((worker, "interrupted", None))
@@ -342,23 +494,22 @@ def _worker_process(ctx: _Context, worker: int, events: mp.Queue) -> None:
 # -- the collection -----------------------------------------------------------------------------
 
 
-def _prepare_out(config: CollectConfig) -> dict:
+def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None) -> dict:
     """Check the output folder and write (or, resuming, check) ``collection.json``."""
-    out = config.out
     manifest_path = out / COLLECTION_FILE
-    if config.resume:
+    if resume:
         if not manifest_path.exists():
             raise ConfigError(f"--resume: {out} holds no {COLLECTION_FILE}; nothing to resume")
         try:
             manifest = json.loads(manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"--resume: cannot read {manifest_path}: {exc}") from None
-        stored, now = manifest.get("config", {}), config.identity()
-        for key in _RESUME_KEYS:
-            if stored.get(key) != now[key]:
+        stored = manifest.get("config", {})
+        for key, now in identity.items():
+            if stored.get(key) != now:
                 raise ConfigError(
                     f"--resume: {out} was collected with {key}={json.dumps(stored.get(key))}, "
-                    f"not {json.dumps(now[key])}; resume with the same options"
+                    f"not {json.dumps(now)}; resume with the same options"
                 )
         return manifest
     if out.exists() and (manifest_path.exists() or any(out.glob("*.mcap"))):
@@ -366,10 +517,9 @@ def _prepare_out(config: CollectConfig) -> dict:
             f"{out} already holds a collection; pass --resume to continue it, or choose another --out"
         )
     out.mkdir(parents=True, exist_ok=True)
-    created = config.created or datetime.now(UTC).isoformat(timespec="seconds")
     manifest = {
         "format": COLLECTION_FORMAT, "format_version": COLLECTION_VERSION, "toolkit_version": __version__,
-        "created": created, "config": config.identity(),
+        "created": created or datetime.now(UTC).isoformat(timespec="seconds"), "config": identity,
     }  # fmt: skip
     tmp = manifest_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
@@ -377,54 +527,91 @@ def _prepare_out(config: CollectConfig) -> dict:
     return manifest
 
 
-def collect(
-    config: CollectConfig, *, policy: Policy | None = None, progress: ProgressCallback | None = None
-) -> CollectResult:
-    """Run a collection; returns what was made. Bad options, catalogs or cameras fail before
-    any simulation starts. ``policy`` replaces the named one (with several workers it must be
-    picklable, as it is sent to each worker process)."""
-    camera = camera_preset(config.camera)
-    BinScene(-1, config.scene, _placeholder_catalog(), camera)  # checks the camera sees the bin
-    chosen = policy if policy is not None else make_policy(config.policy)
-    catalog = load_catalog(config.objects, cache_dir=config.cache_dir)
-    manifest = _prepare_out(config)
-    created = config.created if config.created and not config.resume else manifest["created"]
-    ctx = _Context(config, catalog, camera, created, _parse_created(created), chosen,
-                   getattr(chosen, "name", config.policy))  # fmt: skip
-    result = CollectResult(config.out)
+def _gather(plan: _Plan, progress: ProgressCallback | None, run: Callable[[Report], None]) -> CollectResult:
+    """Run a collection (``run`` gets the event sink) and add up what it made."""
+    result = CollectResult(plan.out)
     start = time.perf_counter()
 
     def handle(kind: str, data: object) -> None:
         if kind == "attempt":
             result.picks += 1
-            result.successes += int(data == seal.HELD)
+            result.successes += int(data == HELD)
             result.outcomes[str(data)] += 1
+        elif kind == "unanswered":
+            result.unanswered += 1
         elif kind in ("kept", "episode"):
-            path, n = data  # type: ignore[misc]
+            path, n = cast(tuple[Path, int], data)
             result.episodes.append(path)
             if kind == "kept":
                 result.picks += n
                 result.resumed_picks += n
                 outcomes = _outcomes(path)
-                result.successes += outcomes[seal.HELD]
+                result.successes += outcomes[HELD]
                 result.outcomes.update(outcomes)
-        if progress is not None and kind in ("attempt", "kept"):
-            progress(Progress(result.picks, config.picks, result.successes, time.perf_counter() - start))
+        if progress is not None and kind in ("attempt", "kept", "unanswered"):
+            progress(Progress(result.picks, plan.picks, result.successes, time.perf_counter() - start,
+                              result.unanswered))  # fmt: skip
 
-    if config.workers == 1:
-        _worker(ctx, 0, handle)
-    else:
-        _run_workers(ctx, handle)
+    run(handle)
     result.elapsed_s = time.perf_counter() - start
     result.episodes.sort()
     return result
 
 
-def _run_workers(ctx: _Context, handle: Callable[[str, object], None]) -> None:
+def collect(
+    config: CollectConfig, *, policy: Policy | None = None, progress: ProgressCallback | None = None
+) -> CollectResult:
+    """Run a collection in the simulator; returns what was made. Bad options, catalogs or cameras
+    fail before any simulation starts. ``policy`` replaces the named one (with several workers it
+    must be picklable, as it is sent to each worker process)."""
+    camera = camera_preset(config.camera)
+    BinScene(-1, config.scene, _placeholder_catalog(), camera)  # checks the camera sees the bin
+    chosen = policy if policy is not None else make_policy(config.policy)
+    catalog = load_catalog(config.objects, cache_dir=config.cache_dir)
+    manifest = _prepare_out(config.out, config.identity(), resume=config.resume, created=config.created)
+    created = config.created if config.created and not config.resume else manifest["created"]
+    plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created,
+                 getattr(chosen, "name", config.policy), config.resume, config.fsync, config.workers)  # fmt: skip
+    setup = _SimSetup(config, catalog, camera, _parse_created(created))
+    if config.workers == 1:
+        return _gather(plan, progress, lambda handle: _sim_worker(setup, plan, chosen, 0, handle))
+    return _gather(plan, progress, lambda handle: _run_workers(setup, plan, chosen, handle))
+
+
+def policy_name(policy: Policy) -> str:
+    """The name a policy goes by in headers: its ``name``, else its function or class name."""
+    return str(getattr(policy, "name", None) or getattr(policy, "__name__", None) or type(policy).__name__)
+
+
+def collect_cell(
+    cell: Cell,
+    policy: Policy,
+    config: LoopConfig,
+    *,
+    identity: dict | None = None,
+    progress: ProgressCallback | None = None,
+) -> CollectResult:
+    """Run a collection on any robot cell in this process; returns what was made.
+
+    ``identity`` adds JSON-able keys to what ``resume`` compares (``picks``, ``seed``,
+    ``rearrange_every`` and the policy's name always are)."""
+    check_cell(cell)
+    name = policy_name(policy)
+    ident = {"picks": config.picks, "seed": config.seed, "rearrange_every": config.rearrange_every,
+             "policy": name, **(identity or {})}  # fmt: skip
+    ident = json.loads(json.dumps(ident, default=str))
+    manifest = _prepare_out(config.out, ident, resume=config.resume, created=config.created)
+    created = config.created if config.created and not config.resume else manifest["created"]
+    plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created, name,
+                 config.resume, config.fsync)  # fmt: skip
+    return _gather(plan, progress, lambda handle: run_cell(cell, policy, plan, handle))
+
+
+def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) -> None:
     spawn = mp.get_context("spawn")
     events: mp.Queue = spawn.Queue()
-    procs = [spawn.Process(target=_worker_process, args=(ctx, w, events), daemon=True)
-             for w in range(ctx.config.workers)]  # fmt: skip
+    procs = [spawn.Process(target=_worker_process, args=(setup, plan, policy, w, events), daemon=True)
+             for w in range(plan.workers)]  # fmt: skip
     for proc in procs:
         proc.start()
     running = set(range(len(procs)))
@@ -458,7 +645,7 @@ def _run_workers(ctx: _Context, handle: Callable[[str, object], None]) -> None:
 
 
 def _outcomes(path: Path) -> Counter:
-    return Counter(a.sim.outcome for a in read_episode(path).attempts if a.sim is not None)
+    return Counter(outcome_of(a.vacuum, a.sim) for a in read_episode(path).attempts)
 
 
 def _placeholder_catalog() -> Catalog:
@@ -470,10 +657,15 @@ def _placeholder_catalog() -> Catalog:
 __all__ = [
     "CollectConfig",
     "CollectResult",
+    "LoopConfig",
     "Progress",
+    "SimCell",
     "collect",
+    "collect_cell",
     "episode_finished",
     "episode_rng",
+    "policy_name",
+    "run_cell",
     "run_episode",
     "worker_budget",
 ]

@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import os
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
 from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.dataset.fre import cut_frame, patches_at
@@ -36,9 +34,10 @@ from suction_data.geometry import (
 from suction_data.surface import pick_point, surface_normal
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
+from suction_train.inference import InferenceNet
 from suction_train.models import TwoStreamNet
 from suction_train.selection import kernel, select_point
-from suction_train.train import Runtime, runtime
+from suction_train.train import runtime
 
 #: Detector modes and the policy name each records in episodes: the paper's method, and the two
 #: baselines that use SGPA-Net without FRE-Net (Figure 13 c and Table II).
@@ -70,27 +69,6 @@ class Detection:
         return None if self.region_index is None else self.regions[self.region_index]
 
 
-class _Net:
-    """A model with its runtime: one batched, no-grad call."""
-
-    def __init__(self, model: TwoStreamNet, rt: Runtime) -> None:
-        self.rt = rt
-        self.model = model.to(
-            rt.device, memory_format=torch.channels_last if rt.channels_last else torch.contiguous_format
-        )
-
-    def __call__(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
-        fmt = torch.channels_last if self.rt.channels_last else torch.contiguous_format
-        cast = torch.autocast(self.rt.device.type, dtype=torch.bfloat16) if self.rt.bf16 else nullcontext()
-        with torch.no_grad(), cast:
-            r = torch.from_numpy(x_rgb).to(self.rt.device, memory_format=fmt)
-            d = torch.from_numpy(x_depth).to(self.rt.device, memory_format=fmt)
-            out = self.model.probability(r, d).float()
-        if self.rt.device.type == "cuda":
-            torch.cuda.synchronize()
-        return out.cpu().numpy()
-
-
 class TwoStepDetector:
     """FRE-Net + SGPA-Net + kernel E (``mode="two-step"``), or SGPA-Net on a random region
     (``"random-region"``) or over the whole bin (``"full-coverage"``). Build with ``from_runs``."""
@@ -118,8 +96,8 @@ class TwoStepDetector:
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
         rt = runtime(precision, device)
         self.mode, self.policy_name = mode, MODES[mode]
-        self.fre = _Net(fre.eval(), rt) if fre is not None else None
-        self.sgpa = _Net(sgpa.eval(), rt)
+        self.fre = InferenceNet(fre, rt) if fre is not None else None
+        self.sgpa = InferenceNet(sgpa, rt)
         self.fre_size = fre.spec.input_size if fre is not None else 0
         self.kernel = kernel(kernel_name)
         self.good_threshold = good_threshold

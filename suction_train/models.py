@@ -42,12 +42,15 @@ TRUNKS: dict[str, tuple[list[int | str], bool]] = {
 #: File names of torchvision's ImageNet weights, looked for in torch's hub cache (never fetched).
 IMAGENET_FILES = {"vgg16": "vgg16-397923af.pth", "vgg16_bn": "vgg16_bn-6c64b313.pth"}
 
+
 #: Side of the network input. SGPA-Nets see the 32 px patch; FRE-Net sees the 100 px region, which
 #: CPU-sized trunks see resized to 50 px (four times fewer pixels; see docs/training.md).
 def input_size(task: str, trunk: str) -> int:
     if task == "sgpa":
         return 32
     return 100 if trunk.startswith("vgg16") else 50
+
+
 MODEL_VERSION = 1
 
 
@@ -125,7 +128,9 @@ class TwoStreamNet(nn.Module):
     def probability(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """P(good) for SGPA-Net; the fraction itself for FRE-Net."""
         out = self(rgb, depth)
-        return out.softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else out
+        # Softmax in fp32: bf16 logits would quantise probabilities near 1 to steps of 0.004,
+        # and the detector ranks points by them.
+        return out.float().softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else out
 
 
 _REGISTRY: dict[str, Callable[[], ModelSpec]] = {}
@@ -198,8 +203,14 @@ def load_imagenet_trunks(model: TwoStreamNet, path: Path) -> None:
             stream.load_state_dict(features)
         except RuntimeError as exc:
             first = str(exc).strip().splitlines()[1:2] or [str(exc)]
-            raise CheckpointError(f"{path} does not fit trunk {model.spec.trunk}: {first[0].strip()}") from None
+            raise CheckpointError(
+                f"{path} does not fit trunk {model.spec.trunk}: {first[0].strip()}"
+            ) from None
 
 
 def _layout(x: torch.Tensor) -> torch.memory_format:
-    return torch.channels_last if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous() else torch.contiguous_format
+    return (
+        torch.channels_last
+        if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        else torch.contiguous_format
+    )

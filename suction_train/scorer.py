@@ -3,37 +3,33 @@
 from __future__ import annotations
 
 import os
-from contextlib import nullcontext
 
 import numpy as np
-import torch
 
 from suction_data.dataset.normalize import depth_input, rgb_input
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
+from suction_train.inference import InferenceNet
 from suction_train.train import runtime
 
 
 class SGPAScorer:
     """Scores 32 x 32 RGB-D patches with the best model of an SGPA run, in batches."""
 
-    def __init__(self, run: str | os.PathLike[str], *, batch_size: int = 2048, precision: str = "auto") -> None:
+    def __init__(
+        self, run: str | os.PathLike[str], *, batch_size: int = 2048, precision: str = "auto"
+    ) -> None:
         self.rt = runtime(precision)
         self.model, self.config = load_run(run, self.rt.device)
         if self.config["task"] != "sgpa":
             raise TrainError(f"{run} is a {self.config['task']} run; FRE labels need an SGPA run")
-        if self.rt.channels_last:
-            self.model = self.model.to(memory_format=torch.channels_last)
+        self.net = InferenceNet(self.model, self.rt)
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 
     def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
         out = np.empty(len(rgb), np.float32)
-        fmt = torch.channels_last if self.rt.channels_last else torch.contiguous_format
-        cast = torch.autocast(self.rt.device.type, dtype=torch.bfloat16) if self.rt.bf16 else nullcontext()
-        with torch.no_grad(), cast:
-            for s in range(0, len(rgb), self.batch_size):
-                x = torch.from_numpy(rgb_input(rgb[s : s + self.batch_size])).to(self.rt.device, memory_format=fmt)
-                d = torch.from_numpy(depth_input(depth_m[s : s + self.batch_size])).to(self.rt.device, memory_format=fmt)
-                out[s : s + len(x)] = self.model.probability(x, d).float().cpu().numpy()
+        for s in range(0, len(rgb), self.batch_size):
+            batch = slice(s, s + self.batch_size)
+            out[batch] = self.net(rgb_input(rgb[batch]), depth_input(depth_m[batch]))
         return out

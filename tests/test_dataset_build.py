@@ -9,7 +9,14 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from suction_data.dataset import BuildConfig, DatasetError, build_dataset, read_manifest, split_of
+from suction_data.dataset import (
+    DATASET_FORMAT_VERSION,
+    BuildConfig,
+    DatasetError,
+    build_dataset,
+    read_manifest,
+    split_of,
+)
 from suction_data.dataset.validate import validate_dataset
 from suction_data.errors import SuctionError
 from suction_data.synthetic import write_synthetic_episode
@@ -28,7 +35,9 @@ def shard_bytes(root: Path) -> dict[str, bytes]:
 
 
 def stable(manifest: dict) -> dict:
-    return {k: v for k, v in manifest.items() if k not in ("created", "updated")}
+    """What makes two manifests the same dataset: all but times, lineage and the writer's version."""
+    drop = ("created", "updated", "lineage", "toolkit_version", "format")
+    return {k: v for k, v in manifest.items() if k not in drop} | {"format": manifest["format"]["version"]}
 
 
 def test_build_counts_rows_and_provenance(tmp_path: Path, episodes: list[Path]) -> None:
@@ -191,7 +200,7 @@ def test_shards_load_without_our_code(tmp_path: Path, episodes: list[Path]) -> N
     frame = pd.read_parquet(root / "sgpa" / "train")
     assert len(frame) > 0 and frame.label.isin([0, 1]).all()
     meta = pq.read_schema(next(root.glob("sgpa/train/*.parquet"))).metadata[b"suction.dataset"]
-    assert json.loads(meta)["version"] == "1.0"
+    assert json.loads(meta)["version"] == DATASET_FORMAT_VERSION
 
 
 def test_hugging_face_datasets_reads_the_card_configs(tmp_path: Path, episodes: list[Path]) -> None:

@@ -9,8 +9,10 @@ import torch
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.detector import TwoStepDetector
+from suction_train.inference import InferenceNet
 from suction_train.models import create_model
 from suction_train.selection import KERNEL_PRINTED, KERNEL_SYMMETRIC, kernel, select_point, selection_map
+from suction_train.train import runtime
 
 
 def test_symmetric_kernel_is_symmetric_and_printed_one_is_kept() -> None:
@@ -104,7 +106,9 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
     region = det.region
     assert region is not None and region.contains(*det.pixel)
     assert det.pixel == tuple(grid_points(region)[144])
-    assert det.point is not None and det.point[2] == pytest.approx(float(depth[det.pixel[1], det.pixel[0]]), abs=0.002)
+    assert det.point is not None and det.point[2] == pytest.approx(
+        float(depth[det.pixel[1], det.pixel[0]]), abs=0.002
+    )
     assert set(det.timings) == {"fre", "sgpa", "select", "total"}
     nothing = TwoStepDetector(fre, _Fixed("sgpa", lambda r, d: torch.zeros(len(r))), precision="fp32")  # type: ignore[arg-type]
     det = nothing.detect(rgb, depth, INTRINSICS, roi)
@@ -116,7 +120,9 @@ def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
 
     path = write_synthetic_episode(tmp_path / "ep.mcap", 2, seed=5)
     frame = read_episode(path).attempts[0].frame
-    det = TwoStepDetector(create_model("fre-tiny"), create_model("sgpa-tiny"), good_threshold=0.0, precision="fp32")
+    det = TwoStepDetector(
+        create_model("fre-tiny"), create_model("sgpa-tiny"), good_threshold=0.0, precision="fp32"
+    )
     action = det(frame, PixelBox(*BIN_BOX), np.random.default_rng(0))
     assert action is not None and action.policy == "greedy"
     assert PixelBox(*BIN_BOX).contains(*action.pixel)
@@ -143,7 +149,11 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
 
     guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32")  # type: ignore[arg-type]
     action = guess(frame, roi, np.random.default_rng(0))
-    assert action is not None and action.scores["best_guess"] == 1.0 and action.scores["sgpa"] == pytest.approx(0.3)
+    assert (
+        action is not None
+        and action.scores["best_guess"] == 1.0
+        and action.scores["sgpa"] == pytest.approx(0.3)
+    )
     assert action.region_index == 1 and action.pixel == tuple(grid_points(region_candidates(roi)[1])[100])
     # A spot that failed in this unchanged scene is not chosen again.
     calls.clear()
@@ -163,11 +173,15 @@ def test_baseline_modes() -> None:
     assert shape[0] * shape[1] == len(pts) and all(roi.contains(u, v) for u, v in pts)
     assert abs(pts[1, 0] - pts[0, 0] - 100 / 17) <= 1
     sgpa = _Fixed("sgpa", lambda r, d: torch.linspace(0, 1, len(r)))
-    full = TwoStepDetector(None, sgpa, mode="full-coverage", precision="fp32").detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    full = TwoStepDetector(None, sgpa, mode="full-coverage", precision="fp32").detect(
+        rgb, depth, INTRINSICS, roi
+    )  # type: ignore[arg-type]
     assert full.pixel is not None and full.region_index is None and full.sgpa_maps[-1].shape == shape
     assert full.timings["fre"] == 0.0
     rand = TwoStepDetector(None, sgpa, mode="random-region", precision="fp32")  # type: ignore[arg-type]
-    picked = {rand.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)}
+    picked = {
+        rand.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)
+    }
     assert len(picked) > 1
     with pytest.raises(Exception, match="FRE model"):
         TwoStepDetector(None, sgpa, precision="fp32")  # type: ignore[arg-type]
@@ -183,10 +197,14 @@ def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     tilted = depth.copy()
     # A steep ramp under the first region's first rows of points.
     tilted[region.v0 : region.v0 + 20, region.u0 : region.u1] = (
-        0.7 + 0.02 * np.arange(region.u1 - region.u0, dtype=np.float32)[None, :] * 0 + 0.01 * np.arange(20)[:, None]
+        0.7
+        + 0.02 * np.arange(region.u1 - region.u0, dtype=np.float32)[None, :] * 0
+        + 0.01 * np.arange(20)[:, None]
     )
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
-    favour_first_row = _Fixed("sgpa", lambda r, d: torch.cat([torch.full((17,), 0.99), torch.full((len(r) - 17,), 0.6)]))
+    favour_first_row = _Fixed(
+        "sgpa", lambda r, d: torch.cat([torch.full((17,), 0.99), torch.full((len(r) - 17,), 0.6)])
+    )
     det = TwoStepDetector(fre, favour_first_row, precision="fp32")  # type: ignore[arg-type]
     steep = det.steep(tilted, INTRINSICS, pts)
     assert steep[:17].all() and not steep[17 * 8 : 17 * 9].all()
@@ -194,3 +212,18 @@ def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     assert chosen.pixel is not None and chosen.pixel[1] > pts[16, 1]
     off = TwoStepDetector(fre, favour_first_row, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
     assert not off.steep(tilted, INTRINSICS, pts).any()
+
+
+def test_bf16_inference_agrees_with_fp32_and_leaves_the_model_alone() -> None:
+    torch.manual_seed(0)
+    model = create_model("sgpa-tiny").eval()
+    rng = np.random.default_rng(0)
+    x_rgb = rng.normal(size=(64, 3, 32, 32)).astype(np.float32)
+    x_depth = rng.normal(size=(64, 1, 32, 32)).astype(np.float32)
+    fp32 = InferenceNet(model, runtime("fp32", "cpu"))(x_rgb, x_depth)
+    bf16_net = InferenceNet(model, runtime("bf16", "cpu"))
+    bf16 = bf16_net(x_rgb, x_depth)
+    assert bf16.dtype == np.float32 and bf16.shape == (64,)
+    assert np.abs(bf16 - fp32).max() < 0.02
+    assert next(bf16_net.model.parameters()).dtype == torch.bfloat16
+    assert all(p.dtype == torch.float32 for p in model.parameters())

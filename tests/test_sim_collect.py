@@ -150,3 +150,28 @@ def test_two_workers_write_separate_episodes(tmp_path):
 def test_errors_are_suction_errors(tmp_path):
     with pytest.raises(SuctionError):
         collect(small(tmp_path, objects=str(tmp_path / "missing")))
+
+
+def test_region_ground_truth_counts_the_objects_the_policy_saw(tmp_path):
+    """A held pick takes its object out of the scene; the region's object pixels must still count
+    it, or a region holding only that object would read as an omission."""
+    import dataclasses
+
+    from sim_collect.policies import RandomPolicy
+    from suction_data.geometry import region_candidates
+
+    def region_policy(frame, roi, rng):
+        action = RandomPolicy()(frame, roi, rng)
+        if action is None:
+            return None
+        u, v = action.pixel
+        inside = [i for i, r in enumerate(region_candidates(roi)) if r.u0 <= u < r.u1 and r.v0 <= v < r.v1]
+        return dataclasses.replace(action, region_index=inside[0] if inside else None)
+
+    result = collect(
+        small(tmp_path, picks=16, rearrange_every=16, scene=SceneConfig(objects=(3, 3))), policy=region_policy
+    )
+    attempts = [a for a in read_episode(result.episodes[0]).attempts if a.action.region_index is not None]
+    held = [a for a in attempts if a.vacuum.held]
+    assert held, "the scene gave no held pick inside a region"
+    assert all(a.sim.values["region_object_pixels"] > 0 for a in held)

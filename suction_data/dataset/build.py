@@ -33,17 +33,12 @@ from suction_data.dataset.format import (
     parquet_metadata,
 )
 from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_regions
-from suction_data.dataset.manifest import (
-    empty_counts,
-    read_manifest,
-    sha256_file,
-    totals,
-    write_atomic,
-    write_manifest,
-)
+from suction_data.dataset.manifest import read_manifest, sha256_file, write_atomic, write_manifest
 from suction_data.dataset.normalize import depth_to_metres
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
 from suction_data.dataset.relabel import gradient_measure, relabel
+from suction_data.dataset.stats import complete, empty_counts
+from suction_data.dataset.versions import check_writable
 from suction_data.episode import Attempt, EpisodeMeta, EpisodeReader
 from suction_data.episode.records import utc_now
 from suction_data.errors import SuctionError, TruncatedEpisodeWarning
@@ -91,10 +86,15 @@ def write_shard(
     root: Path, rel: str, kind: str, columns: dict[str, list], cfg: BuildConfig
 ) -> dict[str, Any]:
     """Write one Parquet shard atomically; returns its manifest entry."""
+    return write_table(root, rel, kind, pa.Table.from_pydict(columns, schema=SCHEMAS[kind]), cfg)
+
+
+def write_table(root: Path, rel: str, kind: str, table: pa.Table, cfg: BuildConfig) -> dict[str, Any]:
+    """``write_shard`` for rows already in a table of the kind's schema."""
     schema = SCHEMAS[kind].with_metadata(
         parquet_metadata(kind, cfg.digest, cfg.patch_size, cfg.depth_unit, cfg.grid_size)
     )
-    table = pa.Table.from_pydict(columns, schema=schema)
+    table = table.cast(schema)
     sink = pa.BufferOutputStream()
     pq.write_table(table, sink, compression="zstd", row_group_size=cfg.row_group_rows)
     data = sink.getvalue().to_pybytes()
@@ -126,6 +126,7 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
     entry: dict[str, Any] = {
         "name": Path(path).name,
         "sha256": sha,
+        "build_config_digest": cfg.digest,
         "attempts": 0,
         "border_skipped": 0,
         "counts": {},
@@ -328,6 +329,7 @@ def build_dataset(
     manifest: dict[str, Any]
     if (root / MANIFEST).exists():
         manifest = read_manifest(root)
+        check_writable(manifest, str(root / MANIFEST))
         old = BuildConfig.from_json(manifest["build_config"])
         config = config or old
         if old != config:
@@ -338,7 +340,13 @@ def build_dataset(
     elif root.exists() and any(root.iterdir()):
         raise DatasetError(f"{root} exists, is not empty and holds no {MANIFEST}; choose another folder")
     else:
-        manifest = {"episodes": [], "skipped": [], "fre_label_model": None, "created": utc_now()}
+        manifest = {
+            "episodes": [],
+            "skipped": [],
+            "fre_label_model": None,
+            "created": utc_now(),
+            "lineage": [],
+        }
     config = config or BuildConfig()
 
     known = {e["sha256"] for e in manifest["episodes"]} | {e["sha256"] for e in manifest["skipped"]}
@@ -377,39 +385,34 @@ def build_dataset(
     manifest["skipped"].sort(key=lambda e: e["sha256"])
 
     relabelled = 0
+    manifest["build_config"] = config.to_json()
+    manifest["build_config_digest"] = config.digest
     if scorer is not None:
         relabelled = label_fre_shards(root, manifest, scorer, config)
-    _finish(root, manifest, config, license)
     added = [p for (p, _), e in zip(todo, entries, strict=True) if not e.get("skipped")]
     skipped = [p for (p, _), e in zip(todo, entries, strict=True) if e.get("skipped")]
+    if added or relabelled or "lineage" not in manifest or not manifest["lineage"]:
+        manifest.setdefault("lineage", []).append(
+            {
+                "op": "build",
+                "time": utc_now(),
+                "toolkit_version": __version__,
+                "episodes_added": len(added),
+                "fre_frames_labelled": relabelled,
+                "fre_label_model": scorer.id if scorer is not None else None,
+            }
+        )
+    _finish(root, manifest, config, license)
     return BuildReport(root, added, skipped, present, problems, manifest, relabelled)
 
 
 def _finish(root: Path, manifest: dict[str, Any], config: BuildConfig, license: str) -> None:
-    manifest.update(totals(manifest["episodes"]))
     manifest["build_config"] = config.to_json()
     manifest["build_config_digest"] = config.digest
     manifest["toolkit_version"] = __version__
     manifest["updated"] = utc_now()
     manifest["license"] = manifest.get("license", license)
-    manifest["split"] = {
-        "unit": config.split_by,
-        "seed": config.split_seed,
-        "val_fraction": config.val_fraction,
-        "rule": "val if the first 8 bytes of sha256('<seed>:<key>') / 2**64 < val_fraction; "
-        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt)",
-    }
-    manifest["shards"] = sorted(
-        (s for e in manifest["episodes"] for s in e["shards"]), key=lambda s: s["path"]
-    )
-    fre = [s for s in manifest["shards"] if s["kind"] == "fre"]
-    models = {s.get("label_model") for s in fre}
-    manifest["fre_label_model"] = (
-        {"id": models.pop(), "good_threshold": config.fre_good_threshold}
-        if len(models) == 1 and None not in models
-        else None
-    )
-    manifest["fre_unlabelled_frames"] = sum(s["rows"] for s in fre if s.get("label_model") is None)
+    complete(manifest)
     write_card(root, manifest)
     write_manifest(root, manifest)
 
@@ -421,15 +424,22 @@ def label_fre_shards(
     config: BuildConfig,
     progress: Progress | None = None,
 ) -> int:
-    """Label every FRE frame not yet labelled by ``scorer``; returns the number of frames labelled."""
+    """Label every FRE frame not yet labelled by ``scorer``; returns the number of frames labelled.
+
+    The labelling settings (good threshold, grid) are ``config``'s for every frame, so that one
+    model and one rule label them all; each shard keeps the build config digest of its episode.
+    """
     todo = [
-        s
+        (e, s)
         for e in manifest["episodes"]
         for s in e["shards"]
         if s["kind"] == "fre" and s.get("label_model") != scorer.id
     ]
+    configs = manifest.get("build_configs", {})
     frames = 0
-    for i, shard in enumerate(todo):
+    for i, (entry, shard) in enumerate(todo):
+        digest = entry.get("build_config_digest", config.digest)
+        shard_config = BuildConfig.from_json(configs[digest]) if digest in configs else config
         table = pq.read_table(root / shard["path"])
         cols = table.to_pydict()
         labels, goods, scores = [], [], []
@@ -458,7 +468,7 @@ def label_fre_shards(
         cols.update(
             labels=labels, good_maps=goods, score_maps=scores, label_model=[scorer.id] * table.num_rows
         )
-        new = write_shard(root, shard["path"], "fre", cols, config)
+        new = write_shard(root, shard["path"], "fre", cols, shard_config)
         shard.update(rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id)
         frames += table.num_rows
         if progress:

@@ -18,6 +18,19 @@ CITATION = """@article{han2019suction,
 _SPLIT_NAMES = {"train": "train", "val": "validation"}
 
 
+_SIZE_BUCKETS = (
+    "n<1K", "1K<n<10K", "10K<n<100K", "100K<n<1M", "1M<n<10M", "10M<n<100M", "100M<n<1B", "1B<n<10B",
+)  # fmt: skip
+
+
+def size_category(n: int) -> str:
+    """The Hub's size bucket (powers of ten from 1,000) for ``n`` samples (pick attempts)."""
+    bucket = 0
+    while bucket < len(_SIZE_BUCKETS) - 1 and n >= 1000 * 10**bucket:
+        bucket += 1
+    return _SIZE_BUCKETS[bucket]
+
+
 def _yaml(manifest: dict[str, Any]) -> str:
     kinds: dict[str, set[str]] = {}
     for shard in manifest["shards"]:
@@ -32,7 +45,8 @@ def _yaml(manifest: dict[str, Any]) -> str:
         "- grasp-affordance",
         "- self-supervised",
         "- rgb-d",
-        "pretty_name: Suction grasp attempts (SGPA patches and FRE regions)",
+        f"pretty_name: {manifest.get('pretty_name') or 'Suction grasp attempts (SGPA patches and FRE regions)'}",
+        f"size_categories:\n- {size_category(manifest['counts']['attempts_used'])}",
         "configs:",
     ]
     for kind in sorted(kinds):
@@ -46,6 +60,19 @@ def _yaml(manifest: dict[str, Any]) -> str:
             lines.append("  default: true")
     lines.append("---")
     return "\n".join(lines)
+
+
+def _provenance_table(manifest: dict[str, Any]) -> str:
+    rows = [
+        "| source | lab | robot | camera | cup (mm) | object set | episodes | attempts | held |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for g in manifest.get("provenance", []):
+        rows.append(
+            f"| {g['source']} | {g['lab'] or '-'} | {g['robot']} | {g['camera']} | {g['cup_diameter_mm']:g} "
+            f"| {g['object_set']} | {g['episodes']} | {g['attempts']} | {g['held']} |"
+        )
+    return "\n".join(rows)
 
 
 def render_card(manifest: dict[str, Any]) -> str:
@@ -77,6 +104,8 @@ suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VE
   labs: {", ".join(labs) or "-"}; object sets: {", ".join(objects) or "-"}.
 - Every sample keeps its provenance (episode sha256, attempt, source, lab, robot, camera, cup,
   object set, recording date); `manifest.json` lists every source episode with its sha256.
+
+{_provenance_table(manifest)}
 
 ## What is in it
 

@@ -1,6 +1,7 @@
 """Dataset format v1: folder layout, Parquet schemas and versions, in one place.
 
-The specification for readers without our code is ``docs/dataset-format.md``.
+The specification for readers without our code is ``docs/dataset-format.md``; what a minor and a
+major version change mean is ``docs/versioning.md``.
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ from suction_data.errors import SuctionError
 
 DATASET_FORMAT_NAME = "suction-dataset"
 DATASET_MAJOR = 1
-DATASET_MINOR = 0
+#: 1.1 added per-episode build config digests, ``build_configs``, ``lineage`` and ``provenance``
+#: to the manifest (shards unchanged), so that datasets built with different labelling settings
+#: can be merged without losing which setting labelled which sample.
+DATASET_MINOR = 1
 DATASET_FORMAT_VERSION = f"{DATASET_MAJOR}.{DATASET_MINOR}"
 
 MANIFEST = "manifest.json"
@@ -30,7 +34,21 @@ class DatasetError(SuctionError):
 
 
 class DatasetVersionError(DatasetError):
-    """The dataset was written in a newer major format version."""
+    """The dataset's format version cannot be read by this toolkit as it is."""
+
+
+#: Build settings that fix the shape and meaning of the stored arrays: samples built with
+#: different values cannot share one dataset (a loader reads one patch size, one depth dtype,
+#: one region grid, and counts attempts as rows over rotations).
+GEOMETRY_KEYS = (
+    "patch_size",
+    "rotations",
+    "depth_unit",
+    "region_size",
+    "region_rows",
+    "region_cols",
+    "grid_size",
+)
 
 
 _PROVENANCE = [
@@ -105,13 +123,25 @@ def parquet_metadata(
     }
 
 
-def check_version(text: str, what: str) -> None:
+def parse_version(text: object, what: str) -> tuple[int, int]:
     try:
-        major, _minor = (int(x) for x in text.split("."))
-    except (AttributeError, ValueError):
+        major, minor = (int(x) for x in str(text).split("."))
+    except ValueError:
         raise DatasetError(f"{what}: format version {text!r} is not MAJOR.MINOR") from None
+    return major, minor
+
+
+def check_version(text: object, what: str) -> tuple[int, int]:
+    """The version as numbers, if this toolkit can read it (any minor of its own major)."""
+    major, minor = parse_version(text, what)
     if major > DATASET_MAJOR:
         raise DatasetVersionError(
             f"{what}: dataset format {text} is newer than this toolkit reads ({DATASET_FORMAT_VERSION}); "
             "upgrade the toolkit (pip install -U suction-toolkit)"
         )
+    if major < DATASET_MAJOR:
+        raise DatasetVersionError(
+            f"{what}: dataset format {text} is an older major version; convert it with "
+            "`suction dataset upgrade`"
+        )
+    return major, minor

@@ -1,7 +1,8 @@
 """``manifest.json``: what a dataset holds, where it came from, and how it was built.
 
 Counts and class balance are always recomputed from the per-episode entries (which are counted
-from the data), never carried over or averaged, so a manifest is exact after any update.
+from the data, ``stats.py``), never carried over or averaged, so a manifest is exact after any
+update.
 """
 
 from __future__ import annotations
@@ -17,10 +18,9 @@ from suction_data.dataset.format import (
     DATASET_FORMAT_NAME,
     DATASET_FORMAT_VERSION,
     MANIFEST,
-    SPLITS,
     DatasetError,
-    check_version,
 )
+from suction_data.dataset.versions import check_writable, normalise
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -46,56 +46,8 @@ def write_atomic(path: Path, data: bytes) -> None:
         raise
 
 
-def empty_counts() -> dict[str, int]:
-    return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0}
-
-
-def totals(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Counts per split and overall, and class balance before and after relabelling."""
-    per_split = {split: empty_counts() for split in SPLITS}
-    border = 0
-    for entry in episodes:
-        border += entry["border_skipped"]
-        for split, counts in entry["counts"].items():
-            for key, value in counts.items():
-                per_split[split][key] += value
-    overall = empty_counts()
-    for counts in per_split.values():
-        for key, value in counts.items():
-            overall[key] += value
-
-    def balance(c: dict[str, int]) -> dict[str, Any]:
-        n = c["attempts"]
-        return {
-            "before_relabel": {
-                "positive": c["held"],
-                "negative": n - c["held"],
-                "positive_fraction": c["held"] / n if n else None,
-            },
-            "after_relabel": {
-                "positive": c["positive"],
-                "negative": n - c["positive"],
-                "positive_fraction": c["positive"] / n if n else None,
-            },
-            "relabelled": c["relabelled"],
-        }
-
-    return {
-        "counts": {
-            "episodes": len(episodes),
-            "attempts_read": sum(e["attempts"] for e in episodes),
-            "attempts_used": overall["attempts"],
-            "border_skipped": border,
-            "per_split": per_split,
-        },
-        "class_balance": {
-            "all": balance(overall),
-            **{split: balance(per_split[split]) for split in SPLITS},
-        },
-    }
-
-
-def read_manifest(root: Path) -> dict[str, Any]:
+def read_stored_manifest(root: Path) -> dict[str, Any]:
+    """The manifest exactly as stored, whatever its version (``read_manifest`` for reading data)."""
     path = root / MANIFEST
     try:
         manifest = json.loads(path.read_text())
@@ -103,22 +55,33 @@ def read_manifest(root: Path) -> dict[str, Any]:
         raise DatasetError(f"{root} is not a dataset: no {MANIFEST}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{path} is not valid JSON: {exc}") from None
-    fmt = manifest.get("format", {})
-    if fmt.get("name") != DATASET_FORMAT_NAME:
-        raise DatasetError(f"{path} names format {fmt.get('name')!r}, not {DATASET_FORMAT_NAME!r}")
-    check_version(fmt.get("version"), str(path))
+    if not isinstance(manifest, dict):
+        raise DatasetError(f"{path} is not a dataset manifest (not a JSON object)")
     return manifest
 
 
+def read_manifest(root: Path) -> dict[str, Any]:
+    """The manifest as the current format describes it (see ``versions.normalise``)."""
+    return normalise(read_stored_manifest(root), str(root / MANIFEST))
+
+
 def write_manifest(root: Path, manifest: dict[str, Any]) -> None:
+    check_writable(manifest, str(root / MANIFEST))
     manifest["format"] = {"name": DATASET_FORMAT_NAME, "version": DATASET_FORMAT_VERSION}
     write_atomic(root / MANIFEST, (json.dumps(manifest, indent=2, sort_keys=True) + "\n").encode())
 
 
 def manifest_digest(root: Path) -> str:
     """The dataset's identity, recorded by training runs: the sha256 of its manifest's canonical
-    JSON without the times it was created and updated (a rebuild of the same data is the same
-    dataset; any change to a shard, count or setting is not)."""
-    manifest = read_manifest(root)
-    stable = {k: v for k, v in manifest.items() if k not in ("created", "updated")}
+    JSON without the times it was created and updated, the record of how it was made and the
+    toolkit version that last wrote it (a rebuild of the same data, an exported copy or an
+    upgraded older version is the same dataset; any change to a shard, count or setting is not)."""
+    return digest_of(read_manifest(root))
+
+
+def digest_of(manifest: dict[str, Any]) -> str:
+    """``manifest_digest`` of a manifest already read."""
+    volatile = ("created", "updated", "lineage", "toolkit_version")
+    stable = {k: v for k, v in manifest.items() if k not in volatile}
+    stable["format"] = {k: v for k, v in manifest["format"].items() if k != "stored"}
     return hashlib.sha256(json.dumps(stable, sort_keys=True).encode()).hexdigest()

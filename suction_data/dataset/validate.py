@@ -7,11 +7,19 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pyarrow.compute as pc
+import pyarrow as pa
 import pyarrow.parquet as pq
 
-from suction_data.dataset.format import PARQUET_META_KEY, SCHEMAS, DatasetError, check_version
-from suction_data.dataset.manifest import read_manifest, sha256_file, totals
+from suction_data.dataset.format import (
+    GEOMETRY_KEYS,
+    PARQUET_META_KEY,
+    SCHEMAS,
+    DatasetError,
+    check_version,
+)
+from suction_data.dataset.manifest import read_manifest, sha256_file
+from suction_data.dataset.stats import table_counts, totals
+from suction_data.dataset.versions import CURRENT
 
 
 @dataclass
@@ -33,8 +41,16 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
     report = ValidationReport(root)
     problem = report.problems.append
     cfg = manifest["build_config"]
+    configs = manifest.get("build_configs", {})
+    for digest, other in configs.items():
+        differs = [k for k in GEOMETRY_KEYS if other.get(k) != cfg.get(k)]
+        if differs:
+            problem(f"build config {digest} differs from the dataset's in {', '.join(differs)}")
     listed = set()
     for entry in manifest["episodes"]:
+        digest = entry.get("build_config_digest", manifest["build_config_digest"])
+        if digest not in configs:
+            problem(f"episode {entry['name']}: build config {digest} is not in build_configs")
         seen_counts: dict[str, dict[str, int]] = {}
         for shard in entry["shards"]:
             listed.add(shard["path"])
@@ -53,16 +69,21 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
             report.shards_checked += 1
             meta = json.loads((pf.schema_arrow.metadata or {}).get(PARQUET_META_KEY, b"{}"))
             try:
-                check_version(meta.get("version"), shard["path"])
+                version = check_version(meta.get("version"), shard["path"])
             except DatasetError as exc:
                 problem(str(exc))
-            if (
-                meta.get("kind") != shard["kind"]
-                or meta.get("build_config_digest") != manifest["build_config_digest"]
-            ):
+                continue
+            if meta.get("kind") != shard["kind"] or meta.get("build_config_digest") != digest:
                 problem(f"{shard['path']}: Parquet metadata kind/config digest do not match the manifest")
             expected = SCHEMAS[shard["kind"]]
-            if not pf.schema_arrow.remove_metadata().equals(expected):
+            schema = pf.schema_arrow.remove_metadata()
+            # A newer minor may add columns: those this toolkit knows must still be as it knows them.
+            known = (
+                pa.schema([schema.field(n) for n in expected.names if n in schema.names])
+                if version > CURRENT
+                else schema
+            )
+            if not known.equals(expected):
                 problem(f"{shard['path']}: schema differs from the {shard['kind']} schema of this format")
                 continue
             table = pf.read()
@@ -73,17 +94,7 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
             if splits != {shard["split"]}:
                 problem(f"{shard['path']}: rows of split(s) {sorted(splits)} in a {shard['split']} shard")
             counts = seen_counts.setdefault(shard["split"], {})
-            if shard["kind"] == "sgpa":
-                rot = cfg["rotations"]
-                counts["sgpa_rows"] = table.num_rows
-                counts["attempts"] = table.num_rows // rot
-                counts["positive"] = int(pc.sum(table.column("label")).as_py() or 0) // rot
-                counts["held"] = int(pc.sum(table.column("label_original")).as_py() or 0) // rot
-                counts["relabelled"] = (
-                    int(pc.sum(table.column("relabelled").cast("int8")).as_py() or 0) // rot
-                )
-            else:
-                counts["fre_frames"] = table.num_rows
+            counts.update(table_counts(table, shard["kind"], cfg["rotations"]))
         for split, counts in seen_counts.items():
             stated = entry["counts"].get(split, {})
             for key, value in counts.items():
@@ -93,14 +104,12 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
                         f"{stated.get(key)} in the manifest"
                     )
     recount = totals(manifest["episodes"])
-    if recount["counts"] != manifest.get("counts") or recount["class_balance"] != manifest.get(
-        "class_balance"
-    ):
+    if any(recount[k] != manifest.get(k) for k in ("counts", "class_balance", "provenance")):
         problem("manifest totals do not add up from its episode entries")
-    if cfg.get("split_by") == "episode":
-        for entry in manifest["episodes"]:
-            if len({s["split"] for s in entry["shards"]}) > 1:
-                problem(f"episode {entry['name']} has shards in both splits")
+    for entry in manifest["episodes"]:
+        rule = configs.get(entry.get("build_config_digest"), cfg).get("split_by")
+        if rule == "episode" and len({s["split"] for s in entry["shards"]}) > 1:
+            problem(f"episode {entry['name']} has shards in both splits")
     on_disk = {str(p.relative_to(root)) for p in root.glob("*/*/*.parquet")}
     for stray in sorted(on_disk - listed):
         problem(f"{stray}: shard on disk that the manifest does not list")

@@ -74,6 +74,12 @@ class _BoundedFile:
         self._left -= len(data)
         return data
 
+    @property
+    def at_end(self) -> bool:
+        """Everything was read: a record that failed to parse now was cut, not damaged (the
+        mcap library reports a short read as EndOfFile or as a struct error, by where it falls)."""
+        return self._left == 0
+
 
 @dataclass
 class ReadReport:
@@ -103,8 +109,9 @@ class EpisodeReader:
             self._file: BinaryIO = open(self.path, "rb")  # noqa: SIM115 (closed by close())
         except OSError as exc:
             raise EpisodeError(f"cannot open episode {self.path}: {exc.strerror}") from None
+        self._bounded = _BoundedFile(self._file, size)
         self._records = StreamReader(
-            _BoundedFile(self._file, size),  # type: ignore[arg-type]
+            self._bounded,  # type: ignore[arg-type]
             validate_crcs=True,
             record_size_limit=_RECORD_LIMIT,
         ).records
@@ -152,7 +159,11 @@ class EpisodeReader:
             except EndOfFile:
                 raise self._error(CorruptEpisodeError, "cut short before the episode metadata") from None
             except _DAMAGE as exc:
-                raise self._error(CorruptEpisodeError, f"damaged before the episode metadata ({exc})") from None
+                if self._bounded.at_end:
+                    raise self._error(CorruptEpisodeError, "cut short before the episode metadata") from None
+                raise self._error(
+                    CorruptEpisodeError, f"damaged before the episode metadata ({exc})"
+                ) from None
             if isinstance(record, Metadata) and record.name == fmt.METADATA_NAME:
                 break
             if isinstance(record, Message):
@@ -199,7 +210,7 @@ class EpisodeReader:
                     group = {}
                 if isinstance(exc, StopIteration):
                     why = "the file ends before its data-end record"
-                elif isinstance(exc, EndOfFile):
+                elif isinstance(exc, EndOfFile) or self._bounded.at_end:
                     why = "the file is cut short in the middle of a record"
                 else:
                     why = f"{type(exc).__name__}: {exc}".rstrip(": ")

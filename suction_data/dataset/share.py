@@ -1,0 +1,492 @@
+"""Datasets shared across labs: merge several into one, filter one into a subset, export one for
+the Hugging Face Hub.
+
+Every operation writes a new folder and leaves its inputs as they were. Shards are copied
+byte for byte and checked against their manifest's sha256 on the way (a damaged input is refused,
+never passed on); shards are rewritten only when a filter drops rows. Counts are then counted
+again from the written shards (``stats.py``), so the result's figures come from its data, not
+from its inputs' totals. The output appears under its name only when complete: it is written
+into a hidden sibling folder that is renamed at the end.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import os
+import shutil
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, date, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from suction_data._version import __version__
+from suction_data.dataset.build import write_table
+from suction_data.dataset.card import write_card
+from suction_data.dataset.config import BuildConfig
+from suction_data.dataset.format import GEOMETRY_KEYS, KINDS, SPLITS, DatasetError
+from suction_data.dataset.manifest import digest_of, read_manifest, sha256_file, write_manifest
+from suction_data.dataset.stats import PROVENANCE_KEYS, complete, empty_counts, episode_counts
+from suction_data.dataset.versions import check_writable
+from suction_data.episode.records import utc_now
+
+Manifest = dict[str, Any]
+
+#: Read and write size of a verified copy: large enough that a copy runs at disk speed.
+_COPY_BLOCK = 4 << 20
+
+
+@contextmanager
+def staged(out: Path) -> Iterator[Path]:
+    """A hidden sibling folder to write into, renamed to ``out`` only if the block succeeds."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise DatasetError(f"{out} exists and is not empty; choose a new folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.partial"
+    if tmp.exists():  # left by an interrupted run: never part of any dataset
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        out.rmdir()
+    os.replace(tmp, out)
+
+
+def copy_verified(src: Path, dst: Path, sha256: str) -> int:
+    """Copy a file, hashing it in the same pass; returns its size. A file that does not match
+    ``sha256`` is refused (and its copy removed)."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    digest = hashlib.sha256()
+    size = 0
+    try:
+        with open(src, "rb") as fin, open(dst, "wb") as fout:
+            # Shards are mostly far smaller than a block: do not zero 4 MiB for each.
+            block = bytearray(max(1, min(_COPY_BLOCK, os.fstat(fin.fileno()).st_size)))
+            view = memoryview(block)
+            while n := fin.readinto(block):
+                digest.update(view[:n])
+                fout.write(view[:n])
+                size += n
+            fout.flush()
+            os.fsync(fout.fileno())
+    except FileNotFoundError:
+        raise DatasetError(f"{src}: listed in its manifest but missing") from None
+    if digest.hexdigest() != sha256:
+        dst.unlink()
+        raise DatasetError(
+            f"{src}: sha256 differs from its manifest (changed or damaged since it was written); "
+            f"check it with `suction dataset validate {src.parent.parent.parent}`"
+        )
+    return size
+
+
+def copy_dataset_files(src: Path, dst: Path, manifest: Manifest) -> int:
+    """Copy every shard a manifest lists, verified; returns the number copied."""
+    for shard in manifest["shards"]:
+        copy_verified(src / shard["path"], dst / shard["path"], shard["sha256"])
+    return len(manifest["shards"])
+
+
+def check_combinable(reference: Manifest, ref_name: str, other: Manifest, name: str) -> None:
+    """Refuse, saying why, datasets whose samples cannot share one folder: other array shapes or
+    depth units (checked for every build config either holds), or a format this toolkit would
+    have to mislabel when writing (a newer minor; other majors are refused on reading)."""
+    check_writable(other, name)
+    base = reference["build_config"]
+    for digest, config in other["build_configs"].items():
+        differs = [k for k in GEOMETRY_KEYS if config.get(k) != base.get(k)]
+        if not differs:
+            continue
+        detail = ", ".join(f"{k} {config.get(k)!r} (in {ref_name}: {base.get(k)!r})" for k in differs)
+        hint = (
+            "rebuild it from its episodes with `suction build-dataset --depth-unit ...`"
+            if differs == ["depth_unit"]
+            else "rebuild it from its episodes with the same build settings"
+        )
+        raise DatasetError(
+            f"cannot combine {name} with {ref_name}: build config {digest} has {detail}; these fix "
+            f"the shape of the stored arrays, so the samples cannot share a dataset ({hint})"
+        )
+
+
+def _recount(root: Path, entry: dict[str, Any], configs: dict[str, Any], check: str | None) -> None:
+    """Replace an episode's counts by those counted from its shards under ``root``. With
+    ``check`` (the input's name), an episode copied whole whose input manifest said otherwise is
+    refused: that input is inconsistent, and its other figures cannot be trusted either."""
+    counted = episode_counts(root, entry, configs[entry["build_config_digest"]]["rotations"])
+    if check is not None:
+        stated = entry["counts"]
+        for split in set(counted) | set(stated):
+            if counted.get(split, empty_counts()) != {**empty_counts(), **stated.get(split, {})}:
+                raise DatasetError(
+                    f"{check}: episode {entry['name']}'s counts in the manifest do not match its "
+                    f"shards; check it with `suction dataset validate {check}`"
+                )
+    entry["counts"] = counted
+
+
+def _input_record(root: Path, manifest: Manifest) -> dict[str, Any]:
+    return {
+        "path": str(root),
+        "manifest_digest": digest_of(manifest),
+        "format": manifest["format"].get("stored", manifest["format"]["version"]),
+        "episodes": len(manifest["episodes"]),
+        "lineage": copy.deepcopy(manifest.get("lineage", [])),
+    }
+
+
+def _write(root: Path, manifest: Manifest) -> None:
+    complete(manifest)
+    manifest["toolkit_version"] = __version__
+    manifest["updated"] = utc_now()
+    write_card(root, manifest)
+    write_manifest(root, manifest)
+
+
+@dataclass
+class MergeReport:
+    root: Path
+    inputs: list[str]
+    episodes: int
+    #: (episode sha256, the input it was kept from, the input whose copy was dropped)
+    duplicates: list[tuple[str, str, str]]
+    shards: int
+    bytes: int
+    manifest: Manifest
+
+
+def merge_datasets(
+    inputs: Sequence[str | os.PathLike[str]],
+    out: str | os.PathLike[str],
+    *,
+    license: str | None = None,
+) -> MergeReport:
+    """One dataset from several, keeping each sample's provenance and split.
+
+    An episode present in several inputs (same source episode sha256) is kept once, from the
+    first input that has it. The first input's build config becomes the one for episodes added
+    later; the others stay recorded in ``build_configs``, and every episode names its own.
+    """
+    if len(inputs) < 2:
+        raise DatasetError("merge needs at least two datasets")
+    roots = [Path(p) for p in inputs]
+    if len({r.resolve() for r in roots}) < len(roots):
+        raise DatasetError("the same dataset is given twice")
+    manifests = [read_manifest(r) for r in roots]
+    for root, manifest in zip(roots[1:], manifests[1:], strict=True):
+        check_combinable(manifests[0], str(roots[0]), manifest, str(root))
+    check_writable(manifests[0], str(roots[0]))
+    licenses = {m.get("license") for m in manifests}
+    if license is None and len(licenses) > 1:
+        raise DatasetError(
+            f"the datasets have different licences ({', '.join(sorted(str(x) for x in licenses))}); "
+            "choose the merged dataset's licence with --license (it must allow every input's terms)"
+        )
+    base = manifests[0]
+    merged: Manifest = {
+        "created": utc_now(),
+        "episodes": [],
+        "skipped": [],
+        "build_config": base["build_config"],
+        "build_config_digest": base["build_config_digest"],
+        "build_configs": {},
+        "license": license or base.get("license"),
+        "lineage": [],
+    }
+    if base.get("pretty_name"):
+        merged["pretty_name"] = base["pretty_name"]
+    origin: dict[str, str] = {}
+    duplicates: list[tuple[str, str, str]] = []
+    taken: list[tuple[Path, dict[str, Any]]] = []
+    for root, manifest in zip(roots, manifests, strict=True):
+        merged["build_configs"].update(manifest["build_configs"])
+        for entry in manifest["episodes"]:
+            if entry["sha256"] in origin:
+                duplicates.append((entry["sha256"], origin[entry["sha256"]], str(root)))
+                continue
+            origin[entry["sha256"]] = str(root)
+            taken.append((root, copy.deepcopy(entry)))
+    skipped = {}
+    for manifest in manifests:
+        for entry in manifest["skipped"]:
+            if entry["sha256"] not in origin:
+                skipped.setdefault(entry["sha256"], entry)
+    merged["skipped"] = [skipped[k] for k in sorted(skipped)]
+    merged["lineage"].append(
+        {
+            "op": "merge",
+            "time": merged["created"],
+            "toolkit_version": __version__,
+            "inputs": [_input_record(r, m) for r, m in zip(roots, manifests, strict=True)],
+            "duplicates_dropped": len(duplicates),
+        }
+    )
+    size = 0
+    with staged(Path(out)) as tmp:
+        paths: set[str] = set()
+        for root, entry in taken:
+            for shard in entry["shards"]:
+                if shard["path"] in paths:  # two episodes whose hashes share 16 hex digits
+                    raise DatasetError(f"two source episodes map to the same shard {shard['path']}")
+                paths.add(shard["path"])
+                size += copy_verified(root / shard["path"], tmp / shard["path"], shard["sha256"])
+            _recount(tmp, entry, merged["build_configs"], str(root))
+            merged["episodes"].append(entry)
+        merged["episodes"].sort(key=lambda e: e["sha256"])
+        _write(tmp, merged)
+    return MergeReport(Path(out), [str(r) for r in roots], len(taken), duplicates, len(paths), size, merged)
+
+
+def _parse_time(text: str, *, end: bool) -> datetime:
+    """An ISO date or time; a date alone means the whole day (``end``: up to its last instant)."""
+    try:
+        if len(text) == 10:
+            day = date.fromisoformat(text)
+            moment = datetime(day.year, day.month, day.day, tzinfo=UTC)
+            return moment + timedelta(days=1) - timedelta(microseconds=1) if end else moment
+        moment = datetime.fromisoformat(text)
+    except ValueError:
+        raise DatasetError(
+            f"{text!r} is not an ISO date (2026-03-01) or time (2026-03-01T12:00:00Z)"
+        ) from None
+    return moment if moment.tzinfo else moment.replace(tzinfo=UTC)
+
+
+#: filter field -> the episode entry's provenance key
+_FILTER_FIELDS = {
+    "sources": "source",
+    "labs": "lab",
+    "robots": "robot",
+    "cameras": "camera",
+    "object_sets": "object_set",
+}
+
+
+@dataclass(frozen=True)
+class DatasetFilter:
+    """Which samples to keep. Empty tuples and None keep everything; several values of one field
+    keep any of them; fields combine with AND. ``since``/``until`` are inclusive and compare the
+    time each episode was recorded. ``label`` keeps SGPA rows of that training label (FRE frames
+    have no single label and are kept unless ``kinds`` drops them)."""
+
+    sources: tuple[str, ...] = ()
+    labs: tuple[str, ...] = ()
+    robots: tuple[str, ...] = ()
+    cameras: tuple[str, ...] = ()
+    object_sets: tuple[str, ...] = ()
+    since: str | None = None
+    until: str | None = None
+    label: int | None = None
+    kinds: tuple[str, ...] = ()
+    splits: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.label not in (None, 0, 1):
+            raise DatasetError(f"label must be 0 or 1, got {self.label!r}")
+        for name, allowed in (("kinds", KINDS), ("splits", SPLITS)):
+            bad = set(getattr(self, name)) - set(allowed)
+            if bad:
+                raise DatasetError(
+                    f"unknown {name[:-1]} {', '.join(sorted(bad))}; one of {', '.join(allowed)}"
+                )
+        if self.since and self.until and self._since() > self._until():
+            raise DatasetError(f"since {self.since} is after until {self.until}")
+
+    def _since(self) -> datetime:
+        return _parse_time(self.since, end=False) if self.since else datetime.min.replace(tzinfo=UTC)
+
+    def _until(self) -> datetime:
+        return _parse_time(self.until, end=True) if self.until else datetime.max.replace(tzinfo=UTC)
+
+    def matches(self, entry: dict[str, Any]) -> bool:
+        for name, key in _FILTER_FIELDS.items():
+            wanted = getattr(self, name)
+            if wanted and (entry.get(key) or "") not in wanted:
+                return False
+        if self.since or self.until:
+            recorded = _parse_time(entry["recorded"], end=False)
+            if not self._since() <= recorded <= self._until():
+                return False
+        return True
+
+    def describe(self) -> dict[str, Any]:
+        return {k: v for k, v in asdict(self).items() if v not in ((), None)}
+
+    def why_empty(self, manifest: Manifest) -> str:
+        present = []
+        for name, key in _FILTER_FIELDS.items():
+            if getattr(self, name):
+                values = sorted({e.get(key) or "" for e in manifest["episodes"]})
+                present.append(f"{key} values present: {', '.join(repr(v) for v in values)}")
+        if self.since or self.until:
+            times = sorted(e["recorded"] for e in manifest["episodes"])
+            if times:
+                present.append(f"recorded from {times[0]} to {times[-1]}")
+        return "; ".join(present)
+
+
+@dataclass
+class FilterReport:
+    root: Path
+    episodes_kept: int
+    episodes_dropped: int
+    rows_kept: int
+    rows_dropped: int
+    shards_copied: int
+    shards_rewritten: int
+    manifest: Manifest
+
+
+def filter_dataset(
+    src: str | os.PathLike[str], out: str | os.PathLike[str], flt: DatasetFilter
+) -> FilterReport:
+    """A new dataset of the samples of ``src`` that ``flt`` keeps."""
+    src = Path(src)
+    source = read_manifest(src)
+    check_writable(source, str(src))
+    configs = source["build_configs"]
+    result: Manifest = {
+        "created": utc_now(),
+        "episodes": [],
+        "skipped": [],
+        **{k: source[k] for k in ("build_config", "build_config_digest", "build_configs", "license")},
+        "lineage": [
+            {
+                "op": "filter",
+                "time": utc_now(),
+                "toolkit_version": __version__,
+                "inputs": [_input_record(src, source)],
+                "filter": flt.describe(),
+            }
+        ],
+    }
+    if source.get("pretty_name"):
+        result["pretty_name"] = source["pretty_name"]
+    rows_total = sum(s["rows"] for s in source["shards"])
+    copied = rewritten = 0
+    with staged(Path(out)) as tmp:
+        for entry in source["episodes"]:
+            if not flt.matches(entry):
+                continue
+            kept = copy.deepcopy(entry)
+            kept["shards"] = []
+            config = BuildConfig.from_json(configs[entry["build_config_digest"]])
+            for shard in entry["shards"]:
+                if (flt.kinds and shard["kind"] not in flt.kinds) or (
+                    flt.splits and shard["split"] not in flt.splits
+                ):
+                    continue
+                if flt.label is None or shard["kind"] != "sgpa":
+                    copy_verified(src / shard["path"], tmp / shard["path"], shard["sha256"])
+                    kept["shards"].append(dict(shard))
+                    copied += 1
+                    continue
+                if sha256_file(src / shard["path"]) != shard["sha256"]:
+                    raise DatasetError(f"{src / shard['path']}: sha256 differs from its manifest")
+                table = pq.read_table(src / shard["path"])
+                table = table.filter(pc.equal(table.column("label"), flt.label))
+                if table.num_rows == 0:
+                    continue
+                new = write_table(tmp, shard["path"], "sgpa", table.replace_schema_metadata(None), config)
+                kept["shards"].append({**shard, **new})
+                rewritten += 1
+            if kept["shards"]:
+                _recount(tmp, kept, configs, None)
+                result["episodes"].append(kept)
+        if not result["episodes"]:
+            why = flt.why_empty(source)
+            raise DatasetError(f"no sample of {src} matches {flt.describe()}" + (f" ({why})" if why else ""))
+        _write(tmp, result)
+    rows_kept = sum(s["rows"] for s in result["shards"])
+    return FilterReport(
+        Path(out),
+        len(result["episodes"]),
+        len(source["episodes"]) - len(result["episodes"]),
+        rows_kept,
+        rows_total - rows_kept,
+        copied,
+        rewritten,
+        result,
+    )
+
+
+EXPORT_FORMATS = ("hf",)
+
+#: Parquet shards go through Git LFS on the Hub (what the Hub's own repositories declare).
+_GITATTRIBUTES = "*.parquet filter=lfs diff=lfs merge=lfs -text\n"
+
+
+@dataclass
+class ExportReport:
+    root: Path
+    format: str
+    shards: int
+    bytes: int
+    files: list[str] = field(default_factory=list)
+
+
+def export_dataset(
+    src: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    format: str = "hf",
+    license: str | None = None,
+    pretty_name: str | None = None,
+) -> ExportReport:
+    """A clean, verified copy ready to publish: for ``hf``, the shards, the manifest, a dataset
+    card whose YAML the Hub reads (licence, task category, size, the ``sgpa``/``fre`` configs with
+    train and validation splits) and which cites the paper, and ``.gitattributes`` for LFS.
+
+    The copy is still a dataset of this toolkit, with the same ``manifest_digest`` as ``src``
+    (training runs recorded against one match the other) unless ``license`` or ``pretty_name``
+    change it; ``lineage`` notes the export.
+    """
+    if format not in EXPORT_FORMATS:
+        raise DatasetError(f"unknown export format {format!r}; one of {', '.join(EXPORT_FORMATS)}")
+    src = Path(src)
+    manifest = read_manifest(src)
+    check_writable(manifest, str(src))
+    record = _input_record(src, manifest)
+    if license:
+        manifest["license"] = license
+    if pretty_name:
+        manifest["pretty_name"] = pretty_name
+    size = 0
+    with staged(Path(out)) as tmp:
+        for shard in manifest["shards"]:
+            size += copy_verified(src / shard["path"], tmp / shard["path"], shard["sha256"])
+        manifest.setdefault("lineage", []).append(
+            {
+                "op": "export",
+                "time": utc_now(),
+                "toolkit_version": __version__,
+                "format": format,
+                "inputs": [record],
+            }
+        )
+        (tmp / ".gitattributes").write_text(_GITATTRIBUTES)
+        _write(tmp, manifest)
+    files = sorted(str(p.relative_to(out)) for p in Path(out).rglob("*") if p.is_file())
+    return ExportReport(Path(out), format, len(manifest["shards"]), size, files)
+
+
+__all__ = [
+    "PROVENANCE_KEYS",
+    "DatasetFilter",
+    "ExportReport",
+    "FilterReport",
+    "MergeReport",
+    "copy_verified",
+    "export_dataset",
+    "filter_dataset",
+    "merge_datasets",
+]

@@ -1,0 +1,161 @@
+"""A dataset's counts and class balance, always from the data.
+
+Per-episode counts are counted from the rows of that episode's shards (``shard_counts``); every
+total is a sum of those, recomputed after every build, merge, filter or upgrade, never carried
+over from an input's totals or averaged from its fractions, so a manifest is exact after any of
+them and ``suction dataset validate`` can recount it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from suction_data.dataset.format import SPLITS
+
+#: What a dataset records of where an episode came from, in the order summaries group it.
+PROVENANCE_KEYS = ("source", "lab", "robot", "camera", "cup_diameter_mm", "object_set")
+SPLIT_KEYS = ("split_by", "split_seed", "val_fraction")
+
+
+def empty_counts() -> dict[str, int]:
+    return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0}
+
+
+def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
+    """The counts one shard contributes; an SGPA shard needs ``label``, ``label_original`` and
+    ``relabelled`` (every rotation of an attempt is a row with the same labels)."""
+    if kind == "fre":
+        return {"fre_frames": table.num_rows}
+
+    def ones(name: str) -> int:
+        return int(pc.sum(table.column(name).cast(pa.int64())).as_py() or 0)
+
+    return {
+        "sgpa_rows": table.num_rows,
+        "attempts": table.num_rows // rotations,
+        "positive": ones("label") // rotations,
+        "held": ones("label_original") // rotations,
+        "relabelled": ones("relabelled") // rotations,
+    }
+
+
+def shard_counts(path: Path, kind: str, rotations: int) -> dict[str, int]:
+    """``table_counts`` of a shard file, reading only the label columns."""
+    if kind == "fre":
+        return {"fre_frames": pq.ParquetFile(path).metadata.num_rows}
+    # ParquetFile, not read_table: read_table loads pyarrow.dataset (and pandas) on first use.
+    table = pq.ParquetFile(path).read(columns=["label", "label_original", "relabelled"])
+    return table_counts(table, kind, rotations)
+
+
+def episode_counts(root: Path, entry: dict[str, Any], rotations: int) -> dict[str, dict[str, int]]:
+    """An episode's counts per split, from its shards under ``root``."""
+    counts: dict[str, dict[str, int]] = {}
+    for shard in entry["shards"]:
+        split = counts.setdefault(shard["split"], empty_counts())
+        split.update(shard_counts(root / shard["path"], shard["kind"], rotations))
+    return counts
+
+
+def provenance_summary(episodes: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Episodes, attempts and held picks per distinct provenance (source, lab, robot, camera,
+    cup, object set): what a pooled dataset is made of."""
+    groups: dict[tuple, dict[str, Any]] = {}
+    for entry in episodes:
+        key = tuple(entry.get(k) for k in PROVENANCE_KEYS)
+        group = groups.setdefault(
+            key, {**dict(zip(PROVENANCE_KEYS, key, strict=True)), "episodes": 0, "attempts": 0, "held": 0}
+        )
+        group["episodes"] += 1
+        for counts in entry["counts"].values():
+            group["attempts"] += counts["attempts"]
+            group["held"] += counts["held"]
+    return [groups[k] for k in sorted(groups, key=lambda k: tuple("" if v is None else str(v) for v in k))]
+
+
+def totals(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts per split and overall, class balance before and after relabelling, and the
+    provenance summary, all summed from the per-episode entries."""
+    per_split = {split: empty_counts() for split in SPLITS}
+    border = 0
+    for entry in episodes:
+        border += entry["border_skipped"]
+        for split, counts in entry["counts"].items():
+            for key, value in counts.items():
+                per_split[split][key] += value
+    overall = empty_counts()
+    for counts in per_split.values():
+        for key, value in counts.items():
+            overall[key] += value
+
+    def balance(c: dict[str, int]) -> dict[str, Any]:
+        n = c["attempts"]
+        return {
+            "before_relabel": {
+                "positive": c["held"],
+                "negative": n - c["held"],
+                "positive_fraction": c["held"] / n if n else None,
+            },
+            "after_relabel": {
+                "positive": c["positive"],
+                "negative": n - c["positive"],
+                "positive_fraction": c["positive"] / n if n else None,
+            },
+            "relabelled": c["relabelled"],
+        }
+
+    return {
+        "counts": {
+            "episodes": len(episodes),
+            "attempts_read": sum(e["attempts"] for e in episodes),
+            "attempts_used": overall["attempts"],
+            "border_skipped": border,
+            "per_split": per_split,
+        },
+        "class_balance": {
+            "all": balance(overall),
+            **{split: balance(per_split[split]) for split in SPLITS},
+        },
+        "provenance": provenance_summary(episodes),
+    }
+
+
+def complete(manifest: dict[str, Any]) -> None:
+    """Everything in a manifest that follows from its episode entries: totals, the shard list,
+    and which SGPA model labelled the FRE frames (one model, or none when they disagree)."""
+    manifest.update(totals(manifest["episodes"]))
+    manifest["shards"] = sorted(
+        (s for e in manifest["episodes"] for s in e["shards"]), key=lambda s: s["path"]
+    )
+    fre = [s for s in manifest["shards"] if s["kind"] == "fre"]
+    models = {s.get("label_model") for s in fre}
+    manifest["fre_label_model"] = (
+        {"id": models.pop(), "good_threshold": manifest["build_config"]["fre_good_threshold"]}
+        if len(models) == 1 and None not in models
+        else None
+    )
+    manifest["fre_unlabelled_frames"] = sum(s["rows"] for s in fre if s.get("label_model") is None)
+    used = {e["build_config_digest"] for e in manifest["episodes"]}
+    configs = manifest.get("build_configs", {})
+    manifest["build_configs"] = {
+        d: c for d, c in configs.items() if d in used or d == manifest["build_config_digest"]
+    }
+    manifest["build_configs"][manifest["build_config_digest"]] = manifest["build_config"]
+    cfg = manifest["build_config"]
+    rule = {k: cfg[k] for k in SPLIT_KEYS}
+    manifest["split"] = {
+        "unit": cfg["split_by"],
+        "seed": cfg["split_seed"],
+        "val_fraction": cfg["val_fraction"],
+        "rule": "val if the first 8 bytes of sha256('<seed>:<key>') / 2**64 < val_fraction; "
+        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt)",
+        # Merged datasets keep every sample on the side its source put it: the rule above is
+        # then the one for episodes added from now on, and build_configs holds the others.
+        "mixed": any({k: c[k] for k in SPLIT_KEYS} != rule for c in manifest["build_configs"].values()),
+    }

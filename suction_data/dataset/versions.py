@@ -1,0 +1,107 @@
+"""Dataset format versions: reading older minors, and upgrading a dataset to the current version.
+
+The policy (``docs/versioning.md``): a minor version only adds (manifest keys, columns, metadata);
+a reader reads every minor of its own major, older ones by the same in-memory steps that
+``upgrade_dataset`` writes out, and a newer one as it is, ignoring what it does not know, but it
+will not write into it. A major version changes the meaning or layout of something that exists;
+readers refuse other majors, and ``upgrade.upgrade_dataset`` converts an older one into a new folder.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from suction_data.dataset.format import (
+    DATASET_FORMAT_NAME,
+    DATASET_FORMAT_VERSION,
+    DATASET_MAJOR,
+    DATASET_MINOR,
+    DatasetError,
+    DatasetVersionError,
+    parse_version,
+)
+from suction_data.dataset.stats import provenance_summary
+
+Manifest = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Step:
+    """One version step. ``manifest`` rewrites the manifest in memory (and is what a reader of an
+    older minor applies); ``shards``, for a step that must also rewrite shards (a major change),
+    rewrites them in a copied folder, so the source is never half converted."""
+
+    to: tuple[int, int]
+    manifest: Callable[[Manifest], None]
+    shards: Callable[[Path, Manifest], None] | None = None
+
+
+def _1_0_to_1_1(m: Manifest) -> None:
+    # A 1.0 dataset had one build config for everything: make that explicit per episode.
+    digest = m["build_config_digest"]
+    for entry in m["episodes"]:
+        entry.setdefault("build_config_digest", digest)
+    m.setdefault("build_configs", {digest: m["build_config"]})
+    m.setdefault("lineage", [])
+    m["provenance"] = provenance_summary(m["episodes"])
+    m["split"]["mixed"] = False
+
+
+#: From each version, the step to the next. A new format version adds one entry here, a test
+#: fixture written by it under ``tests/data/``, and a line in ``docs/versioning.md``.
+STEPS: dict[tuple[int, int], Step] = {(1, 0): Step((1, 1), _1_0_to_1_1)}
+
+CURRENT = (DATASET_MAJOR, DATASET_MINOR)
+
+
+def steps_from(version: tuple[int, int]) -> list[Step]:
+    steps, at = [], version
+    while at < CURRENT:
+        if at not in STEPS:
+            raise DatasetVersionError(
+                f"dataset format {at[0]}.{at[1]} has no upgrade path to {DATASET_FORMAT_VERSION}"
+            )
+        steps.append(STEPS[at])
+        at = STEPS[at].to
+    return steps
+
+
+def normalise(manifest: Manifest, what: str) -> Manifest:
+    """The manifest as the current minor describes it (older minors of this major are upgraded
+    in memory; a newer minor is returned as it is). ``format.stored`` keeps the version on disk."""
+    fmt = manifest.get("format") or {}
+    if fmt.get("name") != DATASET_FORMAT_NAME:
+        raise DatasetError(f"{what} names format {fmt.get('name')!r}, not {DATASET_FORMAT_NAME!r}")
+    stored = parse_version(fmt.get("version"), what)
+    if stored[0] > DATASET_MAJOR:
+        raise DatasetVersionError(
+            f"{what}: dataset format {fmt['version']} is newer than this toolkit reads "
+            f"({DATASET_FORMAT_VERSION}); upgrade the toolkit (pip install -U suction-toolkit)"
+        )
+    if stored[0] < DATASET_MAJOR:
+        raise DatasetVersionError(
+            f"{what}: dataset format {fmt['version']} is an older major version; convert it with "
+            f"`suction dataset upgrade {Path(what).parent} --out NEW_FOLDER`"
+        )
+    for step in steps_from(stored):
+        step.manifest(manifest)
+    manifest["format"] = {
+        "name": DATASET_FORMAT_NAME,
+        "version": fmt["version"] if stored > CURRENT else DATASET_FORMAT_VERSION,
+        "stored": fmt["version"],
+    }
+    return manifest
+
+
+def check_writable(manifest: Manifest, what: str) -> None:
+    """Refuse to write into a dataset of a newer minor: rewriting its manifest as ours would drop
+    or mislabel what the newer version added."""
+    stored = (manifest.get("format") or {}).get("stored")
+    if stored is not None and parse_version(stored, what) > CURRENT:
+        raise DatasetVersionError(
+            f"{what} is dataset format {stored}, newer than this toolkit writes "
+            f"({DATASET_FORMAT_VERSION}); it can be read, but change it with a newer toolkit"
+        )
