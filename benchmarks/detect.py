@@ -6,7 +6,8 @@ CUDA where there is one), for VGG-16 and the compact trunk.
 Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is
 set so that the first region always has a good point, which is the common case of a trained
 detector (a fallback costs one more SGPA batch). Frames are synthetic 640 x 480 RGB-D. "bf16" is the detector as shipped (bf16 weights);
-"bf16 autocast" is the earlier way (fp32 weights under autocast), measured in the same run.
+"bf16 autocast" is the earlier way (fp32 weights under autocast), measured in the same run;
+"bf16 compiled" adds ``torch.compile`` with frozen weights (``--compile``; compiled in warm-up).
 """
 
 from __future__ import annotations
@@ -63,11 +64,12 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for device in devices:
         for trunk in ("compact", "vgg16"):
-            for precision in ("fp32", "bf16 autocast", "bf16"):
+            for precision in ("fp32", "bf16 autocast", "bf16", "bf16 compiled"):
                 if device == "cuda" and precision == "fp32":
                     continue
                 det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"), good_threshold=-1.0,
-                                      precision=precision.split()[0], device=device)  # fmt: skip
+                                      precision=precision.split()[0], device=device,
+                                      compile=precision.endswith("compiled"))  # fmt: skip
                 if precision == "bf16 autocast":
                     det.fre, det.sgpa = AutocastNet(det.fre), AutocastNet(det.sgpa)
                 for rgb, depth in frames[:2]:  # warm-up: oneDNN and cuDNN pick their kernels

@@ -6,7 +6,8 @@ same shard files (the floor a merge that is bound by the disk, not by Python, ap
 Builds LABS datasets of synthetic episodes once (in --work, reused when present), then, REPEATS
 times each, in alternation: merges them into a new folder; copies the same shard files with
 ``shutil.copyfile`` (the kernel's copy, no hashing), with and without an fsync per file (the merge
-fsyncs each shard, so that a completed merge survives a crash). Prints Markdown with medians.
+fsyncs each shard, so that a completed merge survives a crash), and with fsync from 8 threads as
+the merge copies. Prints Markdown with medians.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import os
 import shutil
 import statistics
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -45,16 +47,20 @@ def make_lab(root: Path, lab: int, episodes: int, attempts: int) -> Path:
     return ds
 
 
-def plain_copy(labs: list[Path], out: Path, fsync: bool) -> None:
-    for lab in labs:
-        for shard in read_manifest(lab)["shards"]:
-            dst = out / shard["path"]
-            dst.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(lab / shard["path"], dst)
-            if fsync:
-                fd = os.open(dst, os.O_RDONLY)
-                os.fsync(fd)
-                os.close(fd)
+def plain_copy(labs: list[Path], out: Path, fsync: bool, threads: int = 1) -> None:
+    def one(job: tuple[Path, str]) -> None:
+        lab, rel = job
+        dst = out / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(lab / rel, dst)
+        if fsync:
+            fd = os.open(dst, os.O_RDONLY)
+            os.fsync(fd)
+            os.close(fd)
+
+    jobs = [(lab, s["path"]) for lab in labs for s in read_manifest(lab)["shards"]]
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(one, jobs))
 
 
 def main() -> None:
@@ -70,7 +76,7 @@ def main() -> None:
     size = sum(s["bytes"] for m in manifests for s in m["shards"])
     samples = sum(s["rows"] for m in manifests for s in m["shards"])
     shards = sum(len(m["shards"]) for m in manifests)
-    times: dict[str, list[float]] = {"merge": [], "copy": [], "copy+fsync": []}
+    times: dict[str, list[float]] = {"merge": [], "copy": [], "copy+fsync": [], "copy+fsync 8 threads": []}
     for r in range(args.repeats):
         for name in times:
             out = args.work / f"out-{name}-{r}"
@@ -79,7 +85,7 @@ def main() -> None:
             if name == "merge":
                 merge_datasets(labs, out)
             else:
-                plain_copy(labs, out, fsync=name == "copy+fsync")
+                plain_copy(labs, out, fsync="fsync" in name, threads=8 if "threads" in name else 1)
             times[name].append(time.perf_counter() - t0)
             shutil.rmtree(out)
     med = {k: statistics.median(v) for k, v in times.items()}

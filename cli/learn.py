@@ -95,6 +95,9 @@ def evaluate(
     out_dir: Annotated[Path, typer.Option("--out", help="Where episodes and results go.")] = Path(
         "runs/evaluate"
     ),
+    compile: Annotated[
+        bool, typer.Option(help="torch.compile the networks (10-20 s once, then faster picks; VGG-16).")
+    ] = False,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
@@ -105,7 +108,7 @@ def evaluate(
     results = []
     for name in policy or ["two-step"]:
         for seed in seeds or [0]:
-            pol = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"))
+            pol = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"), compile=compile)
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
                 evaluate_policy(

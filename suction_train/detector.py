@@ -89,6 +89,7 @@ class TwoStepDetector:
         best_guess: bool = True,
         max_slope_deg: float | None = 60.0,
         cup_diameter_mm: float = 20.0,
+        compile: bool = False,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -96,8 +97,8 @@ class TwoStepDetector:
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
         rt = runtime(precision, device)
         self.mode, self.policy_name = mode, MODES[mode]
-        self.fre = InferenceNet(fre, rt) if fre is not None else None
-        self.sgpa = InferenceNet(sgpa, rt)
+        self.fre = InferenceNet(fre, rt, compile=compile) if fre is not None else None
+        self.sgpa = InferenceNet(sgpa, rt, compile=compile)
         self.fre_size = fre.spec.input_size if fre is not None else 0
         self.kernel = kernel(kernel_name)
         self.good_threshold = good_threshold

@@ -227,3 +227,33 @@ def test_bf16_inference_agrees_with_fp32_and_leaves_the_model_alone() -> None:
     assert np.abs(bf16 - fp32).max() < 0.02
     assert next(bf16_net.model.parameters()).dtype == torch.bfloat16
     assert all(p.dtype == torch.float32 for p in model.parameters())
+
+
+@pytest.mark.slow
+def test_compiled_inference_agrees_with_eager() -> None:
+    torch.manual_seed(0)
+    model = create_model("sgpa-tiny")
+    rng = np.random.default_rng(1)
+    x_rgb = rng.normal(size=(16, 3, 32, 32)).astype(np.float32)
+    x_depth = rng.normal(size=(16, 1, 32, 32)).astype(np.float32)
+    rt = runtime("fp32", "cpu")
+    eager = InferenceNet(model, rt)(x_rgb, x_depth)
+    compiled = InferenceNet(model, rt, compile=True)(x_rgb, x_depth)
+    assert np.allclose(eager, compiled, atol=1e-4)
+
+
+def test_a_failed_compile_falls_back_to_eager(monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken_compile(fn, **kw):
+        def run(*a):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    model = create_model("sgpa-tiny")
+    x_rgb = np.zeros((4, 3, 32, 32), np.float32)
+    x_depth = np.zeros((4, 1, 32, 32), np.float32)
+    net = InferenceNet(model, runtime("fp32", "cpu"), compile=True)
+    with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler"):
+        out = net(x_rgb, x_depth)
+    assert out.shape == (4,) and np.allclose(out, InferenceNet(model, runtime("fp32", "cpu"))(x_rgb, x_depth))

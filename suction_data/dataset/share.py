@@ -15,12 +15,13 @@ import copy
 import hashlib
 import os
 import shutil
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -39,6 +40,11 @@ Manifest = dict[str, Any]
 
 #: Read and write size of a verified copy: large enough that a copy runs at disk speed.
 _COPY_BLOCK = 4 << 20
+#: Files copied at once: enough to keep the disk busy while other copies hash or wait on fsync.
+_COPY_THREADS = 8
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 @contextmanager
@@ -89,10 +95,19 @@ def copy_verified(src: Path, dst: Path, sha256: str) -> int:
     return size
 
 
+def parallel(fn: Callable[[T], R], jobs: Sequence[T]) -> list[R]:
+    """``fn`` over ``jobs`` in threads, results in order; the first error is raised. Copies wait
+    on fsync and hash, decompress and decode outside the GIL, so threads overlap them: this is
+    what makes a merge run near the speed of a plain copy (``benchmarks/merge.py``)."""
+    if len(jobs) <= 1:
+        return [fn(job) for job in jobs]
+    with ThreadPoolExecutor(max_workers=_COPY_THREADS) as pool:
+        return list(pool.map(fn, jobs))
+
+
 def copy_dataset_files(src: Path, dst: Path, manifest: Manifest) -> int:
     """Copy every shard a manifest lists, verified; returns the number copied."""
-    for shard in manifest["shards"]:
-        copy_verified(src / shard["path"], dst / shard["path"], shard["sha256"])
+    parallel(lambda s: copy_verified(src / s["path"], dst / s["path"], s["sha256"]), manifest["shards"])
     return len(manifest["shards"])
 
 
@@ -230,17 +245,22 @@ def merge_datasets(
             "duplicates_dropped": len(duplicates),
         }
     )
-    size = 0
+    paths: set[str] = set()
+    for _root, entry in taken:
+        for shard in entry["shards"]:
+            if shard["path"] in paths:  # two episodes whose hashes share 16 hex digits
+                raise DatasetError(f"two source episodes map to the same shard {shard['path']}")
+            paths.add(shard["path"])
+
+    def copy_episode(job: tuple[Path, dict[str, Any]]) -> int:
+        root, entry = job
+        size = sum(copy_verified(root / s["path"], tmp / s["path"], s["sha256"]) for s in entry["shards"])
+        _recount(tmp, entry, merged["build_configs"], str(root))
+        return size
+
     with staged(Path(out)) as tmp:
-        paths: set[str] = set()
-        for root, entry in taken:
-            for shard in entry["shards"]:
-                if shard["path"] in paths:  # two episodes whose hashes share 16 hex digits
-                    raise DatasetError(f"two source episodes map to the same shard {shard['path']}")
-                paths.add(shard["path"])
-                size += copy_verified(root / shard["path"], tmp / shard["path"], shard["sha256"])
-            _recount(tmp, entry, merged["build_configs"], str(root))
-            merged["episodes"].append(entry)
+        size = sum(parallel(copy_episode, taken))
+        merged["episodes"].extend(entry for _root, entry in taken)
         merged["episodes"].sort(key=lambda e: e["sha256"])
         _write(tmp, merged)
     return MergeReport(Path(out), [str(r) for r in roots], len(taken), duplicates, len(paths), size, merged)
@@ -460,10 +480,12 @@ def export_dataset(
         manifest["license"] = license
     if pretty_name:
         manifest["pretty_name"] = pretty_name
-    size = 0
     with staged(Path(out)) as tmp:
-        for shard in manifest["shards"]:
-            size += copy_verified(src / shard["path"], tmp / shard["path"], shard["sha256"])
+        size = sum(
+            parallel(
+                lambda s: copy_verified(src / s["path"], tmp / s["path"], s["sha256"]), manifest["shards"]
+            )
+        )
         manifest.setdefault("lineage", []).append(
             {
                 "op": "export",
