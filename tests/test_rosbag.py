@@ -16,11 +16,18 @@ from mcap_ros2.writer import Writer
 
 from cli.main import main
 from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset.share import DatasetFilter, filter_dataset, merge_datasets
 from suction_data.episode import CameraIntrinsics, DepthUnit, EpisodeReader, Pose, read_episode
 from suction_data.errors import ConfigError
 from suction_data.geometry import PixelBox
 from suction_data.rosbag import RosbagConfig, RosbagImportError, import_rosbag
-from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_label, synthetic_scene
+from suction_data.synthetic import (
+    BIN_BOX,
+    INTRINSICS,
+    synthetic_label,
+    synthetic_scene,
+    write_synthetic_episode,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 S = 1_000_000_000
@@ -721,13 +728,19 @@ def test_end_to_end_bag_to_dataset_to_trained_model(tmp_path: Path) -> None:
     counts = manifest["counts"]
     assert built.problems == [] and counts["episodes"] == 4
     assert counts["attempts_used"] == 32
-    assert (
-        manifest["class_balance"]["all"]["before_relabel"]["positive"] == sum(held[: counts["attempts_used"]])
-        or True
-    )
+    assert manifest["class_balance"]["all"]["before_relabel"]["positive"] == sum(held)
     assert all(e["source"] == "real" and e["robot"] == "ur5e" for e in manifest["episodes"])
     assert sum(s["fre_frames"] for s in counts["per_split"].values()) == 32
     assert counts["per_split"]["train"]["sgpa_rows"] > 0 and counts["per_split"]["val"]["sgpa_rows"] > 0
+
+    # Pooled with a simulator's dataset and taken apart again by provenance.
+    sim = [write_synthetic_episode(tmp_path / f"sim{i}.mcap", 4, seed=i) for i in range(2)]
+    build_dataset(sim, tmp_path / "sim", BuildConfig(split_by="attempt"))
+    merge_datasets([tmp_path / "dataset", tmp_path / "sim"], tmp_path / "pooled")
+    pooled = read_manifest(tmp_path / "pooled")
+    assert {g["source"] for g in pooled["provenance"]} == {"real", "sim"}
+    filter_dataset(tmp_path / "pooled", tmp_path / "real", DatasetFilter(sources=("real",)))
+    assert read_manifest(tmp_path / "real")["counts"] == counts
 
     result = train(tmp_path / "dataset", tmp_path / "run", preset("smoke", "sgpa"), preset="smoke")
     assert result.complete
