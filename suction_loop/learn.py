@@ -181,8 +181,9 @@ def _round(
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
-        result = train(dataset, rd / "sgpa", preset(config.sgpa_preset, "sgpa", epochs=config.sgpa_epochs),
-                       preset=config.sgpa_preset)  # fmt: skip
+        sgpa_config = preset(config.sgpa_preset, "sgpa", epochs=config.sgpa_epochs,
+                             balance_classes=config.sgpa_balance_classes or None)
+        result = train(dataset, rd / "sgpa", sgpa_config, preset=config.sgpa_preset)  # fmt: skip
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
