@@ -27,6 +27,10 @@ ModelOpt = Annotated[str | None, typer.Option(help="Override the model (see the 
 SeedOpt = Annotated[int | None, typer.Option(help="Seed of initialisation and data order.")]
 WorkersOpt = Annotated[int | None, typer.Option("--workers", help="Data loader worker processes.")]
 PrecisionOpt = Annotated[str | None, typer.Option(help="auto, fp32 or bf16.")]
+BalanceOpt = Annotated[
+    bool | None,
+    typer.Option(help="SGPA: weight the loss by inverse class frequency, so that P > 0.5 means good."),
+]
 PretrainedOpt = Annotated[
     str | None,
     typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'."),
@@ -68,9 +72,11 @@ def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
 
     def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
                 batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
-                workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None) -> None:  # fmt: skip
+                workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
+                balance_classes: BalanceOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
-             seed=seed, num_workers=workers, precision=precision, pretrained=pretrained)  # fmt: skip
+             seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
+             balance_classes=balance_classes)  # fmt: skip
 
     command.__doc__ = doc
     return command

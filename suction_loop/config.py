@@ -36,7 +36,9 @@ class LearnConfig:
     #: unweighted SGPA-Net rarely says more than 0.5 where it is unsure, and the detector's and the
     #: FRE labels' "good" (P > 0.5) then mean "good beyond doubt": few good points, FRE labels
     #: near 0. Weighted, 0.5 is the point where held and failed are equally likely a priori.
-    sgpa_balance_classes: bool = False
+    #: Measured on the demo preset, same scenes: two-step 62 % against 30 % unweighted
+    #: (docs/benchmarks.md).
+    sgpa_balance_classes: bool = True
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
