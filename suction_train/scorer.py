@@ -20,10 +20,10 @@ class SGPAScorer:
         self, run: str | os.PathLike[str], *, batch_size: int = 2048, precision: str = "auto"
     ) -> None:
         self.rt = runtime(precision)
-        self.model, self.config = load_run(run, self.rt.device)
+        model, self.config = load_run(run, self.rt.device)
         if self.config["task"] != "sgpa":
             raise TrainError(f"{run} is a {self.config['task']} run; FRE labels need an SGPA run")
-        self.net = InferenceNet(self.model, self.rt)
+        self.net = InferenceNet(model, self.rt)
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 

@@ -385,13 +385,11 @@ def build_dataset(
     manifest["skipped"].sort(key=lambda e: e["sha256"])
 
     relabelled = 0
-    manifest["build_config"] = config.to_json()
-    manifest["build_config_digest"] = config.digest
     if scorer is not None:
         relabelled = label_fre_shards(root, manifest, scorer, config)
     added = [p for (p, _), e in zip(todo, entries, strict=True) if not e.get("skipped")]
     skipped = [p for (p, _), e in zip(todo, entries, strict=True) if e.get("skipped")]
-    if added or relabelled or "lineage" not in manifest or not manifest["lineage"]:
+    if added or relabelled or not manifest.get("lineage"):
         manifest.setdefault("lineage", []).append(
             {
                 "op": "build",
@@ -438,8 +436,8 @@ def label_fre_shards(
     configs = manifest.get("build_configs", {})
     frames = 0
     for i, (entry, shard) in enumerate(todo):
-        digest = entry.get("build_config_digest", config.digest)
-        shard_config = BuildConfig.from_json(configs[digest]) if digest in configs else config
+        digest = entry["build_config_digest"]
+        shard_config = config if digest == config.digest else BuildConfig.from_json(configs[digest])
         table = pq.read_table(root / shard["path"])
         cols = table.to_pydict()
         labels, goods, scores = [], [], []

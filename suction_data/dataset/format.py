@@ -51,6 +51,11 @@ GEOMETRY_KEYS = (
 )
 
 
+def geometry_differences(a: dict, b: dict) -> list[str]:
+    """The ``GEOMETRY_KEYS`` in which two build configs (as JSON) differ."""
+    return [k for k in GEOMETRY_KEYS if a.get(k) != b.get(k)]
+
+
 _PROVENANCE = [
     pa.field("episode_sha256", pa.string()),
     pa.field("attempt", pa.int32()),
@@ -142,6 +147,6 @@ def check_version(text: object, what: str) -> tuple[int, int]:
     if major < DATASET_MAJOR:
         raise DatasetVersionError(
             f"{what}: dataset format {text} is an older major version; convert it with "
-            "`suction dataset upgrade`"
+            "`suction dataset upgrade OLD_FOLDER --out NEW_FOLDER`"
         )
     return major, minor

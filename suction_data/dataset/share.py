@@ -23,6 +23,7 @@ from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
 from typing import Any, TypeVar
 
+import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
@@ -30,8 +31,8 @@ from suction_data._version import __version__
 from suction_data.dataset.build import write_table
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
-from suction_data.dataset.format import GEOMETRY_KEYS, KINDS, SPLITS, DatasetError
-from suction_data.dataset.manifest import digest_of, read_manifest, sha256_file, write_manifest
+from suction_data.dataset.format import KINDS, SPLITS, DatasetError, geometry_differences
+from suction_data.dataset.manifest import digest_of, read_manifest, write_manifest
 from suction_data.dataset.stats import PROVENANCE_KEYS, complete, empty_counts, episode_counts
 from suction_data.dataset.versions import check_writable
 from suction_data.episode.records import utc_now
@@ -88,11 +89,26 @@ def copy_verified(src: Path, dst: Path, sha256: str) -> int:
         raise DatasetError(f"{src}: listed in its manifest but missing") from None
     if digest.hexdigest() != sha256:
         dst.unlink()
-        raise DatasetError(
-            f"{src}: sha256 differs from its manifest (changed or damaged since it was written); "
-            f"check it with `suction dataset validate {src.parent.parent.parent}`"
-        )
+        raise _damaged(src)
     return size
+
+
+def _damaged(shard: Path) -> DatasetError:
+    return DatasetError(
+        f"{shard}: sha256 differs from its manifest (changed or damaged since it was written); "
+        f"check it with `suction dataset validate {shard.parent.parent.parent}`"
+    )
+
+
+def read_verified(src: Path, sha256: str) -> pa.Table:
+    """A shard's rows, read once and checked against ``sha256`` before they are used."""
+    try:
+        data = src.read_bytes()
+    except FileNotFoundError:
+        raise DatasetError(f"{src}: listed in its manifest but missing") from None
+    if hashlib.sha256(data).hexdigest() != sha256:
+        raise _damaged(src)
+    return pq.ParquetFile(pa.BufferReader(data)).read()
 
 
 def parallel(fn: Callable[[T], R], jobs: Sequence[T]) -> list[R]:
@@ -106,9 +122,10 @@ def parallel(fn: Callable[[T], R], jobs: Sequence[T]) -> list[R]:
 
 
 def copy_dataset_files(src: Path, dst: Path, manifest: Manifest) -> int:
-    """Copy every shard a manifest lists, verified; returns the number copied."""
-    parallel(lambda s: copy_verified(src / s["path"], dst / s["path"], s["sha256"]), manifest["shards"])
-    return len(manifest["shards"])
+    """Copy every shard a manifest lists, verified; returns the bytes copied."""
+    return sum(
+        parallel(lambda s: copy_verified(src / s["path"], dst / s["path"], s["sha256"]), manifest["shards"])
+    )
 
 
 def check_combinable(reference: Manifest, ref_name: str, other: Manifest, name: str) -> None:
@@ -118,7 +135,7 @@ def check_combinable(reference: Manifest, ref_name: str, other: Manifest, name: 
     check_writable(other, name)
     base = reference["build_config"]
     for digest, config in other["build_configs"].items():
-        differs = [k for k in GEOMETRY_KEYS if config.get(k) != base.get(k)]
+        differs = geometry_differences(config, base)
         if not differs:
             continue
         detail = ", ".join(f"{k} {config.get(k)!r} (in {ref_name}: {base.get(k)!r})" for k in differs)
@@ -410,9 +427,7 @@ def filter_dataset(
                     kept["shards"].append(dict(shard))
                     copied += 1
                     continue
-                if sha256_file(src / shard["path"]) != shard["sha256"]:
-                    raise DatasetError(f"{src / shard['path']}: sha256 differs from its manifest")
-                table = pq.read_table(src / shard["path"])
+                table = read_verified(src / shard["path"], shard["sha256"])
                 table = table.filter(pc.equal(table.column("label"), flt.label))
                 if table.num_rows == 0:
                     continue
@@ -481,11 +496,7 @@ def export_dataset(
     if pretty_name:
         manifest["pretty_name"] = pretty_name
     with staged(Path(out)) as tmp:
-        size = sum(
-            parallel(
-                lambda s: copy_verified(src / s["path"], tmp / s["path"], s["sha256"]), manifest["shards"]
-            )
-        )
+        size = copy_dataset_files(src, tmp, manifest)
         manifest.setdefault("lineage", []).append(
             {
                 "op": "export",

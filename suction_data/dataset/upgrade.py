@@ -11,17 +11,15 @@ from pathlib import Path
 from suction_data._version import __version__
 from suction_data.dataset.card import write_card
 from suction_data.dataset.format import (
-    DATASET_FORMAT_NAME,
     DATASET_FORMAT_VERSION,
     MANIFEST,
     DatasetError,
     DatasetVersionError,
-    parse_version,
 )
 from suction_data.dataset.manifest import read_stored_manifest, write_manifest
 from suction_data.dataset.share import copy_dataset_files, staged
 from suction_data.dataset.stats import complete
-from suction_data.dataset.versions import CURRENT, steps_from
+from suction_data.dataset.versions import CURRENT, steps_from, stored_version
 from suction_data.episode.records import utc_now
 
 
@@ -48,10 +46,8 @@ def upgrade_dataset(root: str | os.PathLike[str], out: str | os.PathLike[str] | 
     src = Path(root)
     path = src / MANIFEST
     raw = read_stored_manifest(src)
-    fmt = raw.get("format") or {}
-    if fmt.get("name") != DATASET_FORMAT_NAME:
-        raise DatasetError(f"{path} names format {fmt.get('name')!r}, not {DATASET_FORMAT_NAME!r}")
-    stored = parse_version(fmt.get("version"), str(path))
+    stored = stored_version(raw, str(path))
+    fmt = raw["format"]
     if stored > CURRENT:
         raise DatasetVersionError(
             f"{path}: dataset format {fmt['version']} is newer than this toolkit "
@@ -68,7 +64,8 @@ def upgrade_dataset(root: str | os.PathLike[str], out: str | os.PathLike[str] | 
     manifest = copy.deepcopy(raw)
     with staged(Path(out)) if out is not None else nullcontext(src) as root_out:
         if out is not None:
-            report.copied_shards = copy_dataset_files(src, root_out, manifest)
+            copy_dataset_files(src, root_out, manifest)
+            report.copied_shards = len(manifest["shards"])
         at = stored
         for step in steps:
             step.manifest(manifest)

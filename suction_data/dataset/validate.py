@@ -11,11 +11,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from suction_data.dataset.format import (
-    GEOMETRY_KEYS,
     PARQUET_META_KEY,
     SCHEMAS,
     DatasetError,
     check_version,
+    geometry_differences,
 )
 from suction_data.dataset.manifest import read_manifest, sha256_file
 from suction_data.dataset.stats import table_counts, totals
@@ -43,7 +43,7 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
     cfg = manifest["build_config"]
     configs = manifest.get("build_configs", {})
     for digest, other in configs.items():
-        differs = [k for k in GEOMETRY_KEYS if other.get(k) != cfg.get(k)]
+        differs = geometry_differences(other, cfg)
         if differs:
             problem(f"build config {digest} differs from the dataset's in {', '.join(differs)}")
     listed = set()

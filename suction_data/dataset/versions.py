@@ -21,6 +21,7 @@ from suction_data.dataset.format import (
     DATASET_MINOR,
     DatasetError,
     DatasetVersionError,
+    check_version,
     parse_version,
 )
 from suction_data.dataset.stats import provenance_summary
@@ -69,23 +70,21 @@ def steps_from(version: tuple[int, int]) -> list[Step]:
     return steps
 
 
-def normalise(manifest: Manifest, what: str) -> Manifest:
-    """The manifest as the current minor describes it (older minors of this major are upgraded
-    in memory; a newer minor is returned as it is). ``format.stored`` keeps the version on disk."""
+def stored_version(manifest: Manifest, what: str) -> tuple[int, int]:
+    """The version a manifest was written in, whatever it is; anything but a suction dataset
+    manifest with a ``MAJOR.MINOR`` version is refused."""
     fmt = manifest.get("format") or {}
     if fmt.get("name") != DATASET_FORMAT_NAME:
         raise DatasetError(f"{what} names format {fmt.get('name')!r}, not {DATASET_FORMAT_NAME!r}")
-    stored = parse_version(fmt.get("version"), what)
-    if stored[0] > DATASET_MAJOR:
-        raise DatasetVersionError(
-            f"{what}: dataset format {fmt['version']} is newer than this toolkit reads "
-            f"({DATASET_FORMAT_VERSION}); upgrade the toolkit (pip install -U suction-toolkit)"
-        )
-    if stored[0] < DATASET_MAJOR:
-        raise DatasetVersionError(
-            f"{what}: dataset format {fmt['version']} is an older major version; convert it with "
-            f"`suction dataset upgrade {Path(what).parent} --out NEW_FOLDER`"
-        )
+    return parse_version(fmt.get("version"), what)
+
+
+def normalise(manifest: Manifest, what: str) -> Manifest:
+    """The manifest as the current minor describes it (older minors of this major are upgraded
+    in memory; a newer minor is returned as it is). ``format.stored`` keeps the version on disk."""
+    stored_version(manifest, what)
+    fmt = manifest["format"]
+    stored = check_version(fmt["version"], what)
     for step in steps_from(stored):
         step.manifest(manifest)
     manifest["format"] = {
