@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from suction_data.episode.records import CameraIntrinsics
+from suction_data.episode.records import CameraIntrinsics, Pose
 from suction_data.errors import ConfigError
 from suction_data.geometry import PixelBox, grid_points
 from suction_train.checkpoint import read_config
@@ -17,7 +17,9 @@ from suction_train.detector import Detection, TwoStepDetector
 
 def read_frame(
     rgb_path: Path, depth_path: Path, calib_path: Path
-) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics, PixelBox]:
+) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics, PixelBox, Pose | None, float]:
+    """Colour, depth (metres, NaN unknown), intrinsics, the bin's ROI, and, when the calibration
+    has them, the camera's pose in the bin frame and the floor's height in that frame (0.0)."""
     bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise ConfigError(f"{rgb_path} is not an image OpenCV can read")
@@ -42,13 +44,20 @@ def read_frame(
             rgb.shape[1], rgb.shape[0], float(c["fx"]), float(c["fy"]), float(c["cx"]), float(c["cy"])
         )
         roi = PixelBox(*(int(x) for x in c["roi"]))
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        pose = c.get("extrinsics")
+        extrinsics = None
+        if pose is not None:
+            extrinsics = Pose(tuple(float(x) for x in pose["translation"]),  # type: ignore[arg-type]
+                              tuple(float(x) for x in pose["rotation"]))  # type: ignore[arg-type]  # fmt: skip
+        floor_z = float(c.get("floor_z", 0.0))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError, ConfigError) as exc:
         raise ConfigError(
-            f"{calib_path}: needs JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1] ({exc})"
+            f"{calib_path}: needs JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1], optionally "
+            f'"extrinsics": {{"translation": [x, y, z], "rotation": [qx, qy, qz, qw]}} and "floor_z" ({exc})'
         ) from None
     if not roi.inside(k.width, k.height):
         raise ConfigError(f"roi {roi} lies outside the {k.width}x{k.height} image")
-    return rgb, depth, k, roi
+    return rgb, depth, k, roi, extrinsics, floor_z
 
 
 def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
@@ -86,8 +95,9 @@ def detect_file(
     runs = {read_config(m)["task"]: m for m in models}
     if set(runs) != {"sgpa", "fre"}:
         raise ConfigError("--model needs an FRE run and an SGPA run")
-    rgb, depth, k, roi = read_frame(rgb_path, depth_path, calib_path)
-    det = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"]).detect(rgb, depth, k, roi)
+    rgb, depth, k, roi, extrinsics, floor_z = read_frame(rgb_path, depth_path, calib_path)
+    detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z)
+    det = detector.detect(rgb, depth, k, roi, extrinsics=extrinsics)
     out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out), overlay(rgb, det))
     return det

@@ -21,7 +21,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from suction_data.dataset.fre import cut_frame, patches_at
 from suction_data.dataset.normalize import depth_input, region_input, rgb_input
 from suction_data.dataset.relabel import disc_mask, slope_degrees
-from suction_data.episode.records import CameraIntrinsics, Frame, PickAction
+from suction_data.episode.records import CameraIntrinsics, Frame, PickAction, Pose
 from suction_data.geometry import (
     EXCLUDE_RADIUS_PX,
     GRID_SIZE,
@@ -56,6 +56,8 @@ class Detection:
     fre_scores: np.ndarray  # (12,)
     sgpa_maps: dict[int, np.ndarray] = field(default_factory=dict)  # region index -> (17, 17) P(good)
     good_maps: dict[int, np.ndarray] = field(default_factory=dict)
+    #: Points ruled out by geometry before the network's say: too steep, or on the bin floor.
+    blocked_maps: dict[int, np.ndarray] = field(default_factory=dict)
     points: dict[int, np.ndarray] = field(default_factory=dict)  # (u, v) of each map's points
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
     scores: dict[str, float] = field(default_factory=dict)  # the numbers that chose the pick
@@ -89,6 +91,8 @@ class TwoStepDetector:
         best_guess: bool = True,
         max_slope_deg: float | None = 60.0,
         cup_diameter_mm: float = 20.0,
+        floor_z: float | None = 0.0,
+        floor_margin_m: float = 0.01,
         compile: bool = False,
     ) -> None:
         if mode not in MODES:
@@ -112,6 +116,16 @@ class TwoStepDetector:
         #: definition, so it is never chosen (None: off).
         self.max_slope_deg = max_slope_deg
         self.cup_diameter_mm = cup_diameter_mm
+        #: The bin floor's height in the world (bin) frame, which the episode format puts at z = 0
+        #: in simulation; a point less than ``floor_margin_m`` above it is bare floor and never
+        #: chosen. It needs the camera's pose (``detect(extrinsics=...)``); None: off. The paper
+        #: leaves the floor to SGPA-Net, but depth relative to the patch cannot tell a bare floor
+        #: from a flat top, and a young network with balanced classes calls both good; the random
+        #: baseline and the heuristic know the floor the same way.
+        if floor_margin_m < 0:
+            raise TrainError(f"floor_margin_m must be >= 0, got {floor_margin_m}")
+        self.floor_z = floor_z
+        self.floor_margin_m = floor_margin_m
 
     @classmethod
     def from_runs(
@@ -165,6 +179,25 @@ class TwoStepDetector:
             measure[enough] = np.nanpercentile(values[enough], 95, axis=1)
         return measure > self.max_slope_deg
 
+    def on_floor(
+        self, depth_m: np.ndarray, k: CameraIntrinsics, extrinsics: Pose | None, points: np.ndarray
+    ) -> np.ndarray:
+        """(N,) True where the point's depth puts it less than ``floor_margin_m`` above the floor
+        (all False without a camera pose or with ``floor_z`` None; a point without depth is
+        left to the network)."""
+        if self.floor_z is None or extrinsics is None:
+            return np.zeros(len(points), bool)
+        u, v = points[:, 0].astype(np.float64), points[:, 1].astype(np.float64)
+        z = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
+        camera = np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=1)
+        m = extrinsics.matrix
+        height = camera @ m[2, :3] + m[2, 3]
+        with np.errstate(invalid="ignore"):
+            return height < self.floor_z + self.floor_margin_m
+
+    def _blocked(self, depth_m, k, extrinsics, points, slope):  # type: ignore[no-untyped-def]
+        return self.steep(depth_m, k, points, slope) | self.on_floor(depth_m, k, extrinsics, points)
+
     def _choose(
         self,
         prob: np.ndarray,
@@ -191,14 +224,16 @@ class TwoStepDetector:
         roi: PixelBox,
         exclude: tuple[tuple[int, int], ...] = (),
         rng: np.random.Generator | None = None,
+        extrinsics: Pose | None = None,
     ) -> Detection:
         """Detect a pick in one frame. ``depth_m``: float metres, NaN where unknown. Points within
         ``EXCLUDE_RADIUS_PX`` of an ``exclude`` pixel (picks that failed in this same scene) are
-        not chosen; ``rng`` orders the regions of the random-region baseline."""
+        not chosen; ``rng`` orders the regions of the random-region baseline; ``extrinsics`` (the
+        camera's pose in the bin frame) lets the detector rule out the bare floor."""
         t0 = time.perf_counter()
         regions = region_candidates(roi)
         if self.mode == "full-coverage":
-            return self._full_coverage(rgb, depth_m, k, roi, regions, exclude, t0)
+            return self._full_coverage(rgb, depth_m, k, roi, regions, exclude, extrinsics, t0)
         if self.mode == "two-step":
             fre_scores = self.score_regions(rgb, depth_m, regions)
             order = np.argsort(-fre_scores, kind="stable")
@@ -223,10 +258,11 @@ class TwoStepDetector:
             tm = time.perf_counter()
             if slope is None and self.max_slope_deg is not None:
                 slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
-            steep = self.steep(depth_m, k, points, slope)
-            prob = np.where(steep.reshape(prob.shape), 0.0, prob).astype(np.float32)
-            good, choice = self._choose(prob, points, exclude, steep)
+            blocked = self._blocked(depth_m, k, extrinsics, points, slope)
+            prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
+            good, choice = self._choose(prob, points, exclude, blocked)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
+            det.blocked_maps[int(index)] = blocked.reshape(prob.shape)
             det.points[int(index)] = points
             sgpa_time, select_time = sgpa_time + (tm - ts), select_time + (time.perf_counter() - tm)
             if choice is None:
@@ -244,17 +280,18 @@ class TwoStepDetector:
         det.timings.update(sgpa=sgpa_time, select=select_time, total=time.perf_counter() - t0)
         return det
 
-    def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, t0) -> Detection:  # type: ignore[no-untyped-def]
+    def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, extrinsics, t0) -> Detection:  # type: ignore[no-untyped-def]
         """SGPA-Net over the whole bin at the two-step grid's spacing, one batch; the kernel E
         then chooses over the whole map (the paper's Table II, third column)."""
         points, shape = full_coverage_points(roi)
         prob = self.score_points(rgb, depth_m, points).reshape(shape)
         t1 = time.perf_counter()
-        steep = self.steep(depth_m, k, points)
-        prob = np.where(steep.reshape(prob.shape), 0.0, prob).astype(np.float32)
-        good, choice = self._choose(prob, points, exclude, steep)
+        blocked = self._blocked(depth_m, k, extrinsics, points, None)
+        prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
+        good, choice = self._choose(prob, points, exclude, blocked)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
         det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points
+        det.blocked_maps[-1] = blocked.reshape(prob.shape)
         if choice is not None:
             u, v = (int(x) for x in points[choice[0] * shape[1] + choice[1]])
             point = pick_point(depth_m, k, u, v)
@@ -267,10 +304,14 @@ class TwoStepDetector:
 
     def _best_guess(self, det: Detection, depth_m: np.ndarray, k: CameraIntrinsics, exclude) -> bool:  # type: ignore[no-untyped-def]
         """When no point is good, take the most probable point seen (marked ``best_guess``):
-        a robot facing a full bin must still pick. Returns whether one was found."""
+        a robot facing a full bin must still pick; never a point ruled out by geometry. Returns
+        whether one was found."""
         best: tuple[float, int, int] | None = None
         for index, prob in det.sgpa_maps.items():
             flat = prob.reshape(-1).copy()
+            blocked = det.blocked_maps.get(index)
+            if blocked is not None:
+                flat[blocked.reshape(-1)] = -1
             pts = det.points[index]
             for u, v in exclude:
                 flat[np.hypot(pts[:, 0] - u, pts[:, 1] - v) <= EXCLUDE_RADIUS_PX] = -1
@@ -296,7 +337,7 @@ class TwoStepDetector:
     ) -> PickAction | None:
         """The collector's policy interface: the detected pick, or None when the bin looks empty."""
         depth = frame.depth.metres()
-        det = self.detect(frame.rgb, depth, frame.intrinsics, roi, exclude, rng)
+        det = self.detect(frame.rgb, depth, frame.intrinsics, roi, exclude, rng, frame.extrinsics)
         self.last = det
         if det.empty and not (self.best_guess and self._best_guess(det, depth, frame.intrinsics, exclude)):
             return None

@@ -147,7 +147,8 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
             p[100] = 0.3  # the most probable point, in the second region tried, still below 0.5
         return p
 
-    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32")  # type: ignore[arg-type]
+    # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules out.
+    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None)  # type: ignore[arg-type]
     action = guess(frame, roi, np.random.default_rng(0))
     assert (
         action is not None
@@ -257,3 +258,34 @@ def test_a_failed_compile_falls_back_to_eager(monkeypatch: pytest.MonkeyPatch) -
     with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler"):
         out = net(x_rgb, x_depth)
     assert out.shape == (4,) and np.allclose(out, InferenceNet(model, runtime("fp32", "cpu"))(x_rgb, x_depth))
+
+
+def test_detector_never_chooses_the_bare_floor_when_it_knows_the_camera_pose() -> None:
+    """With the camera's pose, points at the floor's height are ruled out, whatever SGPA-Net says
+    of them; without it (or with ``floor_z=None``) the network alone decides."""
+    from suction_data.episode.records import DepthImage, Frame
+    from suction_data.synthetic import EXTRINSICS
+
+    rgb, depth, ids = synthetic_scene(np.random.default_rng(3), n_boxes=4)
+    roi = PixelBox(*BIN_BOX)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    everything_good = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.99))
+    det = TwoStepDetector(fre, everything_good, precision="fp32")  # type: ignore[arg-type]
+    pts = np.concatenate([grid_points(r) for r in region_candidates(roi)])
+    floor = det.on_floor(depth, INTRINSICS, EXTRINSICS, pts)
+    assert np.array_equal(floor, ids[pts[:, 1], pts[:, 0]] == 0) and floor.any() and not floor.all()
+    assert not det.on_floor(depth, INTRINSICS, None, pts).any()
+    unaware = TwoStepDetector(fre, everything_good, precision="fp32", floor_z=None)  # type: ignore[arg-type]
+    assert not unaware.on_floor(depth, INTRINSICS, EXTRINSICS, pts).any()
+    blind = unaware.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS).pixel
+    chosen = det.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
+    assert chosen.pixel is not None and ids[chosen.pixel[1], chosen.pixel[0]] != 0
+    assert blind is not None and ids[blind[1], blind[0]] == 0  # the network alone takes the floor
+    for index, blocked in chosen.blocked_maps.items():
+        assert not chosen.good_maps[index][blocked].any()
+    # An empty bin is reported empty, and the best guess never picks the floor either.
+    bare = depth.copy()
+    bare[roi.v0 : roi.v1, roi.u0 : roi.u1] = 0.8
+    frame = Frame(rgb, DepthImage.from_metres(bare), INTRINSICS, EXTRINSICS, 0)
+    assert det(frame, roi, np.random.default_rng(0)) is None
+    assert det.last is not None and det.last.empty and len(det.last.sgpa_maps) == 12

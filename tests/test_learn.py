@@ -190,6 +190,20 @@ def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: py
     assert len(info["fre_scores"]) == 12 and set(info["timings_ms"]) == {"fre", "sgpa", "select", "total"}
     overlay = cv2.imread(str(tmp_path / "overlay.png"))
     assert overlay.shape == frame.rgb.shape
+    # With the camera's pose the detector rules out the bare floor: the pick stands above it.
+    pose = {"translation": list(frame.extrinsics.translation), "rotation": list(frame.extrinsics.rotation)}
+    calib = {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "roi": list(roi.as_tuple()), "extrinsics": pose}
+    (tmp_path / "calib.json").write_text(json.dumps(calib))
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    info = json.loads(capsys.readouterr().out)
+    if info["point"] is not None:
+        world = frame.extrinsics.matrix @ np.array([*info["point"], 1.0])
+        assert world[2] >= 0.01
+    (tmp_path / "calib.json").write_text(json.dumps({**calib, "extrinsics": {"translation": [0, 0, 1], "rotation": [0, 0, 0, 2]}}))
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 1 and "unit norm" in capsys.readouterr().err
     (tmp_path / "calib.json").write_text(json.dumps({"fx": k.fx}))
     with pytest.raises(SystemExit) as e:
         main(args)
