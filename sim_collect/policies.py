@@ -149,38 +149,50 @@ class FlattestPolicy(RandomPolicy):
 
 
 class AvoidRepeats:
-    """Keeps a deterministic policy from trying a failed spot again in a scene that did not move.
+    """Keeps a deterministic policy from trying a spot again while the surface there is unchanged.
 
-    A failed seal leaves the bin as it was, so a deterministic policy would choose the same pixel
-    forever. This wrapper notices an unchanged scene (the colour image differs from the last by
-    less than ``tolerance`` grey levels on average), remembers the picks made in it, and passes
-    them to the policy as ``exclude``; a scene that moved clears the memory. Policies without
-    ``accepts_exclude`` are called as they are.
+    A failed seal leaves the objects where they were, so a deterministic policy would choose the
+    same pixel again, and it would even after a pick elsewhere changed another part of the bin
+    (a memory that forgets on any change lets a policy fail on the same face a dozen times in 50
+    picks, measured on the loop's round tests). This wrapper remembers each pick with the colour
+    image around it (``window`` px square) and passes the policy, as ``exclude``, the picks whose
+    surroundings still look the same (mean absolute difference under ``tolerance`` grey levels);
+    a spot whose surface changed (the object was taken or nudged, or something fell on it) is
+    forgotten. Policies without ``accepts_exclude`` are called as they are.
     """
 
-    def __init__(self, policy: Policy, *, tolerance: float = 1.0) -> None:
+    def __init__(self, policy: Policy, *, tolerance: float = 2.0, window: int = 25, memory: int = 64) -> None:
+        if tolerance <= 0 or window < 1 or memory < 1:
+            raise ConfigError(f"avoid repeats: tolerance > 0, window >= 1, memory >= 1, got "
+                              f"{tolerance}, {window}, {memory}")  # fmt: skip
         self.policy = policy
         self.name = getattr(policy, "name", getattr(policy, "policy_name", "policy"))
-        self.tolerance = tolerance
-        self._last_rgb: np.ndarray | None = None
-        self._tried: list[tuple[int, int]] = []
+        self.tolerance, self.window, self.memory = tolerance, window, memory
+        self._tried: list[tuple[tuple[int, int], np.ndarray]] = []
+
+    def _around(self, rgb: np.ndarray, pixel: tuple[int, int]) -> np.ndarray:
+        u, v = pixel
+        r = self.window // 2
+        return rgb[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1].astype(np.int16)
+
+    def unchanged(self, rgb: np.ndarray) -> list[tuple[int, int]]:
+        """The remembered picks whose surroundings look as they did; forgets the others."""
+        kept = []
+        for pixel, before in self._tried:
+            now = self._around(rgb, pixel)
+            if now.shape == before.shape and float(np.abs(now - before).mean()) < self.tolerance:
+                kept.append((pixel, before))
+        self._tried = kept
+        return [pixel for pixel, _ in kept]
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
-        rgb = frame.rgb
-        same = (
-            self._last_rgb is not None
-            and self._last_rgb.shape == rgb.shape
-            and float(np.abs(self._last_rgb.astype(np.int16) - rgb).mean()) < self.tolerance
-        )
-        if not same:
-            self._tried = []
-        self._last_rgb = rgb
+        exclude = tuple(self.unchanged(frame.rgb))
         if getattr(self.policy, "accepts_exclude", False):
-            action = self.policy(frame, roi, rng, exclude=tuple(self._tried))  # type: ignore[call-arg]
+            action = self.policy(frame, roi, rng, exclude=exclude)  # type: ignore[call-arg]
         else:
             action = self.policy(frame, roi, rng)
         if action is not None:
-            self._tried.append(action.pixel)
+            self._tried = [*self._tried, (action.pixel, self._around(frame.rgb, action.pixel))][-self.memory :]
         return action
 
 

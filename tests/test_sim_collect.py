@@ -175,3 +175,49 @@ def test_region_ground_truth_counts_the_objects_the_policy_saw(tmp_path):
     held = [a for a in attempts if a.vacuum.held]
     assert held, "the scene gave no held pick inside a region"
     assert all(a.sim.values["region_object_pixels"] > 0 for a in held)
+
+
+def test_avoid_repeats_forgets_a_spot_only_when_the_surface_there_changes() -> None:
+    """A failed spot stays excluded after a pick elsewhere changed another part of the bin, and
+    is offered again once its own surroundings change."""
+    import numpy as np
+
+    from sim_collect.policies import AvoidRepeats
+    from suction_data.episode.records import DepthImage, Frame, PickAction
+    from suction_data.geometry import PixelBox
+    from suction_data.synthetic import EXTRINSICS, INTRINSICS
+
+    preference = [(100, 100), (300, 300), (500, 100)]
+
+    class Stubborn:
+        """Always the first preferred pixel not excluded (within 12 px)."""
+
+        accepts_exclude = True
+        name = "stubborn"
+
+        def __call__(self, frame, roi, rng, exclude=()):  # type: ignore[no-untyped-def]
+            for u, v in preference:
+                if all(abs(u - x) > 12 or abs(v - y) > 12 for x, y in exclude):
+                    return PickAction(pixel=(u, v), point=(0.0, 0.0, 1.0), normal=(0.0, 0.0, -1.0))
+            return None
+
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 255, (INTRINSICS.height, INTRINSICS.width, 3), dtype=np.uint8)
+    depth = DepthImage.from_metres(np.full((INTRINSICS.height, INTRINSICS.width), 1.0, np.float32))
+
+    def frame(image: np.ndarray) -> Frame:
+        return Frame(image, depth, INTRINSICS, EXTRINSICS, 0)
+
+    policy = AvoidRepeats(Stubborn())
+    roi = PixelBox(0, 0, INTRINSICS.width, INTRINSICS.height)
+    assert policy(frame(rgb), roi, rng).pixel == (100, 100)
+    assert policy(frame(rgb), roi, rng).pixel == (300, 300)  # nothing moved: (100, 100) failed
+    elsewhere = rgb.copy()
+    elsewhere[400:470, 550:630] = 0  # a pick far from both spots changed the bin there
+    assert policy(frame(elsewhere), roi, rng).pixel == (500, 100)
+    assert policy(frame(elsewhere), roi, rng) is None  # every preferred spot failed, all unchanged
+    nudged = elsewhere.copy()
+    nudged[90:110, 90:110] = 255  # the object under the first spot moved
+    assert policy(frame(nudged), roi, rng).pixel == (100, 100)
+    with pytest.raises(ConfigError):
+        AvoidRepeats(Stubborn(), tolerance=0)
