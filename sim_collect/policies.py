@@ -192,7 +192,8 @@ class AvoidRepeats:
         else:
             action = self.policy(frame, roi, rng)
         if action is not None:
-            self._tried = [*self._tried, (action.pixel, self._around(frame.rgb, action.pixel))][-self.memory :]
+            remembered = (action.pixel, self._around(frame.rgb, action.pixel))
+            self._tried = [*self._tried, remembered][-self.memory :]
         return action
 
 
