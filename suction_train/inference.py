@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import torch
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from suction_train.models import TwoStreamNet
 from suction_train.train import Runtime
@@ -18,6 +19,9 @@ class InferenceNet:
     With bf16 the weights themselves are converted once, instead of running under autocast:
     autocast casts every weight again on every call, which for the two VGG-16 streams' 30 M weights
     was about 15 % of a CPU detection (``docs/benchmarks.md``).
+
+    Before that, each convolution absorbs the batch norm after it (``fold_for_inference``), which
+    is exact arithmetic and a third of the compact trunk's time on this CPU.
 
     ``compile``: ``torch.compile`` with frozen weights (oneDNN prepacks them and fuses each
     convolution with its ReLU), about 15-20 % faster for VGG-16 on this CPU, for a one-off cost
@@ -31,7 +35,8 @@ class InferenceNet:
         self.dtype = torch.bfloat16 if rt.bf16 else torch.float32
         self.fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
         # A copy: the caller's model keeps its fp32 weights (it may be trained further).
-        self.model = copy.deepcopy(model).eval().to(rt.device, dtype=self.dtype, memory_format=self.fmt)
+        prepared = fold_for_inference(model)
+        self.model = prepared.to(rt.device, dtype=self.dtype, memory_format=self.fmt)
         self._run = self.model.probability
         if compile:
             self._run = torch.compile(self.model.probability, dynamic=False, options={"freezing": True})
@@ -54,3 +59,30 @@ class InferenceNet:
         if self.rt.device.type == "cuda":
             torch.cuda.synchronize()
         return out.cpu().numpy()
+
+
+def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:
+    """An eval-mode copy computing the same function with fewer passes over memory: every
+    ``Conv2d`` followed by a ``BatchNorm2d`` becomes one convolution with the statistics folded
+    into its weights, and every ``ReLU`` followed by a ``MaxPool2d`` runs after the pool instead
+    (the two commute: both are monotone), on a quarter of the values. At batch 2,048 of 32 px
+    patches in bf16 the compact SGPA-Net takes about 0.7x the time (docs/benchmarks.md)."""
+    out = copy.deepcopy(model).eval()
+    for seq in [m for m in out.modules() if isinstance(m, torch.nn.Sequential)]:
+        layers, i, new = list(seq), 0, []
+        while i < len(layers):
+            a, b = layers[i], layers[i + 1] if i + 1 < len(layers) else None
+            if isinstance(a, torch.nn.Conv2d) and isinstance(b, torch.nn.BatchNorm2d):
+                new.append(fuse_conv_bn_eval(a, b))
+                i += 2
+            elif isinstance(a, torch.nn.ReLU) and isinstance(b, torch.nn.MaxPool2d):
+                new += [b, a]
+                i += 2
+            else:
+                new.append(a)
+                i += 1
+        for name in list(seq._modules):
+            del seq._modules[name]
+        for j, layer in enumerate(new):
+            seq.add_module(str(j), layer)
+    return out

@@ -289,3 +289,29 @@ def test_detector_never_chooses_the_bare_floor_when_it_knows_the_camera_pose() -
     frame = Frame(rgb, DepthImage.from_metres(bare), INTRINSICS, EXTRINSICS, 0)
     assert det(frame, roi, np.random.default_rng(0)) is None
     assert det.last is not None and det.last.empty and len(det.last.sgpa_maps) == 12
+
+
+@pytest.mark.parametrize("name", ["sgpa-compact", "fre-compact", "sgpa-tiny"])
+def test_inference_folding_computes_the_same_function(name: str) -> None:
+    """Batch norms folded into convolutions and ReLUs moved after pools: same outputs, no batch
+    norm left, the trained model untouched."""
+    from suction_train.inference import fold_for_inference
+
+    torch.manual_seed(0)
+    model = create_model(name).eval()
+    for m in model.modules():  # trained-looking statistics, so that folding has work to do
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.2, 0.2)
+    size = model.spec.input_size
+    rgb, depth = torch.randn(8, 3, size, size), torch.randn(8, 1, size, size)
+    folded = fold_for_inference(model)
+    with torch.inference_mode():
+        assert torch.allclose(folded(rgb, depth), model(rgb, depth), atol=1e-5)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    has_bn = name != "sgpa-tiny"  # the tiny trunk has no batch norm, only the ReLU/pool swap
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == has_bn
+    kinds = " ".join(type(m).__name__ for m in folded.rgb)
+    assert "MaxPool2d ReLU" in kinds and "ReLU MaxPool2d" not in kinds
