@@ -61,7 +61,8 @@ def read_frame(
 
 
 def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
-    """Regions (the chosen one thick), the SGPA map of the tried regions, and the chosen point."""
+    """Regions (the chosen one thick), the SGPA map of the tried regions (green good, red bad, grey
+    ruled out by the slope or floor rule), and the chosen point."""
     img = np.ascontiguousarray(rgb[..., ::-1]).copy()
     for i, r in enumerate(det.regions):
         cv2.rectangle(img, (r.u0, r.v0), (r.u1 - 1, r.v1 - 1), (200, 200, 200), 1)
@@ -78,8 +79,12 @@ def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
     for index, prob in det.sgpa_maps.items():
         if index < 0:
             continue
-        for (u, v), p in zip(grid_points(det.regions[index]), prob.reshape(-1), strict=True):
-            colour = (0, int(255 * p), int(255 * (1 - p)))
+        blocked = det.blocked_maps.get(index, np.zeros(prob.shape, bool)).reshape(-1)
+        for (u, v), p, ruled_out in zip(
+            grid_points(det.regions[index]), prob.reshape(-1), blocked, strict=True
+        ):
+            # Grey: ruled out by geometry (too steep, or bare floor) before the network's say.
+            colour = (128, 128, 128) if ruled_out else (0, int(255 * p), int(255 * (1 - p)))
             cv2.circle(img, (int(u), int(v)), 1, colour, -1)
     if det.region is not None:
         r = det.region
