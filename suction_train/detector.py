@@ -195,7 +195,16 @@ class TwoStepDetector:
         with np.errstate(invalid="ignore"):
             return height < self.floor_z + self.floor_margin_m
 
-    def _blocked(self, depth_m, k, extrinsics, points, slope):  # type: ignore[no-untyped-def]
+    def blocked(
+        self,
+        depth_m: np.ndarray,
+        k: CameraIntrinsics,
+        extrinsics: Pose | None,
+        points: np.ndarray,
+        slope: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """(N,) True where geometry rules a point out before the network's say: too steep for
+        the relabelling rule, or bare floor."""
         return self.steep(depth_m, k, points, slope) | self.on_floor(depth_m, k, extrinsics, points)
 
     def _choose(
@@ -203,13 +212,13 @@ class TwoStepDetector:
         prob: np.ndarray,
         points: np.ndarray,
         exclude: tuple[tuple[int, int], ...],
-        steep: np.ndarray | None = None,
+        blocked: np.ndarray | None = None,
     ):  # type: ignore[no-untyped-def]
         """(good map, chosen (row, col) or None) for a probability map over ``points``."""
         good = (prob > self.good_threshold).astype(np.uint8)
         flat = good.reshape(-1)
-        if steep is not None:
-            flat[steep] = 0
+        if blocked is not None:
+            flat[blocked] = 0
         for u, v in exclude:
             flat[np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX] = 0
         return good, select_point(good, prob, self.kernel)
@@ -258,7 +267,7 @@ class TwoStepDetector:
             tm = time.perf_counter()
             if slope is None and self.max_slope_deg is not None:
                 slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
-            blocked = self._blocked(depth_m, k, extrinsics, points, slope)
+            blocked = self.blocked(depth_m, k, extrinsics, points, slope)
             prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
             good, choice = self._choose(prob, points, exclude, blocked)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
@@ -286,7 +295,7 @@ class TwoStepDetector:
         points, shape = full_coverage_points(roi)
         prob = self.score_points(rgb, depth_m, points).reshape(shape)
         t1 = time.perf_counter()
-        blocked = self._blocked(depth_m, k, extrinsics, points, None)
+        blocked = self.blocked(depth_m, k, extrinsics, points, None)
         prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
         good, choice = self._choose(prob, points, exclude, blocked)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
