@@ -13,6 +13,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from suction_data.episode import read_episode
 from suction_loop.config import learn_preset
 from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
@@ -27,6 +28,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/bench-learn"))
     args = parser.parse_args()
     pooled: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])
+    # Picks the detector made as a best guess (no good point anywhere), per policy and objects:
+    # [best guesses, their successes, confident picks, their successes].
+    guesses: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0, 0, 0])
     stage_seconds: dict[str, float] = defaultdict(float)
     walls = []
     print("| seed | policy | objects | success | 95 % CI |")
@@ -43,15 +47,34 @@ def main() -> None:
         for f in summary["final"]:
             pooled[(f["policy"], f["objects"])][0] += f["successes"]
             pooled[(f["policy"], f["objects"])][1] += f["picks"]
+            for key, n in best_guess_counts(Path(f["episodes"])).items():
+                guesses[(f["policy"], f["objects"])][key] += n
             lo, hi = f["ci95"]
             print(f"| {seed} | {f['policy']} | {f['objects']} | {f['success_rate']:.1%} | {lo:.1%} - {hi:.1%} |")
     print("\n| pooled over seeds | objects | success | 95 % CI |\n|---|---|---|---|")
     for (policy, objects), (k, n) in pooled.items():
         lo, hi = wilson(k, n)
         print(f"| {policy} | {objects} | {k / max(n, 1):.1%} ({k}/{n}) | {lo:.1%} - {hi:.1%} |")
+    print("\n| pooled over seeds | objects | best guesses | their success | confident picks | their success |")
+    print("|---|---|---|---|---|---|")
+    for (policy, objects), (g, gs, c, cs) in guesses.items():
+        if g + c and policy in ("two-step", "random-region", "full-coverage"):
+            print(f"| {policy} | {objects} | {g / (g + c):.0%} ({g}) | {gs / max(g, 1):.0%} | {c} | {cs / max(c, 1):.0%} |")
     print("\nseconds per stage, summed over rounds and seeds (resumed stages count their first run): "
           + ", ".join(f"{k} {v:.0f}" for k, v in stage_seconds.items()))  # fmt: skip
     print(f"wall time of this invocation per seed: {', '.join(f'{w / 60:.1f} min' for w in walls)}")
+
+
+def best_guess_counts(folder: Path) -> dict[int, int]:
+    """From recorded test episodes: {0: best guesses, 1: held among them, 2: confident picks,
+    3: held among them}. A best guess is a pick made when no point anywhere was good."""
+    counts = dict.fromkeys(range(4), 0)
+    for path in sorted(folder.glob("*.mcap")):
+        for a in read_episode(path).attempts:
+            base = 0 if "best_guess" in a.action.scores else 2
+            counts[base] += 1
+            counts[base + 1] += int(a.vacuum.held)
+    return counts
 
 
 if __name__ == "__main__":
