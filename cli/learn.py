@@ -98,6 +98,13 @@ def evaluate(
     compile: Annotated[
         bool, typer.Option(help="torch.compile the networks (10-20 s once, then faster picks; VGG-16).")
     ] = False,
+    best_guess: Annotated[
+        bool,
+        typer.Option(
+            help="When no point looks good: pick the most probable one anyway (as the loop does), "
+            "or decline, which ends the arrangement so that the next pick sees a fresh one."
+        ),
+    ] = True,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
@@ -108,7 +115,9 @@ def evaluate(
     results = []
     for name in policy or ["two-step"]:
         for seed in seeds or [0]:
-            pol = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"), compile=compile)
+            pol = make_eval_policy(
+                name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess
+            )
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
                 evaluate_policy(

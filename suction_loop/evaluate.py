@@ -78,6 +78,13 @@ class PolicyResult:
     picks_per_hour: float | None = None
     outcomes: dict[str, int] = field(default_factory=dict)
     episodes: str = ""
+    #: Picks a detector made as a best guess (no point anywhere looked good), and how many of
+    #: them held; None where the result predates these fields.
+    best_guesses: int | None = None
+    best_guess_successes: int | None = None
+    #: Bin arrangements the picks used: a policy that declines to pick (``--no-best-guess``)
+    #: ends an arrangement early, and the next pick sees a fresh one.
+    arrangements: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -124,13 +131,18 @@ def evaluate_policy(
                            created=EVAL_CREATED, resume=resume)  # fmt: skip
     collect(config, policy=timed)
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
+    guesses, guess_successes = 0, 0
     outcomes: Counter[str] = Counter()
-    for path in sorted(out.glob("*.mcap")):
+    paths = sorted(out.glob("*.mcap"))
+    for path in paths:
         episode = read_episode(path)
         prev = None
         for a in episode.attempts:
             attempts += 1
             successes += a.vacuum.held
+            if "best_guess" in a.action.scores:
+                guesses += 1
+                guess_successes += a.vacuum.held
             if a.sim is not None:
                 outcomes[a.sim.outcome] += 1
                 if a.action.region_index is not None and "region_object_pixels" in a.sim.values:
@@ -158,13 +170,16 @@ def evaluate_policy(
         picks_per_hour=3600 / per_pick if per_pick > 0 else None,
         outcomes=dict(outcomes.most_common()),
         episodes=str(out),
+        best_guesses=guesses,
+        best_guess_successes=guess_successes,
+        arrangements=len(paths),
     )
 
 
 def results_markdown(results: list[PolicyResult]) -> str:
     lines = [
-        "| policy | objects | picks | success | 95 % CI | region omission | decision ms (median / p95) | picks/hour |",
-        "|---|---|---|---|---|---|---|---|",
+        "| policy | objects | picks | success | 95 % CI | region omission | best guesses (held) | decision ms (median / p95) | picks/hour |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
         rate = "n/a" if r.success_rate is None else f"{r.success_rate:.1%}"
@@ -172,8 +187,9 @@ def results_markdown(results: list[PolicyResult]) -> str:
         d = r.decision_ms.get("decide", {})
         dm = f"{d['median']:.0f} / {d['p95']:.0f}" if d else "-"
         pph = "-" if r.picks_per_hour is None else f"{r.picks_per_hour:.0f}"
+        bg = "-" if r.best_guesses is None else f"{r.best_guesses} ({r.best_guess_successes})"
         lines.append(
-            f"| {r.policy} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {dm} | {pph} |"
+            f"| {r.policy} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
         )
     return "\n".join(lines)
 

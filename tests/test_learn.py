@@ -163,6 +163,12 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
     assert (tmp_path / "eval" / "success.png").exists()
     with pytest.raises(SystemExit) as e:
+        main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
+              "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
+    assert e.value.code in (0, None)
+    declining = json.loads((tmp_path / "decline" / "results.json").read_text())[0]
+    assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
+    with pytest.raises(SystemExit) as e:
         main(["evaluate", "--policy", "two-step", "--objects", "primitives", "--picks", "1", "--out", str(tmp_path / "x")])
     assert e.value.code == 1 and "needs --model" in capsys.readouterr().err
 
@@ -208,3 +214,31 @@ def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: py
     with pytest.raises(SystemExit) as e:
         main(args)
     assert e.value.code == 1 and "needs JSON with fx, fy, cx, cy and roi" in capsys.readouterr().err
+
+
+def test_evaluation_counts_best_guesses_and_arrangements(tmp_path: Path) -> None:
+    """Best guesses and their successes are counted from the recorded picks; a policy that
+    declines ends the arrangement, and the next pick sees a fresh one."""
+    from dataclasses import replace
+
+    from sim_collect.policies import RandomPolicy
+    from suction_loop.evaluate import evaluate_policy, results_markdown
+
+    class Hesitant:
+        name = "hesitant"
+
+        def __init__(self) -> None:
+            self.calls, self.inner = 0, RandomPolicy()
+
+        def __call__(self, frame, roi, rng):  # type: ignore[no-untyped-def]
+            self.calls += 1
+            if self.calls == 3:
+                return None  # declines once: the first arrangement ends after two picks
+            action = self.inner(frame, roi, rng)
+            return replace(action, scores={"best_guess": 1.0}) if self.calls % 2 else action
+
+    result = evaluate_policy(Hesitant(), "hesitant", objects="primitives", picks=4, seed=0, out=tmp_path / "e")
+    assert result.picks == 4 and result.arrangements == 2
+    assert result.best_guesses == 2  # calls 1 and 5 (call 3 declined, calls 2 and 4 were confident)
+    assert result.best_guess_successes is not None and 0 <= result.best_guess_successes <= 2
+    assert f"| {result.best_guesses} ({result.best_guess_successes}) |" in results_markdown([result])
