@@ -208,7 +208,8 @@ def test_avoid_repeats_forgets_a_spot_only_when_the_surface_there_changes() -> N
     def frame(image: np.ndarray) -> Frame:
         return Frame(image, depth, INTRINSICS, EXTRINSICS, 0)
 
-    policy = AvoidRepeats(Stubborn())
+    # One flat depth everywhere is one surface: this test is about spots, not surfaces.
+    policy = AvoidRepeats(Stubborn(), surface_failures=None)
     roi = PixelBox(0, 0, INTRINSICS.width, INTRINSICS.height)
     assert policy(frame(rgb), roi, rng).pixel == (100, 100)
     assert policy(frame(rgb), roi, rng).pixel == (300, 300)  # nothing moved: (100, 100) failed
@@ -221,3 +222,44 @@ def test_avoid_repeats_forgets_a_spot_only_when_the_surface_there_changes() -> N
     assert policy(frame(nudged), roi, rng).pixel == (100, 100)
     with pytest.raises(ConfigError):
         AvoidRepeats(Stubborn(), tolerance=0)
+
+
+def test_avoid_repeats_gives_up_a_surface_after_two_failures_on_it() -> None:
+    """Two failures on one smooth surface exclude all of it, however far the next preferred spot
+    on it lies from both; another surface stays open."""
+    import numpy as np
+
+    from sim_collect.policies import AvoidRepeats
+    from suction_data.episode.records import DepthImage, Frame, PickAction
+    from suction_data.geometry import PixelBox
+    from suction_data.synthetic import EXTRINSICS, INTRINSICS
+
+    h, w = INTRINSICS.height, INTRINSICS.width
+    depth = np.full((h, w), 1.1, np.float32)  # the floor
+    ramp = (slice(100, 300), slice(100, 300))
+    depth[ramp] = 0.85 + 0.001 * np.arange(200, dtype=np.float32)[None, :]  # a tilted face, 5 cm up at most
+    depth[100:200, 400:500] = 0.95  # a flat box top, 15 cm above the floor
+    on_ramp = [(120, 150), (160, 250), (280, 280)]
+    box = (450, 150)
+
+    class Stubborn:
+        accepts_exclude = True
+        name = "stubborn"
+
+        def __call__(self, frame, roi, rng, exclude=()):  # type: ignore[no-untyped-def]
+            for u, v in [*on_ramp, box]:
+                if all(abs(u - x) > 12 or abs(v - y) > 12 for x, y in exclude):
+                    return PickAction(pixel=(u, v), point=(0.0, 0.0, 1.0), normal=(0.0, 0.0, -1.0))
+            return None
+
+    rgb = np.random.default_rng(0).integers(0, 255, (h, w, 3), dtype=np.uint8)
+    frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
+    roi, rng = PixelBox(0, 0, w, h), np.random.default_rng(0)
+    policy = AvoidRepeats(Stubborn())
+    picks = [policy(frame, roi, rng).pixel for _ in range(3)]
+    assert picks == [on_ramp[0], on_ramp[1], box]  # the third spot on the ramp is never tried
+    spot_only = AvoidRepeats(Stubborn(), surface_failures=None)
+    assert [spot_only(frame, roi, rng).pixel for _ in range(3)] == on_ramp
+    surface = policy.failed_surfaces(frame.depth.metres(), on_ramp[:2])
+    assert surface and all(100 <= u < 300 and 100 <= v < 300 for u, v in surface)
+    assert policy.failed_surfaces(frame.depth.metres(), [on_ramp[0], box]) == []  # one failure each
