@@ -155,11 +155,12 @@ class AvoidRepeats:
     A failed seal leaves the objects where they were, so a deterministic policy would choose the
     same pixel again, and it would even after a pick elsewhere changed another part of the bin
     (a memory that forgets on any change lets a policy fail on the same face a dozen times in 50
-    picks, measured on the loop's round tests). This wrapper remembers each pick with the colour
+    picks, measured on the loop's round tests). This wrapper remembers each pick with the depth
     image around it (``window`` px square) and passes the policy, as ``exclude``, the picks whose
-    surroundings still look the same (mean absolute difference under ``tolerance`` grey levels);
-    a spot whose surface changed (the object was taken or nudged, or something fell on it) is
-    forgotten.
+    surroundings are still where they were (median depth change under ``tolerance_m``); a spot
+    whose surface changed (the object was taken, or something fell on it) is forgotten. Depth,
+    not colour: when a pick elsewhere lets the pile settle by a pixel, or moves a shadow, the
+    colour around a failed spot changes while the face there stays as it was.
 
     A spot 12 px from a failure is still the same face, and a network that likes a large tilted
     face or a curved one likes all of it: after 1,000 training picks, 37 of the two-step
@@ -175,16 +176,16 @@ class AvoidRepeats:
         self,
         policy: Policy,
         *,
-        tolerance: float = 2.0,
+        tolerance_m: float = 0.005,
         window: int = 25,
         memory: int = 64,
         surface_failures: int | None = 2,
         surface_step_m: float = 0.004,
         surface_grid_px: int = 8,
     ) -> None:
-        if tolerance <= 0 or window < 1 or memory < 1:
-            raise ConfigError(f"avoid repeats: tolerance > 0, window >= 1, memory >= 1, got "
-                              f"{tolerance}, {window}, {memory}")  # fmt: skip
+        if tolerance_m <= 0 or window < 1 or memory < 1:
+            raise ConfigError(f"avoid repeats: tolerance_m > 0, window >= 1, memory >= 1, got "
+                              f"{tolerance_m}, {window}, {memory}")  # fmt: skip
         if (
             (surface_failures is not None and surface_failures < 1)
             or surface_step_m <= 0
@@ -194,22 +195,27 @@ class AvoidRepeats:
                               f"got {surface_failures}, {surface_step_m}, {surface_grid_px}")  # fmt: skip
         self.policy = policy
         self.name = getattr(policy, "name", getattr(policy, "policy_name", "policy"))
-        self.tolerance, self.window, self.memory = tolerance, window, memory
+        self.tolerance_m, self.window, self.memory = tolerance_m, window, memory
         self.surface_failures, self.surface_step_m, self.surface_grid_px = (
             surface_failures, surface_step_m, surface_grid_px)  # fmt: skip
         self._tried: list[tuple[tuple[int, int], np.ndarray]] = []
 
-    def _around(self, rgb: np.ndarray, pixel: tuple[int, int]) -> np.ndarray:
+    def _around(self, depth_m: np.ndarray, pixel: tuple[int, int]) -> np.ndarray:
         u, v = pixel
         r = self.window // 2
-        return rgb[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1].astype(np.int16)
+        return depth_m[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1].copy()
 
-    def unchanged(self, rgb: np.ndarray) -> list[tuple[int, int]]:
-        """The remembered picks whose surroundings look as they did; forgets the others."""
+    def unchanged(self, depth_m: np.ndarray) -> list[tuple[int, int]]:
+        """The remembered picks whose surroundings are where they were; forgets the others."""
         kept = []
         for pixel, before in self._tried:
-            now = self._around(rgb, pixel)
-            if now.shape == before.shape and float(np.abs(now - before).mean()) < self.tolerance:
+            now = self._around(depth_m, pixel)
+            if now.shape != before.shape:
+                continue
+            # A reading that appeared or vanished counts as a change of a metre.
+            change = np.where(np.isfinite(now) & np.isfinite(before), np.abs(now - before), 1.0)
+            change[~np.isfinite(now) & ~np.isfinite(before)] = 0.0
+            if float(np.median(change)) < self.tolerance_m:
                 kept.append((pixel, before))
         self._tried = kept
         return [pixel for pixel, _ in kept]
@@ -242,15 +248,16 @@ class AvoidRepeats:
         return points
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
-        failed = self.unchanged(frame.rgb)
+        depth = frame.depth.metres()
+        failed = self.unchanged(depth)
         exclude = tuple(failed)
         if getattr(self.policy, "accepts_exclude", False):
-            exclude += tuple(self.failed_surfaces(frame.depth.metres(), failed))
+            exclude += tuple(self.failed_surfaces(depth, failed))
             action = self.policy(frame, roi, rng, exclude=exclude)  # type: ignore[call-arg]
         else:
             action = self.policy(frame, roi, rng)
         if action is not None:
-            remembered = (action.pixel, self._around(frame.rgb, action.pixel))
+            remembered = (action.pixel, self._around(depth, action.pixel))
             self._tried = [*self._tried, remembered][-self.memory :]
         return action
 

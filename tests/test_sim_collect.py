@@ -203,25 +203,27 @@ def test_avoid_repeats_forgets_a_spot_only_when_the_surface_there_changes() -> N
 
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 255, (INTRINSICS.height, INTRINSICS.width, 3), dtype=np.uint8)
-    depth = DepthImage.from_metres(np.full((INTRINSICS.height, INTRINSICS.width), 1.0, np.float32))
+    depth = np.full((INTRINSICS.height, INTRINSICS.width), 1.0, np.float32)
 
-    def frame(image: np.ndarray) -> Frame:
-        return Frame(image, depth, INTRINSICS, EXTRINSICS, 0)
+    def frame(d: np.ndarray) -> Frame:
+        # The colour changes everywhere (a settling pile, a moving shadow): only depth counts.
+        shade = np.random.default_rng(int(d.sum()) % 1000).integers(0, 255, rgb.shape, dtype=np.uint8)
+        return Frame(shade, DepthImage.from_metres(d), INTRINSICS, EXTRINSICS, 0)
 
     # One flat depth everywhere is one surface: this test is about spots, not surfaces.
     policy = AvoidRepeats(Stubborn(), surface_failures=None)
     roi = PixelBox(0, 0, INTRINSICS.width, INTRINSICS.height)
-    assert policy(frame(rgb), roi, rng).pixel == (100, 100)
-    assert policy(frame(rgb), roi, rng).pixel == (300, 300)  # nothing moved: (100, 100) failed
-    elsewhere = rgb.copy()
-    elsewhere[400:470, 550:630] = 0  # a pick far from both spots changed the bin there
+    assert policy(frame(depth), roi, rng).pixel == (100, 100)
+    assert policy(frame(depth), roi, rng).pixel == (300, 300)  # nothing moved: (100, 100) failed
+    elsewhere = depth.copy()
+    elsewhere[400:470, 550:630] = 0.9  # a pick far from both spots changed the bin there
     assert policy(frame(elsewhere), roi, rng).pixel == (500, 100)
     assert policy(frame(elsewhere), roi, rng) is None  # every preferred spot failed, all unchanged
-    nudged = elsewhere.copy()
-    nudged[90:110, 90:110] = 255  # the object under the first spot moved
-    assert policy(frame(nudged), roi, rng).pixel == (100, 100)
+    taken = elsewhere.copy()
+    taken[85:115, 85:115] = 1.1  # the object under the first spot was taken
+    assert policy(frame(taken), roi, rng).pixel == (100, 100)
     with pytest.raises(ConfigError):
-        AvoidRepeats(Stubborn(), tolerance=0)
+        AvoidRepeats(Stubborn(), tolerance_m=0)
 
 
 def test_avoid_repeats_gives_up_a_surface_after_two_failures_on_it() -> None:
