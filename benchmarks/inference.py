@@ -1,5 +1,5 @@
 """Batched SGPA-Net inference as FRE labelling runs it: patches per second, the network as shipped
-(batch norms folded into convolutions, ReLUs after pools) against the same network unfolded, in
+(batch norms folded into convolutions) against the same network unfolded, in
 the same run, for the compact trunk (the ``cpu`` preset) and VGG-16.
 
     .venv/bin/python benchmarks/inference.py [--batch 2048] [--repeats 7]

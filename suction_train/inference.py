@@ -21,7 +21,7 @@ class InferenceNet:
     was about 15 % of a CPU detection (``docs/benchmarks.md``).
 
     Before that, each convolution absorbs the batch norm after it (``fold_for_inference``), which
-    is exact arithmetic and a third of the compact trunk's time on this CPU.
+    is exact arithmetic and 0.68x the compact trunk's time on this CPU.
 
     ``compile``: ``torch.compile`` with frozen weights (oneDNN prepacks them and fuses each
     convolution with its ReLU), about 15-20 % faster for VGG-16 on this CPU, for a one-off cost
@@ -62,11 +62,12 @@ class InferenceNet:
 
 
 def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:
-    """An eval-mode copy computing the same function with fewer passes over memory: every
+    """An eval-mode copy computing the same function in fewer passes over memory: every
     ``Conv2d`` followed by a ``BatchNorm2d`` becomes one convolution with the statistics folded
-    into its weights, and every ``ReLU`` followed by a ``MaxPool2d`` runs after the pool instead
-    (the two commute: both are monotone), on a quarter of the values. At batch 2,048 of 32 px
-    patches in bf16 the compact SGPA-Net takes about 0.7x the time (docs/benchmarks.md)."""
+    into its weights. At batch 2,048 of 32 px patches in bf16 the compact SGPA-Net takes 0.68x
+    the time (``benchmarks/inference.py``). ReLUs stay right after their convolutions, where
+    compiled inference fuses them (moving them after the pools measured 4 % faster eager but
+    made compiled VGG-16 slower than eager)."""
     out = copy.deepcopy(model).eval()
     for seq in [m for m in out.modules() if isinstance(m, torch.nn.Sequential)]:
         layers, i, new = list(seq), 0, []
@@ -74,9 +75,6 @@ def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:
             a, b = layers[i], layers[i + 1] if i + 1 < len(layers) else None
             if isinstance(a, torch.nn.Conv2d) and isinstance(b, torch.nn.BatchNorm2d):
                 new.append(fuse_conv_bn_eval(a, b))
-                i += 2
-            elif isinstance(a, torch.nn.ReLU) and isinstance(b, torch.nn.MaxPool2d):
-                new += [b, a]
                 i += 2
             else:
                 new.append(a)

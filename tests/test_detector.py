@@ -293,8 +293,8 @@ def test_detector_never_chooses_the_bare_floor_when_it_knows_the_camera_pose() -
 
 @pytest.mark.parametrize("name", ["sgpa-compact", "fre-compact", "sgpa-tiny"])
 def test_inference_folding_computes_the_same_function(name: str) -> None:
-    """Batch norms folded into convolutions and ReLUs moved after pools: same outputs, no batch
-    norm left, the trained model untouched."""
+    """Batch norms folded into convolutions: same outputs, no batch norm left, every other
+    layer where it was, the trained model untouched."""
     from suction_train.inference import fold_for_inference
 
     torch.manual_seed(0)
@@ -311,7 +311,7 @@ def test_inference_folding_computes_the_same_function(name: str) -> None:
     with torch.inference_mode():
         assert torch.allclose(folded(rgb, depth), model(rgb, depth), atol=1e-5)
     assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
-    has_bn = name != "sgpa-tiny"  # the tiny trunk has no batch norm, only the ReLU/pool swap
+    has_bn = name != "sgpa-tiny"  # the tiny trunk has no batch norm: nothing to fold
     assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == has_bn
-    kinds = " ".join(type(m).__name__ for m in folded.rgb)
-    assert "MaxPool2d ReLU" in kinds and "ReLU MaxPool2d" not in kinds
+    kinds = [type(m).__name__ for m in folded.rgb]
+    assert kinds == [type(m).__name__ for m in model.rgb if not isinstance(m, torch.nn.BatchNorm2d)]
