@@ -21,7 +21,7 @@ class InferenceNet:
     was about 15 % of a CPU detection (``docs/benchmarks.md``).
 
     Before that, each convolution absorbs the batch norm after it (``fold_for_inference``), which
-    is exact arithmetic and 0.68x the compact trunk's time on this CPU.
+    is exact arithmetic and 0.74x the compact trunk's time on this CPU.
 
     ``compile``: ``torch.compile`` with frozen weights (oneDNN prepacks them and fuses each
     convolution with its ReLU), about 15-20 % faster for VGG-16 on this CPU, for a one-off cost
@@ -64,7 +64,7 @@ class InferenceNet:
 def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:
     """An eval-mode copy computing the same function in fewer passes over memory: every
     ``Conv2d`` followed by a ``BatchNorm2d`` becomes one convolution with the statistics folded
-    into its weights. At batch 2,048 of 32 px patches in bf16 the compact SGPA-Net takes 0.68x
+    into its weights. At batch 2,048 of 32 px patches in bf16 the compact SGPA-Net takes 0.74x
     the time (``benchmarks/inference.py``). ReLUs stay right after their convolutions, where
     compiled inference fuses them (moving them after the pools measured 4 % faster eager but
     made compiled VGG-16 slower than eager)."""
