@@ -235,6 +235,8 @@ class AvoidRepeats:
             if labels[v, u] == 0:
                 mask = np.zeros((h + 2, w + 2), np.uint8)
                 step = self.surface_step_m
+                # 4-connected, neighbour-to-neighbour steps (not a fixed range: a tilted face
+                # spans centimetres), marking the mask with 1 and leaving the depth alone.
                 cv2.floodFill(d, mask, (u, v), 0.0, step, step, 4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))
                 labels[mask[1:-1, 1:-1] > 0] = len(counts) + 1
                 counts[len(counts) + 1] = 0
