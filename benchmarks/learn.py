@@ -13,7 +13,6 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from suction_data.episode import read_episode
 from suction_loop.config import learn_preset
 from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
@@ -47,8 +46,10 @@ def main() -> None:
         for f in summary["final"]:
             pooled[(f["policy"], f["objects"])][0] += f["successes"]
             pooled[(f["policy"], f["objects"])][1] += f["picks"]
-            for key, n in best_guess_counts(Path(f["episodes"])).items():
-                guesses[(f["policy"], f["objects"])][key] += n
+            if f.get("best_guesses") is not None:  # recorded by suction_loop.evaluate since this session
+                g, gs = f["best_guesses"], f["best_guess_successes"]
+                for key, n in enumerate((g, gs, f["picks"] - g, f["successes"] - gs)):
+                    guesses[(f["policy"], f["objects"])][key] += n
             lo, hi = f["ci95"]
             print(f"| {seed} | {f['policy']} | {f['objects']} | {f['success_rate']:.1%} | {lo:.1%} - {hi:.1%} |")
     print("\n| pooled over seeds | objects | success | 95 % CI |\n|---|---|---|---|")
@@ -63,18 +64,6 @@ def main() -> None:
     print("\nseconds per stage, summed over rounds and seeds (resumed stages count their first run): "
           + ", ".join(f"{k} {v:.0f}" for k, v in stage_seconds.items()))  # fmt: skip
     print(f"wall time of this invocation per seed: {', '.join(f'{w / 60:.1f} min' for w in walls)}")
-
-
-def best_guess_counts(folder: Path) -> dict[int, int]:
-    """From recorded test episodes: {0: best guesses, 1: held among them, 2: confident picks,
-    3: held among them}. A best guess is a pick made when no point anywhere was good."""
-    counts = dict.fromkeys(range(4), 0)
-    for path in sorted(folder.glob("*.mcap")):
-        for a in read_episode(path).attempts:
-            base = 0 if "best_guess" in a.action.scores else 2
-            counts[base] += 1
-            counts[base + 1] += int(a.vacuum.held)
-    return counts
 
 
 if __name__ == "__main__":
