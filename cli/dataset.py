@@ -58,12 +58,23 @@ def build(
     depth_unit: Annotated[
         str | None, typer.Option(help="Stored depth: mm (uint16, default) or m (float32).")
     ] = None,
+    fre_label: Annotated[
+        str | None,
+        typer.Option(help="FRE label: best-point (default) or good-fraction (the paper's)."),
+    ] = None,
+    point_rules: Annotated[
+        bool | None,
+        typer.Option(
+            "--point-rules/--no-point-rules",
+            help="FRE labels ignore floor and steep points, as the detector does (default: on).",
+        ),
+    ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
     given = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
-        "split_by": split_by, "depth_unit": depth_unit,
+        "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
     config = (

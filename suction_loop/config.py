@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from suction_data.dataset.fre import FRE_LABELS
 from suction_train.config import PRESETS as TRAIN_PRESETS
 from suction_train.errors import TrainError
 
@@ -42,6 +43,12 @@ class LearnConfig:
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
+    #: What an FRE region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the
+    #: probability at its best point ("best-point", the default), or the paper's share of good
+    #: points ("good-fraction"). The detector picks the best point of the region FRE-Net chooses;
+    #: a share of good points favours big faces the network half likes, where picks fail. Same
+    #: networks and scenes, 150 picks: two-step 74.0 % against 61.3 % (docs/benchmarks.md).
+    fre_label: str = "best-point"
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -65,6 +72,7 @@ class LearnConfig:
             "schedule": self.schedule in ("intended", "printed"),
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
+            "fre_label": self.fre_label in FRE_LABELS,
         }
         for name, ok in checks.items():
             if not ok:
@@ -147,4 +155,6 @@ def from_toml(path: Path) -> LearnConfig:
         raise TrainError(f"{path}: unknown keys {', '.join(sorted(unknown))}")
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
+    # Runs from before the option labelled FRE regions as the paper does.
+    data.setdefault("fre_label", "good-fraction")
     return LearnConfig(**data)

@@ -14,7 +14,7 @@ import json
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +155,7 @@ def _round(
     round's detector."""
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
+    build_config = replace(DATASET_CONFIG, fre_label=config.fre_label)
     picks = min(config.round_picks, config.budget - picks_done)
 
     def p(n: int) -> float:
@@ -176,7 +177,7 @@ def _round(
         return {**_picks_summary(folder), "greedy_probability_at_start": p(picks_done)}
 
     def do_build() -> dict[str, Any]:
-        report = build_dataset(_episodes(rd / "collect"), dataset, DATASET_CONFIG)
+        report = build_dataset(_episodes(rd / "collect"), dataset, build_config)
         return {"problems": report.problems, "counts": report.manifest["counts"],
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
@@ -197,7 +198,7 @@ def _round(
                     break
                 eps.append(path)
                 frames += n
-        report = build_dataset(eps, _fresh(rd / "fre-data"), DATASET_CONFIG, scorer=SGPAScorer(rd / "sgpa"))
+        report = build_dataset(eps, _fresh(rd / "fre-data"), build_config, scorer=SGPAScorer(rd / "sgpa"))
         return {
             "frames": report.manifest["counts"]["attempts_read"],
             "label_model": report.manifest["fre_label_model"],

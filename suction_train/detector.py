@@ -16,12 +16,13 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.dataset.fre import cut_frame, patches_at
 from suction_data.dataset.normalize import depth_input, region_input, rgb_input
-from suction_data.dataset.relabel import disc_mask, slope_degrees
+from suction_data.dataset.point_rules import Pinhole, PointRules
+from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction, Pose
+from suction_data.errors import SuctionError
 from suction_data.geometry import (
     EXCLUDE_RADIUS_PX,
     GRID_SIZE,
@@ -111,21 +112,18 @@ class TwoStepDetector:
         #: As a policy: with no good point anywhere, still pick the most probable one (True), or
         #: report the bin as empty (False).
         self.best_guess = best_guess
-        #: The dataset's gradient relabelling, applied at detection: a point whose slope under the
-        #: cup exceeds the relabelling threshold is a negative by the training target's own
-        #: definition, so it is never chosen (None: off).
-        self.max_slope_deg = max_slope_deg
-        self.cup_diameter_mm = cup_diameter_mm
-        #: The bin floor's height in the world (bin) frame, which the episode format puts at z = 0
-        #: in simulation; a point less than ``floor_margin_m`` above it is bare floor and never
-        #: chosen. It needs the camera's pose (``detect(extrinsics=...)``); None: off. The paper
-        #: leaves the floor to SGPA-Net, but depth relative to the patch cannot tell a bare floor
-        #: from a flat top, and a young network with balanced classes calls both good; the random
+        #: The geometric rules (``suction_data.dataset.point_rules``): a point too steep for the dataset's
+        #: relabelling (``max_slope_deg``, None: off) is a negative by the training target's own
+        #: definition, and a point less than ``floor_margin_m`` above the bin floor (``floor_z`` in
+        #: the bin frame, z = 0 in simulation; None: off; it needs the camera's pose,
+        #: ``detect(extrinsics=...)``) is bare floor, so neither is ever chosen. The paper leaves
+        #: the floor to SGPA-Net, but depth relative to the patch cannot tell a bare floor from a
+        #: flat top, and a young network with balanced classes calls both good; the random
         #: baseline and the heuristic know the floor the same way.
-        if floor_margin_m < 0:
-            raise TrainError(f"floor_margin_m must be >= 0, got {floor_margin_m}")
-        self.floor_z = floor_z
-        self.floor_margin_m = floor_margin_m
+        try:
+            self.rules = PointRules(max_slope_deg, cup_diameter_mm, floor_z, floor_margin_m)
+        except SuctionError as exc:
+            raise TrainError(f"detector: {exc}") from None
 
     @classmethod
     def from_runs(
@@ -161,39 +159,14 @@ class TwoStepDetector:
     def steep(
         self, depth_m: np.ndarray, k: CameraIntrinsics, points: np.ndarray, slope: np.ndarray | None = None
     ) -> np.ndarray:
-        """(N,) True where the gradient measure of the dataset's relabelling (95th percentile of
-        the slope within the cup's footprint) exceeds ``max_slope_deg``. ``slope``: the frame's
-        slope map (``slope_degrees``), when already computed."""
-        if self.max_slope_deg is None:
-            return np.zeros(len(points), bool)
-        focal = (k.fx + k.fy) / 2
-        at = depth_m[points[:, 1], points[:, 0]]
-        z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
-        r = int(np.clip(round(self.cup_diameter_mm / 2000 * focal / max(z, 1e-3)), 2, PATCH_SIZE // 2))
-        side = 2 * r + 1
-        padded = np.pad(slope_degrees(depth_m, focal) if slope is None else slope, r, constant_values=np.nan)
-        values = sliding_window_view(padded, (side, side))[points[:, 1], points[:, 0]][:, disc_mask(side, r)]
-        enough = np.isfinite(values).mean(axis=1) >= 0.5
-        measure = np.full(len(points), 90.0)
-        if enough.any():
-            measure[enough] = np.nanpercentile(values[enough], 95, axis=1)
-        return measure > self.max_slope_deg
+        """(N,) True where the relabelling's slope measure under the cup rules the point out."""
+        return self.rules.steep(depth_m, _pinhole(k), points, slope)
 
     def on_floor(
         self, depth_m: np.ndarray, k: CameraIntrinsics, extrinsics: Pose | None, points: np.ndarray
     ) -> np.ndarray:
-        """(N,) True where the point's depth puts it less than ``floor_margin_m`` above the floor
-        (all False without a camera pose or with ``floor_z`` None; a point without depth is
-        left to the network)."""
-        if self.floor_z is None or extrinsics is None:
-            return np.zeros(len(points), bool)
-        u, v = points[:, 0].astype(np.float64), points[:, 1].astype(np.float64)
-        z = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
-        camera = np.stack([(u - k.cx) * z / k.fx, (v - k.cy) * z / k.fy, z], axis=1)
-        m = extrinsics.matrix
-        height = camera @ m[2, :3] + m[2, 3]
-        with np.errstate(invalid="ignore"):
-            return height < self.floor_z + self.floor_margin_m
+        """(N,) True where the point is bare floor (all False without a camera pose)."""
+        return self.rules.on_floor(depth_m, _pinhole(k), _matrix(extrinsics), points)
 
     def blocked(
         self,
@@ -203,9 +176,8 @@ class TwoStepDetector:
         points: np.ndarray,
         slope: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(N,) True where geometry rules a point out before the network's say: too steep for
-        the relabelling rule, or bare floor."""
-        return self.steep(depth_m, k, points, slope) | self.on_floor(depth_m, k, extrinsics, points)
+        """(N,) True where geometry rules a point out before the network's say."""
+        return self.rules.blocked(depth_m, _pinhole(k), _matrix(extrinsics), points, slope)
 
     def _choose(
         self,
@@ -265,7 +237,7 @@ class TwoStepDetector:
             points = grid_points(regions[index])
             prob = self.score_points(rgb, depth_m, points).reshape(GRID_SIZE, GRID_SIZE)
             tm = time.perf_counter()
-            if slope is None and self.max_slope_deg is not None:
+            if slope is None and self.rules.max_slope_deg is not None:
                 slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
             blocked = self.blocked(depth_m, k, extrinsics, points, slope)
             prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
@@ -360,6 +332,14 @@ class TwoStepDetector:
             model_id=self.model_id,
             scores=det.scores,
         )
+
+
+def _pinhole(k: CameraIntrinsics) -> Pinhole:
+    return Pinhole(k.fx, k.fy, k.cx, k.cy)
+
+
+def _matrix(pose: Pose | None) -> np.ndarray | None:
+    return None if pose is None else pose.matrix
 
 
 def full_coverage_points(roi: PixelBox) -> tuple[np.ndarray, tuple[int, int]]:

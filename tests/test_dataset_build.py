@@ -19,6 +19,7 @@ from suction_data.dataset import (
 )
 from suction_data.dataset.validate import validate_dataset
 from suction_data.errors import SuctionError
+from suction_data.geometry import PixelBox
 from suction_data.synthetic import write_synthetic_episode
 
 ROT = 16
@@ -167,7 +168,7 @@ class EverythingScorer:
 
 def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, episodes: list[Path]) -> None:
     root = tmp_path / "ds"
-    report = build_dataset(episodes[:2], root, scorer=FlatTopScorer())
+    report = build_dataset(episodes[:2], root, BuildConfig(fre_label="good-fraction"), scorer=FlatTopScorer())
     assert report.fre_relabelled_frames == 12
     m = report.manifest
     assert m["fre_label_model"]["id"] == "test-flat-top" and m["fre_unlabelled_frames"] == 0
@@ -181,11 +182,44 @@ def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, 
     report = build_dataset(episodes[2:3], root, scorer=EverythingScorer())
     assert report.fre_relabelled_frames == 18
     fre = pq.read_table(root / "fre").to_pandas()
-    assert set(fre.label_model) == {"test-everything"} and (np.stack(fre.labels.to_numpy()) == 1).all()
+    assert set(fre.label_model) == {"test-everything"}
+    maps = np.stack([np.frombuffer(b, np.uint8) for b in fre.good_maps]).reshape(18, 12, -1)
+    assert np.allclose(maps.mean(axis=2), np.stack(fre.labels.to_numpy()))
     assert validate_dataset(root).ok
     # Without a scorer, new frames are stored unlabelled and the manifest says so.
     report = build_dataset(episodes[3:4], root)
     assert report.manifest["fre_label_model"] is None and report.manifest["fre_unlabelled_frames"] == 6
+
+
+def test_fre_labels_count_only_points_the_detector_could_take(tmp_path: Path, episodes: list[Path]) -> None:
+    """A scorer that calls everything good labels every region 1 without the geometric rules;
+    with them (the default) bare floor (0.8 m from the synthetic camera) and steep points are
+    not good, so a region's label is the share of points the detector could choose."""
+    from suction_data.dataset.normalize import depth_to_metres
+    from suction_data.geometry import grid_points
+
+    off = build_dataset(episodes[:1], tmp_path / "off", BuildConfig(fre_point_rules=False), scorer=EverythingScorer())
+    assert off.manifest["episodes"][0]["calibration"]["extrinsics"][2][3] == pytest.approx(0.8)
+    fre = pq.read_table(tmp_path / "off" / "fre").to_pandas()
+    assert (np.stack(fre.labels.to_numpy()) == 1).all()
+    build_dataset(episodes[:1], tmp_path / "on", BuildConfig(fre_label="good-fraction"), scorer=EverythingScorer())
+    fre = pq.read_table(tmp_path / "on" / "fre").to_pandas()
+    labels = np.stack(fre.labels.to_numpy())
+    assert 0 < labels.mean() < 1
+    floor_points = good_floor = 0
+    for row in fre.itertuples():
+        depth = depth_to_metres(np.frombuffer(row.depth, np.uint16).reshape(row.crop_height, row.crop_width), "mm")
+        good = np.frombuffer(row.good_maps, np.uint8).reshape(12, -1)
+        for r, region in enumerate(row.regions):
+            pts = grid_points(PixelBox(*region), 17) - np.array([row.crop_u0, row.crop_v0])
+            z = depth[pts[:, 1], pts[:, 0]]
+            floor_points += int((z > 0.795).sum())
+            good_floor += int((good[r].astype(bool) & (z > 0.795)).sum())
+    assert floor_points > 0 and good_floor == 0
+    # The default label, the best point's probability: 1 wherever any point is allowed.
+    build_dataset(episodes[:1], tmp_path / "best", scorer=EverythingScorer())
+    best = np.stack(pq.read_table(tmp_path / "best" / "fre").to_pandas().labels.to_numpy())
+    assert ((best == 1) == (labels > 0)).all() and ((best == 0) == (labels == 0)).all()
 
 
 def test_shards_load_without_our_code(tmp_path: Path, episodes: list[Path]) -> None:

@@ -30,6 +30,12 @@ from suction_data.episode import EpisodeWriter
 from suction_data.synthetic import synthetic_attempts, synthetic_meta
 
 FIXTURE_1_0 = Path(__file__).parent / "data" / "dataset-v1.0"
+FIXTURE_1_1 = Path(__file__).parent / "data" / "dataset-v1.1"
+#: Every fixture and the steps that upgrade it to the current version.
+FIXTURES = {
+    FIXTURE_1_0: ["1.0 -> 1.1", "1.1 -> 1.2"],
+    FIXTURE_1_1: ["1.1 -> 1.2"],
+}
 ROT = 16
 
 
@@ -318,36 +324,50 @@ def test_push_validates_then_uploads_as_a_dataset_repository(tmp_path: Path, bui
         push_dataset(tmp_path / "hf", "lab-a/x", api=hub)
 
 
-def test_the_1_0_fixture_reads_and_upgrades(tmp_path: Path) -> None:
+@pytest.mark.parametrize("fixture", list(FIXTURES), ids=lambda p: p.name)
+def test_each_fixture_reads_and_upgrades(tmp_path: Path, fixture: Path) -> None:
+    stored = json.loads((fixture / "manifest.json").read_text())["format"]["version"]
     # Read as it is: an older minor is upgraded in memory.
-    old = read_manifest(FIXTURE_1_0)
-    assert old["format"] == {"name": "suction-dataset", "version": DATASET_FORMAT_VERSION, "stored": "1.0"}
-    assert validate_dataset(FIXTURE_1_0).ok
+    old = read_manifest(fixture)
+    assert old["format"] == {"name": "suction-dataset", "version": DATASET_FORMAT_VERSION, "stored": stored}
+    assert all(e["calibration"] is None for e in old["episodes"])
+    # As it was labelled.
+    assert (
+        old["build_config"]["fre_point_rules"] is False
+        and old["build_config"]["fre_label"] == "good-fraction"
+    )
+    assert validate_dataset(fixture).ok
     copy = tmp_path / "ds"
-    shutil.copytree(FIXTURE_1_0, copy)
+    shutil.copytree(fixture, copy)
     report = upgrade_dataset(copy)
-    assert report.steps == ["1.0 -> 1.1"]
+    assert report.steps == FIXTURES[fixture]
     on_disk = json.loads((copy / "manifest.json").read_text())
     assert on_disk["format"]["version"] == DATASET_FORMAT_VERSION
     assert all(e["build_config_digest"] == on_disk["build_config_digest"] for e in on_disk["episodes"])
-    assert on_disk["lineage"][-1]["op"] == "upgrade" and on_disk["lineage"][-1]["from"] == "1.0"
+    assert on_disk["lineage"][-1]["op"] == "upgrade" and on_disk["lineage"][-1]["from"] == stored
     assert validate_dataset(copy).ok
     assert on_disk["counts"] == old["counts"] and on_disk["fre_label_model"] == old["fre_label_model"]
-    assert manifest_digest(copy) == manifest_digest(FIXTURE_1_0)
-    assert shard_bytes(copy) == shard_bytes(FIXTURE_1_0)
+    assert manifest_digest(copy) == manifest_digest(fixture)
+    assert shard_bytes(copy) == shard_bytes(fixture)
     assert not upgrade_dataset(copy).changed
     # Into a new folder, the source untouched.
-    report = upgrade_dataset(FIXTURE_1_0, tmp_path / "new")
+    report = upgrade_dataset(fixture, tmp_path / "new")
     assert report.copied_shards == 4 and validate_dataset(tmp_path / "new").ok
-    assert json.loads((FIXTURE_1_0 / "manifest.json").read_text())["format"]["version"] == "1.0"
+    assert json.loads((fixture / "manifest.json").read_text())["format"]["version"] == stored
 
 
-def test_a_1_0_dataset_grows_into_the_current_version(tmp_path: Path, labs: dict[str, list[Path]]) -> None:
+@pytest.mark.parametrize("fixture", list(FIXTURES), ids=lambda p: p.name)
+def test_an_old_dataset_grows_into_the_current_version(
+    tmp_path: Path, labs: dict[str, list[Path]], fixture: Path
+) -> None:
     copy = tmp_path / "ds"
-    shutil.copytree(FIXTURE_1_0, copy)
+    shutil.copytree(fixture, copy)
     build_dataset(labs["a"][:1], copy)
     m = json.loads((copy / "manifest.json").read_text())
     assert m["format"]["version"] == DATASET_FORMAT_VERSION and m["counts"]["episodes"] == 3
+    # The new episode records its camera; the old ones stay without (their FRE labels cannot
+    # use the geometric rules).
+    assert sum(e["calibration"] is not None for e in m["episodes"]) == 1
     assert validate_dataset(copy).ok
 
 
@@ -401,7 +421,7 @@ def test_cli_merge_filter_export_upgrade(
     copy = tmp_path / "old"
     shutil.copytree(FIXTURE_1_0, copy)
     code, out, _ = run(["dataset", "upgrade", str(copy)], capsys)
-    assert code == 0 and "format 1.0 -> 1.1" in out
+    assert code == 0 and "format 1.0 -> 1.2 (1.0 -> 1.1, 1.1 -> 1.2)" in out
     code, out, _ = run(["dataset", "push", str(tmp_path / "hf"), "--repo", "bad"], capsys)
     assert code == 1
     build_dataset(labs["b"][:1], tmp_path / "metres", dataclasses.replace(CONFIG, depth_unit="m"))

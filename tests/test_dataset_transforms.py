@@ -171,6 +171,52 @@ def test_fre_label_is_the_fraction_of_good_points() -> None:
     assert labels[-1] == 0
 
 
+class ColumnScorer:
+    """A probability that grows with the patch centre's image column (u / 1000)."""
+
+    id = "test-column"
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        return np.clip(rgb[:, 16, 16, 0].astype(np.float32) * 4 / 1000, 0, 1)
+
+
+def test_best_point_label_and_ruled_out_points() -> None:
+    """``best-point`` labels a region with its best allowed point's probability; ruled-out points
+    are never good and never a region's best, while the score maps keep the scorer's numbers."""
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[..., 0] = (np.arange(640) // 4).astype(np.uint8)[None, :]  # the scorer reads u back
+    depth_mm = np.full((480, 640), 700, np.uint16)
+    roi = PixelBox(170, 140, 470, 340)
+    crop = cut_frame(rgb, depth_mm, roi, 32)
+    regions = region_candidates(roi)
+    depth_m = depth_to_metres(crop.depth, "mm")
+    kw = dict(grid=17, patch=32, good_threshold=0.35)
+    labels, good, scores = score_regions(crop, depth_m, regions, ColumnScorer(), label="best-point", **kw)
+    right = np.array([grid_points(r, 17)[:, 0].max() for r in regions])  # each region's last column
+    assert labels == pytest.approx(np.floor(right / 4) * 4 / 1000)
+    u0 = crop.origin[0]
+
+    def right_half(depth: np.ndarray, points: np.ndarray) -> np.ndarray:
+        return points[:, 0] + u0 >= 320
+
+    labels, good, kept = score_regions(
+        crop, depth_m, regions, ColumnScorer(), label="best-point", rule_out=right_half, **kw
+    )
+    assert (kept == scores).all()
+    points = np.concatenate([grid_points(r, 17) for r in regions]).reshape(12, 17, 17, 2)
+    assert not good[points[..., 0] >= 320].any() and good[(points[..., 0] < 320) & (scores > 0.35)].all()
+    allowed_best = np.where(points[..., 0] < 320, scores, 0).reshape(12, -1).max(axis=1)
+    assert labels == pytest.approx(allowed_best) and (labels[regions_right_of(regions, 320)] == 0).all()
+    fraction, *_ = score_regions(crop, depth_m, regions, ColumnScorer(), rule_out=right_half, **kw)
+    assert fraction == pytest.approx(good.reshape(12, -1).mean(axis=1))
+    with pytest.raises(ValueError, match="unknown FRE label"):
+        score_regions(crop, depth_m, regions, ColumnScorer(), label="mean", **kw)
+
+
+def regions_right_of(regions: list[PixelBox], u: int) -> np.ndarray:
+    return np.array([r.u0 >= u for r in regions])
+
+
 def test_network_inputs() -> None:
     d = np.full((2, 32, 32), 0.7, np.float32)
     d[0, :8] = 0.68  # a quarter of the patch 2 cm nearer; the median stays on the rest

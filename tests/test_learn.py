@@ -68,6 +68,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(budget=0)
     with pytest.raises(TrainError, match="unknown learn preset"):
         learn_preset("turbo")
+    with pytest.raises(TrainError, match="fre_label"):
+        LearnConfig(fre_label="mean")
+    # A run folder from before the option labelled FRE regions as the paper does, and resumes so.
+    old = "\n".join(line for line in to_toml(config).splitlines() if not line.startswith("fre_label"))
+    path.write_text(old)
+    assert config.fre_label == "best-point" and from_toml(path).fre_label == "good-fraction"
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +92,9 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     for r in rounds:
         assert r["test"]["picks"] == 3 and r["sgpa"]["best"] and r["fre"]["best"]
         assert r["fre_data"]["label_model"]["id"].startswith("sgpa-tiny:")
+        fre_data = json.loads((smoke_run / "rounds" / f"r{r['round']:02d}" / "fre-data" / "manifest.json").read_text())
+        assert fre_data["build_config"]["fre_label"] == "best-point" and fre_data["build_config"]["fre_point_rules"]
+        assert all(e["calibration"] is not None for e in fre_data["episodes"])  # the floor rule can work
     final = {(f["policy"], f["objects"]) for f in summary["final"]}
     assert final == {("two-step", "primitives"), ("two-step", "primitives-unseen"), ("random", "primitives")}
     report = (smoke_run / "report" / "report.md").read_text()

@@ -15,6 +15,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +37,7 @@ from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_re
 from suction_data.dataset.manifest import read_manifest, sha256_file, write_atomic, write_manifest
 from suction_data.dataset.normalize import depth_to_metres
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
+from suction_data.dataset.point_rules import Pinhole, PointRules
 from suction_data.dataset.relabel import gradient_measure, relabel
 from suction_data.dataset.stats import complete, empty_counts
 from suction_data.dataset.versions import check_writable
@@ -133,6 +135,7 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
         "shards": [],
         "complete": False,
         "problem": None,
+        "calibration": None,
     }
     angles = rotation_angles(cfg.rotations)
     side, half = cfg.rotated_crop, cfg.rotated_crop // 2
@@ -147,9 +150,12 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
                 entry.update(_provenance(meta, sha))
                 entry.pop("episode_sha256")
                 regions = _regions(meta, cfg, entry)
+                calibrations = set()
                 for attempt in reader:
                     entry["attempts"] += 1
+                    calibrations.add(_calibration_key(attempt))
                     _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions)
+                entry["calibration"] = _calibration(calibrations, entry)
                 entry["complete"] = reader.report.complete
                 entry["problem"] = reader.report.problem
     except SuctionError as exc:
@@ -167,6 +173,48 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
             shard.update(split=split, episode_sha256=sha)
             entry["shards"].append(shard)
     return entry
+
+
+def _calibration_key(attempt: Attempt) -> tuple[float, ...]:
+    k, pose = attempt.frame.intrinsics, attempt.frame.extrinsics
+    return (k.fx, k.fy, k.cx, k.cy, *pose.matrix.reshape(-1).tolist())
+
+
+def _calibration(keys: set[tuple[float, ...]], entry: dict[str, Any]) -> dict[str, Any] | None:
+    """The camera the episode's frames share (FRE labelling's geometric rules need it), or None
+    (with a note) when it moved: FRE frames are cut at one fixed bin ROI, which assumes a fixed
+    camera."""
+    if len(keys) != 1:
+        if keys:
+            entry["fre_note"] = (
+                "the camera calibration changes within the episode: FRE labels use no geometry"
+            )
+        return None
+    fx, fy, cx, cy, *m = next(iter(keys))
+    return {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "extrinsics": [m[i : i + 4] for i in range(0, 16, 4)]}
+
+
+def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[..., np.ndarray] | None:
+    """The detector's geometric rules for the FRE frames of one manifest episode entry, as
+    ``score_regions``'s ``rule_out``; None when the config turns them off or the episode's entry
+    has no calibration (built by format 1.1, or a moving camera)."""
+    cal = entry.get("calibration")
+    if not config.fre_point_rules or cal is None:
+        return None
+    rules = PointRules(
+        max_slope_deg=config.gradient_threshold_deg,
+        cup_diameter_mm=float(entry.get("cup_diameter_mm") or 20.0),
+        floor_z=config.floor_z,
+        floor_margin_m=config.floor_margin_m,
+        percentile=config.gradient_percentile,
+    )
+    camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
+    extrinsics = np.asarray(cal["extrinsics"], np.float64)
+
+    def rule_out(depth_m: np.ndarray, points: np.ndarray, origin: tuple[int, int]) -> np.ndarray:
+        return rules.blocked(depth_m, camera.shifted(*origin), extrinsics, points)
+
+    return rule_out
 
 
 def _regions(meta: EpisodeMeta, cfg: BuildConfig, entry: dict[str, Any]) -> list[PixelBox] | None:
@@ -436,6 +484,7 @@ def label_fre_shards(
     configs = manifest.get("build_configs", {})
     frames = 0
     for i, (entry, shard) in enumerate(todo):
+        rules = point_rules_for(config, entry)
         digest = entry["build_config_digest"]
         shard_config = config if digest == config.digest else BuildConfig.from_json(configs[digest])
         table = pq.read_table(root / shard["path"])
@@ -459,6 +508,8 @@ def label_fre_shards(
                 grid=config.grid_size,
                 patch=config.patch_size,
                 good_threshold=config.fre_good_threshold,
+                rule_out=None if rules is None else partial(rules, origin=crop.origin),
+                label=config.fre_label,
             )
             labels.append(lab.tolist())
             goods.append(good.tobytes())

@@ -7,6 +7,7 @@ import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
+from suction_data.dataset.fre import FRE_LABELS
 from suction_data.errors import ConfigError
 from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 
@@ -43,6 +44,19 @@ class BuildConfig:
     grid_size: int = GRID_SIZE
     #: Probability above which the SGPA scorer calls a point good when labelling FRE regions.
     fre_good_threshold: float = 0.5
+    #: FRE labels count a point as good only where the detector could take it: not ruled out by
+    #: ``suction_data.dataset.point_rules`` (steeper than ``gradient_threshold_deg`` under the cup, or
+    #: within ``floor_margin_m`` of the bin floor at ``floor_z``, which needs the episode's camera
+    #: pose). Without them a young SGPA-Net's love of bare floor and steep faces teaches FRE-Net
+    #: to prefer regions where the detector then finds nothing to take.
+    fre_point_rules: bool = True
+    #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the probability
+    #: at the region's best point, which is what the detector picks there, or the paper's share of
+    #: good points, which favours big faces the network half likes (docs/benchmarks.md).
+    fre_label: str = "best-point"
+    #: The bin floor's height in the episodes' world (bin) frame; None: no floor rule.
+    floor_z: float | None = 0.0
+    floor_margin_m: float = 0.01
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
 
@@ -72,6 +86,10 @@ class BuildConfig:
             raise bad("grid_size", "region rows, columns and grid size must be at least 1")
         if not 0 < self.fre_good_threshold < 1:
             raise bad("fre_good_threshold", "must be in (0, 1)")
+        if self.fre_label not in FRE_LABELS:
+            raise bad("fre_label", f"must be one of {', '.join(FRE_LABELS)}")
+        if self.floor_margin_m < 0:
+            raise bad("floor_margin_m", "must be >= 0")
         if self.row_group_rows < 1:
             raise bad("row_group_rows", "must be at least 1")
 

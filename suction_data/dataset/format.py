@@ -17,7 +17,9 @@ DATASET_MAJOR = 1
 #: 1.1 added per-episode build config digests, ``build_configs``, ``lineage`` and ``provenance``
 #: to the manifest (shards unchanged), so that datasets built with different labelling settings
 #: can be merged without losing which setting labelled which sample.
-DATASET_MINOR = 1
+#: 1.2 added each episode's camera ``calibration`` (intrinsics and pose) to the manifest, which
+#: the FRE labels' geometric rules need (shards unchanged).
+DATASET_MINOR = 2
 DATASET_FORMAT_VERSION = f"{DATASET_MAJOR}.{DATASET_MINOR}"
 
 MANIFEST = "manifest.json"

@@ -7,6 +7,7 @@ torch; ``suction_train`` passes a trained SGPA-Net wrapped as one.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -14,6 +15,11 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.geometry import PixelBox, grid_points
+
+#: What a region's FRE label measures. ``good-fraction`` (the paper): the share of its points the
+#: scorer calls good. ``best-point``: the scorer's probability at its best point, which is what
+#: the detector then picks from the chosen region.
+FRE_LABELS = ("good-fraction", "best-point")
 
 
 class PatchScorer(Protocol):
@@ -81,14 +87,32 @@ def score_regions(
     grid: int,
     patch: int,
     good_threshold: float,
+    rule_out: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    label: str = "good-fraction",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(labels (R,), good maps (R, grid, grid) uint8, score maps (R, grid, grid) float32).
 
-    All ``R * grid * grid`` patches go to the scorer in one call.
+    All ``R * grid * grid`` patches go to the scorer in one call. ``rule_out(depth_m, points)``
+    (points in the crop's pixels) marks points that are not good whatever the score: the
+    detector's geometric rules. Score maps keep the scorer's own numbers. ``label``: one of
+    ``FRE_LABELS``.
     """
     ou, ov = crop.origin
     points = np.concatenate([grid_points(r, grid) for r in regions]) - np.array([ou, ov])
     rgb_p, depth_p = patches_at(crop.rgb, depth_m, points, patch)
     scores = np.asarray(scorer(rgb_p, depth_p), dtype=np.float32).reshape(len(regions), grid, grid)
-    good = (scores > good_threshold).astype(np.uint8)
-    return good.reshape(len(regions), -1).mean(axis=1).astype(np.float32), good, scores
+    allowed = np.ones(scores.shape, bool)
+    if rule_out is not None:
+        allowed = ~rule_out(depth_m, points).reshape(scores.shape)
+    good = ((scores > good_threshold) & allowed).astype(np.uint8)
+    flat_good, flat_scores = (
+        good.reshape(len(regions), -1),
+        np.where(allowed, scores, 0.0).reshape(len(regions), -1),
+    )
+    if label == "good-fraction":
+        labels = flat_good.mean(axis=1)
+    elif label == "best-point":
+        labels = flat_scores.max(axis=1)
+    else:
+        raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
+    return labels.astype(np.float32), good, scores

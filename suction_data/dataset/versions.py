@@ -51,9 +51,22 @@ def _1_0_to_1_1(m: Manifest) -> None:
     m["split"]["mixed"] = False
 
 
+def _1_1_to_1_2(m: Manifest) -> None:
+    # 1.1 recorded no camera, and labelled FRE regions by their share of good points without the
+    # geometric rules: say so in its build configs (their digests stay those they were stored under).
+    for entry in m["episodes"]:
+        entry.setdefault("calibration", None)
+    for config in [m["build_config"], *m.get("build_configs", {}).values()]:
+        config.setdefault("fre_point_rules", False)
+        config.setdefault("fre_label", "good-fraction")
+
+
 #: From each version, the step to the next. A new format version adds one entry here, a test
 #: fixture written by it under ``tests/data/``, and a line in ``docs/versioning.md``.
-STEPS: dict[tuple[int, int], Step] = {(1, 0): Step((1, 1), _1_0_to_1_1)}
+STEPS: dict[tuple[int, int], Step] = {
+    (1, 0): Step((1, 1), _1_0_to_1_1),
+    (1, 1): Step((1, 2), _1_1_to_1_2),
+}
 
 CURRENT = (DATASET_MAJOR, DATASET_MINOR)
 
