@@ -97,6 +97,21 @@ def _picks_summary(folder: Path) -> dict[str, Any]:
     return {"picks": picks, "successes": successes, "greedy_picks": greedy, "greedy_successes": greedy_held}
 
 
+def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
+    """The episodes whose frames round ``r`` labels for FRE-Net: the most recent, newest first,
+    up to ``max_frames`` frames (at least one episode; None: all)."""
+    eps: list[Path] = []
+    frames = 0
+    for rr in range(r, 0, -1):
+        for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
+            n = attempt_count(path)
+            if max_frames is not None and frames + n > max_frames and eps:
+                break
+            eps.append(path)
+            frames += n
+    return eps
+
+
 def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None) -> LearnConfig:
     """The run's config: from ``--config``, or the given one; a rerun must match ``learn.toml``."""
     if config_file is not None:
@@ -188,16 +203,7 @@ def _round(
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
-        # The most recent frames, up to fre_max_frames, labelled by this round's SGPA-Net.
-        eps: list[Path] = []
-        frames = 0
-        for rr in range(r, 0, -1):
-            for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
-                n = attempt_count(path)
-                if config.fre_max_frames is not None and frames + n > config.fre_max_frames and eps:
-                    break
-                eps.append(path)
-                frames += n
+        eps = recent_episodes(run, r, config.fre_max_frames)
         report = build_dataset(eps, _fresh(rd / "fre-data"), build_config, scorer=SGPAScorer(rd / "sgpa"))
         return {
             "frames": report.manifest["counts"]["attempts_read"],
@@ -255,4 +261,4 @@ def load_summary(run: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-__all__ = ["DATASET_CONFIG", "learn", "load_summary", "prepare_run"]
+__all__ = ["DATASET_CONFIG", "FINAL_SEED", "learn", "load_summary", "prepare_run", "recent_episodes"]
