@@ -8,7 +8,8 @@ suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and 
 default) or `none`. The FRE frames are the ones the run's last round labelled (the same episodes,
 `suction_loop.learn.recent_episodes`), the FRE training is the run's own preset, and every variant
 is tested on the same scenes (the run's final-test seed), so the FRE label is the only difference.
-Reruns resume: finished variants are read back from DIR. Prints Markdown.
+The variant `run` is the run's own last FRE-Net and final test. Reruns resume: finished
+variants are read back from DIR. Prints Markdown.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
         (out / "fre" / "done").write_text("")
     results_file = out / "results.json"
     results = json.loads(results_file.read_text()) if results_file.exists() else {}
+    if "ranking" not in results:
+        results["ranking"] = ranking(out / "fre-data", out / "fre", rd / "sgpa")
+        results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
     for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
         if side not in results:
             policy = make_eval_policy("two-step", rd / "sgpa", out / "fre")
@@ -53,33 +57,86 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
     return results
 
 
+def run_itself(run: Path, out: Path) -> dict[str, dict]:
+    """The run's own last FRE-Net and final test, as the row to compare with."""
+    summary = json.loads((run / "summary.json").read_text())
+    config = from_toml(run / "learn.toml")
+    results: dict[str, dict] = {}
+    for f in summary["final"]:
+        if f["policy"] == "two-step":
+            results["seen" if f["objects"] == config.objects else "unseen"] = f
+    out.mkdir(parents=True, exist_ok=True)
+    results_file = out / "results.json"
+    saved = json.loads(results_file.read_text()) if results_file.exists() else {}
+    if "ranking" not in saved:
+        rd = run / "rounds" / f"r{len(summary['rounds']):02d}"
+        saved["ranking"] = ranking(rd / "fre-data", rd / "fre", rd / "sgpa")
+        results_file.write_text(json.dumps(saved, indent=1, sort_keys=True))
+    return {**results, "ranking": saved["ranking"], "label": config.fre_label}
+
+
+def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path) -> dict[str, float]:
+    """How well FRE-Net learned its labels, on its validation frames: the mean label of the
+    region it ranks first, of the best region, and of all regions (a random choice)."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from suction_data.dataset.normalize import depth_to_metres
+    from suction_data.geometry import PixelBox
+    from suction_train.detector import TwoStepDetector
+
+    det = TwoStepDetector.from_runs(fre_run, sgpa_run)
+    chosen, best, mean = [], [], []
+    table = pq.read_table(fre_data / "fre" / "val").to_pandas()
+    for row in table.itertuples():
+        h, w, u0, v0 = row.crop_height, row.crop_width, row.crop_u0, row.crop_v0
+        rgb = np.frombuffer(row.rgb, np.uint8).reshape(h, w, 3)
+        depth = depth_to_metres(np.frombuffer(row.depth, "<u2").reshape(h, w), "mm")
+        regions = [PixelBox(r[0] - u0, r[1] - v0, r[2] - u0, r[3] - v0) for r in row.regions]
+        labels = np.asarray(row.labels)
+        chosen.append(labels[int(np.argmax(det.score_regions(rgb, depth, regions)))])
+        best.append(labels.max())
+        mean.append(labels.mean())
+    return {"frames": len(table), "chosen": float(np.mean(chosen)), "best": float(np.mean(best)),
+            "mean": float(np.mean(mean))}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path)
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument(
-        "--variants", nargs="+", default=["best-point:rules", "good-fraction:rules", "good-fraction:none"]
+        "--variants",
+        nargs="+",
+        default=["run", "best-point:rules", "good-fraction:rules", "good-fraction:none"],
     )
     parser.add_argument("--picks", type=int, default=150)
     args = parser.parse_args()
     print(
-        "| FRE label | geometric rules | seen: success (95 % CI) | unseen: success (95 % CI) | seen failures |"
+        "| FRE label | geometric rules | seen: success (95 % CI) | unseen: success (95 % CI) | seen failures "
+        "| val frames: label of FRE-Net's first region / best / mean |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     for variant in args.variants:
-        label, _, rules = variant.partition(":")
-        results = run_variant(
-            args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks
-        )
+        if variant == "run":  # the run's own FRE-Net: the paper's label before this benchmark existed
+            results = run_itself(args.run, args.out / "run")
+            label, rules = f"{results['label']} (the run's own)", "none"
+        else:
+            label, _, rules = variant.partition(":")
+            results = run_variant(
+                args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks
+            )
         cells = []
         for side in ("seen", "unseen"):
             k, n = results[side]["successes"], results[side]["picks"]
             lo, hi = wilson(k, n)
             cells.append(f"{k / n:.1%} ({k}/{n}; {lo:.1%} - {hi:.1%})")
         failed = {k: v for k, v in results["seen"]["outcomes"].items() if k not in ("held", "success")}
-        top = ", ".join(f"{k} {v}" for k, v in sorted(failed.items(), key=lambda kv: -kv[1])[:4])
+        top = ", ".join(f"{k} {v}" for k, v in sorted(failed.items(), key=lambda kv: -kv[1])[:5])
+        rk = results["ranking"]
+        rank = f"{rk['chosen']:.3f} / {rk['best']:.3f} / {rk['mean']:.3f} ({rk['frames']} frames)"
         print(
-            f"| {label} | {'on' if rules != 'none' else 'off'} | {cells[0]} | {cells[1]} | {top} |",
+            f"| {label} | {'on' if rules != 'none' else 'off'} | {cells[0]} | {cells[1]} | {top} | {rank} |",
             flush=True,
         )
 
