@@ -114,8 +114,8 @@ class TwoStreamNet(nn.Module):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``rgb`` (N, 3, S, S) standardised; ``depth`` (N, 1, S, S) relative depth.
 
-        Returns logits (N, 2) for SGPA-Net, or the predicted good-point fraction (N,) in [0, 1]
-        for FRE-Net.
+        Returns logits (N, 2) for SGPA-Net, or the predicted region label (N,) in [0, 1] for
+        FRE-Net (``suction_data.dataset.fre.FRE_LABELS``).
         """
         # The paper's (depth, depth, depth); contiguous, or convolutions take a slow path.
         d = depth.expand(-1, 3, -1, -1).contiguous(memory_format=_layout(depth))
@@ -126,7 +126,7 @@ class TwoStreamNet(nn.Module):
         return out
 
     def probability(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """P(good) for SGPA-Net; the fraction itself for FRE-Net."""
+        """P(good) for SGPA-Net; the region label itself for FRE-Net."""
         out = self(rgb, depth)
         # Softmax in fp32: bf16 logits would quantise probabilities near 1 to steps of 0.004,
         # and the detector ranks points by them.

@@ -1,5 +1,6 @@
-"""FRE region labels (paper III.C): the fraction of a region's 17 x 17 candidate points that the
-current SGPA-Net calls good.
+"""FRE region labels (paper III.C) from the current SGPA-Net's scores of a region's 17 x 17
+candidate points: the probability at its best point (the default), or the paper's fraction of
+points called good.
 
 The scorer is any callable that scores 32 x 32 RGB-D patches, so this module knows nothing of
 torch; ``suction_train`` passes a trained SGPA-Net wrapped as one.
