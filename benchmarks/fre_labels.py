@@ -20,7 +20,7 @@ import json
 import shutil
 from pathlib import Path
 
-from suction_data.dataset import build_dataset
+from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
 from suction_loop.learn import DATASET_CONFIG, FINAL_SEED, recent_episodes
@@ -60,11 +60,11 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
 def run_itself(run: Path, out: Path) -> dict[str, dict]:
     """The run's own last FRE-Net and final test, as the row to compare with."""
     summary = json.loads((run / "summary.json").read_text())
-    config = from_toml(run / "learn.toml")
     results: dict[str, dict] = {}
+    objects = from_toml(run / "learn.toml").objects
     for f in summary["final"]:
         if f["policy"] == "two-step":
-            results["seen" if f["objects"] == config.objects else "unseen"] = f
+            results["seen" if f["objects"] == objects else "unseen"] = f
     out.mkdir(parents=True, exist_ok=True)
     results_file = out / "results.json"
     saved = json.loads(results_file.read_text()) if results_file.exists() else {}
@@ -72,7 +72,14 @@ def run_itself(run: Path, out: Path) -> dict[str, dict]:
         rd = run / "rounds" / f"r{len(summary['rounds']):02d}"
         saved["ranking"] = ranking(rd / "fre-data", rd / "fre", rd / "sgpa")
         results_file.write_text(json.dumps(saved, indent=1, sort_keys=True))
-    return {**results, "ranking": saved["ranking"], "label": config.fre_label}
+    rd = run / "rounds" / f"r{len(summary['rounds']):02d}"
+    built = read_manifest(rd / "fre-data")["build_config"]
+    return {
+        **results,
+        "ranking": saved["ranking"],
+        "label": built["fre_label"],
+        "rules": built["fre_point_rules"],
+    }
 
 
 def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path) -> dict[str, float]:
@@ -120,7 +127,7 @@ def main() -> None:
     for variant in args.variants:
         if variant == "run":  # the run's own FRE-Net: the paper's label before this benchmark existed
             results = run_itself(args.run, args.out / "run")
-            label, rules = f"{results['label']} (the run's own)", "none"
+            label, rules = f"{results['label']} (the run's own)", "rules" if results["rules"] else "none"
         else:
             label, _, rules = variant.partition(":")
             results = run_variant(

@@ -69,12 +69,19 @@ def build(
             help="FRE labels ignore floor and steep points, as the detector does (default: on).",
         ),
     ] = None,
+    floor_z: Annotated[
+        float | None,
+        typer.Option(
+            help="Bin floor height in the episodes' world frame, metres (default 0): the FRE labels' floor rule."
+        ),
+    ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
     given = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
+        "floor_z": floor_z,
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
     config = (

@@ -11,6 +11,10 @@ from suction_data.dataset.fre import FRE_LABELS
 from suction_train.config import PRESETS as TRAIN_PRESETS
 from suction_train.errors import TrainError
 
+#: The version of ``learn.toml``. 2 added ``fre_label`` and ``fre_point_rules``; a file without
+#: ``config_version`` is version 1 and reads with the FRE labels of then (the paper's, no rules).
+CONFIG_VERSION = 2
+
 
 @dataclass(frozen=True)
 class LearnConfig:
@@ -49,6 +53,8 @@ class LearnConfig:
     #: a share of good points favours big faces the network half likes, where picks fail. Same
     #: networks and scenes, 150 picks: two-step 74.0 % against 61.3 % (docs/benchmarks.md).
     fre_label: str = "best-point"
+    #: FRE labels count only points the detector's floor and slope rules allow.
+    fre_point_rules: bool = True
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -138,6 +144,7 @@ def to_toml(config: LearnConfig) -> str:
         "# suction learn: the fully resolved configuration of this run.",
         "# Reproduce: suction learn --config learn.toml --out DIR",
         "",
+        f"config_version = {CONFIG_VERSION}",
     ]
     for key, v in asdict(config).items():
         lines.append(f"# {key} = (none)" if v is None else f"{key} = {value(v)}")
@@ -149,12 +156,19 @@ def from_toml(path: Path) -> LearnConfig:
         data = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise TrainError(f"cannot read learn config {path}: {exc}") from None
+    version = data.pop("config_version", 1)
+    if not isinstance(version, int) or version > CONFIG_VERSION:
+        raise TrainError(
+            f"{path}: config_version {version!r} is newer than this toolkit reads ({CONFIG_VERSION})"
+        )
     names = {f.name for f in fields(LearnConfig)}
     unknown = set(data) - names
     if unknown:
         raise TrainError(f"{path}: unknown keys {', '.join(sorted(unknown))}")
+    if version < 2:
+        # Written before the FRE label options: its runs labelled FRE regions as the paper does.
+        data.setdefault("fre_label", "good-fraction")
+        data.setdefault("fre_point_rules", False)
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
-    # Runs from before the option labelled FRE regions as the paper does.
-    data.setdefault("fre_label", "good-fraction")
     return LearnConfig(**data)

@@ -123,7 +123,8 @@ def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None)
         if old != config:
             diff = [k for k, v in asdict(config).items() if asdict(old)[k] != v]
             raise TrainError(
-                f"{out} holds a run with other settings ({', '.join(diff)}); resume with the same options or use a new --out"
+                f"{out} holds a run with other settings ({', '.join(diff)}); resume with the same options "
+                f"(or --config {stored}) or use a new --out"
             )
     else:
         out.mkdir(parents=True, exist_ok=True)
@@ -170,7 +171,7 @@ def _round(
     round's detector."""
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
-    build_config = replace(DATASET_CONFIG, fre_label=config.fre_label)
+    build_config = replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
     picks = min(config.round_picks, config.budget - picks_done)
 
     def p(n: int) -> float:
@@ -197,8 +198,12 @@ def _round(
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
-        sgpa_config = preset(config.sgpa_preset, "sgpa", epochs=config.sgpa_epochs,
-                             balance_classes=config.sgpa_balance_classes or None)
+        sgpa_config = preset(
+            config.sgpa_preset,
+            "sgpa",
+            epochs=config.sgpa_epochs,
+            balance_classes=config.sgpa_balance_classes or None,
+        )
         result = train(dataset, rd / "sgpa", sgpa_config, preset=config.sgpa_preset)  # fmt: skip
         return {"best": result.best}
 

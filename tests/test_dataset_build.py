@@ -172,6 +172,7 @@ def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, 
     assert report.fre_relabelled_frames == 12
     m = report.manifest
     assert m["fre_label_model"]["id"] == "test-flat-top" and m["fre_unlabelled_frames"] == 0
+    assert m["fre_label_model"]["rule"] == "good-fraction, good above 0.5, point rules"
     fre = pq.read_table(root / "fre").to_pandas()
     assert len(fre) == 12
     labels = np.stack(fre.labels.to_numpy())

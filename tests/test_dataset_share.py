@@ -354,6 +354,23 @@ def test_each_fixture_reads_and_upgrades(tmp_path: Path, fixture: Path) -> None:
     report = upgrade_dataset(fixture, tmp_path / "new")
     assert report.copied_shards == 4 and validate_dataset(tmp_path / "new").ok
     assert json.loads((fixture / "manifest.json").read_text())["format"]["version"] == stored
+    # Relabelling and filtering an old dataset rewrite shards under the digest it stored.
+    relabelled = tmp_path / "relabelled"
+    shutil.copytree(fixture, relabelled)
+    # The model that labelled it, under the rule it used: nothing to do; another model: all.
+    assert build_dataset([], relabelled, scorer=_HalfScorer("fixture-height-scorer")).fre_relabelled_frames == 0
+    assert build_dataset([], relabelled, scorer=_HalfScorer()).fre_relabelled_frames > 0
+    assert validate_dataset(relabelled).ok
+    filter_dataset(fixture, tmp_path / "filtered", DatasetFilter(label=1))
+    assert validate_dataset(tmp_path / "filtered").ok
+
+
+class _HalfScorer:
+    def __init__(self, id: str = "test-half") -> None:
+        self.id = id
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        return np.full(len(rgb), 0.5, np.float32)
 
 
 @pytest.mark.parametrize("fixture", list(FIXTURES), ids=lambda p: p.name)

@@ -70,10 +70,16 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         learn_preset("turbo")
     with pytest.raises(TrainError, match="fre_label"):
         LearnConfig(fre_label="mean")
-    # A run folder from before the option labelled FRE regions as the paper does, and resumes so.
-    old = "\n".join(line for line in to_toml(config).splitlines() if not line.startswith("fre_label"))
-    path.write_text(old)
-    assert config.fre_label == "best-point" and from_toml(path).fre_label == "good-fraction"
+    # A run folder from before the FRE label options (learn.toml version 1) labelled FRE regions
+    # as the paper does, and resumes so.
+    drop = ("fre_label", "fre_point_rules", "config_version")
+    path.write_text("\n".join(line for line in to_toml(config).splitlines() if not line.startswith(drop)))
+    old = from_toml(path)
+    assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
+    assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
+    path.write_text(to_toml(config).replace("config_version = 2", "config_version = 3"))
+    with pytest.raises(TrainError, match="newer than this toolkit"):
+        from_toml(path)
 
 
 @pytest.fixture(scope="module")

@@ -177,7 +177,9 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
 
 def _calibration_key(attempt: Attempt) -> tuple[float, ...]:
     k, pose = attempt.frame.intrinsics, attempt.frame.extrinsics
-    return (k.fx, k.fy, k.cx, k.cy, *pose.matrix.reshape(-1).tolist())
+    # Rounded (to a micrometre or a millionth of a pixel), so that a calibration re-read each
+    # frame with float noise still counts as one camera.
+    return tuple(round(x, 6) for x in (k.fx, k.fy, k.cx, k.cy, *pose.matrix.reshape(-1).tolist()))
 
 
 def _calibration(keys: set[tuple[float, ...]], entry: dict[str, Any]) -> dict[str, Any] | None:
@@ -186,9 +188,8 @@ def _calibration(keys: set[tuple[float, ...]], entry: dict[str, Any]) -> dict[st
     camera."""
     if len(keys) != 1:
         if keys:
-            entry["fre_note"] = (
-                "the camera calibration changes within the episode: FRE labels use no geometry"
-            )
+            note = "the camera calibration changes within the episode: its FRE labels use no point rules"
+            entry["fre_note"] = f"{entry['fre_note']}; {note}" if entry.get("fre_note") else note
         return None
     fx, fy, cx, cy, *m = next(iter(keys))
     return {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "extrinsics": [m[i : i + 4] for i in range(0, 16, 4)]}
@@ -470,7 +471,8 @@ def label_fre_shards(
     config: BuildConfig,
     progress: Progress | None = None,
 ) -> int:
-    """Label every FRE frame not yet labelled by ``scorer``; returns the number of frames labelled.
+    """Label every FRE frame not yet labelled by ``scorer`` under ``config``'s label rule;
+    returns the number of frames labelled.
 
     The labelling settings (good threshold, grid) are ``config``'s for every frame, so that one
     model and one rule label them all; each shard keeps the build config digest of its episode.
@@ -479,7 +481,8 @@ def label_fre_shards(
         (e, s)
         for e in manifest["episodes"]
         for s in e["shards"]
-        if s["kind"] == "fre" and s.get("label_model") != scorer.id
+        if s["kind"] == "fre"
+        and (s.get("label_model"), s.get("label_rule")) != (scorer.id, config.fre_label_rule)
     ]
     configs = manifest.get("build_configs", {})
     frames = 0
@@ -518,7 +521,8 @@ def label_fre_shards(
             labels=labels, good_maps=goods, score_maps=scores, label_model=[scorer.id] * table.num_rows
         )
         new = write_shard(root, shard["path"], "fre", cols, shard_config)
-        shard.update(rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id)
+        shard.update(rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id,
+                     label_rule=config.fre_label_rule)  # fmt: skip
         frames += table.num_rows
         if progress:
             progress(i + 1, len(todo), shard["path"])

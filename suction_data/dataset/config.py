@@ -14,6 +14,15 @@ from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROW
 SplitUnit = Literal["episode", "attempt"]
 
 
+#: Settings added after format 1.1, with the value that means what 1.1 did.
+_ADDED: dict[str, Any] = {
+    "fre_point_rules": False,
+    "fre_label": "good-fraction",
+    "floor_z": 0.0,
+    "floor_margin_m": 0.01,
+}
+
+
 @dataclass(frozen=True)
 class BuildConfig:
     """How episodes become SGPA and FRE samples.
@@ -94,6 +103,14 @@ class BuildConfig:
             raise bad("row_group_rows", "must be at least 1")
 
     @property
+    def fre_label_rule(self) -> str:
+        """What an FRE label means under this config, as recorded with each labelled shard:
+        frames labelled by one model under another rule are labelled again."""
+        return f"{self.fre_label}, good above {self.fre_good_threshold:g}" + (
+            ", point rules" if self.fre_point_rules else ""
+        )
+
+    @property
     def rotated_crop(self) -> int:
         """Side of the crop that is rotated before its centre is cut, so no corner is blank."""
         side = int(-(-self.patch_size * 2**0.5 // 1)) + 2
@@ -112,5 +129,10 @@ class BuildConfig:
 
     @property
     def digest(self) -> str:
-        """A short hash of the config: datasets built with different configs do not mix."""
-        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+        """A short hash of the config: datasets built with different configs do not mix.
+
+        A setting added by a later format version enters the hash only when it differs from
+        what the versions before it did (``_ADDED``), so a config read back from an older
+        dataset hashes to the digest it was stored under, and its shards still match."""
+        kept = {k: v for k, v in self.to_json().items() if not (k in _ADDED and v == _ADDED[k])}
+        return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:16]

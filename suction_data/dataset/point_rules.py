@@ -1,8 +1,8 @@
 """Geometric rules that rule a candidate suction point out before any network has its say.
 
 Two rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
-(which does not count one as good, so that a region's label is the share of points the detector
-could actually take there):
+(which does not count one as good or as a region's best, so that a region's label is made only of
+points the detector could take there):
 
 - **steep**: the dataset's gradient relabelling measure (the 95th percentile of the surface slope
   within the cup's footprint) exceeds the relabelling threshold. Such a point is a negative by the

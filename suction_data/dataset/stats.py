@@ -128,16 +128,18 @@ def totals(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 
 def complete(manifest: dict[str, Any]) -> None:
     """Everything in a manifest that follows from its episode entries: totals, the shard list,
-    and which SGPA model labelled the FRE frames (one model, or none when they disagree)."""
+    and which SGPA model labelled the FRE frames under which rule (one of each, or none when
+    the frames disagree)."""
     manifest.update(totals(manifest["episodes"]))
     manifest["shards"] = sorted(
         (s for e in manifest["episodes"] for s in e["shards"]), key=lambda s: s["path"]
     )
     fre = [s for s in manifest["shards"] if s["kind"] == "fre"]
-    models = {s.get("label_model") for s in fre}
+    models = {(s.get("label_model"), s.get("label_rule")) for s in fre}
+    one = next(iter(models)) if len(models) == 1 else (None, None)
     manifest["fre_label_model"] = (
-        {"id": models.pop(), "good_threshold": manifest["build_config"]["fre_good_threshold"]}
-        if len(models) == 1 and None not in models
+        {"id": one[0], "good_threshold": manifest["build_config"]["fre_good_threshold"], "rule": one[1]}
+        if one[0] is not None
         else None
     )
     manifest["fre_unlabelled_frames"] = sum(s["rows"] for s in fre if s.get("label_model") is None)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import (
     DATASET_FORMAT_NAME,
     DATASET_FORMAT_VERSION,
@@ -59,6 +60,12 @@ def _1_1_to_1_2(m: Manifest) -> None:
     for config in [m["build_config"], *m.get("build_configs", {}).values()]:
         config.setdefault("fre_point_rules", False)
         config.setdefault("fre_label", "good-fraction")
+    rule = BuildConfig.from_json(m["build_config"]).fre_label_rule
+    for shard in [*(s for e in m["episodes"] for s in e["shards"]), *m.get("shards", [])]:
+        if shard.get("kind") == "fre" and shard.get("label_model") is not None:
+            shard.setdefault("label_rule", rule)
+    if m.get("fre_label_model"):
+        m["fre_label_model"].setdefault("rule", rule)
 
 
 #: From each version, the step to the next. A new format version adds one entry here, a test
