@@ -51,7 +51,8 @@ class LearnConfig:
     #: probability at its best point ("best-point", the default), or the paper's share of good
     #: points ("good-fraction"). The detector picks the best point of the region FRE-Net chooses;
     #: a share of good points favours big faces the network half likes, where picks fail. Same
-    #: networks and scenes, 150 picks: two-step 74.0 % against 61.3 % (docs/benchmarks.md).
+    #: networks and scenes, 150 seen picks: two-step 74.0 % against 61.3 %, and 68.0 % against
+    #: 65.3 % on a second run's networks (docs/benchmarks.md).
     fre_label: str = "best-point"
     #: FRE labels count only points the detector's floor and slope rules allow.
     fre_point_rules: bool = True
