@@ -63,7 +63,8 @@ class LearnConfig:
     schedule: str = "intended"
     seed: int = 0
     rearrange_every: int = 50
-    #: The simulated clock's start, fixed so that a run is reproducible byte for byte.
+    #: The simulated clock's start, fixed so that episodes are reproducible byte for byte (training's
+    #: float rounding, and with it the networks, varies with the torch thread count).
     created: str = "2026-01-01T00:00:00+00:00"
 
     def __post_init__(self) -> None:
