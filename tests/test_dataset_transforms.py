@@ -162,6 +162,7 @@ def test_fre_label_is_the_fraction_of_good_points() -> None:
         grid=17,
         patch=32,
         good_threshold=0.5,
+        label="good-fraction",
     )
     assert good.shape == (12, 17, 17) and scores.dtype == np.float32
     offsets = np.floor((np.arange(17) + 0.5) * 100 / 17)
@@ -191,7 +192,7 @@ def test_best_point_label_and_ruled_out_points() -> None:
     regions = region_candidates(roi)
     depth_m = depth_to_metres(crop.depth, "mm")
     kw = dict(grid=17, patch=32, good_threshold=0.35)
-    labels, good, scores = score_regions(crop, depth_m, regions, ColumnScorer(), label="best-point", **kw)
+    labels, good, scores = score_regions(crop, depth_m, regions, ColumnScorer(), **kw)  # best-point
     right = np.array([grid_points(r, 17)[:, 0].max() for r in regions])  # each region's last column
     assert labels == pytest.approx(np.floor(right / 4) * 4 / 1000)
     u0 = crop.origin[0]
@@ -207,7 +208,9 @@ def test_best_point_label_and_ruled_out_points() -> None:
     assert not good[points[..., 0] >= 320].any() and good[(points[..., 0] < 320) & (scores > 0.35)].all()
     allowed_best = np.where(points[..., 0] < 320, scores, 0).reshape(12, -1).max(axis=1)
     assert labels == pytest.approx(allowed_best) and (labels[regions_right_of(regions, 320)] == 0).all()
-    fraction, *_ = score_regions(crop, depth_m, regions, ColumnScorer(), rule_out=right_half, **kw)
+    fraction, *_ = score_regions(
+        crop, depth_m, regions, ColumnScorer(), rule_out=right_half, label="good-fraction", **kw
+    )
     assert fraction == pytest.approx(good.reshape(12, -1).mean(axis=1))
     with pytest.raises(ValueError, match="unknown FRE label"):
         score_regions(crop, depth_m, regions, ColumnScorer(), label="mean", **kw)

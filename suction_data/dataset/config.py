@@ -14,8 +14,9 @@ from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROW
 SplitUnit = Literal["episode", "attempt"]
 
 
-#: Settings added after format 1.1, with the value that means what 1.1 did.
-_ADDED: dict[str, Any] = {
+#: Settings added after format 1.1, with the value that means what 1.1 did (the 1.1 -> 1.2 step
+#: writes these into old build configs).
+ADDED_SINCE_1_1: dict[str, Any] = {
     "fre_point_rules": False,
     "fre_label": "good-fraction",
     "floor_z": 0.0,
@@ -132,7 +133,9 @@ class BuildConfig:
         """A short hash of the config: datasets built with different configs do not mix.
 
         A setting added by a later format version enters the hash only when it differs from
-        what the versions before it did (``_ADDED``), so a config read back from an older
+        what the versions before it did (``ADDED_SINCE_1_1``), so a config read back from an older
         dataset hashes to the digest it was stored under, and its shards still match."""
-        kept = {k: v for k, v in self.to_json().items() if not (k in _ADDED and v == _ADDED[k])}
+        kept = {
+            k: v for k, v in self.to_json().items() if not (k in ADDED_SINCE_1_1 and v == ADDED_SINCE_1_1[k])
+        }
         return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()[:16]

@@ -89,7 +89,7 @@ def score_regions(
     patch: int,
     good_threshold: float,
     rule_out: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-    label: str = "good-fraction",
+    label: str = "best-point",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(labels (R,), good maps (R, grid, grid) uint8, score maps (R, grid, grid) float32).
 
@@ -106,14 +106,10 @@ def score_regions(
     if rule_out is not None:
         allowed = ~rule_out(depth_m, points).reshape(scores.shape)
     good = ((scores > good_threshold) & allowed).astype(np.uint8)
-    flat_good, flat_scores = (
-        good.reshape(len(regions), -1),
-        np.where(allowed, scores, 0.0).reshape(len(regions), -1),
-    )
     if label == "good-fraction":
-        labels = flat_good.mean(axis=1)
+        labels = good.reshape(len(regions), -1).mean(axis=1)
     elif label == "best-point":
-        labels = flat_scores.max(axis=1)
+        labels = np.where(allowed, scores, 0.0).reshape(len(regions), -1).max(axis=1)
     else:
         raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
     return labels.astype(np.float32), good, scores

@@ -20,6 +20,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.dataset.relabel import disc_mask, slope_degrees
 from suction_data.errors import ConfigError
+from suction_data.geometry import PATCH_SIZE
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ class PointRules:
         at = depth_m[points[:, 1], points[:, 0]]
         z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
         # One footprint for all points (the median depth): the bin is shallow against its distance.
-        r = int(np.clip(round(self.cup_diameter_mm / 2000 * focal / max(z, 1e-3)), 2, 16))
+        r = int(np.clip(round(self.cup_diameter_mm / 2000 * focal / max(z, 1e-3)), 2, PATCH_SIZE // 2))
         side = 2 * r + 1
         slope = slope_degrees(depth_m, focal) if slope is None else slope
         padded = np.pad(slope, r, constant_values=np.nan)

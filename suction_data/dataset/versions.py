@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from suction_data.dataset.config import BuildConfig
+from suction_data.dataset.config import ADDED_SINCE_1_1, BuildConfig
 from suction_data.dataset.format import (
     DATASET_FORMAT_NAME,
     DATASET_FORMAT_VERSION,
@@ -58,8 +58,8 @@ def _1_1_to_1_2(m: Manifest) -> None:
     for entry in m["episodes"]:
         entry.setdefault("calibration", None)
     for config in [m["build_config"], *m.get("build_configs", {}).values()]:
-        config.setdefault("fre_point_rules", False)
-        config.setdefault("fre_label", "good-fraction")
+        for key, value in ADDED_SINCE_1_1.items():
+            config.setdefault(key, value)
     rule = BuildConfig.from_json(m["build_config"]).fre_label_rule
     for shard in [*(s for e in m["episodes"] for s in e["shards"]), *m.get("shards", [])]:
         if shard.get("kind") == "fre" and shard.get("label_model") is not None:
