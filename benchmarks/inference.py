@@ -1,8 +1,10 @@
 """Batched SGPA-Net inference as FRE labelling runs it: patches per second, the network as shipped
 (batch norms folded into convolutions) against the same network unfolded, in
-the same run, for the compact trunk (the ``cpu`` preset) and VGG-16.
+the same run, for the compact trunk (the ``cpu`` preset) and VGG-16; then the folded network
+with each call of ``--batch`` patches split into chunks of ``--max-batch`` (``InferenceNet``'s
+``max_batch``).
 
-    .venv/bin/python benchmarks/inference.py [--batch 2048] [--repeats 7]
+    .venv/bin/python benchmarks/inference.py [--batch 2048] [--repeats 7] [--max-batch 2048 512 128 64]
 
 Weights are random with trained-looking batch-norm statistics (speed does not depend on them);
 inputs are random normalised patches. Prints a Markdown table of medians.
@@ -34,6 +36,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=2048)
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--precision", default="auto")
+    parser.add_argument("--max-batch", type=int, nargs="+", default=[2048, 512, 256, 128, 64])
     args = parser.parse_args()
     rt = runtime(args.precision)
     rng = np.random.default_rng(0)
@@ -43,6 +46,7 @@ def main() -> None:
     print()
     print("| trunk | as trained: patches/s | folded (shipped): patches/s | time ratio |")
     print("|---|---|---|---|")
+    chunked: dict[str, dict[int, float]] = {}
     for name in ("sgpa-compact", "sgpa-vgg16"):
         torch.manual_seed(0)
         model = create_model(name)
@@ -50,7 +54,9 @@ def main() -> None:
             if isinstance(m, torch.nn.BatchNorm2d):
                 m.running_mean.uniform_(-0.5, 0.5)
                 m.running_var.uniform_(0.5, 2.0)
-        nets = {"folded": InferenceNet(model, rt), "as trained": unfolded(InferenceNet(model, rt), model)}
+        whole = args.batch
+        nets = {"folded": InferenceNet(model, rt, max_batch=whole),
+                "as trained": unfolded(InferenceNet(model, rt, max_batch=whole), model)}  # fmt: skip
         times: dict[str, list[float]] = {k: [] for k in nets}
         for net in nets.values():
             net(x_rgb[:64], x_depth[:64])  # warm-up
@@ -64,6 +70,30 @@ def main() -> None:
             f"| {name.split('-')[1]} | {args.batch / med['as trained']:,.0f} | {args.batch / med['folded']:,.0f} "
             f"| {med['folded'] / med['as trained']:.2f}x |"
         )
+        chunked[name] = _chunked(model, rt, x_rgb, x_depth, args.max_batch, args.repeats)
+    print()
+    print(f"Folded, a call of {args.batch} patches in chunks (time ratio against the first column):")
+    print()
+    print("| trunk | " + " | ".join(f"max_batch {b}: patches/s" for b in args.max_batch) + " | ratio at the best |")
+    print("|---|" + "---|" * (len(args.max_batch) + 1))
+    for name, med in chunked.items():
+        best = min(med.values())
+        cells = " | ".join(f"{args.batch / med[b]:,.0f}" for b in args.max_batch)
+        print(f"| {name.split('-')[1]} | {cells} | {best / med[args.max_batch[0]]:.2f}x |")
+
+
+def _chunked(model, rt, x_rgb, x_depth, sizes, repeats):  # type: ignore[no-untyped-def]
+    """Median seconds of one call per chunk size, interleaved."""
+    nets = {b: InferenceNet(model, rt, max_batch=b) for b in sizes}
+    for net in nets.values():
+        net(x_rgb[:256], x_depth[:256])
+    times: dict[int, list[float]] = {b: [] for b in sizes}
+    for _ in range(repeats):
+        for b, net in nets.items():
+            t = time.perf_counter()
+            net(x_rgb, x_depth)
+            times[b].append(time.perf_counter() - t)
+    return {b: statistics.median(v) for b, v in times.items()}
 
 
 if __name__ == "__main__":

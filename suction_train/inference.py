@@ -28,9 +28,19 @@ class InferenceNet:
     of 10-20 s per network and batch shape. Worth it for a detector that runs many picks
     (``suction evaluate --compile``), not for one frame. Where compiling fails (no C++ compiler),
     the network runs as it is, with a warning.
+
+    ``max_batch``: a call's patches go through the network this many at a time (None: the
+    runtime's default, ``default_max_batch``). On the CPU a small batch keeps each layer's
+    activations in cache: the compact SGPA-Net in bf16 labels 2.3x the patches per second at 128
+    as at 2,048 (``benchmarks/inference.py``).
     """
 
-    def __init__(self, model: TwoStreamNet, rt: Runtime, *, compile: bool = False) -> None:
+    def __init__(
+        self, model: TwoStreamNet, rt: Runtime, *, compile: bool = False, max_batch: int | None = None
+    ) -> None:
+        if max_batch is not None and max_batch < 1:
+            raise ValueError(f"max_batch must be at least 1, got {max_batch}")
+        self.max_batch = default_max_batch(rt) if max_batch is None else max_batch
         self.rt = rt
         self.dtype = torch.bfloat16 if rt.bf16 else torch.float32
         self.fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
@@ -43,9 +53,24 @@ class InferenceNet:
         self._compiled = compile
 
     def __call__(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
+        n = len(x_rgb)
+        if n <= self.max_batch:
+            return self._batch(x_rgb, x_depth)
+        return np.concatenate(
+            [
+                self._batch(x_rgb[s : s + self.max_batch], x_depth[s : s + self.max_batch])
+                for s in range(0, n, self.max_batch)
+            ]
+        )
+
+    def _batch(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            r = torch.from_numpy(x_rgb).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
-            d = torch.from_numpy(x_depth).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
+            r = torch.from_numpy(np.ascontiguousarray(x_rgb)).to(
+                self.rt.device, dtype=self.dtype, memory_format=self.fmt
+            )
+            d = torch.from_numpy(np.ascontiguousarray(x_depth)).to(
+                self.rt.device, dtype=self.dtype, memory_format=self.fmt
+            )
             try:
                 out = self._run(r, d).float()
             except Exception as exc:  # inductor raises many types when it cannot build a kernel
@@ -59,6 +84,13 @@ class InferenceNet:
         if self.rt.device.type == "cuda":
             torch.cuda.synchronize()
         return out.cpu().numpy()
+
+
+def default_max_batch(rt: Runtime) -> int:
+    """Patches per network call: 128 on the CPU, where larger batches spill each layer's
+    activations out of cache (measured best for the compact trunk in bf16; fp32 is flat from 64
+    to 256), and no limit on CUDA, where one large batch fills the GPU."""
+    return 128 if rt.device.type == "cpu" else 1 << 30
 
 
 def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:

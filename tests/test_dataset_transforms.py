@@ -253,3 +253,16 @@ def test_measuring_disc_is_the_cup_footprint() -> None:
     assert cup_radius_px(BuildConfig(), meta, depth, 615.0) == pytest.approx(0.01 * 615 / 1.1)
     assert cup_radius_px(BuildConfig(gradient_radius_px=7), meta, depth, 615.0) == 7
     assert cup_radius_px(BuildConfig(), meta, np.full((32, 32), 0.1, np.float32), 615.0) == 16
+
+
+def test_row_percentile_is_numpys_nanpercentile() -> None:
+    from suction_data.dataset.point_rules import row_nanpercentile
+
+    rng = np.random.default_rng(0)
+    values = rng.uniform(0, 90, (500, 81))
+    values[rng.random(values.shape) < 0.4] = np.nan
+    values[0] = np.nan
+    values[0, 7] = 12.5  # one known value: every percentile is that value
+    for q in (0, 37.5, 50, 95, 100):
+        assert np.allclose(row_nanpercentile(values, q), np.nanpercentile(values, q, axis=1), atol=1e-12)
+    assert row_nanpercentile(values, 95)[0] == 12.5

@@ -93,15 +93,17 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
     calls = []
 
     def sgpa_fn(r, d):
+        # Only the third region tried has a good point, in its centre (patches may come in chunks).
+        start = sum(calls)
         calls.append(len(r))
-        # Only the third region tried has a good point, in its centre.
         p = torch.zeros(len(r))
-        if len(calls) == 3:
-            p[144] = 0.9
+        at = 2 * 289 + 144 - start
+        if 0 <= at < len(r):
+            p[at] = 0.9
         return p
 
     det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32").detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
-    assert calls == [289, 289, 289]
+    assert sum(calls) == 3 * 289
     assert det.region_index == 2 and not det.empty
     region = det.region
     assert region is not None and region.contains(*det.pixel)
@@ -141,10 +143,12 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
     calls = []
 
     def low(r, d):
-        calls.append(1)
+        start = sum(calls)  # patches scored so far in this detection (they may come in chunks)
+        calls.append(len(r))
         p = torch.full((len(r),), 0.1)
-        if len(calls) == 2:
-            p[100] = 0.3  # the most probable point, in the second region tried, still below 0.5
+        at = 289 + 100 - start  # the most probable point, in the second region tried, still below 0.5
+        if 0 <= at < len(r):
+            p[at] = 0.3
         return p
 
     # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules out.
@@ -228,6 +232,24 @@ def test_bf16_inference_agrees_with_fp32_and_leaves_the_model_alone() -> None:
     assert np.abs(bf16 - fp32).max() < 0.02
     assert next(bf16_net.model.parameters()).dtype == torch.bfloat16
     assert all(p.dtype == torch.float32 for p in model.parameters())
+
+
+def test_inference_in_chunks_gives_each_patch_its_own_score() -> None:
+    """A call larger than ``max_batch`` runs in chunks (the last one short) and returns one score
+    per patch, in order, as one whole batch would."""
+    torch.manual_seed(0)
+    model = create_model("sgpa-tiny").eval()
+    rng = np.random.default_rng(3)
+    x_rgb = rng.normal(size=(70, 3, 32, 32)).astype(np.float32)
+    x_depth = rng.normal(size=(70, 1, 32, 32)).astype(np.float32)
+    rt = runtime("fp32", "cpu")
+    whole = InferenceNet(model, rt, max_batch=1000)(x_rgb, x_depth)
+    chunked = InferenceNet(model, rt, max_batch=16)(x_rgb, x_depth)
+    assert chunked.shape == (70,) and np.allclose(chunked, whole, atol=1e-6)
+    assert np.allclose(InferenceNet(model, rt, max_batch=16)(x_rgb[::-1], x_depth[::-1]), whole[::-1], atol=1e-6)
+    assert InferenceNet(model, rt).max_batch == 128
+    with pytest.raises(ValueError, match="max_batch"):
+        InferenceNet(model, rt, max_batch=0)
 
 
 @pytest.mark.slow

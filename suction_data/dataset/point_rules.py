@@ -78,7 +78,7 @@ class PointRules:
         enough = np.isfinite(values).mean(axis=1) >= 0.5
         measure = np.full(len(points), 90.0)
         if enough.any():
-            measure[enough] = np.nanpercentile(values[enough], self.percentile, axis=1)
+            measure[enough] = row_nanpercentile(values[enough], self.percentile)
         return measure > self.max_slope_deg
 
     def on_floor(
@@ -109,4 +109,18 @@ class PointRules:
         return self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
 
 
-__all__ = ["Pinhole", "PointRules"]
+def row_nanpercentile(values: np.ndarray, q: float) -> np.ndarray:
+    """``np.nanpercentile(values, q, axis=1)`` (linear interpolation) for rows with at least one
+    known value, by one sort: numpy's version loops over rows in Python, which for an FRE frame's
+    3,468 points took a fifth of a second."""
+    ordered = np.sort(values, axis=1)  # NaN sorts last
+    known = np.isfinite(values).sum(axis=1)
+    pos = (known - 1) * (q / 100.0)
+    lo = np.floor(pos).astype(np.intp)
+    hi = np.minimum(lo + 1, known - 1)
+    rows = np.arange(len(values))
+    a, b = ordered[rows, lo], ordered[rows, hi]
+    return a + (b - a) * (pos - lo)
+
+
+__all__ = ["Pinhole", "PointRules", "row_nanpercentile"]
