@@ -1,13 +1,16 @@
 """Detection latency per stage: the two-step detector against fully covered SGPA, on CPU (and on
 CUDA where there is one), for VGG-16 and the compact trunk.
 
-    .venv/bin/python benchmarks/detect.py [--frames 20]
+    .venv/bin/python benchmarks/detect.py [--frames 20] [--trunks compact vgg16]
+        [--precisions fp32 "bf16 autocast" "bf16 one batch" bf16 "bf16 compiled"]
 
 Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is
 set so that the first region always has a good point, which is the common case of a trained
 detector (a fallback costs one more SGPA batch). Frames are synthetic 640 x 480 RGB-D. "bf16" is the detector as shipped (bf16 weights);
 "bf16 autocast" is the earlier way (fp32 weights under autocast), measured in the same run;
 "bf16 compiled" adds ``torch.compile`` with frozen weights (``--compile``; compiled in warm-up).
+"bf16 one batch" is the shipped detector with each stage's patches in one batch instead of chunks
+of ``max_batch`` (128 on the CPU); "bf16 autocast" runs one batch too, as it did before chunks.
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ class AutocastNet:
         return out.cpu().numpy()
 
 
+PRECISIONS = ("fp32", "bf16 autocast", "bf16 one batch", "bf16", "bf16 compiled")
+
+
 def p(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) * 1e3
 
@@ -51,7 +57,12 @@ def p(values: list[float], q: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--trunks", nargs="+", default=["compact", "vgg16"])
+    parser.add_argument("--precisions", nargs="+", default=list(PRECISIONS))
     args = parser.parse_args()
+    unknown = set(args.precisions) - set(PRECISIONS)
+    if unknown:
+        parser.error(f"unknown precisions {sorted(unknown)}; known: {', '.join(PRECISIONS)}")
     rng = np.random.default_rng(0)
     frames = [synthetic_scene(rng)[:2] for _ in range(4)]
     roi = PixelBox(*BIN_BOX)
@@ -63,13 +74,14 @@ def main() -> None:
           "full coverage ms (median) | speed-up |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|")
     for device in devices:
-        for trunk in ("compact", "vgg16"):
-            for precision in ("fp32", "bf16 autocast", "bf16", "bf16 compiled"):
+        for trunk in args.trunks:
+            for precision in args.precisions:
                 if device == "cuda" and precision == "fp32":
                     continue
                 det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"), good_threshold=-1.0,
                                       precision=precision.split()[0], device=device,
-                                      compile=precision.endswith("compiled"))  # fmt: skip
+                                      compile=precision.endswith("compiled"),
+                                      max_batch=1 << 30 if precision == "bf16 one batch" else None)  # fmt: skip
                 if precision == "bf16 autocast":
                     det.fre, det.sgpa = AutocastNet(det.fre), AutocastNet(det.sgpa)
                 for rgb, depth in frames[:2]:  # warm-up: oneDNN and cuDNN pick their kernels

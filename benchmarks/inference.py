@@ -4,7 +4,7 @@ the same run, for the compact trunk (the ``cpu`` preset) and VGG-16; then the fo
 with each call of ``--batch`` patches split into chunks of ``--max-batch`` (``InferenceNet``'s
 ``max_batch``).
 
-    .venv/bin/python benchmarks/inference.py [--batch 2048] [--repeats 7] [--max-batch 2048 512 128 64]
+    .venv/bin/python benchmarks/inference.py [--batch 2048] [--repeats 7] [--max-batch 2048 512 256 128 64]
 
 Weights are random with trained-looking batch-norm statistics (speed does not depend on them);
 inputs are random normalised patches. Prints a Markdown table of medians.
@@ -44,7 +44,7 @@ def main() -> None:
     x_depth = rng.normal(size=(args.batch, 1, 32, 32)).astype(np.float32)
     print(f"{rt.device.type}, {'bf16' if rt.bf16 else 'fp32'}, batch {args.batch}, median of {args.repeats}")
     print()
-    print("| trunk | as trained: patches/s | folded (shipped): patches/s | time ratio |")
+    print(f"| trunk | as trained, one batch of {args.batch}: patches/s | folded: patches/s | time ratio |")
     print("|---|---|---|---|")
     chunked: dict[str, dict[int, float]] = {}
     for name in ("sgpa-compact", "sgpa-vgg16"):

@@ -32,7 +32,11 @@ def learn(
     objects: Annotated[
         str | None, typer.Option(help="Training objects: seen, primitives, or a folder.")
     ] = None,
-    seed: Annotated[int | None, typer.Option(help="Seed of the whole run.")] = None,
+    unseen_objects: Annotated[
+        str | None,
+        typer.Option(help="Objects of the final unseen test: unseen, primitives-unseen, or a folder."),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of the whole run (0-999).")] = None,
     schedule: Annotated[str | None, typer.Option(help="Equation (1): intended or printed.")] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
@@ -43,8 +47,8 @@ def learn(
     config = None
     if config_file is None:
         config = learn_preset(preset_name, budget=budget, round_picks=round_picks, test_picks=test_picks,
-                              final_picks=final_picks, target_success=target, objects=objects, seed=seed,
-                              schedule=schedule)  # fmt: skip
+                              final_picks=final_picks, target_success=target, objects=objects,
+                              unseen_objects=unseen_objects, seed=seed, schedule=schedule)  # fmt: skip
     config = prepare_run(out_dir, config, config_file)
     with progress(TextColumn("{task.fields[info]}")) as bar:
         task = bar.add_task("starting", total=config.budget, info="")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -80,6 +81,8 @@ class LearnConfig:
             "schedule": self.schedule in ("intended", "printed"),
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
+            # Training scenes are seeded seed * 1000 + round, test scenes from a million up.
+            "seed": 0 <= self.seed < 1000 and self.rounds < 1000,
             "fre_label": self.fre_label in FRE_LABELS,
         }
         for name, ok in checks.items():
@@ -153,6 +156,9 @@ def to_toml(config: LearnConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
+_NONE_LINE = re.compile(r"# (\w+) = \(none\)")
+
+
 def from_toml(path: Path) -> LearnConfig:
     try:
         data = tomllib.loads(path.read_text())
@@ -164,6 +170,12 @@ def from_toml(path: Path) -> LearnConfig:
             f"{path}: config_version {version!r} is newer than this toolkit reads ({CONFIG_VERSION})"
         )
     names = {f.name for f in fields(LearnConfig)}
+    # TOML has no null: ``to_toml`` writes a None as a comment of this form, which reads back as
+    # None (not as the field's default, which may be a number: ``fre_max_frames``).
+    for line in path.read_text().splitlines():
+        m = _NONE_LINE.fullmatch(line.strip())
+        if m and m.group(1) in names and m.group(1) not in data:
+            data[m.group(1)] = None
     unknown = set(data) - names
     if unknown:
         raise TrainError(f"{path}: unknown keys {', '.join(sorted(unknown))}")

@@ -120,6 +120,19 @@ def make_eval_policy(
     return AvoidRepeats(det)
 
 
+def policy_identity(policy: Policy, name: str) -> str:
+    """What decides a test's picks: the policy's name and, for a detector, its models (by file
+    hash) and whether it picks a best guess."""
+    inner = getattr(policy, "policy", policy)  # AvoidRepeats wraps the detector
+    parts = [name]
+    model_id = getattr(inner, "model_id", None)
+    if model_id:
+        parts.append(str(model_id))
+    if getattr(inner, "best_guess", True) is False:
+        parts.append("no-best-guess")
+    return " ".join(parts)
+
+
 def evaluate_policy(
     policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path
 ) -> PolicyResult:
@@ -127,8 +140,11 @@ def evaluate_policy(
     training seeds); the episodes go to ``out``. Rerunning continues a cut evaluation."""
     timed = _Timed(policy)
     resume = (out / "collection.json").exists()
+    # The policy's identity is part of what a resumed evaluation must match, so that episodes of
+    # one model are never counted as another's.
     config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,
-                           created=EVAL_CREATED, resume=resume)  # fmt: skip
+                           policy=policy_identity(policy, name), created=EVAL_CREATED,
+                           resume=resume)  # fmt: skip
     collect(config, policy=timed)
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
     guesses, guess_successes = 0, 0

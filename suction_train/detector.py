@@ -2,8 +2,8 @@
 points, the kernel E picks the point.
 
 Given one RGB-D frame and the bin's region of interest, ``TwoStepDetector.detect`` scores the 12
-region candidates with FRE-Net in one batch and tries them best first: the region's 17 x 17
-points go to SGPA-Net in one batch; if any is good, the kernel E chooses one, and the pixel
+region candidates with FRE-Net in one call and tries them best first: the region's 17 x 17
+points go to SGPA-Net in one call (``InferenceNet`` splits it into chunks on the CPU); if any is good, the kernel E chooses one, and the pixel
 becomes a 3-D point and a surface normal. A region without a good point hands over to the next
 best region; when no region has one, the detection reports the bin as empty (nothing pickable
 seen). It is also a collector policy (``__call__``), which is how the self-supervised loop uses it.
@@ -95,6 +95,7 @@ class TwoStepDetector:
         floor_z: float | None = 0.0,
         floor_margin_m: float = 0.01,
         compile: bool = False,
+        max_batch: int | None = None,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -102,8 +103,8 @@ class TwoStepDetector:
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
         rt = runtime(precision, device)
         self.mode, self.policy_name = mode, MODES[mode]
-        self.fre = InferenceNet(fre, rt, compile=compile) if fre is not None else None
-        self.sgpa = InferenceNet(sgpa, rt, compile=compile)
+        self.fre = InferenceNet(fre, rt, compile=compile, max_batch=max_batch) if fre is not None else None
+        self.sgpa = InferenceNet(sgpa, rt, compile=compile, max_batch=max_batch)
         self.fre_size = fre.spec.input_size if fre is not None else 0
         self.kernel = kernel(kernel_name)
         self.good_threshold = good_threshold
@@ -140,7 +141,7 @@ class TwoStepDetector:
     # -- stages -----------------------------------------------------------------------------------
 
     def score_regions(self, rgb: np.ndarray, depth_m: np.ndarray, regions: list[PixelBox]) -> np.ndarray:
-        """FRE-Net on every region candidate, one batch."""
+        """FRE-Net on every region candidate, one call."""
         assert self.fre is not None
         crops = [cut_frame(rgb, depth_m, r, 0) for r in regions]
         x_rgb, x_depth = region_input(
@@ -149,7 +150,7 @@ class TwoStepDetector:
         return self.fre(x_rgb, x_depth)
 
     def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """SGPA-Net on 32 x 32 patches around points (N, 2) of (u, v), one batch."""
+        """SGPA-Net on 32 x 32 patches around points (N, 2) of (u, v), one call."""
         m = PATCH_SIZE // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
@@ -262,7 +263,7 @@ class TwoStepDetector:
         return det
 
     def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, extrinsics, t0) -> Detection:  # type: ignore[no-untyped-def]
-        """SGPA-Net over the whole bin at the two-step grid's spacing, one batch; the kernel E
+        """SGPA-Net over the whole bin at the two-step grid's spacing, one call; the kernel E
         then chooses over the whole map (the paper's Table II, third column)."""
         points, shape = full_coverage_points(roi)
         prob = self.score_points(rgb, depth_m, points).reshape(shape)

@@ -31,7 +31,7 @@ class InferenceNet:
 
     ``max_batch``: a call's patches go through the network this many at a time (None: the
     runtime's default, ``default_max_batch``). On the CPU a small batch keeps each layer's
-    activations in cache: the compact SGPA-Net in bf16 labels 2.3x the patches per second at 128
+    activations in cache: the compact SGPA-Net in bf16 labels 2.5x the patches per second at 128
     as at 2,048 (``benchmarks/inference.py``).
     """
 

@@ -17,13 +17,20 @@ class SGPAScorer:
     """Scores 32 x 32 RGB-D patches with the best model of an SGPA run, in batches."""
 
     def __init__(
-        self, run: str | os.PathLike[str], *, batch_size: int = 2048, precision: str = "auto"
+        self,
+        run: str | os.PathLike[str],
+        *,
+        batch_size: int = 2048,
+        precision: str = "auto",
+        max_batch: int | None = None,
     ) -> None:
         self.rt = runtime(precision)
         model, self.config = load_run(run, self.rt.device)
         if self.config["task"] != "sgpa":
             raise TrainError(f"{run} is a {self.config['task']} run; FRE labels need an SGPA run")
-        self.net = InferenceNet(model, self.rt)
+        # batch_size bounds the memory of one normalised input; max_batch is what the network
+        # sees at a time (InferenceNet's default: 128 on the CPU).
+        self.net = InferenceNet(model, self.rt, max_batch=max_batch)
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 

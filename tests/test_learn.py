@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from suction_loop.config import LearnConfig, from_toml, learn_preset, to_toml
+from suction_loop.config import LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
 from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
 from suction_loop.policies import MixedPolicy
@@ -64,6 +64,15 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     path = tmp_path / "learn.toml"
     path.write_text(to_toml(config))
     assert from_toml(path) == config
+    # Every preset, the paper's ``fre_max_frames = None`` (all frames) included: TOML has no null.
+    for name in LEARN_PRESETS:
+        path.write_text(to_toml(learn_preset(name)))
+        assert from_toml(path) == learn_preset(name), name
+    assert learn_preset("paper").fre_max_frames is None
+    path.write_text(to_toml(config))
+    for bad in ({"seed": 1000}, {"seed": -1}):
+        with pytest.raises(TrainError, match="seed"):
+            LearnConfig(**bad)
     with pytest.raises(TrainError, match="budget"):
         LearnConfig(budget=0)
     with pytest.raises(TrainError, match="unknown learn preset"):
@@ -257,3 +266,53 @@ def test_evaluation_counts_best_guesses_and_arrangements(tmp_path: Path) -> None
     assert result.best_guesses == 2  # calls 1 and 5 (call 3 declined, calls 2 and 4 were confident)
     assert result.best_guess_successes is not None and 0 <= result.best_guess_successes <= 2
     assert f"| {result.best_guesses} ({result.best_guess_successes}) |" in results_markdown([result])
+
+
+def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
+    """Rerunning an evaluation into its folder continues it; another model (or another best-guess
+    setting) in that folder is refused instead of being credited with the first one's picks."""
+    from sim_collect.policies import AvoidRepeats, RandomPolicy
+    from suction_data.errors import ConfigError
+    from suction_loop.evaluate import evaluate_policy, policy_identity
+
+    class Detector(RandomPolicy):
+        def __init__(self, model_id: str, best_guess: bool = True) -> None:
+            super().__init__()
+            self.name, self.model_id, self.best_guess = "two-step", model_id, best_guess
+
+    a = AvoidRepeats(Detector("fre:aaa+sgpa:bbb"))
+    assert policy_identity(a, "two-step") == "two-step fre:aaa+sgpa:bbb"
+    assert policy_identity(Detector("m", best_guess=False), "two-step") == "two-step m no-best-guess"
+    out = tmp_path / "e"
+    first = evaluate_policy(a, "two-step", objects="primitives", picks=2, seed=0, out=out)
+    again = evaluate_policy(AvoidRepeats(Detector("fre:aaa+sgpa:bbb")), "two-step", objects="primitives",
+                            picks=2, seed=0, out=out)  # fmt: skip
+    assert again.picks == first.picks == 2 and again.successes == first.successes
+    for other in (Detector("fre:ccc+sgpa:bbb"), Detector("fre:aaa+sgpa:bbb", best_guess=False)):
+        with pytest.raises(ConfigError, match="collected with policy="):
+            evaluate_policy(AvoidRepeats(other), "two-step", objects="primitives", picks=2, seed=0, out=out)
+
+
+def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import suction_loop.learn as loop
+    from cli.main import main
+
+    seen: list[LearnConfig] = []
+
+    def fake_learn(config: LearnConfig, out: Path, progress=None) -> dict:  # type: ignore[no-untyped-def]
+        seen.append(config)
+        return {"final": []}
+
+    monkeypatch.setattr(loop, "learn", fake_learn)
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
+              "--seed", "7", "--out", str(tmp_path / "run")])  # fmt: skip
+    assert e.value.code == 0
+    assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
+    assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
+    assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
