@@ -85,6 +85,9 @@ class PolicyResult:
     #: Bin arrangements the picks used: a policy that declines to pick (``--no-best-guess``)
     #: ends an arrangement early, and the next pick sees a fresh one.
     arrangements: int | None = None
+    #: Failed picks per object touched (simulation ground truth; "none" where the cup touched no
+    #: object); None where the result predates this field.
+    failed_objects: dict[str, int] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -149,6 +152,7 @@ def evaluate_policy(
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
     guesses, guess_successes = 0, 0
     outcomes: Counter[str] = Counter()
+    failed: Counter[str] = Counter()
     paths = sorted(out.glob("*.mcap"))
     for path in paths:
         episode = read_episode(path)
@@ -161,6 +165,8 @@ def evaluate_policy(
                 guess_successes += a.vacuum.held
             if a.sim is not None:
                 outcomes[a.sim.outcome] += 1
+                if not a.vacuum.held:
+                    failed[a.sim.object_name or "none"] += 1
                 if a.action.region_index is not None and "region_object_pixels" in a.sim.values:
                     with_region += 1
                     omitted += a.sim.values["region_object_pixels"] == 0
@@ -189,6 +195,7 @@ def evaluate_policy(
         best_guesses=guesses,
         best_guess_successes=guess_successes,
         arrangements=len(paths),
+        failed_objects=dict(failed.most_common()),
     )
 
 
@@ -207,6 +214,19 @@ def results_markdown(results: list[PolicyResult]) -> str:
         lines.append(
             f"| {r.policy} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
         )
+    return "\n".join(lines)
+
+
+def failures_markdown(results: list[PolicyResult], top: int = 3) -> str:
+    """Why picks failed, per policy: the simulator's outcome of every failed pick
+    (``docs/suction-model.md``) and the objects that failed most."""
+    lines = ["| policy | objects | failed | by outcome | most failed objects |", "|---|---|---|---|---|"]
+    for r in results:
+        reasons = {k: v for k, v in r.outcomes.items() if k != "held"}
+        by = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])) or "-"
+        worst = "-" if not r.failed_objects else ", ".join(
+            f"{k} {v}" for k, v in list(r.failed_objects.items())[:top])  # fmt: skip
+        lines.append(f"| {r.policy} | {r.objects} | {r.picks - r.successes} of {r.picks} | {by} | {worst} |")
     return "\n".join(lines)
 
 
@@ -234,7 +254,8 @@ def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluati
     """results.json, results.md and a bar chart PNG comparing policies (as the paper's Figure 13)."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "results.json").write_text(json.dumps([r.to_json() for r in results], indent=2) + "\n")
-    md = f"# {title}\n\n{results_markdown(results)}\n\n## Region detection (Table II analogue)\n\n{table_ii(results)}\n"
+    md = f"# {title}\n\n{results_markdown(results)}\n\n## Why picks failed\n\n{failures_markdown(results)}\n"
+    md += f"\n## Region detection (Table II analogue)\n\n{table_ii(results)}\n"
     md += "\n![success by policy](success.png)\n"
     (out / "results.md").write_text(md)
     bar_chart(results, out / "success.png", title)

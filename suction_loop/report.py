@@ -17,7 +17,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from suction_loop.evaluate import PolicyResult, bar_chart, results_markdown, table_ii
+from suction_loop.evaluate import PolicyResult, bar_chart, failures_markdown, results_markdown, table_ii
 
 
 def _metrics(path: Path) -> list[dict[str, Any]]:
@@ -145,6 +145,10 @@ def write_report(run: str | Path) -> Path:
         results_markdown(final),
         "",
         "![final](fig11_12_final.png) ![comparison](fig13_comparison.png)",
+        "",
+        "## Why picks failed",
+        "",
+        failures_markdown(final),
         "",
         "## Region detection (Table II analogue)",
         "",

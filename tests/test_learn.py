@@ -112,8 +112,12 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
         assert all(e["calibration"] is not None for e in fre_data["episodes"])  # the floor rule can work
     final = {(f["policy"], f["objects"]) for f in summary["final"]}
     assert final == {("two-step", "primitives"), ("two-step", "primitives-unseen"), ("random", "primitives")}
+    for f in summary["final"]:  # every failure is counted once, on the object the cup touched
+        assert sum(f["failed_objects"].values()) == f["picks"] - f["successes"]
+        assert sum(v for k, v in f["outcomes"].items() if k != "held") == f["picks"] - f["successes"]
     report = (smoke_run / "report" / "report.md").read_text()
-    assert "Figure 10" in report and "Table II" in report
+    assert "Figure 10" in report and "Table II" in report and "## Why picks failed" in report
+    assert "## Why picks failed" in (smoke_run / "final" / "results.md").read_text()
     for png in ("fig10_learning.png", "fig11_12_final.png", "fig13_comparison.png", "class_balance.png", "training.png"):
         assert (smoke_run / "report" / png).stat().st_size > 1000
     assert (smoke_run / "final" / "results.json").exists()
