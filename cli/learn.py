@@ -109,6 +109,10 @@ def evaluate(
             "or decline, which ends the arrangement so that the next pick sees a fresh one."
         ),
     ] = True,
+    selection: Annotated[
+        str,
+        typer.Option(help="The point among the good ones: kernel (the paper's kernel E) or surface-centre."),
+    ] = "kernel",
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
@@ -120,8 +124,9 @@ def evaluate(
     for name in policy or ["two-step"]:
         for seed in seeds or [0]:
             pol = make_eval_policy(
-                name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess
-            )
+                name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
+                selection=selection,
+            )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
                 evaluate_policy(

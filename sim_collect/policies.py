@@ -18,7 +18,7 @@ from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import Frame, PickAction
 from suction_data.errors import ConfigError
 from suction_data.geometry import EXCLUDE_RADIUS_PX, PixelBox
-from suction_data.surface import surface_normal
+from suction_data.surface import smooth_surface, surface_normal
 
 
 @runtime_checkable
@@ -224,21 +224,16 @@ class AvoidRepeats:
         """Grid points over every smooth surface that holds ``surface_failures`` of ``failed``."""
         if self.surface_failures is None or len(failed) < self.surface_failures:
             return []
-        # Missing depth joins nothing: far below any surface and any step.
-        d = np.where(np.isfinite(depth_m), depth_m, -1e3).astype(np.float32)
-        h, w = d.shape
+        h, w = depth_m.shape
         labels = np.zeros((h, w), np.int32)
         counts: dict[int, int] = {}
         for u, v in failed:
-            if not (0 <= u < w and 0 <= v < h) or d[v, u] < 0:
+            if not (0 <= u < w and 0 <= v < h) or not np.isfinite(depth_m[v, u]):
                 continue
             if labels[v, u] == 0:
-                mask = np.zeros((h + 2, w + 2), np.uint8)
-                step = self.surface_step_m
-                # 4-connected, neighbour-to-neighbour steps (not a fixed range: a tilted face
-                # spans centimetres), marking the mask with 1 and leaving the depth alone.
-                cv2.floodFill(d, mask, (u, v), 0.0, step, step, 4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))
-                labels[mask[1:-1, 1:-1] > 0] = len(counts) + 1
+                surface = smooth_surface(depth_m, u, v, self.surface_step_m)
+                assert surface is not None
+                labels[surface] = len(counts) + 1
                 counts[len(counts) + 1] = 0
             counts[int(labels[v, u])] += 1
         points: list[tuple[int, int]] = []

@@ -6,12 +6,15 @@ pick the same way.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from suction_data.episode.records import CameraIntrinsics
 
 
-def pick_point(depth_m: np.ndarray, k: CameraIntrinsics, u: int, v: int, half: int = 2) -> tuple[float, float, float] | None:
+def pick_point(
+    depth_m: np.ndarray, k: CameraIntrinsics, u: int, v: int, half: int = 2
+) -> tuple[float, float, float] | None:
     """The pixel's 3-D point; its depth is the median of the known readings within ``half`` px
     (a single missing or noisy reading does not lose the pick). None if all are missing."""
     win = depth_m[max(v - half, 0) : v + half + 1, max(u - half, 0) : u + half + 1]
@@ -44,3 +47,17 @@ def surface_normal(
     _, _, vt = np.linalg.svd(pts - pts.mean(axis=0))
     n = vt[2] if vt[2][2] < 0 else -vt[2]
     return (float(n[0]), float(n[1]), float(n[2]))
+
+
+def smooth_surface(depth_m: np.ndarray, u: int, v: int, step_m: float) -> np.ndarray | None:
+    """The smooth surface through pixel (u, v): the (H, W) bool mask of pixels joined to it by
+    4-connected depth steps under ``step_m`` (neighbour to neighbour, so a tilted face spanning
+    centimetres is one surface), found by flood fill; missing depth joins nothing. None when the
+    pixel is outside the image or has no depth."""
+    h, w = depth_m.shape
+    if not (0 <= u < w and 0 <= v < h) or not np.isfinite(depth_m[v, u]):
+        return None
+    d = np.where(np.isfinite(depth_m), depth_m, -1e3).astype(np.float32)  # far below any step
+    mask = np.zeros((h + 2, w + 2), np.uint8)
+    cv2.floodFill(d, mask, (int(u), int(v)), 0.0, step_m, step_m, 4 | cv2.FLOODFILL_MASK_ONLY | (1 << 8))
+    return mask[1:-1, 1:-1] > 0

@@ -125,7 +125,7 @@ def make_eval_policy(
 
 def policy_identity(policy: Policy, name: str) -> str:
     """What decides a test's picks: the policy's name and, for a detector, its models (by file
-    hash) and whether it picks a best guess."""
+    hash), whether it picks a best guess, and how it selects the point."""
     inner = getattr(policy, "policy", policy)  # AvoidRepeats wraps the detector
     parts = [name]
     model_id = getattr(inner, "model_id", None)
@@ -133,6 +133,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append(str(model_id))
     if getattr(inner, "best_guess", True) is False:
         parts.append("no-best-guess")
+    if getattr(inner, "selection", "kernel") != "kernel":
+        parts.append(f"selection={inner.selection}")
     return " ".join(parts)
 
 

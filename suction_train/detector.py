@@ -37,7 +37,7 @@ from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
 from suction_train.models import TwoStreamNet
-from suction_train.selection import kernel, select_point
+from suction_train.selection import SELECTIONS, kernel, select_point, surface_centre
 from suction_train.train import runtime
 
 #: Detector modes and the policy name each records in episodes: the paper's method, and the two
@@ -96,9 +96,16 @@ class TwoStepDetector:
         floor_margin_m: float = 0.01,
         compile: bool = False,
         max_batch: int | None = None,
+        selection: str = "kernel",
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
+        if selection not in SELECTIONS:
+            raise TrainError(f"unknown point selection {selection!r}; known: {', '.join(SELECTIONS)}")
+        #: How the point is chosen among the good ones: the kernel E (the paper), or the kernel's
+        #: choice moved to the good point nearest the centre of its smooth surface
+        #: (``selection.surface_centre``).
+        self.selection = selection
         if sgpa.spec.task != "sgpa" or (mode == "two-step" and (fre is None or fre.spec.task != "fre")):
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
         rt = runtime(precision, device)
@@ -186,6 +193,7 @@ class TwoStepDetector:
         points: np.ndarray,
         exclude: tuple[tuple[int, int], ...],
         blocked: np.ndarray | None = None,
+        depth_m: np.ndarray | None = None,
     ):  # type: ignore[no-untyped-def]
         """(good map, chosen (row, col) or None) for a probability map over ``points``."""
         good = (prob > self.good_threshold).astype(np.uint8)
@@ -194,7 +202,14 @@ class TwoStepDetector:
             flat[blocked] = 0
         for u, v in exclude:
             flat[np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX] = 0
-        return good, select_point(good, prob, self.kernel)
+        choice = select_point(good, prob, self.kernel)
+        if choice is not None and self.selection == "surface-centre" and depth_m is not None:
+            cols = good.shape[1]
+            idx = np.flatnonzero(flat)
+            j = surface_centre(depth_m, tuple(points[choice[0] * cols + choice[1]]), points[idx])
+            if j is not None:
+                choice = divmod(int(idx[j]), cols)
+        return good, choice
 
     # -- the detector -----------------------------------------------------------------------------
 
@@ -242,7 +257,7 @@ class TwoStepDetector:
                 slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
             blocked = self.blocked(depth_m, k, extrinsics, points, slope)
             prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
-            good, choice = self._choose(prob, points, exclude, blocked)
+            good, choice = self._choose(prob, points, exclude, blocked, depth_m)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
             det.blocked_maps[int(index)] = blocked.reshape(prob.shape)
             det.points[int(index)] = points
@@ -270,7 +285,7 @@ class TwoStepDetector:
         t1 = time.perf_counter()
         blocked = self.blocked(depth_m, k, extrinsics, points, None)
         prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
-        good, choice = self._choose(prob, points, exclude, blocked)
+        good, choice = self._choose(prob, points, exclude, blocked, depth_m)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
         det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points
         det.blocked_maps[-1] = blocked.reshape(prob.shape)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from suction_data.surface import smooth_surface
 from suction_train.errors import TrainError
 
 KERNEL_SYMMETRIC = np.array(
@@ -46,7 +47,9 @@ def selection_map(good: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC) -> np.ndar
     return np.where(good > 0, conv, 0.0).astype(np.float32)
 
 
-def select_point(good: np.ndarray, prob: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC) -> tuple[int, int] | None:
+def select_point(
+    good: np.ndarray, prob: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC
+) -> tuple[int, int] | None:
     """(row, col) of the chosen point, or None when no point is good. Ties in the convolved map go
     to the higher SGPA probability, then to the first in row-major order."""
     if not good.any():
@@ -56,3 +59,35 @@ def select_point(good: np.ndarray, prob: np.ndarray, e: np.ndarray = KERNEL_SYMM
     tied = np.argwhere(np.isclose(scores, best) & (good > 0))
     row, col = max(tied, key=lambda rc: (prob[rc[0], rc[1]], -rc[0], -rc[1]))
     return int(row), int(col)
+
+
+#: ``select_point`` alone (the paper), or then moved to the centre of the chosen point's surface.
+SELECTIONS = ("kernel", "surface-centre")
+
+
+def surface_centre(
+    depth_m: np.ndarray,
+    chosen_uv: tuple[int, int],
+    candidates_uv: np.ndarray,
+    *,
+    step_m: float = 0.004,
+    max_area_px: int = 20_000,
+) -> int | None:
+    """Index of the candidate nearest the centroid of the smooth surface the chosen point lies
+    on, among the candidates on that surface; None (keep the choice) when the surface is not found
+    or is larger than ``max_area_px`` (it has leaked into neighbours: no centre to aim at).
+
+    Why: a cup holding a heavy object off its centre of mass fails on torque, and a 32 px patch
+    cannot see where an object's centre is; the centre of the face the network chose is the best
+    guess for the point above it that depth alone gives."""
+    surface = smooth_surface(depth_m, int(chosen_uv[0]), int(chosen_uv[1]), step_m)
+    if surface is None or surface.sum() > max_area_px:
+        return None
+    vs, us = np.nonzero(surface)
+    cu, cv = us.mean(), vs.mean()
+    on = surface[candidates_uv[:, 1], candidates_uv[:, 0]]
+    if not on.any():
+        return None
+    idx = np.flatnonzero(on)
+    d = np.hypot(candidates_uv[idx, 0] - cu, candidates_uv[idx, 1] - cv)
+    return int(idx[int(np.argmin(d))])

@@ -337,3 +337,50 @@ def test_inference_folding_computes_the_same_function(name: str) -> None:
     assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules()) == has_bn
     kinds = [type(m).__name__ for m in folded.rgb]
     assert kinds == [type(m).__name__ for m in model.rgb if not isinstance(m, torch.nn.BatchNorm2d)]
+
+
+def _box_scene():
+    """A red 110 x 80 px box top 10 cm above a grey floor, straddling the bin's upper-left regions."""
+    rgb = np.full((480, 640, 3), 60, np.uint8)
+    depth = np.full((480, 640), 0.70, np.float32)
+    u0, v0, u1, v1 = 200, 150, 310, 230
+    rgb[v0:v1, u0:u1] = (230, 20, 20)
+    depth[v0:v1, u0:u1] = 0.60
+    return rgb, depth, ((u0 + u1 - 1) / 2, (v0 + v1 - 1) / 2)
+
+
+def test_surface_centre_moves_to_the_good_point_nearest_the_face_centre() -> None:
+    from suction_train.selection import surface_centre
+
+    _, depth, (cu, cv) = _box_scene()
+    candidates = np.array([[205, 155], [240, 180], [300, 225], [400, 300]])  # the last is floor
+    assert surface_centre(depth, (205, 155), candidates) == 1
+    # On the floor (one big surface) there is no centre to aim at: the choice stays.
+    assert surface_centre(depth, (400, 300), candidates) is None
+    assert surface_centre(depth, (400, 300), candidates, max_area_px=10**6) == 3
+    # Missing depth at the chosen point, or no candidate on its surface: the choice stays.
+    holed = depth.copy()
+    holed[155, 205] = np.nan
+    assert surface_centre(holed, (205, 155), candidates) is None
+    assert surface_centre(depth, (205, 155), candidates[3:]) is None
+    assert np.hypot(*(candidates[1] - (cu, cv))) < np.hypot(*(candidates[0] - (cu, cv)))
+
+
+def test_detector_with_surface_centre_selection_picks_nearer_the_box_centre() -> None:
+    """The network calls every red point good. The kernel E takes the centre of the good area the
+    region sees; surface-centre takes, among the region's good points, the one nearest the centre
+    of the whole face, which the region cuts."""
+    rgb, depth, (cu, cv) = _box_scene()
+    roi = PixelBox(*BIN_BOX)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    red = _Fixed("sgpa", lambda r, d: torch.where(r[:, 0, 16, 16] > 1.0, 0.9, 0.1))
+    picks = {}
+    for selection in ("kernel", "surface-centre"):
+        det = TwoStepDetector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
+        d = det.detect(rgb, depth, INTRINSICS, roi)
+        assert d.region_index == 0 and d.pixel is not None
+        assert 200 <= d.pixel[0] < 310 and 150 <= d.pixel[1] < 230  # on the box either way
+        picks[selection] = np.hypot(d.pixel[0] - cu, d.pixel[1] - cv)
+    assert picks["surface-centre"] < picks["kernel"]
+    with pytest.raises(Exception, match="unknown point selection"):
+        TwoStepDetector(fre, red, precision="fp32", selection="centre")  # type: ignore[arg-type]

@@ -1,0 +1,83 @@
+"""How the detector chooses its point: the kernel E alone (the paper) against the kernel's choice
+moved to the centre of its smooth surface (``TwoStepDetector(selection="surface-centre")``), with a
+finished run's final networks, on the run's own final scenes.
+
+    .venv/bin/python benchmarks/selection.py RUN [RUN ...] --out DIR [--picks 150]
+        [--policies two-step full-coverage] [--selections kernel surface-centre]
+
+Each RUN is a finished `suction learn` run; every (policy, selection) pair is tested on seen and
+unseen objects in the scenes of the run's final test (seed ``FINAL_SEED``), so the selection is
+the only difference. Reruns resume: finished evaluations are read back from DIR. Prints
+Markdown: per run, and pooled over the runs, with the failures by outcome.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import Counter, defaultdict
+from pathlib import Path
+
+from suction_loop.config import from_toml
+from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, wilson
+from suction_loop.learn import FINAL_SEED
+from suction_train.selection import SELECTIONS
+
+
+def evaluate(run: Path, out: Path, policy: str, selection: str, picks: int) -> dict[str, PolicyResult]:
+    config = from_toml(run / "learn.toml")
+    last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
+    rd = run / "rounds" / f"r{last:02d}"
+    results = {}
+    for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
+        folder = out / run.name / f"{policy}-{selection}" / side
+        done = folder / "result.json"
+        if done.exists():
+            results[side] = PolicyResult.from_json(json.loads(done.read_text()))
+            continue
+        det = make_eval_policy(policy, rd / "sgpa", rd / "fre", selection=selection)
+        r = evaluate_policy(det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes")
+        done.write_text(json.dumps(r.to_json(), indent=1, sort_keys=True))
+        results[side] = r
+    return results
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--picks", type=int, default=150)
+    parser.add_argument("--policies", nargs="+", default=["two-step"])
+    parser.add_argument("--selections", nargs="+", default=list(SELECTIONS))
+    args = parser.parse_args()
+    unknown = set(args.selections) - set(SELECTIONS)
+    if unknown:
+        parser.error(f"unknown selections {sorted(unknown)}; known: {', '.join(SELECTIONS)}")
+    pooled: dict[tuple[str, str, str], list[int]] = defaultdict(lambda: [0, 0])
+    failures: dict[tuple[str, str, str], Counter[str]] = defaultdict(Counter)
+    print("| run | policy | selection | objects | success | 95 % CI |")
+    print("|---|---|---|---|---|---|")
+    for run in args.runs:
+        for policy in args.policies:
+            for selection in args.selections:
+                for side, r in evaluate(run, args.out, policy, selection, args.picks).items():
+                    lo, hi = wilson(r.successes, r.picks)
+                    print(f"| {run.name} | {policy} | {selection} | {side} | {r.successes}/{r.picks} "
+                          f"({r.successes / r.picks:.1%}) | {lo:.1%} - {hi:.1%} |")  # fmt: skip
+                    key = (policy, selection, side)
+                    pooled[key][0] += r.successes
+                    pooled[key][1] += r.picks
+                    failures[key].update({k: v for k, v in r.outcomes.items() if k != "held"})
+    print()
+    print("Pooled over the runs:")
+    print()
+    print("| policy | selection | objects | success | 95 % CI | failures by outcome |")
+    print("|---|---|---|---|---|---|")
+    for (policy, selection, side), (s, n) in pooled.items():
+        lo, hi = wilson(s, n)
+        why = ", ".join(f"{k} {v}" for k, v in failures[(policy, selection, side)].most_common())
+        print(f"| {policy} | {selection} | {side} | {s}/{n} ({s / n:.1%}) | {lo:.1%} - {hi:.1%} | {why} |")
+
+
+if __name__ == "__main__":
+    main()
