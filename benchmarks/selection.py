@@ -9,6 +9,10 @@ Each RUN is a finished `suction learn` run; every (policy, selection) pair is te
 unseen objects in the scenes of the run's final test (seed ``FINAL_SEED``), so the selection is
 the only difference. Reruns resume: finished evaluations are read back from DIR. Prints
 Markdown: per run, and pooled over the runs, with the failures by outcome.
+
+``--reuse-run`` takes the kernel rows from the run's own final test (the same networks, scenes
+and detector), which halves the cost; run with the thread count the run had, since training's and
+inference's float rounding varies with it.
 """
 
 from __future__ import annotations
@@ -24,8 +28,15 @@ from suction_loop.learn import FINAL_SEED
 from suction_train.selection import SELECTIONS
 
 
-def evaluate(run: Path, out: Path, policy: str, selection: str, picks: int) -> dict[str, PolicyResult]:
+def evaluate(
+    run: Path, out: Path, policy: str, selection: str, picks: int, reuse: bool
+) -> dict[str, PolicyResult]:
     config = from_toml(run / "learn.toml")
+    if reuse and selection == "kernel":
+        done = json.loads((run / "state.json").read_text())["done"]
+        own = {side: done.get(f"final.{side}.{policy}") for side in ("seen", "unseen")}
+        if all(own.values()):
+            return {side: PolicyResult.from_json(r) for side, r in own.items()}
     last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
     rd = run / "rounds" / f"r{last:02d}"
     results = {}
@@ -36,7 +47,9 @@ def evaluate(run: Path, out: Path, policy: str, selection: str, picks: int) -> d
             results[side] = PolicyResult.from_json(json.loads(done.read_text()))
             continue
         det = make_eval_policy(policy, rd / "sgpa", rd / "fre", selection=selection)
-        r = evaluate_policy(det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes")
+        r = evaluate_policy(
+            det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
+        )
         done.write_text(json.dumps(r.to_json(), indent=1, sort_keys=True))
         results[side] = r
     return results
@@ -49,6 +62,7 @@ def main() -> None:
     parser.add_argument("--picks", type=int, default=150)
     parser.add_argument("--policies", nargs="+", default=["two-step"])
     parser.add_argument("--selections", nargs="+", default=list(SELECTIONS))
+    parser.add_argument("--reuse-run", action="store_true")
     args = parser.parse_args()
     unknown = set(args.selections) - set(SELECTIONS)
     if unknown:
@@ -60,7 +74,7 @@ def main() -> None:
     for run in args.runs:
         for policy in args.policies:
             for selection in args.selections:
-                for side, r in evaluate(run, args.out, policy, selection, args.picks).items():
+                for side, r in evaluate(run, args.out, policy, selection, args.picks, args.reuse_run).items():
                     lo, hi = wilson(r.successes, r.picks)
                     print(f"| {run.name} | {policy} | {selection} | {side} | {r.successes}/{r.picks} "
                           f"({r.successes / r.picks:.1%}) | {lo:.1%} - {hi:.1%} |")  # fmt: skip
