@@ -71,7 +71,8 @@ class LearnConfig:
     def __post_init__(self) -> None:
         checks = {
             "budget": self.budget >= 1,
-            "round_picks": 1 <= self.round_picks <= self.budget,
+            # Training scenes are seeded seed * 1000 + round, test scenes from a million up.
+            "round_picks": 1 <= self.round_picks <= self.budget and self.rounds < 1000,
             "test_picks": self.test_picks >= 1,
             "final_picks": self.final_picks >= 1,
             "target_success": self.target_success is None or 0 < self.target_success <= 1,
@@ -81,8 +82,7 @@ class LearnConfig:
             "schedule": self.schedule in ("intended", "printed"),
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
-            # Training scenes are seeded seed * 1000 + round, test scenes from a million up.
-            "seed": 0 <= self.seed < 1000 and self.rounds < 1000,
+            "seed": 0 <= self.seed < 1000,
             "fre_label": self.fre_label in FRE_LABELS,
         }
         for name, ok in checks.items():

@@ -224,8 +224,8 @@ def failures_markdown(results: list[PolicyResult], top: int = 3) -> str:
     (``docs/suction-model.md``) and the objects that failed most."""
     lines = ["| policy | objects | failed | by outcome | most failed objects |", "|---|---|---|---|---|"]
     for r in results:
-        reasons = {k: v for k, v in r.outcomes.items() if k != "held"}
-        by = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items(), key=lambda kv: -kv[1])) or "-"
+        # outcomes are stored most common first
+        by = ", ".join(f"{k} {v}" for k, v in r.outcomes.items() if k != "held") or "-"
         worst = "-" if not r.failed_objects else ", ".join(
             f"{k} {v}" for k, v in list(r.failed_objects.items())[:top])  # fmt: skip
         lines.append(f"| {r.policy} | {r.objects} | {r.picks - r.successes} of {r.picks} | {by} | {worst} |")
