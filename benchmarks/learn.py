@@ -2,6 +2,7 @@
 several seeds, the baselines, the time per stage and the wall time.
 
     .venv/bin/python benchmarks/learn.py --preset cpu --seeds 0 1 2 --out runs/bench-learn [--budget N]
+        [--fre-label kernel-area|best-point|good-fraction]
 
 Each seed is a full `suction learn` run in OUT/seed-S (rerunning resumes them). Prints Markdown.
 """
@@ -13,6 +14,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from suction_data.dataset.fre import FRE_LABELS
 from suction_loop.config import learn_preset
 from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
@@ -24,6 +26,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--budget", type=int)
     parser.add_argument("--final-picks", type=int)
+    parser.add_argument("--fre-label", choices=FRE_LABELS, help="the preset's FRE label otherwise")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-learn"))
     args = parser.parse_args()
     pooled: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])
@@ -36,7 +39,17 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for seed in args.seeds:
         run = args.out / f"seed-{seed}"
-        config = prepare_run(run, learn_preset(args.preset, seed=seed, budget=args.budget, final_picks=args.final_picks), None)
+        config = prepare_run(
+            run,
+            learn_preset(
+                args.preset,
+                seed=seed,
+                budget=args.budget,
+                final_picks=args.final_picks,
+                fre_label=args.fre_label,
+            ),
+            None,
+        )
         t0 = time.perf_counter()
         summary = learn(config, run)
         walls.append(time.perf_counter() - t0)
@@ -51,16 +64,22 @@ def main() -> None:
                 for key, n in enumerate((g, gs, f["picks"] - g, f["successes"] - gs)):
                     guesses[(f["policy"], f["objects"])][key] += n
             lo, hi = f["ci95"]
-            print(f"| {seed} | {f['policy']} | {f['objects']} | {f['success_rate']:.1%} | {lo:.1%} - {hi:.1%} |")
+            print(
+                f"| {seed} | {f['policy']} | {f['objects']} | {f['success_rate']:.1%} | {lo:.1%} - {hi:.1%} |"
+            )
     print("\n| pooled over seeds | objects | success | 95 % CI |\n|---|---|---|---|")
     for (policy, objects), (k, n) in pooled.items():
         lo, hi = wilson(k, n)
         print(f"| {policy} | {objects} | {k / max(n, 1):.1%} ({k}/{n}) | {lo:.1%} - {hi:.1%} |")
-    print("\n| pooled over seeds | objects | best guesses | their success | confident picks | their success |")
+    print(
+        "\n| pooled over seeds | objects | best guesses | their success | confident picks | their success |"
+    )
     print("|---|---|---|---|---|---|")
     for (policy, objects), (g, gs, c, cs) in guesses.items():
         if g + c and policy in ("two-step", "random-region", "full-coverage"):
-            print(f"| {policy} | {objects} | {g / (g + c):.0%} ({g}) | {gs / max(g, 1):.0%} | {c} | {cs / max(c, 1):.0%} |")
+            print(
+                f"| {policy} | {objects} | {g / (g + c):.0%} ({g}) | {gs / max(g, 1):.0%} | {c} | {cs / max(c, 1):.0%} |"
+            )
     print("\nseconds per stage, summed over rounds and seeds (resumed stages count their first run): "
           + ", ".join(f"{k} {v:.0f}" for k, v in stage_seconds.items()))  # fmt: skip
     print(f"wall time of this invocation per seed: {', '.join(f'{w / 60:.1f} min' for w in walls)}")

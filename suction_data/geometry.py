@@ -21,6 +21,20 @@ REGION_COLS = 4
 #: How far (px) a policy keeps from a pick that failed in a scene that did not move: about a
 #: patch's half-width, so the next try sees a different surface, not the same one shifted.
 EXCLUDE_RADIUS_PX = 12
+#: The paper's kernel E over a region's grid of points (III.C, "Test"), made symmetric: the
+#: detector convolves its map of good points with it to take the most centred point of a good
+#: area, and the FRE label ``kernel-area`` scores a region the same way.
+KERNEL_E = np.array(
+    [
+        [0.1, 0.3, 0.5, 0.3, 0.1],
+        [0.3, 0.5, 0.8, 0.5, 0.3],
+        [0.5, 0.8, 1.0, 0.8, 0.5],
+        [0.3, 0.5, 0.8, 0.5, 0.3],
+        [0.1, 0.3, 0.5, 0.3, 0.1],
+    ],
+    dtype=np.float32,
+)
+KERNEL_E.flags.writeable = False
 
 
 @dataclass(frozen=True)

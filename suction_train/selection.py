@@ -12,19 +12,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from suction_data.geometry import KERNEL_E
 from suction_data.surface import smooth_surface
 from suction_train.errors import TrainError
 
-KERNEL_SYMMETRIC = np.array(
-    [
-        [0.1, 0.3, 0.5, 0.3, 0.1],
-        [0.3, 0.5, 0.8, 0.5, 0.3],
-        [0.5, 0.8, 1.0, 0.8, 0.5],
-        [0.3, 0.5, 0.8, 0.5, 0.3],
-        [0.1, 0.3, 0.5, 0.3, 0.1],
-    ],
-    dtype=np.float32,
-)
+#: The FRE label ``kernel-area`` scores regions with the same kernel, so it lives in suction_data.
+KERNEL_SYMMETRIC = KERNEL_E
 KERNEL_PRINTED = KERNEL_SYMMETRIC.copy()
 KERNEL_PRINTED[4] = [0.1, 0.5, 0.8, 0.3, 0.1]
 KERNELS = {"symmetric": KERNEL_SYMMETRIC, "printed": KERNEL_PRINTED}

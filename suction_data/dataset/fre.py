@@ -1,6 +1,6 @@
 """FRE region labels (paper III.C) from the current SGPA-Net's scores of a region's 17 x 17
-candidate points: the probability at its best point (the default), or the paper's fraction of
-points called good.
+candidate points: the kernel-weighted probability of its best area (the default), the
+probability at its best point, or the paper's fraction of points called good.
 
 The scorer is any callable that scores 32 x 32 RGB-D patches, so this module knows nothing of
 torch; ``suction_train`` passes a trained SGPA-Net wrapped as one.
@@ -15,12 +15,15 @@ from typing import Protocol
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from suction_data.geometry import PixelBox, grid_points
+from suction_data.geometry import KERNEL_E, PixelBox, grid_points
 
 #: What a region's FRE label measures. ``good-fraction`` (the paper): the share of its points the
-#: scorer calls good. ``best-point``: the scorer's probability at its best point, which is what
-#: the detector then picks from the chosen region.
-FRE_LABELS = ("good-fraction", "best-point")
+#: scorer calls good. ``best-point``: the scorer's probability at its best point. ``kernel-area``:
+#: the best value of the probability map convolved with the kernel E (normalised to 1), which is
+#: high only where a point and its neighbours are all likely to hold: the criterion by which the
+#: detector's kernel then chooses a point in the region. A lone confident point, which
+#: saturates ``best-point`` in most regions, is worth a tenth of a confident face.
+FRE_LABELS = ("good-fraction", "best-point", "kernel-area")
 
 
 class PatchScorer(Protocol):
@@ -110,6 +113,19 @@ def score_regions(
         labels = good.reshape(len(regions), -1).mean(axis=1)
     elif label == "best-point":
         labels = np.where(allowed, scores, 0.0).reshape(len(regions), -1).max(axis=1)
+    elif label == "kernel-area":
+        labels = kernel_area(np.where(allowed, scores, 0.0))
     else:
         raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
     return labels.astype(np.float32), good, scores
+
+
+def kernel_area(prob: np.ndarray, e: np.ndarray = KERNEL_E) -> np.ndarray:
+    """(R,) the maximum over each (grid, grid) map of ``prob`` (R, grid, grid) convolved with the
+    kernel ``e`` divided by its sum; points outside the map count as 0, as in the detector."""
+    k = e.shape[0] // 2
+    padded = np.pad(prob.astype(np.float32), ((0, 0), (k, k), (k, k)))
+    windows = sliding_window_view(padded, e.shape, axis=(1, 2))  # (R, grid, grid, 5, 5)
+    # Windows correlate; the flipped kernel makes it a convolution, as in the detector.
+    conv = np.einsum("rijkl,kl->rij", windows, e[::-1, ::-1]) / float(e.sum())
+    return conv.reshape(len(prob), -1).max(axis=1)
