@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
 from suction_data.dataset import BuildConfig
-from suction_data.dataset.fre import FrameCrop, cut_frame, patches_at, score_regions
+from suction_data.dataset.fre import FrameCrop, cut_frame, kernel_area, patches_at, score_regions
 from suction_data.dataset.normalize import depth_input, depth_to_metres, rgb_input
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
 from suction_data.dataset.relabel import gradient_measure, relabel, slope_degrees
 from suction_data.errors import ConfigError
-from suction_data.geometry import PixelBox, grid_points, region_candidates
+from suction_data.geometry import KERNEL_E, PixelBox, grid_points, region_candidates
 
 F = 615.0  # focal length of the D435-like camera, px
 
@@ -214,6 +215,33 @@ def test_best_point_label_and_ruled_out_points() -> None:
     assert fraction == pytest.approx(good.reshape(12, -1).mean(axis=1))
     with pytest.raises(ValueError, match="unknown FRE label"):
         score_regions(crop, depth_m, regions, ColumnScorer(), label="mean", **kw)
+
+
+def test_kernel_area_label_prefers_a_face_to_a_lone_point() -> None:
+    """``kernel-area``: a region whose whole top is good is worth 1, a region with one thin strip
+    of good points the kernel's centre column over its sum, though both have a certain best
+    point; it equals the detector's convolution of the map with E."""
+    depth_mm = np.full((480, 640), 800, np.uint16)
+    depth_mm[140:240, 170:270] = 700  # a box top covering the first region
+    depth_mm[300:340, 419:422] = 700  # a strip one grid column wide in the last region
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    roi = PixelBox(170, 140, 470, 340)
+    crop = cut_frame(rgb, depth_mm, roi, 32)
+    regions = region_candidates(roi)
+    depth_m = depth_to_metres(crop.depth, "mm")
+    kw = dict(grid=17, patch=32, good_threshold=0.5)
+    best, *_ = score_regions(crop, depth_m, regions, CentreHeightScorer(), label="best-point", **kw)
+    area, *_ = score_regions(crop, depth_m, regions, CentreHeightScorer(), label="kernel-area", **kw)
+    assert best[0] == best[11] == 1
+    assert area[0] == pytest.approx(1) and area[11] == pytest.approx(KERNEL_E[:, 2].sum() / KERNEL_E.sum())
+    assert (area <= best + 1e-6).all()
+    rng = np.random.default_rng(3)
+    maps = rng.random((4, 17, 17)).astype(np.float32)
+    lopsided = KERNEL_E.copy()
+    lopsided[4] = [0.1, 0.5, 0.8, 0.3, 0.1]  # the paper's printed E: a half-turn changes it
+    for e in (KERNEL_E, lopsided):
+        conv = [cv2.filter2D(m, -1, cv2.flip(e, -1), borderType=cv2.BORDER_CONSTANT).max() for m in maps]
+        assert kernel_area(maps, e) == pytest.approx(np.array(conv) / e.sum(), rel=1e-5)
 
 
 def regions_right_of(regions: list[PixelBox], u: int) -> np.ndarray:

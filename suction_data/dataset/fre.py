@@ -108,16 +108,25 @@ def score_regions(
     allowed = np.ones(scores.shape, bool)
     if rule_out is not None:
         allowed = ~rule_out(depth_m, points).reshape(scores.shape)
+    labels, good = region_labels(scores, allowed, good_threshold, label)
+    return labels, good, scores
+
+
+def region_labels(
+    scores: np.ndarray, allowed: np.ndarray, good_threshold: float, label: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """(labels (R,) float32, good maps (R, grid, grid) uint8) from score maps (R, grid, grid) and
+    where points are allowed: ``label`` is one of ``FRE_LABELS``."""
     good = ((scores > good_threshold) & allowed).astype(np.uint8)
     if label == "good-fraction":
-        labels = good.reshape(len(regions), -1).mean(axis=1)
+        labels = good.reshape(len(scores), -1).mean(axis=1)
     elif label == "best-point":
-        labels = np.where(allowed, scores, 0.0).reshape(len(regions), -1).max(axis=1)
+        labels = np.where(allowed, scores, 0.0).reshape(len(scores), -1).max(axis=1)
     elif label == "kernel-area":
         labels = kernel_area(np.where(allowed, scores, 0.0))
     else:
         raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
-    return labels.astype(np.float32), good, scores
+    return labels.astype(np.float32), good
 
 
 def kernel_area(prob: np.ndarray, e: np.ndarray = KERNEL_E) -> np.ndarray:
