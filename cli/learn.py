@@ -38,6 +38,12 @@ def learn(
     ] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of the whole run (0-999).")] = None,
     schedule: Annotated[str | None, typer.Option(help="Equation (1): intended or printed.")] = None,
+    fre_label: Annotated[
+        str | None, typer.Option(help="What FRE labels measure: kernel-area, best-point or good-fraction.")
+    ] = None,
+    selection: Annotated[
+        str | None, typer.Option(help="The detector's point among the good ones: kernel or surface-centre.")
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -48,7 +54,8 @@ def learn(
     if config_file is None:
         config = learn_preset(preset_name, budget=budget, round_picks=round_picks, test_picks=test_picks,
                               final_picks=final_picks, target_success=target, objects=objects,
-                              unseen_objects=unseen_objects, seed=seed, schedule=schedule)  # fmt: skip
+                              unseen_objects=unseen_objects, seed=seed, schedule=schedule, fre_label=fre_label,
+                              selection=selection)  # fmt: skip
     config = prepare_run(out_dir, config, config_file)
     with progress(TextColumn("{task.fields[info]}")) as bar:
         task = bar.add_task("starting", total=config.budget, info="")

@@ -11,10 +11,12 @@ from typing import Any
 from suction_data.dataset.fre import FRE_LABELS
 from suction_train.config import PRESETS as TRAIN_PRESETS
 from suction_train.errors import TrainError
+from suction_train.selection import SELECTIONS
 
 #: The version of ``learn.toml``. 2 added ``fre_label`` and ``fre_point_rules``; a file without
 #: ``config_version`` is version 1 and reads with the FRE labels of then (the paper's, no rules).
-CONFIG_VERSION = 2
+#: 3 added ``selection``; older files read with the kernel E alone, as their runs picked.
+CONFIG_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,10 @@ class LearnConfig:
     fre_label: str = "best-point"
     #: FRE labels count only points the detector's floor and slope rules allow.
     fre_point_rules: bool = True
+    #: How the detector chooses its point among the good ones, in greedy picks, round tests and
+    #: the final tests (``suction_train.selection.SELECTIONS``): the paper's kernel E ("kernel"), or
+    #: the kernel's choice moved to the centre of its smooth surface ("surface-centre").
+    selection: str = "kernel"
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -84,6 +90,7 @@ class LearnConfig:
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
             "seed": 0 <= self.seed < 1000,
             "fre_label": self.fre_label in FRE_LABELS,
+            "selection": self.selection in SELECTIONS,
         }
         for name, ok in checks.items():
             if not ok:

@@ -225,7 +225,7 @@ def _round(
     sgpa = _stage(state, f"r{r:02d}.sgpa", do_sgpa, progress)
     fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
-    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa")
+    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa", selection=config.selection)
 
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
@@ -250,7 +250,7 @@ def _final(
         side = "seen" if objects == config.objects else "unseen"
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
-            policy = make_eval_policy(name, last / "sgpa", last / "fre")
+            policy = make_eval_policy(name, last / "sgpa", last / "fre", selection=config.selection)
             return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
                                    out=run / "final" / side / name).to_json()  # fmt: skip
 

@@ -86,7 +86,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     old = from_toml(path)
     assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
     assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
-    path.write_text(to_toml(config).replace("config_version = 2", "config_version = 3"))
+    # Version 2 (before ``selection``) picked with the kernel E alone.
+    path.write_text(to_toml(config).replace("config_version = 3", "config_version = 2").replace('selection = "kernel"\n', ""))
+    assert from_toml(path) == config and config.selection == "kernel"
+    with pytest.raises(TrainError, match="selection"):
+        LearnConfig(selection="nearest")
+    path.write_text(to_toml(config).replace("config_version = 3", "config_version = 4"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -297,6 +302,21 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
             evaluate_policy(AvoidRepeats(other), "two-step", objects="primitives", picks=2, seed=0, out=out)
 
 
+def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
+    """``selection`` reaches every detector of the loop (the round's, which also makes the next
+    round's greedy picks, the final tests' and the detector baselines'), whose folders record it
+    in the policy's identity."""
+    run = tmp_path / "run"
+    config = learn_preset("smoke", budget=6, selection="surface-centre", baselines=("random-region",))
+    learn(prepare_run(run, config, None), run)
+    policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
+                for p in run.glob("**/collection.json")}  # fmt: skip
+    detectors = {k: v for k, v in policies.items() if "collect" not in k}
+    assert set(detectors) == {"rounds/r01/test", "final/seen/two-step", "final/unseen/two-step",
+                              "final/seen/random-region"}  # fmt: skip
+    assert all(v.endswith("selection=surface-centre") for v in detectors.values()), detectors
+
+
 def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -312,9 +332,11 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     monkeypatch.setattr(loop, "learn", fake_learn)
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
-              "--seed", "7", "--out", str(tmp_path / "run")])  # fmt: skip
+              "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
+              "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
+    assert (seen[0].fre_label, seen[0].selection) == ("good-fraction", "surface-centre")
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
