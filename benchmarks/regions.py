@@ -3,11 +3,13 @@ out: regions ranked by the label itself, computed by the run's last SGPA-Net on 
 of the frame (what FRE-Net is trained to predict), against the run's own two-step, random region
 and SGPA-Net over the whole bin, on a finished run's final-test scenes.
 
-    .venv/bin/python benchmarks/regions.py RUN [RUN ...] --out DIR [--picks 150]
+    .venv/bin/python benchmarks/regions.py RUN [RUN ...] --out DIR [--picks N]
         [--labels kernel-area best-point good-fraction] [--objects seen unseen]
 
-Every variant uses the run's last SGPA-Net, the kernel E and the same scenes (seed ``FINAL_SEED``),
-so the region ranking is the only difference; the run's own rows come from its final test. For
+Every variant uses the run's last SGPA-Net, its point selection and label rules, and the scenes
+of its final test (seed ``FINAL_SEED``, ``final_picks`` picks unless ``--picks``), so the region
+ranking is the only difference; the run's own rows come from its final test. Ties between regions
+(best-point labels saturate at 1) are broken at random, not by region order. For
 each labelled frame the script also records how FRE-Net ranks the same regions: the label of
 FRE-Net's first region against the best region's and the mean (a random region's), in the
 label's own units. Reruns resume: finished evaluations are read back from DIR. Prints Markdown.
@@ -16,6 +18,7 @@ label's own units. Reruns resume: finished evaluations are read back from DIR. P
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from collections import Counter
 from pathlib import Path
@@ -24,6 +27,7 @@ import numpy as np
 
 from sim_collect.policies import AvoidRepeats
 from suction_data.dataset.fre import FRE_LABELS, region_labels
+from suction_data.dataset.manifest import write_atomic
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.geometry import GRID_SIZE, grid_points
 from suction_loop.config import from_toml
@@ -37,9 +41,10 @@ class LabelRanked(TwoStepDetector):
     """The two-step detector with its regions ranked by an FRE label computed by SGPA-Net on the
     frame, instead of FRE-Net's prediction of it; FRE-Net's own scores are kept for comparison."""
 
-    def __init__(self, fre, sgpa, label: str, **kw) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, fre, sgpa, label: str, point_rules: bool, **kw) -> None:  # type: ignore[no-untyped-def]
         super().__init__(fre, sgpa, **kw)
-        self.label = label
+        self.label, self.point_rules = label, point_rules
+        self.ties = np.random.default_rng(0)
         self.frames: list[tuple[float, float, float]] = []  # (FRE-Net's first, best, mean) label
         self._camera = None
 
@@ -52,11 +57,13 @@ class LabelRanked(TwoStepDetector):
         slope = slope_degrees(depth_m, (k.fx + k.fy) / 2) if self.rules.max_slope_deg is not None else None
         points = np.concatenate([grid_points(r) for r in regions])
         scores = self.score_points(rgb, depth_m, points).reshape(len(regions), GRID_SIZE, GRID_SIZE)
-        allowed = ~self.blocked(depth_m, k, extrinsics, points, slope).reshape(scores.shape)
+        allowed = np.ones(scores.shape, bool)
+        if self.point_rules:
+            allowed = ~self.blocked(depth_m, k, extrinsics, points, slope).reshape(scores.shape)
         labels, _ = region_labels(scores, allowed, self.good_threshold, self.label)
         fre_first = int(np.argmax(super().score_regions(rgb, depth_m, regions)))
         self.frames.append((float(labels[fre_first]), float(labels.max()), float(labels.mean())))
-        return labels
+        return labels + self.ties.uniform(0, 1e-6, len(labels)).astype(np.float32)
 
 
 def final_networks(run: Path) -> Path:
@@ -64,25 +71,34 @@ def final_networks(run: Path) -> Path:
     return run / "rounds" / f"r{last:02d}"
 
 
-def evaluate(run: Path, out: Path, label: str, side: str, picks: int) -> tuple[PolicyResult, dict]:
+def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> tuple[PolicyResult, dict]:
     config = from_toml(run / "learn.toml")
+    picks = picks or config.final_picks
     objects = config.objects if side == "seen" else config.unseen_objects
-    folder = out / run.name / f"ranked-{label}" / side
+    rd = final_networks(run)
+    (fre, _), (sgpa, sgpa_cfg) = load_run(rd / "fre"), load_run(rd / "sgpa")
+    key = {"run": str(run.resolve()), "label": label, "picks": picks, "sgpa": sgpa_cfg["model_id"]}
+    # Named by the run's full path: two runs called seed-0 in different folders are two runs.
+    folder = out / hashlib.sha256(key["run"].encode()).hexdigest()[:12] / f"ranked-{label}" / side
     done = folder / "result.json"
     if done.exists():
         saved = json.loads(done.read_text())
+        if saved["key"] != key:
+            raise SystemExit(f"{done} was measured for {saved['key']}, not {key}: use another --out")
         return PolicyResult.from_json(saved["result"]), saved["fre_net"]
-    rd = final_networks(run)
-    (fre, _), (sgpa, sgpa_cfg) = load_run(rd / "fre"), load_run(rd / "sgpa")
-    det = LabelRanked(fre, sgpa, label, model_id=f"ranked-{label}:sgpa:{sgpa_cfg['model_id']}")
+    model_id = f"ranked-{label}:sgpa:{sgpa_cfg['model_id']}"
+    det = LabelRanked(fre, sgpa, label, config.fre_point_rules, model_id=model_id, selection=config.selection)
     result = evaluate_policy(
         AvoidRepeats(det), "two-step", objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
     )
     f = np.array(det.frames) if det.frames else np.zeros((0, 3))
+    if len(f) < result.picks:
+        print(f"note: {run} {label} {side}: resumed, FRE-Net's ranking is over the last {len(f)} frames")
     fre_net = {"frames": len(f), "first": f[:, 0].mean() if len(f) else None,
                "best": f[:, 1].mean() if len(f) else None, "mean": f[:, 2].mean() if len(f) else None,
                "first_is_best": float((f[:, 0] >= f[:, 1] - 1e-6).mean()) if len(f) else None}  # fmt: skip
-    done.write_text(json.dumps({"result": result.to_json(), "fre_net": fre_net}, indent=1, sort_keys=True))
+    text = json.dumps({"key": key, "result": result.to_json(), "fre_net": fre_net}, indent=1, sort_keys=True)
+    write_atomic(done, text.encode())
     return result, fre_net
 
 
@@ -95,13 +111,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--picks", type=int, default=150)
+    parser.add_argument("--picks", type=int, help="the run's final_picks otherwise")
     parser.add_argument("--labels", nargs="+", choices=FRE_LABELS, default=list(FRE_LABELS))
     parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen"])
     args = parser.parse_args()
     pooled: dict[tuple[str, str], list] = {}
     print(
-        "| run | region choice | objects | success (95 % CI) | failures | FRE-Net's first / best / mean label |"
+        "| run (FRE label) | region choice | objects | success (95 % CI) | failures | FRE-Net's first / best / mean label |"
     )
     print("|---|---|---|---|---|---|")
     for run in args.runs:
@@ -111,11 +127,7 @@ def main() -> None:
             for policy in ("two-step", "random-region", "full-coverage"):
                 r = own(run, policy, side)
                 if r is not None:
-                    name = (
-                        f"{policy} (the run's own, FRE label {config.fre_label})"
-                        if policy == "two-step"
-                        else policy
-                    )
+                    name = f"{policy} (FRE-Net)" if policy == "two-step" else policy
                     rows.append((name, r, ""))
             for label in args.labels:
                 r, f = evaluate(run, args.out, label, side, args.picks)
@@ -126,7 +138,7 @@ def main() -> None:
                 fails = Counter({k: n for k, n in r.outcomes.items() if k != "held"})
                 fails = ", ".join(f"{k} {n}" for k, n in fails.most_common(3))
                 print(
-                    f"| {run.name} | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {fails} | {fre} |"
+                    f"| {run} ({config.fre_label}) | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {fails} | {fre} |"
                 )
                 acc = pooled.setdefault((name.split(" (")[0], side), [0, 0])
                 acc[0], acc[1] = acc[0] + r.successes, acc[1] + r.picks

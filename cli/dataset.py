@@ -60,7 +60,7 @@ def build(
     ] = None,
     fre_label: Annotated[
         str | None,
-        typer.Option(help="FRE label: best-point (default) or good-fraction (the paper's)."),
+        typer.Option(help="FRE label: best-point (default), kernel-area or good-fraction (the paper's)."),
     ] = None,
     point_rules: Annotated[
         bool | None,

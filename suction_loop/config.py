@@ -190,6 +190,8 @@ def from_toml(path: Path) -> LearnConfig:
         # Written before the FRE label options: its runs labelled FRE regions as the paper does.
         data.setdefault("fre_label", "good-fraction")
         data.setdefault("fre_point_rules", False)
+    if version < 3:
+        data.setdefault("selection", "kernel")  # before the option, every run picked with kernel E
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
     return LearnConfig(**data)

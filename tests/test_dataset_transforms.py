@@ -235,6 +235,17 @@ def test_kernel_area_label_prefers_a_face_to_a_lone_point() -> None:
     assert best[0] == best[11] == 1
     assert area[0] == pytest.approx(1) and area[11] == pytest.approx(KERNEL_E[:, 2].sum() / KERNEL_E.sum())
     assert (area <= best + 1e-6).all()
+    u0 = crop.origin[0]
+    ruled, *_ = score_regions(
+        crop,
+        depth_m,
+        regions,
+        CentreHeightScorer(),
+        label="kernel-area",
+        rule_out=lambda d, p: p[:, 0] + u0 < 270,
+        **kw,
+    )
+    assert ruled[0] == 0 and ruled[11] == pytest.approx(area[11])  # ruled-out points count as 0
     rng = np.random.default_rng(3)
     maps = rng.random((4, 17, 17)).astype(np.float32)
     lopsided = KERNEL_E.copy()

@@ -75,6 +75,14 @@ def _provenance_table(manifest: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
+#: What each FRE label (``suction_data.dataset.fre.FRE_LABELS``) means, in the card's words.
+_FRE_LABEL_WORDS = {
+    "good-fraction": "the fraction of the points it calls good, as in the paper",
+    "best-point": "its probability at the region's best point",
+    "kernel-area": "its probabilities convolved with the paper's kernel E, at the region's best point",
+}
+
+
 def render_card(manifest: dict[str, Any]) -> str:
     counts, balance = manifest["counts"], manifest["class_balance"]
     per = counts["per_split"]
@@ -95,7 +103,7 @@ def render_card(manifest: dict[str, Any]) -> str:
 Pick attempts of a vacuum suction cup in dense clutter, turned into training samples for the two
 networks of Han et al. (2019): **SGPA** samples (32 x 32 px RGB-D patches around a pick point,
 labelled by the vacuum sensor) and **FRE** samples (the bin's 12 candidate regions of 100 x 100 px,
-labelled by the fraction of their 17 x 17 points that an SGPA-Net calls good). Built with
+labelled by an SGPA-Net's scores of their 17 x 17 points: {_FRE_LABEL_WORDS.get(cfg.get("fre_label", "good-fraction"), cfg.get("fre_label"))}). Built with
 suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VERSION}.
 
 ## Where it came from

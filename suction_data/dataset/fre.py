@@ -1,6 +1,6 @@
 """FRE region labels (paper III.C) from the current SGPA-Net's scores of a region's 17 x 17
-candidate points: the kernel-weighted probability of its best area (the default), the
-probability at its best point, or the paper's fraction of points called good.
+candidate points: the probability at its best point (the default), the kernel-weighted
+probability of its best area, or the paper's fraction of points called good.
 
 The scorer is any callable that scores 32 x 32 RGB-D patches, so this module knows nothing of
 torch; ``suction_train`` passes a trained SGPA-Net wrapped as one.
@@ -20,9 +20,10 @@ from suction_data.geometry import KERNEL_E, PixelBox, grid_points
 #: What a region's FRE label measures. ``good-fraction`` (the paper): the share of its points the
 #: scorer calls good. ``best-point``: the scorer's probability at its best point. ``kernel-area``:
 #: the best value of the probability map convolved with the kernel E (normalised to 1), which is
-#: high only where a point and its neighbours are all likely to hold: the criterion by which the
-#: detector's kernel then chooses a point in the region. A lone confident point, which
-#: saturates ``best-point`` in most regions, is worth a tenth of a confident face.
+#: high only where a point and its neighbours are all likely to hold. It is a soft form of how the
+#: detector chooses a point in the region (the kernel over the map of good points, P > 0.5): a
+#: lone confident point, which saturates ``best-point`` in most regions, is worth a tenth of a
+#: confident face, and a face of points at 0.45 is worth 0.45 though the detector takes none.
 FRE_LABELS = ("good-fraction", "best-point", "kernel-area")
 
 
