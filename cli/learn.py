@@ -39,10 +39,12 @@ def learn(
     seed: Annotated[int | None, typer.Option(help="Seed of the whole run (0-999).")] = None,
     schedule: Annotated[str | None, typer.Option(help="Equation (1): intended or printed.")] = None,
     fre_label: Annotated[
-        str | None, typer.Option(help="What FRE labels measure: kernel-area, best-point or good-fraction.")
+        str | None,
+        typer.Option(help="What FRE labels measure: best-point (default), kernel-area or good-fraction."),
     ] = None,
     selection: Annotated[
-        str | None, typer.Option(help="The detector's point among the good ones: kernel or surface-centre.")
+        str | None,
+        typer.Option(help="The detector's point among the good ones: kernel (default) or surface-centre."),
     ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""

@@ -51,8 +51,8 @@ class LearnConfig:
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
     #: What an FRE region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the
-    #: probability at its best point ("best-point", the default), or the paper's share of good
-    #: points ("good-fraction"). The detector picks the best point of the region FRE-Net chooses;
+    #: probability at its best point ("best-point", the default), the kernel-weighted probability
+    #: of its best area ("kernel-area"), or the paper's share of good points ("good-fraction"). The detector picks the best point of the region FRE-Net chooses;
     #: a share of good points favours big faces the network half likes, where picks fail. Same
     #: networks and scenes, 150 seen picks: two-step 74.0 % against 61.3 %, and 68.0 % against
     #: 65.3 % on a second run's networks (docs/benchmarks.md).

@@ -61,8 +61,9 @@ class BuildConfig:
     #: to prefer regions where the detector then finds nothing to take.
     fre_point_rules: bool = True
     #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the probability
-    #: at the region's best point, which is what the detector picks there, or the paper's share of
-    #: good points, which favours big faces the network half likes (docs/benchmarks.md).
+    #: at the region's best point, which is what the detector picks there; the kernel-weighted
+    #: probability of its best area; or the paper's share of good points, which favours big faces
+    #: the network half likes (docs/benchmarks.md).
     fre_label: str = "best-point"
     #: The bin floor's height in the episodes' world (bin) frame; None: no floor rule.
     floor_z: float | None = 0.0
