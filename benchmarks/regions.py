@@ -56,10 +56,13 @@ class LabelRanked(TwoStepDetector):
         k, extrinsics = self._camera
         slope = slope_degrees(depth_m, (k.fx + k.fy) / 2) if self.rules.max_slope_deg is not None else None
         points = np.concatenate([grid_points(r) for r in regions])
-        scores = self.score_points(rgb, depth_m, points).reshape(len(regions), GRID_SIZE, GRID_SIZE)
-        allowed = np.ones(scores.shape, bool)
-        if self.point_rules:
-            allowed = ~self.blocked(depth_m, k, extrinsics, points, slope).reshape(scores.shape)
+        blocked = (
+            self.blocked(depth_m, k, extrinsics, points, slope)
+            if self.point_rules
+            else np.zeros(len(points), bool)
+        )
+        scores = self.score_allowed(rgb, depth_m, points, blocked).reshape(len(regions), GRID_SIZE, GRID_SIZE)
+        allowed = ~blocked.reshape(scores.shape)
         labels, _ = region_labels(scores, allowed, self.good_threshold, self.label)
         fre_first = int(np.argmax(super().score_regions(rgb, depth_m, regions)))
         self.frames.append((float(labels[fre_first]), float(labels.max()), float(labels.mean())))

@@ -3,7 +3,8 @@ points, the kernel E picks the point.
 
 Given one RGB-D frame and the bin's region of interest, ``TwoStepDetector.detect`` scores the 12
 region candidates with FRE-Net in one call and tries them best first: the region's 17 x 17
-points go to SGPA-Net in one call (``InferenceNet`` splits it into chunks on the CPU); if any is good, the kernel E chooses one, and the pixel
+points that the slope and floor rules allow go to SGPA-Net in one call (``InferenceNet`` splits
+it into chunks on the CPU); if any is good, the kernel E chooses one, and the pixel
 becomes a 3-D point and a surface normal. A region without a good point hands over to the next
 best region; when no region has one, the detection reports the bin as empty (nothing pickable
 seen). It is also a collector policy (``__call__``), which is how the self-supervised loop uses it.
@@ -60,7 +61,8 @@ class Detection:
     #: Points ruled out by geometry before the network's say: too steep, or on the bin floor.
     blocked_maps: dict[int, np.ndarray] = field(default_factory=dict)
     points: dict[int, np.ndarray] = field(default_factory=dict)  # (u, v) of each map's points
-    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
+    #: Seconds per stage; "sgpa" includes the geometric rules, which decide what SGPA-Net sees.
+    timings: dict[str, float] = field(default_factory=dict)
     scores: dict[str, float] = field(default_factory=dict)  # the numbers that chose the pick
 
     @property
@@ -164,6 +166,17 @@ class TwoStepDetector:
         p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, PATCH_SIZE)
         return self.sgpa(rgb_input(p_rgb), depth_input(p_depth))
 
+    def score_allowed(
+        self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray
+    ) -> np.ndarray:
+        """(N,) float32 P(good) at the points geometry allows, 0 where ``blocked``: a ruled-out
+        point is never chosen whatever SGPA-Net says, so it is not shown to the network (in a
+        cluttered bin the slope and floor rules rule out about three points in four)."""
+        prob = np.zeros(len(points), np.float32)
+        if not blocked.all():
+            prob[~blocked] = self.score_points(rgb, depth_m, points[~blocked])
+        return prob
+
     def steep(
         self, depth_m: np.ndarray, k: CameraIntrinsics, points: np.ndarray, slope: np.ndarray | None = None
     ) -> np.ndarray:
@@ -251,12 +264,11 @@ class TwoStepDetector:
         for index in order:
             ts = time.perf_counter()
             points = grid_points(regions[index])
-            prob = self.score_points(rgb, depth_m, points).reshape(GRID_SIZE, GRID_SIZE)
-            tm = time.perf_counter()
             if slope is None and self.rules.max_slope_deg is not None:
                 slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
             blocked = self.blocked(depth_m, k, extrinsics, points, slope)
-            prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
+            prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(GRID_SIZE, GRID_SIZE)
+            tm = time.perf_counter()
             good, choice = self._choose(prob, points, exclude, blocked, depth_m)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
             det.blocked_maps[int(index)] = blocked.reshape(prob.shape)
@@ -281,10 +293,9 @@ class TwoStepDetector:
         """SGPA-Net over the whole bin at the two-step grid's spacing, one call; the kernel E
         then chooses over the whole map (the paper's Table II, third column)."""
         points, shape = full_coverage_points(roi)
-        prob = self.score_points(rgb, depth_m, points).reshape(shape)
-        t1 = time.perf_counter()
         blocked = self.blocked(depth_m, k, extrinsics, points, None)
-        prob = np.where(blocked.reshape(prob.shape), 0.0, prob).astype(np.float32)
+        prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(shape)
+        t1 = time.perf_counter()
         good, choice = self._choose(prob, points, exclude, blocked, depth_m)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
         det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points

@@ -31,10 +31,12 @@ from suction_data.synthetic import synthetic_attempts, synthetic_meta
 
 FIXTURE_1_0 = Path(__file__).parent / "data" / "dataset-v1.0"
 FIXTURE_1_1 = Path(__file__).parent / "data" / "dataset-v1.1"
+FIXTURE_1_2 = Path(__file__).parent / "data" / "dataset-v1.2"
 #: Every fixture and the steps that upgrade it to the current version.
 FIXTURES = {
-    FIXTURE_1_0: ["1.0 -> 1.1", "1.1 -> 1.2"],
-    FIXTURE_1_1: ["1.1 -> 1.2"],
+    FIXTURE_1_0: ["1.0 -> 1.1", "1.1 -> 1.2", "1.2 -> 1.3"],
+    FIXTURE_1_1: ["1.1 -> 1.2", "1.2 -> 1.3"],
+    FIXTURE_1_2: ["1.2 -> 1.3"],
 }
 ROT = 16
 
@@ -330,12 +332,11 @@ def test_each_fixture_reads_and_upgrades(tmp_path: Path, fixture: Path) -> None:
     # Read as it is: an older minor is upgraded in memory.
     old = read_manifest(fixture)
     assert old["format"] == {"name": "suction-dataset", "version": DATASET_FORMAT_VERSION, "stored": stored}
-    assert all(e["calibration"] is None for e in old["episodes"])
+    before_1_2 = fixture in (FIXTURE_1_0, FIXTURE_1_1)  # no camera, and the paper's FRE labels
+    assert all((e["calibration"] is None) == before_1_2 for e in old["episodes"])
     # As it was labelled.
-    assert (
-        old["build_config"]["fre_point_rules"] is False
-        and old["build_config"]["fre_label"] == "good-fraction"
-    )
+    labelled = (old["build_config"]["fre_label"], old["build_config"]["fre_point_rules"])
+    assert labelled == (("good-fraction", False) if before_1_2 else ("best-point", True))
     assert validate_dataset(fixture).ok
     copy = tmp_path / "ds"
     shutil.copytree(fixture, copy)
@@ -358,7 +359,9 @@ def test_each_fixture_reads_and_upgrades(tmp_path: Path, fixture: Path) -> None:
     relabelled = tmp_path / "relabelled"
     shutil.copytree(fixture, relabelled)
     # The model that labelled it, under the rule it used: nothing to do; another model: all.
-    assert build_dataset([], relabelled, scorer=_HalfScorer("fixture-height-scorer")).fre_relabelled_frames == 0
+    assert (
+        build_dataset([], relabelled, scorer=_HalfScorer("fixture-height-scorer")).fre_relabelled_frames == 0
+    )
     assert build_dataset([], relabelled, scorer=_HalfScorer()).fre_relabelled_frames > 0
     assert validate_dataset(relabelled).ok
     filter_dataset(fixture, tmp_path / "filtered", DatasetFilter(label=1))
@@ -382,9 +385,10 @@ def test_an_old_dataset_grows_into_the_current_version(
     build_dataset(labs["a"][:1], copy)
     m = json.loads((copy / "manifest.json").read_text())
     assert m["format"]["version"] == DATASET_FORMAT_VERSION and m["counts"]["episodes"] == 3
-    # The new episode records its camera; the old ones stay without (their FRE labels cannot
-    # use the geometric rules).
-    assert sum(e["calibration"] is not None for e in m["episodes"]) == 1
+    # The new episode records its camera; episodes from before 1.2 stay without (their FRE
+    # labels cannot use the geometric rules).
+    calibrated = 1 if fixture in (FIXTURE_1_0, FIXTURE_1_1) else 3
+    assert sum(e["calibration"] is not None for e in m["episodes"]) == calibrated
     assert validate_dataset(copy).ok
 
 
@@ -438,7 +442,7 @@ def test_cli_merge_filter_export_upgrade(
     copy = tmp_path / "old"
     shutil.copytree(FIXTURE_1_0, copy)
     code, out, _ = run(["dataset", "upgrade", str(copy)], capsys)
-    assert code == 0 and "format 1.0 -> 1.2 (1.0 -> 1.1, 1.1 -> 1.2)" in out
+    assert code == 0 and "format 1.0 -> 1.3 (1.0 -> 1.1, 1.1 -> 1.2, 1.2 -> 1.3)" in out
     code, out, _ = run(["dataset", "push", str(tmp_path / "hf"), "--repo", "bad"], capsys)
     assert code == 1
     build_dataset(labs["b"][:1], tmp_path / "metres", dataclasses.replace(CONFIG, depth_unit="m"))

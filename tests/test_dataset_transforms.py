@@ -204,7 +204,8 @@ def test_best_point_label_and_ruled_out_points() -> None:
     labels, good, kept = score_regions(
         crop, depth_m, regions, ColumnScorer(), label="best-point", rule_out=right_half, **kw
     )
-    assert (kept == scores).all()
+    ruled = points_right_of(regions, 320)
+    assert np.isnan(kept[ruled]).all() and (kept[~ruled] == scores[~ruled]).all()  # not scored
     points = np.concatenate([grid_points(r, 17) for r in regions]).reshape(12, 17, 17, 2)
     assert not good[points[..., 0] >= 320].any() and good[(points[..., 0] < 320) & (scores > 0.35)].all()
     allowed_best = np.where(points[..., 0] < 320, scores, 0).reshape(12, -1).max(axis=1)
@@ -253,6 +254,10 @@ def test_kernel_area_label_prefers_a_face_to_a_lone_point() -> None:
     for e in (KERNEL_E, lopsided):
         conv = [cv2.filter2D(m, -1, cv2.flip(e, -1), borderType=cv2.BORDER_CONSTANT).max() for m in maps]
         assert kernel_area(maps, e) == pytest.approx(np.array(conv) / e.sum(), rel=1e-5)
+
+
+def points_right_of(regions: list[PixelBox], u: int) -> np.ndarray:
+    return np.concatenate([grid_points(r, 17) for r in regions]).reshape(12, 17, 17, 2)[..., 0] >= u
 
 
 def regions_right_of(regions: list[PixelBox], u: int) -> np.ndarray:

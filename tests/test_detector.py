@@ -102,7 +102,10 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
             p[at] = 0.9
         return p
 
-    det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32").detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    # The slope rule off: every point is scored, so a patch's place in the calls is its point's.
+    det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None).detect(
+        rgb, depth, INTRINSICS, roi
+    )  # type: ignore[arg-type]
     assert sum(calls) == 3 * 289
     assert det.region_index == 2 and not det.empty
     region = det.region
@@ -151,8 +154,9 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
             p[at] = 0.3
         return p
 
-    # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules out.
-    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None)  # type: ignore[arg-type]
+    # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules
+    # out; no slope rule either, so that every point is scored and found by its place in the calls.
+    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None, max_slope_deg=None)  # type: ignore[arg-type]
     action = guess(frame, roi, np.random.default_rng(0))
     assert (
         action is not None
@@ -219,6 +223,32 @@ def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     assert not off.steep(tilted, INTRINSICS, pts).any()
 
 
+def test_points_ruled_out_by_geometry_are_not_scored() -> None:
+    """SGPA-Net sees only the points the slope and floor rules allow; the others are 0 in the map,
+    in the two-step detector and over the whole bin alike."""
+    from suction_data.synthetic import EXTRINSICS
+
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    seen: list[int] = []
+
+    def count(r, d):
+        seen.append(len(r))
+        return torch.full((len(r),), 0.7)
+
+    det = TwoStepDetector(fre, _Fixed("sgpa", count), precision="fp32")  # type: ignore[arg-type]
+    found = det.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
+    blocked = found.blocked_maps[0]
+    assert found.region_index == 0 and 0 < blocked.sum() < blocked.size
+    assert sum(seen) == (~blocked).sum()
+    assert (found.sgpa_maps[0][blocked] == 0).all() and (found.sgpa_maps[0][~blocked] == pytest.approx(0.7))
+    seen.clear()
+    full = TwoStepDetector(None, _Fixed("sgpa", count), mode="full-coverage", precision="fp32")  # type: ignore[arg-type]
+    whole = full.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
+    assert sum(seen) == (~whole.blocked_maps[-1]).sum() < whole.blocked_maps[-1].size
+
+
 def test_bf16_inference_agrees_with_fp32_and_leaves_the_model_alone() -> None:
     torch.manual_seed(0)
     model = create_model("sgpa-tiny").eval()
@@ -246,7 +276,9 @@ def test_inference_in_chunks_gives_each_patch_its_own_score() -> None:
     whole = InferenceNet(model, rt, max_batch=1000)(x_rgb, x_depth)
     chunked = InferenceNet(model, rt, max_batch=16)(x_rgb, x_depth)
     assert chunked.shape == (70,) and np.allclose(chunked, whole, atol=1e-6)
-    assert np.allclose(InferenceNet(model, rt, max_batch=16)(x_rgb[::-1], x_depth[::-1]), whole[::-1], atol=1e-6)
+    assert np.allclose(
+        InferenceNet(model, rt, max_batch=16)(x_rgb[::-1], x_depth[::-1]), whole[::-1], atol=1e-6
+    )
     assert InferenceNet(model, rt).max_batch == 128
     with pytest.raises(ValueError, match="max_batch"):
         InferenceNet(model, rt, max_batch=0)

@@ -19,7 +19,9 @@ DATASET_MAJOR = 1
 #: can be merged without losing which setting labelled which sample.
 #: 1.2 added each episode's camera ``calibration`` (intrinsics and pose) to the manifest, which
 #: the FRE labels' geometric rules need (shards unchanged).
-DATASET_MINOR = 2
+#: 1.3: FRE ``score_maps`` may hold NaN, at points the geometric rules ruled out, which are no
+#: longer scored (every label counts them as 0); a 1.2 map, fully scored, is a valid 1.3 map.
+DATASET_MINOR = 3
 DATASET_FORMAT_VERSION = f"{DATASET_MAJOR}.{DATASET_MINOR}"
 
 MANIFEST = "manifest.json"

@@ -97,20 +97,23 @@ def score_regions(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(labels (R,), good maps (R, grid, grid) uint8, score maps (R, grid, grid) float32).
 
-    All ``R * grid * grid`` patches go to the scorer in one call. ``rule_out(depth_m, points)``
-    (points in the crop's pixels) marks points that are not good whatever the score: the
-    detector's geometric rules. Score maps keep the scorer's own numbers. ``label``: one of
-    ``FRE_LABELS``.
+    The patches of all ``R * grid * grid`` points go to the scorer in one call, except those
+    ``rule_out(depth_m, points)`` (points in the crop's pixels) marks as not good whatever the
+    score: the detector's geometric rules. Score maps hold the scorer's own numbers, and NaN at
+    ruled-out points, which are not scored. ``label``: one of ``FRE_LABELS``.
     """
     ou, ov = crop.origin
     points = np.concatenate([grid_points(r, grid) for r in regions]) - np.array([ou, ov])
-    rgb_p, depth_p = patches_at(crop.rgb, depth_m, points, patch)
-    scores = np.asarray(scorer(rgb_p, depth_p), dtype=np.float32).reshape(len(regions), grid, grid)
-    allowed = np.ones(scores.shape, bool)
-    if rule_out is not None:
-        allowed = ~rule_out(depth_m, points).reshape(scores.shape)
-    labels, good = region_labels(scores, allowed, good_threshold, label)
-    return labels, good, scores
+    allowed = np.ones(len(points), bool) if rule_out is None else ~rule_out(depth_m, points)
+    # Every label counts a ruled-out point as 0 whatever its score, so it is not scored: in a
+    # cluttered bin that is about three points in four, and scoring is the cost of labelling.
+    scores = np.full(len(points), np.nan, np.float32)
+    if allowed.any():
+        rgb_p, depth_p = patches_at(crop.rgb, depth_m, points[allowed], patch)
+        scores[allowed] = np.asarray(scorer(rgb_p, depth_p), dtype=np.float32)
+    shape = (len(regions), grid, grid)
+    labels, good = region_labels(scores.reshape(shape), allowed.reshape(shape), good_threshold, label)
+    return labels, good, scores.reshape(shape)
 
 
 def region_labels(

@@ -68,11 +68,17 @@ def _1_1_to_1_2(m: Manifest) -> None:
         m["fre_label_model"].setdefault("rule", rule)
 
 
+def _1_2_to_1_3(m: Manifest) -> None:
+    # 1.3 only allows what 1.2 never wrote (NaN in score maps): a 1.2 manifest is a 1.3 one.
+    del m
+
+
 #: From each version, the step to the next. A new format version adds one entry here, a test
 #: fixture written by it under ``tests/data/``, and a line in ``docs/versioning.md``.
 STEPS: dict[tuple[int, int], Step] = {
     (1, 0): Step((1, 1), _1_0_to_1_1),
     (1, 1): Step((1, 2), _1_1_to_1_2),
+    (1, 2): Step((1, 3), _1_2_to_1_3),
 }
 
 CURRENT = (DATASET_MAJOR, DATASET_MINOR)

@@ -1,0 +1,111 @@
+"""FRE labelling with a trained SGPA-Net on real frames: scoring only the points the geometric
+rules allow (what ``score_regions`` does) against scoring all 3,468 points of a frame and
+applying the rules afterwards (what it did before dataset format 1.3), in the same run.
+
+    .venv/bin/python benchmarks/fre_labelling.py FRE_DATASET SGPA_RUN [--frames 30] [--repeats 3]
+
+FRE_DATASET is a built dataset with FRE frames and camera calibrations (a `suction learn`
+round's ``fre-data``, or any ``suction build-dataset`` output); SGPA_RUN the SGPA training run
+that labels them. Prints a Markdown table of medians over the repeats, the share of points the
+rules rule out, and the largest label difference between the two ways (0 unless the network's
+float rounding depends on the batch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+
+from suction_data.dataset import BuildConfig, read_manifest
+from suction_data.dataset.build import point_rules_for
+from suction_data.dataset.fre import FrameCrop, region_labels, score_regions
+from suction_data.dataset.normalize import depth_to_metres
+from suction_data.geometry import PixelBox, grid_points
+from suction_train.scorer import SGPAScorer
+
+
+def frames(root: Path, limit: int) -> list[tuple[FrameCrop, np.ndarray, list[PixelBox], object]]:
+    manifest = read_manifest(root)
+    config = BuildConfig.from_json(manifest["build_config"])
+    out = []
+    for entry in manifest["episodes"]:
+        rules = point_rules_for(config, entry)
+        for shard in (s for s in entry["shards"] if s["kind"] == "fre"):
+            cols = pq.read_table(root / shard["path"]).to_pydict()
+            for j in range(len(cols["roi"])):
+                h, w = cols["crop_height"][j], cols["crop_width"][j]
+                unit = np.uint16 if config.depth_unit == "mm" else np.float32
+                raw = np.frombuffer(cols["depth"][j], unit).reshape(h, w)
+                rgb = np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3)
+                crop = FrameCrop(
+                    rgb, raw, (cols["crop_u0"][j], cols["crop_v0"][j]), PixelBox(*cols["roi"][j])
+                )
+                rule_out = None if rules is None else partial(rules, origin=crop.origin)
+                regions = [PixelBox(*r) for r in cols["regions"][j]]
+                out.append((crop, depth_to_metres(raw, config.depth_unit), regions, rule_out))
+                if len(out) == limit:
+                    return out
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dataset", type=Path)
+    parser.add_argument("sgpa", type=Path)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    todo = frames(args.dataset, args.frames)
+    if not todo or any(f[3] is None for f in todo):
+        raise SystemExit("the dataset needs FRE frames with camera calibrations (format 1.2 or later)")
+    scorer = SGPAScorer(args.sgpa)
+    kw = dict(grid=17, patch=32, good_threshold=0.5, label="best-point")
+    # Which points the rules rule out, and the labels of scoring everything first.
+    ruled = []
+    for crop, depth, regions, rule_out in todo:
+        _, _, s = score_regions(crop, depth, regions, scorer, rule_out=rule_out, **kw)
+        ruled.append(np.isnan(s).mean())
+
+    def allowed_only() -> list[np.ndarray]:
+        return [score_regions(c, d, r, scorer, rule_out=ro, **kw)[0] for c, d, r, ro in todo]
+
+    def everything() -> list[np.ndarray]:
+        labels = []
+        for crop, depth, regions, rule_out in todo:
+            _, _, scores = score_regions(crop, depth, regions, scorer, **kw)  # no rule_out: all scored
+            ou, ov = crop.origin
+            points = np.concatenate([grid_points(r, 17) for r in regions]) - np.array([ou, ov])
+            allowed = ~rule_out(depth, points).reshape(scores.shape)
+            labels.append(region_labels(scores, allowed, 0.5, "best-point")[0])
+        return labels
+
+    times: dict[str, list[float]] = {"all points, rules after (before 1.3)": [], "allowed points only": []}
+    results = {}
+    for _ in range(args.repeats):
+        for name, fn in (
+            ("all points, rules after (before 1.3)", everything),
+            ("allowed points only", allowed_only),
+        ):
+            t0 = time.perf_counter()
+            results[name] = fn()
+            times[name].append(time.perf_counter() - t0)
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(*results.values(), strict=True))
+    base = statistics.median(times["all points, rules after (before 1.3)"])
+    print(f"{len(todo)} frames, {args.repeats} repeats, torch threads {torch.get_num_threads()}, "
+          f"precision {'bf16' if scorer.rt.bf16 else 'fp32'}; points ruled out: {np.mean(ruled):.1%} "
+          f"(frames {min(ruled):.0%} - {max(ruled):.0%}); largest label difference {diff:.2e}\n")  # fmt: skip
+    print("| FRE labelling | median s | frames/s | speed-up |\n|---|---|---|---|")
+    for name, ts in times.items():
+        t = statistics.median(ts)
+        print(f"| {name} | {t:.2f} | {len(todo) / t:.2f} | {base / t:.2f}x |")
+
+
+if __name__ == "__main__":
+    main()
