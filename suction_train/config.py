@@ -52,7 +52,7 @@ class TrainConfig:
 
     @property
     def loss(self) -> str:
-        return "CrossEntropyLoss" if self.task == "sgpa" else "MSELoss"
+        return "CrossEntropyLoss" if self.task == "sgpa" else "BCEWithLogitsLoss"
 
     def to_json(self) -> dict[str, Any]:
         return {**asdict(self), "loss": self.loss}

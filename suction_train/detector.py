@@ -247,6 +247,10 @@ class TwoStepDetector:
         if self.mode == "two-step":
             fre_scores = self.score_regions(rgb, depth_m, regions)
             order = np.argsort(-fre_scores, kind="stable")
+            if rng is not None and len(np.unique(fre_scores)) < len(fre_scores):
+                # Tied regions (an FRE-Net saturated at 1) are tried in random order, not always
+                # from the bin's top-left corner.
+                order = np.lexsort((rng.permutation(len(regions)), -fre_scores))
         else:
             fre_scores = np.full(len(regions), np.nan, np.float32)
             order = (rng if rng is not None else np.random.default_rng()).permutation(len(regions))

@@ -114,23 +114,23 @@ class TwoStreamNet(nn.Module):
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """``rgb`` (N, 3, S, S) standardised; ``depth`` (N, 1, S, S) relative depth.
 
-        Returns logits (N, 2) for SGPA-Net, or the predicted region label (N,) in [0, 1] for
-        FRE-Net (``suction_data.dataset.fre.FRE_LABELS``).
+        Returns logits: (N, 2) for SGPA-Net, and (N,) for FRE-Net, whose region label (in
+        [0, 1], ``suction_data.dataset.fre.FRE_LABELS``) is their sigmoid (``probability``).
+        FRE-Net trains on the logit, so that a confident output keeps its gradient: through a
+        sigmoid that rounds to 1, a squared error has none.
         """
         # The paper's (depth, depth, depth); contiguous, or convolutions take a slow path.
         d = depth.expand(-1, 3, -1, -1).contiguous(memory_format=_layout(depth))
         x = torch.cat([self.rgb(rgb), self.depth(d)], dim=1)
         out = self.head(self.fuse(x))
-        if self.spec.task == "fre":
-            return torch.sigmoid(out.squeeze(1))
-        return out
+        return out.squeeze(1) if self.spec.task == "fre" else out
 
     def probability(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """P(good) for SGPA-Net; the region label itself for FRE-Net."""
         out = self(rgb, depth)
         # Softmax in fp32: bf16 logits would quantise probabilities near 1 to steps of 0.004,
         # and the detector ranks points by them.
-        return out.float().softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else out
+        return out.float().softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else torch.sigmoid(out.float())
 
 
 _REGISTRY: dict[str, Callable[[], ModelSpec]] = {}

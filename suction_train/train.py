@@ -118,7 +118,10 @@ def _optimizer(config: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
 
 def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module:
     if config.task == "fre":
-        return nn.MSELoss()
+        # Cross-entropy against the soft label, on the logit: its gradient (sigmoid - label) never
+        # vanishes, where a squared error through the sigmoid does once the output saturates; an
+        # FRE-Net trained so on labels near 1 could stop at 1.0 for every region (docs/training.md).
+        return nn.BCEWithLogitsLoss()
     if not config.balance_classes:
         return nn.CrossEntropyLoss()
     train = read_manifest(dataset)["counts"]["per_split"]["train"]
@@ -138,7 +141,7 @@ def evaluate(model: TwoStreamNet, stream: ShardStream, rt: Runtime, loss_fn: nn.
             out = model(rgb, depth).float()
             losses += float(loss_fn(out, target)) * len(target)
             n += len(target)
-            outs.append(out.softmax(1)[:, 1] if model.spec.task == "sgpa" else out)
+            outs.append(out.softmax(1)[:, 1] if model.spec.task == "sgpa" else torch.sigmoid(out))
             targets.append(target)
     pred = torch.cat(outs).cpu().numpy()
     truth = torch.cat(targets).cpu().numpy()

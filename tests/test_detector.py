@@ -223,6 +223,25 @@ def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     assert not off.steep(tilted, INTRINSICS, pts).any()
 
 
+def test_tied_regions_are_tried_in_random_order() -> None:
+    """An FRE-Net that says 1 for every region does not send every pick to the first region."""
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    flat = _Fixed("fre", lambda r, d: torch.ones(len(r)))
+    sgpa = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9))
+    det = TwoStepDetector(flat, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    assert det.detect(rgb, depth, INTRINSICS, roi).region_index == 0  # no rng: stable order
+    picked = {
+        det.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)
+    }
+    assert len(picked) > 2
+    ranked = _Fixed("fre", lambda r, d: torch.linspace(0.1, 0.9, 12)[: len(r)])
+    det = TwoStepDetector(ranked, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    assert {
+        det.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(4)
+    } == {11}
+
+
 def test_points_ruled_out_by_geometry_are_not_scored() -> None:
     """SGPA-Net sees only the points the slope and floor rules allow; the others are 0 in the map,
     in the two-step detector and over the whole bin alike."""

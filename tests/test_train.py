@@ -40,8 +40,8 @@ def test_every_small_model_runs_forward_and_backward(name: str) -> None:
     assert out.shape == ((3, 2) if model.spec.task == "sgpa" else (3,))
     out.float().sum().backward()
     assert all(p.grad is not None for p in model.parameters())
-    if model.spec.task == "fre":
-        assert ((out >= 0) & (out <= 1)).all()
+    p = model.probability(torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    assert p.shape == (3,) and ((p >= 0) & (p <= 1)).all()
 
 
 @pytest.mark.slow
@@ -145,6 +145,20 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert result.complete and "val_mse" in result.best and "val_mae" in result.best
 
 
+def test_a_saturated_fre_net_still_learns() -> None:
+    """FRE-Net's loss is taken on its logit: where its sigmoid has rounded to 1 (a logit of 30),
+    a label of 0.9 still pulls the logit down by about 0.1, where a squared error through the
+    sigmoid gives exactly nothing and leaves the network stuck at 1 for every region."""
+    from suction_train.train import _loss
+
+    logit = torch.tensor([30.0], requires_grad=True)
+    _loss(preset("smoke", "fre"), Path("unused"), torch.device("cpu"))(logit, torch.tensor([0.9])).backward()
+    assert torch.sigmoid(logit.detach()) == 1.0 and logit.grad.item() == pytest.approx(0.1, abs=1e-6)
+    through = torch.tensor([30.0], requires_grad=True)
+    torch.nn.functional.mse_loss(torch.sigmoid(through), torch.tensor([0.9])).backward()
+    assert through.grad.item() == 0.0
+
+
 @pytest.mark.skipif(sys.platform != "linux", reason="gloo over loopback")
 def test_ddp_two_processes_agree(tmp_path: Path, dataset: Path) -> None:
     """torchrun with 2 CPU processes (gloo): both ranks end with the same weights."""
@@ -163,8 +177,20 @@ save_file(state, os.path.join({str(tmp_path)!r}, "rank-" + os.environ["RANK"] + 
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517", str(script)],
-        env=env, capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            "29517",
+            str(script),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     dumps = sorted(tmp_path.glob("rank-*.safetensors"))
