@@ -95,7 +95,9 @@ def main() -> None:
                     for k in stages:
                         stages[k].append(d.timings[k])
                     t0 = time.perf_counter()
-                    prob = det.score_points(rgb, depth, pts).reshape(shape)
+                    # Full coverage as the detector's own mode runs it: ruled-out points not scored.
+                    blocked = det.blocked(depth, INTRINSICS, None, pts)
+                    prob = det.score_allowed(rgb, depth, pts, blocked).reshape(shape)
                     select_point((prob > 0.5).astype(np.uint8), prob)
                     full.append(time.perf_counter() - t0)
                 two = statistics.median(stages["total"])

@@ -85,4 +85,8 @@ def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
 app.command("sgpa")(
     _command("sgpa", "Train SGPA-Net (cross-entropy; SGD in the paper preset) on the dataset's SGPA patches.")
 )
-app.command("fre")(_command("fre", "Train FRE-Net (Adam, MSE) on the dataset's labelled FRE regions."))
+app.command("fre")(
+    _command(
+        "fre", "Train FRE-Net (Adam, cross-entropy on the soft label) on the dataset's labelled FRE regions."
+    )
+)

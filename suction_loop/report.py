@@ -90,8 +90,12 @@ def write_report(run: str | Path) -> Path:
         axes[0].set_title("SGPA-Net, last round")
         axes[0].legend(fontsize=7)
     if fre:
-        axes[1].plot([m["epoch"] for m in fre], [m["train_loss"] for m in fre], label="train MSE")
-        axes[1].plot([m["epoch"] for m in fre], [m["val_mse"] for m in fre], label="val MSE")
+        # The training loss is cross-entropy (about 0.3 at best on labels near 0.9), MSE is near 0:
+        # each on its own axis.
+        axes[1].plot([m["epoch"] for m in fre], [m["train_loss"] for m in fre], label="train loss (BCE)")
+        twin = axes[1].twinx()
+        twin.plot([m["epoch"] for m in fre], [m["val_mse"] for m in fre], "C1", label="val MSE")
+        twin.legend(fontsize=7, loc="upper center")
         axes[1].set_title("FRE-Net, last round")
         axes[1].legend(fontsize=7)
     axes[2].plot(

@@ -71,8 +71,16 @@ class InferenceNet:
             d = torch.from_numpy(np.ascontiguousarray(x_depth)).to(
                 self.rt.device, dtype=self.dtype, memory_format=self.fmt
             )
+            n = len(r)
+            if self._compiled:
+                # A compiled network is specialised to each batch size it sees, and the detector's
+                # batches (the points the rules allow) vary with every region: pad to a few sizes
+                # so that it compiles a handful of times, not once per detection.
+                size = compiled_batch(n, self.max_batch)
+                r = torch.cat([r, r.new_zeros((size - n, *r.shape[1:]))]) if size > n else r
+                d = torch.cat([d, d.new_zeros((size - n, *d.shape[1:]))]) if size > n else d
             try:
-                out = self._run(r, d).float()
+                out = self._run(r, d).float()[:n]
             except Exception as exc:  # inductor raises many types when it cannot build a kernel
                 if not self._compiled:
                     raise
@@ -80,10 +88,16 @@ class InferenceNet:
                     f"torch.compile failed, running uncompiled: {exc}", RuntimeWarning, stacklevel=2
                 )
                 self._run, self._compiled = self.model.probability, False
-                out = self._run(r, d).float()
+                out = self._run(r, d).float()[:n]
         if self.rt.device.type == "cuda":
             torch.cuda.synchronize()
         return out.cpu().numpy()
+
+
+def compiled_batch(n: int, max_batch: int) -> int:
+    """The batch a compiled network runs ``n`` patches in: the next power of two from 16 up,
+    and never above ``max_batch`` (a chunk is at most that): on the CPU 16 to 128, five sizes."""
+    return max(n, min(max(16, 1 << (n - 1).bit_length()), max_batch))
 
 
 def default_max_batch(rt: Runtime) -> int:

@@ -184,7 +184,7 @@ class ColumnScorer:
 
 def test_best_point_label_and_ruled_out_points() -> None:
     """``best-point`` labels a region with its best allowed point's probability; ruled-out points
-    are never good and never a region's best, while the score maps keep the scorer's numbers."""
+    are never good and never a region's best, and never scored (NaN in the score maps)."""
     rgb = np.zeros((480, 640, 3), np.uint8)
     rgb[..., 0] = (np.arange(640) // 4).astype(np.uint8)[None, :]  # the scorer reads u back
     depth_mm = np.full((480, 640), 700, np.uint16)
@@ -201,9 +201,17 @@ def test_best_point_label_and_ruled_out_points() -> None:
     def right_half(depth: np.ndarray, points: np.ndarray) -> np.ndarray:
         return points[:, 0] + u0 >= 320
 
+    seen: list[int] = []
+
+    def scorer(rgb_p: np.ndarray, depth_p: np.ndarray) -> np.ndarray:
+        seen.append(len(rgb_p))
+        return ColumnScorer()(rgb_p, depth_p)
+
+    scorer.id = "test-column"  # type: ignore[attr-defined]
     labels, good, kept = score_regions(
-        crop, depth_m, regions, ColumnScorer(), label="best-point", rule_out=right_half, **kw
+        crop, depth_m, regions, scorer, label="best-point", rule_out=right_half, **kw
     )
+    assert seen == [int((~points_right_of(regions, 320)).sum())]  # only allowed points are scored
     ruled = points_right_of(regions, 320)
     assert np.isnan(kept[ruled]).all() and (kept[~ruled] == scores[~ruled]).all()  # not scored
     points = np.concatenate([grid_points(r, 17) for r in regions]).reshape(12, 17, 17, 2)

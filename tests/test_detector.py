@@ -9,7 +9,7 @@ import torch
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.detector import TwoStepDetector
-from suction_train.inference import InferenceNet
+from suction_train.inference import InferenceNet, compiled_batch
 from suction_train.models import create_model
 from suction_train.selection import KERNEL_PRINTED, KERNEL_SYMMETRIC, kernel, select_point, selection_map
 from suction_train.train import runtime
@@ -314,6 +314,33 @@ def test_compiled_inference_agrees_with_eager() -> None:
     eager = InferenceNet(model, rt)(x_rgb, x_depth)
     compiled = InferenceNet(model, rt, compile=True)(x_rgb, x_depth)
     assert np.allclose(eager, compiled, atol=1e-4)
+
+
+def test_compiled_inference_runs_a_few_batch_sizes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A compiled network sees only padded power-of-two batches (it is specialised to each size),
+    and each patch still gets its own score."""
+    shapes: list[int] = []
+
+    def recording_compile(fn, **kw):
+        def run(r, d):
+            shapes.append(len(r))
+            return fn(r, d)
+
+        return run
+
+    monkeypatch.setattr(torch, "compile", recording_compile)
+    torch.manual_seed(0)
+    model = create_model("sgpa-tiny").eval()
+    rt = runtime("fp32", "cpu")
+    rng = np.random.default_rng(2)
+    x_rgb = rng.normal(size=(300, 3, 32, 32)).astype(np.float32)
+    x_depth = rng.normal(size=(300, 1, 32, 32)).astype(np.float32)
+    eager = InferenceNet(model, rt)
+    compiled = InferenceNet(model, rt, compile=True)
+    for n in (1, 5, 17, 40, 100, 129, 300):
+        assert np.allclose(compiled(x_rgb[:n], x_depth[:n]), eager(x_rgb[:n], x_depth[:n]), atol=1e-6)
+    assert set(shapes) <= {16, 32, 64, 128} and max(shapes) == 128
+    assert compiled_batch(3, 128) == 16 and compiled_batch(100, 128) == 128 and compiled_batch(5, 4) == 5
 
 
 def test_a_failed_compile_falls_back_to_eager(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -22,7 +22,9 @@ def test_schedule_matches_equation_one() -> None:
     a_e, a_s, a_d = 0.05, 0.8, 2000
     for n in (0, 100, 1000, 5000, 50_000):
         assert greedy_probability(n) == pytest.approx(1 - (a_e + (a_s - a_e) * math.exp(-n / a_d)))
-        assert greedy_probability(n, form="printed") == pytest.approx(1 - (a_e + (a_s - a_e)) * math.exp(-n / a_d))
+        assert greedy_probability(n, form="printed") == pytest.approx(
+            1 - (a_e + (a_s - a_e)) * math.exp(-n / a_d)
+        )
     assert greedy_probability(0) == pytest.approx(0.2)
     assert greedy_probability(10**7) == pytest.approx(0.95)  # 5 % exploration for ever
     assert greedy_probability(10**7, form="printed") == pytest.approx(1.0)
@@ -87,7 +89,11 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
     assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
     # Version 2 (before ``selection``) picked with the kernel E alone.
-    path.write_text(to_toml(config).replace("config_version = 3", "config_version = 2").replace('selection = "kernel"\n', ""))
+    path.write_text(
+        to_toml(config)
+        .replace("config_version = 3", "config_version = 2")
+        .replace('selection = "kernel"\n', "")
+    )
     assert from_toml(path) == config and config.selection == "kernel"
     with pytest.raises(TrainError, match="selection"):
         LearnConfig(selection="nearest")
@@ -112,8 +118,13 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     for r in rounds:
         assert r["test"]["picks"] == 3 and r["sgpa"]["best"] and r["fre"]["best"]
         assert r["fre_data"]["label_model"]["id"].startswith("sgpa-tiny:")
-        fre_data = json.loads((smoke_run / "rounds" / f"r{r['round']:02d}" / "fre-data" / "manifest.json").read_text())
-        assert fre_data["build_config"]["fre_label"] == "best-point" and fre_data["build_config"]["fre_point_rules"]
+        fre_data = json.loads(
+            (smoke_run / "rounds" / f"r{r['round']:02d}" / "fre-data" / "manifest.json").read_text()
+        )
+        assert (
+            fre_data["build_config"]["fre_label"] == "best-point"
+            and fre_data["build_config"]["fre_point_rules"]
+        )
         assert all(e["calibration"] is not None for e in fre_data["episodes"])  # the floor rule can work
     final = {(f["policy"], f["objects"]) for f in summary["final"]}
     assert final == {("two-step", "primitives"), ("two-step", "primitives-unseen"), ("random", "primitives")}
@@ -123,7 +134,13 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     report = (smoke_run / "report" / "report.md").read_text()
     assert "Figure 10" in report and "Table II" in report and "## Why picks failed" in report
     assert "## Why picks failed" in (smoke_run / "final" / "results.md").read_text()
-    for png in ("fig10_learning.png", "fig11_12_final.png", "fig13_comparison.png", "class_balance.png", "training.png"):
+    for png in (
+        "fig10_learning.png",
+        "fig11_12_final.png",
+        "fig13_comparison.png",
+        "class_balance.png",
+        "training.png",
+    ):
         assert (smoke_run / "report" / png).stat().st_size > 1000
     assert (smoke_run / "final" / "results.json").exists()
     assert from_toml(smoke_run / "learn.toml") == learn_preset("smoke")
@@ -149,9 +166,7 @@ QUICK = ["pick:4", "r01.fre-data", "final.seen.two-step"]
 SLOW = ["r01.build", "r01.sgpa", "r01.fre", "r01.test", "r02.collect", "pick:9", "final.unseen.two-step"]
 
 
-@pytest.mark.parametrize(
-    "kill_at", QUICK + [pytest.param(s, marks=pytest.mark.slow) for s in SLOW]
-)
+@pytest.mark.parametrize("kill_at", QUICK + [pytest.param(s, marks=pytest.mark.slow) for s in SLOW])
 def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill_at: str) -> None:
     """Kill the loop as a stage starts (or at the n-th pick), rerun the same command, and end
     with the same results as the run that was never killed."""
@@ -202,11 +217,25 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())[0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     with pytest.raises(SystemExit) as e:
-        main(["evaluate", "--policy", "two-step", "--objects", "primitives", "--picks", "1", "--out", str(tmp_path / "x")])
+        main(
+            [
+                "evaluate",
+                "--policy",
+                "two-step",
+                "--objects",
+                "primitives",
+                "--picks",
+                "1",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
     assert e.value.code == 1 and "needs --model" in capsys.readouterr().err
 
 
-def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_detect_on_a_frame_from_disk(
+    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     import cv2
 
     from cli.main import main
@@ -217,7 +246,9 @@ def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: py
     cv2.imwrite(str(tmp_path / "rgb.png"), frame.rgb[..., ::-1])
     cv2.imwrite(str(tmp_path / "depth.png"), frame.depth.data)
     k, roi = frame.intrinsics, episode.meta.bin_roi
-    (tmp_path / "calib.json").write_text(json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "roi": list(roi.as_tuple())}))
+    (tmp_path / "calib.json").write_text(
+        json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy, "roi": list(roi.as_tuple())})
+    )
     last = smoke_run / "rounds" / "r02"
     args = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"), "--calib",
             str(tmp_path / "calib.json"), "--model", str(last / "fre"), "--model", str(last / "sgpa"),
@@ -239,7 +270,9 @@ def test_detect_on_a_frame_from_disk(smoke_run: Path, tmp_path: Path, capsys: py
     if info["point"] is not None:
         world = frame.extrinsics.matrix @ np.array([*info["point"], 1.0])
         assert world[2] >= 0.01
-    (tmp_path / "calib.json").write_text(json.dumps({**calib, "extrinsics": {"translation": [0, 0, 1], "rotation": [0, 0, 0, 2]}}))
+    (tmp_path / "calib.json").write_text(
+        json.dumps({**calib, "extrinsics": {"translation": [0, 0, 1], "rotation": [0, 0, 0, 2]}})
+    )
     with pytest.raises(SystemExit) as e:
         main(args)
     assert e.value.code == 1 and "unit norm" in capsys.readouterr().err
@@ -270,7 +303,9 @@ def test_evaluation_counts_best_guesses_and_arrangements(tmp_path: Path) -> None
             action = self.inner(frame, roi, rng)
             return replace(action, scores={"best_guess": 1.0}) if self.calls % 2 else action
 
-    result = evaluate_policy(Hesitant(), "hesitant", objects="primitives", picks=4, seed=0, out=tmp_path / "e")
+    result = evaluate_policy(
+        Hesitant(), "hesitant", objects="primitives", picks=4, seed=0, out=tmp_path / "e"
+    )
     assert result.picks == 4 and result.arrangements == 2
     assert result.best_guesses == 2  # calls 1 and 5 (call 3 declined, calls 2 and 4 were confident)
     assert result.best_guess_successes is not None and 0 <= result.best_guess_successes <= 2

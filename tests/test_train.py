@@ -40,8 +40,12 @@ def test_every_small_model_runs_forward_and_backward(name: str) -> None:
     assert out.shape == ((3, 2) if model.spec.task == "sgpa" else (3,))
     out.float().sum().backward()
     assert all(p.grad is not None for p in model.parameters())
-    p = model.probability(torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    x = (torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    p = model.eval().probability(*x)
     assert p.shape == (3,) and ((p >= 0) & (p <= 1)).all()
+    with torch.no_grad():  # forward gives logits (training's losses take them), probability maps them
+        out = model(*x).float()
+    assert torch.allclose(p, out.softmax(1)[:, 1] if model.spec.task == "sgpa" else torch.sigmoid(out))
 
 
 @pytest.mark.slow
