@@ -49,8 +49,19 @@ def save_weights(path: Path, model: torch.nn.Module, metadata: dict[str, str]) -
 
 
 def file_id(path: Path) -> str:
-    """A model's id: the first 16 hex digits of its weights file's sha256."""
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    """A model's id: the first 16 hex digits of the sha256 of its weights file, with the file's
+    JSON header in canonical form (sorted keys). safetensors writes the metadata in the order of a
+    Rust hash map, which changes from process to process, so the raw bytes of two saves of the
+    same weights differ; the id, which every pick records, must not (it feeds the episodes'
+    hashes, and the dataset's train/validation split is drawn from those)."""
+    data = path.read_bytes()
+    n = int.from_bytes(data[:8], "little")
+    try:
+        header = json.loads(data[8 : 8 + n])
+    except ValueError:
+        raise CheckpointError(f"{path} is not a safetensors file") from None
+    canonical = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
+    return hashlib.sha256(canonical + data[8 + n :]).hexdigest()[:16]
 
 
 def save_state(

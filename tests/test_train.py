@@ -149,6 +149,27 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert result.complete and "val_mse" in result.best and "val_mae" in result.best
 
 
+def test_a_model_id_does_not_depend_on_the_metadata_order(tmp_path: Path) -> None:
+    """Two saves of the same weights differ in bytes (safetensors orders metadata by a hash map),
+    never in id; other weights get another id."""
+    from safetensors.torch import save_file
+
+    from suction_train.checkpoint import file_id
+
+    weights = {"a": torch.arange(6.0).reshape(2, 3), "b": torch.ones(4)}
+    save_file(weights, tmp_path / "one.safetensors", metadata={"epoch": "1", "model": "m", "format": "f"})
+    data = (tmp_path / "one.safetensors").read_bytes()
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8 : 8 + n])
+    reordered = json.dumps({**dict(reversed(list(header.items())))}, separators=(",", ":")).encode()
+    reordered = reordered.ljust(n)  # safetensors pads its header with spaces to an aligned length
+    (tmp_path / "two.safetensors").write_bytes(data[:8] + reordered + data[8 + n :])
+    assert (tmp_path / "two.safetensors").read_bytes() != data
+    assert file_id(tmp_path / "two.safetensors") == file_id(tmp_path / "one.safetensors")
+    save_file({**weights, "b": torch.zeros(4)}, tmp_path / "other.safetensors", metadata={"epoch": "1"})
+    assert file_id(tmp_path / "other.safetensors") != file_id(tmp_path / "one.safetensors")
+
+
 def test_a_saturated_fre_net_still_learns() -> None:
     """FRE-Net's loss is taken on its logit: where its sigmoid has rounded to 1 (a logit of 30),
     a label of 0.9 still pulls the logit down by about 0.1, where a squared error through the
