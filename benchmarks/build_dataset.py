@@ -42,10 +42,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp_path = Path(tmp)
         n_eps = args.attempts // args.per_episode
-        eps = [
-            write_synthetic_episode(tmp_path / "eps" / f"ep-{i:03d}.mcap", args.per_episode, seed=i)
-            for i in range(n_eps)
-        ]
+        eps = [write_synthetic_episode(tmp_path / "eps" / f"ep-{i:03d}.mcap", args.per_episode, seed=i) for i in range(n_eps)]
         attempts = n_eps * args.per_episode
         print(f"{attempts} attempts in {n_eps} episodes of 640x480 RGB-D; medians of {args.repeats} runs\n")
         print("| stage | workers | seconds | rate |")
@@ -60,9 +57,7 @@ def main() -> None:
             rows = read_manifest(out)["counts"]
             sgpa = sum(s["sgpa_rows"] for s in rows["per_split"].values())
             t = statistics.median(times)
-            print(
-                f"| build (SGPA x16 + FRE crops) | {workers} | {t:.1f} | {attempts / t:.0f} attempts/s = {sgpa / t:.0f} SGPA samples/s |"
-            )
+            print(f"| build (SGPA x16 + FRE crops) | {workers} | {t:.1f} | {attempts / t:.0f} attempts/s = {sgpa / t:.0f} SGPA samples/s |")
         fre_times = []
         for _ in range(args.repeats):
             out = tmp_path / "ds-1-0"
@@ -73,9 +68,7 @@ def main() -> None:
             frames = label_fre_shards(out, manifest, FlatnessScorer(), BuildConfig())
             fre_times.append(time.perf_counter() - t0)
         t = statistics.median(fre_times)
-        print(
-            f"| FRE labelling, numpy scorer | 1 | {t:.1f} | {frames / t:.1f} frames/s ({frames * 3468 / t:.0f} patches/s) |"
-        )
+        print(f"| FRE labelling, numpy scorer | 1 | {t:.1f} | {frames / t:.1f} frames/s ({frames * 3468 / t:.0f} patches/s) |")
         shutil.rmtree(tmp_path / "eps")
 
 

@@ -24,9 +24,8 @@ import pyarrow.parquet as pq
 import torch
 
 from suction_data.dataset import BuildConfig, read_manifest
-from suction_data.dataset.build import point_rules_for
+from suction_data.dataset.build import decode_fre_frame, point_rules_for
 from suction_data.dataset.fre import FrameCrop, region_labels, score_regions
-from suction_data.dataset.normalize import depth_to_metres
 from suction_data.geometry import PixelBox, grid_points
 from suction_train.scorer import SGPAScorer
 
@@ -40,16 +39,9 @@ def frames(root: Path, limit: int) -> list[tuple[FrameCrop, np.ndarray, list[Pix
         for shard in (s for s in entry["shards"] if s["kind"] == "fre"):
             cols = pq.read_table(root / shard["path"]).to_pydict()
             for j in range(len(cols["roi"])):
-                h, w = cols["crop_height"][j], cols["crop_width"][j]
-                unit = np.uint16 if config.depth_unit == "mm" else np.float32
-                raw = np.frombuffer(cols["depth"][j], unit).reshape(h, w)
-                rgb = np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3)
-                crop = FrameCrop(
-                    rgb, raw, (cols["crop_u0"][j], cols["crop_v0"][j]), PixelBox(*cols["roi"][j])
-                )
+                crop, depth_m, regions = decode_fre_frame(cols, j, config.depth_unit)
                 rule_out = None if rules is None else partial(rules, origin=crop.origin)
-                regions = [PixelBox(*r) for r in cols["regions"][j]]
-                out.append((crop, depth_to_metres(raw, config.depth_unit), regions, rule_out))
+                out.append((crop, depth_m, regions, rule_out))
                 if len(out) == limit:
                     return out
     return out

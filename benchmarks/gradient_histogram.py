@@ -26,8 +26,7 @@ def main() -> None:
     args = parser.parse_args()
     threshold = read_manifest(args.dataset)["build_config"]["gradient_threshold_deg"]
     t = pads.dataset(args.dataset / "sgpa", format="parquet").to_table(
-        columns=["gradient_deg", "label_original", "rotation", "sim_outcome"],
-        filter=pads.field("rotation") == 0,
+        columns=["gradient_deg", "label_original", "rotation", "sim_outcome"], filter=pads.field("rotation") == 0
     )
     g = t.column("gradient_deg").to_numpy()
     held = t.column("label_original").to_numpy() == 1

@@ -74,11 +74,7 @@ def main() -> None:
     print()
     print(f"Folded, a call of {args.batch} patches in chunks (time ratio against the first column):")
     print()
-    print(
-        "| trunk | "
-        + " | ".join(f"max_batch {b}: patches/s" for b in args.max_batch)
-        + " | ratio at the best |"
-    )
+    print("| trunk | " + " | ".join(f"max_batch {b}: patches/s" for b in args.max_batch) + " | ratio at the best |")
     print("|---|" + "---|" * (len(args.max_batch) + 1))
     for name, med in chunked.items():
         best = min(med.values())

@@ -94,19 +94,12 @@ def main() -> None:
         print("| what | fp32 samples/s | bf16 + channels-last samples/s | speed-up |")
         print("|---|---|---|---|")
         rates: dict[str, float] = {}
-        for name, batch in (
-            ("sgpa-compact", 128),
-            ("sgpa-vgg16", 64),
-            ("fre-compact", 64),
-            ("fre-vgg16", 16),
-        ):
+        for name, batch in (("sgpa-compact", 128), ("sgpa-vgg16", 64), ("fre-compact", 64), ("fre-vgg16", 16)):
             size = create_model(name).spec.input_size
             fp32 = step_rate(name, False, batch, args.steps)
             bf16 = step_rate(name, True, batch, args.steps)
             rates[name] = max(fp32, bf16)
-            print(
-                f"| train step {name} (batch {batch}, {size} px) | {fp32:.0f} | {bf16:.0f} | {bf16 / fp32:.1f}x |"
-            )
+            print(f"| train step {name} (batch {batch}, {size} px) | {fp32:.0f} | {bf16:.0f} | {bf16 / fp32:.1f}x |")
         print("\n| loader | first pass samples/s | cached samples/s | x fastest training rate |")
         print("|---|---|---|---|")
         labelled = read_manifest(root).get("fre_label_model") is not None
@@ -115,9 +108,7 @@ def main() -> None:
                 print("| fre | (dataset has no FRE labels) | | |")
                 continue
             cold, warm = loader_rate(root, kind, batch, size)
-            print(
-                f"| {kind} ({size} px) | {cold:.0f} | {warm:.0f} | {cold / rates[model]:.0f}x / {warm / rates[model]:.0f}x |"
-            )
+            print(f"| {kind} ({size} px) | {cold:.0f} | {warm:.0f} | {cold / rates[model]:.0f}x / {warm / rates[model]:.0f}x |")
         if not args.skip_full:
             config = preset("cpu", "sgpa")
             t0 = time.perf_counter()
@@ -130,9 +121,7 @@ def main() -> None:
             config = preset("paper", "sgpa", epochs=1)
             t0 = time.perf_counter()
             train(root, Path(tmp) / "run-paper", config, preset="paper")
-            print(
-                f"\n`paper` preset on {torch.cuda.get_device_name()}: one SGPA epoch in {time.perf_counter() - t0:.1f} s"
-            )
+            print(f"\n`paper` preset on {torch.cuda.get_device_name()}: one SGPA epoch in {time.perf_counter() - t0:.1f} s")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,10 @@
 """Run folders: weights in safetensors, everything else in JSON. No pickles.
 
-run/config.json       what was trained on what (format version, model, preset, dataset hash)
-run/model.safetensors the best weights by validation (metadata: model name, epoch, metric)
-run/metrics.jsonl     one line per epoch
-run/last.safetensors  model, optimizer tensors and RNG state after the last finished epoch
-run/last.json         the rest of that state (epoch, best so far, optimizer hyper-parameters)
+    run/config.json       what was trained on what (format version, model, preset, dataset hash)
+    run/model.safetensors the best weights by validation (metadata: model name, epoch, metric)
+    run/metrics.jsonl     one line per epoch
+    run/last.safetensors  model, optimizer tensors and RNG state after the last finished epoch
+    run/last.json         the rest of that state (epoch, best so far, optimizer hyper-parameters)
 """
 
 from __future__ import annotations
@@ -25,13 +25,7 @@ from suction_train.models import TwoStreamNet, create_model
 
 RUN_FORMAT = "suction-run"
 RUN_VERSION = "1.0"
-CONFIG, WEIGHTS, METRICS, LAST, LAST_JSON = (
-    "config.json",
-    "model.safetensors",
-    "metrics.jsonl",
-    "last.safetensors",
-    "last.json",
-)
+CONFIG, WEIGHTS, METRICS, LAST, LAST_JSON = "config.json", "model.safetensors", "metrics.jsonl", "last.safetensors", "last.json"
 
 
 def _plain(model: torch.nn.Module) -> torch.nn.Module:
@@ -64,9 +58,7 @@ def file_id(path: Path) -> str:
     return hashlib.sha256(canonical + data[8 + n :]).hexdigest()[:16]
 
 
-def save_state(
-    run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: dict[str, Any]
-) -> None:
+def save_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer, state: dict[str, Any]) -> None:
     """Everything needed to resume after ``state['epoch']``, written so a crash leaves the old."""
     tensors = {f"model.{k}": v for k, v in _plain(model).state_dict().items()}
     opt = optimizer.state_dict()
@@ -113,15 +105,11 @@ def read_config(run: Path) -> dict[str, Any]:
         raise CheckpointError(f"{run / CONFIG} is not a {RUN_FORMAT} config")
     major = int(str(config.get("version", "0")).split(".")[0])
     if major > int(RUN_VERSION.split(".")[0]):
-        raise CheckpointError(
-            f"{run} was written by a newer toolkit (run format {config['version']}); upgrade"
-        )
+        raise CheckpointError(f"{run} was written by a newer toolkit (run format {config['version']}); upgrade")
     return config
 
 
-def load_run(
-    run: str | os.PathLike[str], device: str | torch.device = "cpu"
-) -> tuple[TwoStreamNet, dict[str, Any]]:
+def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[TwoStreamNet, dict[str, Any]]:
     """The best model of a run, in eval mode, and the run's config."""
     run = Path(run)
     config = read_config(run)

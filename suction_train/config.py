@@ -66,9 +66,7 @@ class TrainConfig:
 def paper(task: Task) -> TrainConfig:
     """Table I of the paper, with VGG-16. Batch size is not given there; 64 is our choice."""
     if task == "sgpa":
-        return TrainConfig(
-            "sgpa", "sgpa-vgg16", "sgd", lr=1e-3, momentum=0.9, weight_decay=1e-5, epochs=100, batch_size=64
-        )
+        return TrainConfig("sgpa", "sgpa-vgg16", "sgd", lr=1e-3, momentum=0.9, weight_decay=1e-5, epochs=100, batch_size=64)
     return TrainConfig("fre", "fre-vgg16", "adam", lr=1e-3, epochs=300, batch_size=64)
 
 

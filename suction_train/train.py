@@ -74,9 +74,7 @@ def _init_distributed(rt: Runtime) -> None:
             torch.cuda.set_device(rt.device)
 
 
-def _config_doc(
-    config: TrainConfig, preset: str, dataset: Path, model: TwoStreamNet, rt: Runtime
-) -> dict[str, Any]:
+def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStreamNet, rt: Runtime) -> dict[str, Any]:
     manifest = read_manifest(dataset)
     return {
         "format": ck.RUN_FORMAT,
@@ -110,9 +108,7 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
 
 def _optimizer(config: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
     if config.optimizer == "sgd":
-        return torch.optim.SGD(
-            model.parameters(), lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay
-        )
+        return torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay)
     return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
 
 
@@ -159,11 +155,7 @@ def _autocast(rt: Runtime):
 
 def _to(rt: Runtime, rgb: torch.Tensor, depth: torch.Tensor, target: torch.Tensor):
     fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
-    return (
-        rgb.to(rt.device, memory_format=fmt),
-        depth.to(rt.device, memory_format=fmt),
-        target.to(rt.device),
-    )
+    return (rgb.to(rt.device, memory_format=fmt), depth.to(rt.device, memory_format=fmt), target.to(rt.device))
 
 
 def _better(task: str, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
@@ -214,9 +206,7 @@ def train(
         _trim_metrics(run, state["epoch"])
     net: nn.Module = model
     if rt.world > 1:
-        net = nn.parallel.DistributedDataParallel(
-            model, device_ids=[rt.device.index] if rt.device.type == "cuda" else None
-        )
+        net = nn.parallel.DistributedDataParallel(model, device_ids=[rt.device.index] if rt.device.type == "cuda" else None)
     loss_fn = _loss(config, dataset, rt.device)
     size = model.spec.input_size
     train_stream = ShardStream(
@@ -261,11 +251,7 @@ def train(
         state["epoch"] = epoch
         if rt.rank == 0:
             if is_best:
-                ck.save_weights(
-                    run / ck.WEIGHTS,
-                    model,
-                    {"model": config.model, "epoch": str(epoch), "format": ck.RUN_FORMAT},
-                )
+                ck.save_weights(run / ck.WEIGHTS, model, {"model": config.model, "epoch": str(epoch), "format": ck.RUN_FORMAT})
             with open(run / ck.METRICS, "a") as f:
                 f.write(json.dumps({**record, "best": is_best}, sort_keys=True) + "\n")
             ck.save_state(run, model, optimizer, state)

@@ -106,29 +106,11 @@ def test_bad_build_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     from suction_data.synthetic import write_synthetic_episode
 
     write_synthetic_episode(tmp_path / "ep.mcap", 2)
-    code, _, err = run(
-        ["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--split-by", "frame"],
-        capsys,
-    )
+    code, _, err = run(["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--split-by", "frame"], capsys)
     assert code == 1 and err.startswith("error: build config split_by='frame'")
-    code, _, err = run(
-        ["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--fre-label", "mean"],
-        capsys,
-    )
-    assert (
-        code == 1
-        and err.startswith("error: build config fre_label='mean'")
-        and len(err.strip().splitlines()) == 1
-    )
-    args = [
-        "build-dataset",
-        str(tmp_path / "ep.mcap"),
-        "--out",
-        str(tmp_path / "ds"),
-        "--fre-label",
-        "good-fraction",
-        "--no-point-rules",
-    ]
+    code, _, err = run(["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--fre-label", "mean"], capsys)
+    assert code == 1 and err.startswith("error: build config fre_label='mean'") and len(err.strip().splitlines()) == 1
+    args = ["build-dataset", str(tmp_path / "ep.mcap"), "--out", str(tmp_path / "ds"), "--fre-label", "good-fraction", "--no-point-rules"]
     code, _, err = run(args, capsys)
     config = json.loads((tmp_path / "ds" / "manifest.json").read_text())["build_config"]
     assert code == 0 and config["fre_label"] == "good-fraction" and config["fre_point_rules"] is False

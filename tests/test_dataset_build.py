@@ -92,9 +92,7 @@ def test_split_never_leaks(tmp_path: Path, episodes: list[Path]) -> None:
     assert 0.27 < fractions < 0.33
 
 
-def test_same_inputs_give_identical_shards_with_any_worker_count(
-    tmp_path: Path, episodes: list[Path]
-) -> None:
+def test_same_inputs_give_identical_shards_with_any_worker_count(tmp_path: Path, episodes: list[Path]) -> None:
     build_dataset(episodes, tmp_path / "a")
     build_dataset(list(reversed(episodes)), tmp_path / "b", workers=2)
     assert shard_bytes(tmp_path / "a") == shard_bytes(tmp_path / "b")
@@ -156,10 +154,9 @@ class FlatTopScorer:
 
     def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
         centre = depth_m[:, 12:20, 12:20]
-        return (
-            (np.nanmax(centre, axis=(1, 2)) - np.nanmin(centre, axis=(1, 2)) < 0.003)
-            & (centre[:, 4, 4] < 0.79)
-        ).astype(np.float32)
+        return ((np.nanmax(centre, axis=(1, 2)) - np.nanmin(centre, axis=(1, 2)) < 0.003) & (centre[:, 4, 4] < 0.79)).astype(
+            np.float32
+        )
 
 
 class EverythingScorer:
@@ -203,23 +200,17 @@ def test_fre_labels_count_only_points_the_detector_could_take(tmp_path: Path, ep
     from suction_data.dataset.normalize import depth_to_metres
     from suction_data.geometry import grid_points
 
-    off = build_dataset(
-        episodes[:1], tmp_path / "off", BuildConfig(fre_point_rules=False), scorer=EverythingScorer()
-    )
+    off = build_dataset(episodes[:1], tmp_path / "off", BuildConfig(fre_point_rules=False), scorer=EverythingScorer())
     assert off.manifest["episodes"][0]["calibration"]["extrinsics"][2][3] == pytest.approx(0.8)
     fre = pq.read_table(tmp_path / "off" / "fre").to_pandas()
     assert (np.stack(fre.labels.to_numpy()) == 1).all()
-    build_dataset(
-        episodes[:1], tmp_path / "on", BuildConfig(fre_label="good-fraction"), scorer=EverythingScorer()
-    )
+    build_dataset(episodes[:1], tmp_path / "on", BuildConfig(fre_label="good-fraction"), scorer=EverythingScorer())
     fre = pq.read_table(tmp_path / "on" / "fre").to_pandas()
     labels = np.stack(fre.labels.to_numpy())
     assert 0 < labels.mean() < 1
     floor_points = good_floor = 0
     for row in fre.itertuples():
-        depth = depth_to_metres(
-            np.frombuffer(row.depth, np.uint16).reshape(row.crop_height, row.crop_width), "mm"
-        )
+        depth = depth_to_metres(np.frombuffer(row.depth, np.uint16).reshape(row.crop_height, row.crop_width), "mm")
         good = np.frombuffer(row.good_maps, np.uint8).reshape(12, -1)
         for r, region in enumerate(row.regions):
             pts = grid_points(PixelBox(*region), 17) - np.array([row.crop_u0, row.crop_v0])

@@ -464,6 +464,18 @@ def _finish(root: Path, manifest: dict[str, Any], config: BuildConfig, license: 
     write_manifest(root, manifest)
 
 
+def decode_fre_frame(
+    cols: dict[str, list[Any]], j: int, unit: str
+) -> tuple[FrameCrop, np.ndarray, list[PixelBox]]:
+    """Row ``j`` of an FRE shard's columns: its crop, the crop's depth in metres (NaN unknown)
+    and its region candidates."""
+    h, w = cols["crop_height"][j], cols["crop_width"][j]
+    raw = np.frombuffer(cols["depth"][j], _dtype(unit)).reshape(h, w)
+    rgb = np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3)
+    crop = FrameCrop(rgb, raw, (cols["crop_u0"][j], cols["crop_v0"][j]), PixelBox(*cols["roi"][j]))
+    return crop, depth_to_metres(raw, unit), [PixelBox(*r) for r in cols["regions"][j]]
+
+
 def label_fre_shards(
     root: Path,
     manifest: dict[str, Any],
@@ -494,18 +506,10 @@ def label_fre_shards(
         cols = table.to_pydict()
         labels, goods, scores = [], [], []
         for j in range(table.num_rows):
-            h, w = cols["crop_height"][j], cols["crop_width"][j]
-            raw = np.frombuffer(cols["depth"][j], _dtype(config.depth_unit)).reshape(h, w)
-            crop = FrameCrop(
-                np.frombuffer(cols["rgb"][j], np.uint8).reshape(h, w, 3),
-                raw,
-                (cols["crop_u0"][j], cols["crop_v0"][j]),
-                PixelBox(*cols["roi"][j]),
-            )
-            regions = [PixelBox(*r) for r in cols["regions"][j]]
+            crop, depth_m, regions = decode_fre_frame(cols, j, config.depth_unit)
             lab, good, score = score_regions(
                 crop,
-                depth_to_metres(raw, config.depth_unit),
+                depth_m,
                 regions,
                 scorer,
                 grid=config.grid_size,
