@@ -44,7 +44,7 @@ def learn(
     ] = None,
     selection: Annotated[
         str | None,
-        typer.Option(help="The detector's point among the good ones: kernel (default) or surface-centre."),
+        typer.Option(help="The detector's point among the good ones: surface-centre (default) or kernel."),
     ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
@@ -120,8 +120,8 @@ def evaluate(
     ] = True,
     selection: Annotated[
         str,
-        typer.Option(help="The point among the good ones: kernel (the paper's kernel E) or surface-centre."),
-    ] = "kernel",
+        typer.Option(help="The point among the good ones: surface-centre (default) or kernel (the paper's)."),
+    ] = "surface-centre",
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results

@@ -31,6 +31,10 @@ BalanceOpt = Annotated[
     bool | None,
     typer.Option(help="SGPA: weight the loss by inverse class frequency, so that P > 0.5 means good."),
 ]
+KeepOpt = Annotated[
+    str | None,
+    typer.Option(help="Which epoch to keep as the model: best (on the validation split) or last."),
+]
 PretrainedOpt = Annotated[
     str | None,
     typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'."),
@@ -61,7 +65,8 @@ def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides:
     resumed = f" (resumed after epoch {result.resumed_from})" if result.resumed_from else ""
     score = best.get(metric)
     out.print(
-        f"{out_dir}: {result.epochs_done}/{config.epochs} epochs{resumed}; best epoch {best.get('epoch')} "
+        f"{out_dir}: {result.epochs_done}/{config.epochs} epochs{resumed}; kept epoch {best.get('epoch')} "
+        f"({config.keep}) "
         f"{metric} {score if score is None else round(score, 4)}",
         markup=False,
     )
@@ -73,10 +78,10 @@ def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
     def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
                 batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
-                balance_classes: BalanceOpt = None) -> None:  # fmt: skip
+                balance_classes: BalanceOpt = None, keep: KeepOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
-             balance_classes=balance_classes)  # fmt: skip
+             balance_classes=balance_classes, keep=keep)  # fmt: skip
 
     command.__doc__ = doc
     return command

@@ -16,7 +16,8 @@ from suction_train.selection import SELECTIONS
 #: The version of ``learn.toml``. 2 added ``fre_label`` and ``fre_point_rules``; a file without
 #: ``config_version`` is version 1 and reads with the FRE labels of then (the paper's, no rules).
 #: 3 added ``selection``; older files read with the kernel E alone, as their runs picked.
-CONFIG_VERSION = 3
+#: 4 added ``sgpa_keep``; older files keep SGPA-Net's best validation epoch, as their runs did.
+CONFIG_VERSION = 4
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,11 @@ class LearnConfig:
     #: Measured on the demo preset, same scenes: two-step 62 % against 30 % unweighted
     #: (docs/benchmarks.md).
     sgpa_balance_classes: bool = True
+    #: Which epoch of each round's SGPA-Net the loop keeps (``TrainConfig.keep``). Not the best on
+    #: validation: a round's validation split is a few dozen picks (61 in the demo's round 2), and
+    #: its AP kept an epoch-1 network that calls nearly every point good, the worst of six epochs
+    #: against the simulator's checks (AUC 0.606 against 0.687 for the last; docs/benchmarks.md).
+    sgpa_keep: str = "last"
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
@@ -60,9 +66,13 @@ class LearnConfig:
     #: FRE labels count only points the detector's floor and slope rules allow.
     fre_point_rules: bool = True
     #: How the detector chooses its point among the good ones, in greedy picks, round tests and
-    #: the final tests (``suction_train.selection.SELECTIONS``): the paper's kernel E ("kernel"), or
-    #: the kernel's choice moved to the centre of its smooth surface ("surface-centre").
-    selection: str = "kernel"
+    #: the final tests (``suction_train.selection.SELECTIONS``): the kernel's choice moved to the
+    #: centre of its smooth surface ("surface-centre", the default), or the paper's kernel E alone
+    #: ("kernel"). A 32 px patch cannot see where a heavy object's centre of mass is, and SGPA-Net
+    #: rates torque failures as good as holds; against the simulator's checks at every point of
+    #: 120 test frames the centre's choice passed 3 to 12 points more often on 14 of 15 networks
+    #: (level on one), and it gained 5.7 points over 450 real picks (docs/benchmarks.md).
+    selection: str = "surface-centre"
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -91,6 +101,7 @@ class LearnConfig:
             "seed": 0 <= self.seed < 1000,
             "fre_label": self.fre_label in FRE_LABELS,
             "selection": self.selection in SELECTIONS,
+            "sgpa_keep": self.sgpa_keep in ("best", "last"),
         }
         for name, ok in checks.items():
             if not ok:
@@ -192,6 +203,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("fre_point_rules", False)
     if version < 3:
         data.setdefault("selection", "kernel")  # before the option, every run picked with kernel E
+    if version < 4:
+        data.setdefault("sgpa_keep", "best")  # before the option, the trainer kept the best epoch
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
     return LearnConfig(**data)

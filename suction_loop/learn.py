@@ -203,6 +203,7 @@ def _round(
             "sgpa",
             epochs=config.sgpa_epochs,
             balance_classes=config.sgpa_balance_classes or None,
+            keep=config.sgpa_keep,
         )
         result = train(dataset, rd / "sgpa", sgpa_config, preset=config.sgpa_preset)  # fmt: skip
         return {"best": result.best}

@@ -30,6 +30,10 @@ class TrainConfig:
     #: Weight the loss by inverse class frequency (SGPA only); the paper uses plain cross-entropy.
     balance_classes: bool = False
     shuffle_buffer: int = 4096
+    #: Which epoch the run keeps as its model: the best on the validation split (AP for SGPA-Net,
+    #: MSE for FRE-Net), or the last. A validation split of a few dozen picks can rank an
+    #: undertrained epoch first (docs/training.md).
+    keep: Literal["best", "last"] = "best"
 
     def __post_init__(self) -> None:
         spec = model_spec(self.model)
@@ -45,6 +49,7 @@ class TrainConfig:
             "precision": self.precision in ("auto", "fp32", "bf16"),
             "num_workers": self.num_workers >= 0,
             "balance_classes": not (self.balance_classes and self.task == "fre"),
+            "keep": self.keep in ("best", "last"),
         }
         for name, ok in checks.items():
             if not ok:

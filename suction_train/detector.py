@@ -98,15 +98,15 @@ class TwoStepDetector:
         floor_margin_m: float = 0.01,
         compile: bool = False,
         max_batch: int | None = None,
-        selection: str = "kernel",
+        selection: str = "surface-centre",
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
         if selection not in SELECTIONS:
             raise TrainError(f"unknown point selection {selection!r}; known: {', '.join(SELECTIONS)}")
-        #: How the point is chosen among the good ones: the kernel E (the paper), or the kernel's
-        #: choice moved to the good point nearest the centre of its smooth surface
-        #: (``selection.surface_centre``).
+        #: How the point is chosen among the good ones: the kernel's choice moved to the good point
+        #: nearest the centre of its smooth surface (``selection.surface_centre``, the default),
+        #: or the kernel E alone (``"kernel"``, the paper).
         self.selection = selection
         if sgpa.spec.task != "sgpa" or (mode == "two-step" and (fre is None or fre.spec.task != "fre")):
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")

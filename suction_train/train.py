@@ -35,10 +35,11 @@ Progress = Callable[[int, int, int, dict[str, Any]], None]
 class RunResult:
     run: Path
     epochs_done: int
+    #: The metrics of the epoch kept as the run's model (``TrainConfig.keep``: best or last).
     best: dict[str, Any] | None
     resumed_from: int
     complete: bool
-    #: The model after the last epoch run (the best one is in the run folder).
+    #: The model after the last epoch run (the kept one is in the run folder).
     model: TwoStreamNet | None = None
 
 
@@ -98,6 +99,10 @@ def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStrea
 
 
 def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+    old = dict(old)
+    if isinstance(old.get("train"), dict):
+        # A run written before a field existed ran with its default, so it resumes.
+        old["train"] = {**TrainConfig.from_json(old["train"]).to_json(), **old["train"]}
     for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
         if old.get(key) != new.get(key):
             return what
@@ -245,7 +250,7 @@ def train(
         if config.task == "sgpa":
             record["train_accuracy"] = correct / max(seen, 1)
         record.update(evaluate(model, val_stream, rt, loss_fn))
-        is_best = _better(config.task, record, state["best"])
+        is_best = config.keep == "last" or _better(config.task, record, state["best"])
         if is_best:
             state["best"] = record
         state["epoch"] = epoch

@@ -3,6 +3,7 @@ a kill at each stage, the report, and evaluation."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -88,16 +89,23 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     old = from_toml(path)
     assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
     assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
-    # Version 2 (before ``selection``) picked with the kernel E alone.
+    # Version 2 (before ``selection``) picked with the kernel E alone, and version 3 (before
+    # ``sgpa_keep``) kept SGPA-Net's best validation epoch: old runs resume as they ran.
+    assert (config.selection, config.sgpa_keep) == ("surface-centre", "last")
+    without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "")
+    path.write_text(without_keep.replace("config_version = 4", "config_version = 3"))
+    assert from_toml(path) == dataclasses.replace(config, sgpa_keep="best")
     path.write_text(
-        to_toml(config)
-        .replace("config_version = 3", "config_version = 2")
-        .replace('selection = "kernel"\n', "")
+        without_keep.replace("config_version = 4", "config_version = 2").replace(
+            'selection = "surface-centre"\n', ""
+        )
     )
-    assert from_toml(path) == config and config.selection == "kernel"
+    assert from_toml(path) == dataclasses.replace(config, selection="kernel", sgpa_keep="best")
     with pytest.raises(TrainError, match="selection"):
         LearnConfig(selection="nearest")
-    path.write_text(to_toml(config).replace("config_version = 3", "config_version = 4"))
+    with pytest.raises(TrainError, match="sgpa_keep"):
+        LearnConfig(sgpa_keep="median")
+    path.write_text(to_toml(config).replace("config_version = 4", "config_version = 5"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 

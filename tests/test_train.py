@@ -132,6 +132,24 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path, d
         train(dataset, tmp_path / "killed", preset("smoke", "sgpa", epochs=4, lr=0.5))
 
 
+def test_keep_last_keeps_the_last_epoch_and_runs_from_before_it_resume(tmp_path: Path, dataset: Path) -> None:
+    result = train(dataset, tmp_path / "last", preset("smoke", "sgpa", epochs=3, keep="last"))
+    lines = [json.loads(x) for x in (tmp_path / "last" / "metrics.jsonl").read_text().splitlines()]
+    assert [x["best"] for x in lines] == [True, True, True] and result.best["epoch"] == 3
+    kept = load_file(str(tmp_path / "last" / "model.safetensors"))
+    last = load_file(str(tmp_path / "last" / "last.safetensors"))
+    for key, value in kept.items():
+        assert torch.equal(value, last[f"model.{key}"]), key
+    with pytest.raises(TrainError, match="keep"):
+        preset("smoke", "sgpa", keep="median")
+    # A run folder written before ``keep`` existed trained with the default and resumes so.
+    train(dataset, tmp_path / "old", preset("smoke", "sgpa", epochs=2), stop_after=1)
+    doc = json.loads((tmp_path / "old" / "config.json").read_text())
+    del doc["train"]["keep"]
+    (tmp_path / "old" / "config.json").write_text(json.dumps(doc))
+    assert train(dataset, tmp_path / "old", preset("smoke", "sgpa", epochs=2)).resumed_from == 1
+
+
 def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) -> None:
     sgpa = train(dataset, tmp_path / "sgpa", preset("smoke", "sgpa", epochs=1)).run
     # FRE labelling scores 3,468 patches a frame: keep this dataset to a few frames.
