@@ -79,7 +79,7 @@ def main() -> None:
                 if device == "cuda" and precision == "fp32":
                     continue
                 det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"), good_threshold=-1.0,
-                                      precision=precision.split()[0], device=device,
+                                      selection="kernel", precision=precision.split()[0], device=device,
                                       compile=precision.endswith("compiled"),
                                       max_batch=1 << 30 if precision == "bf16 one batch" else None)  # fmt: skip
                 if precision == "bf16 autocast":

@@ -49,7 +49,7 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
         results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
     for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
         if side not in results:
-            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre")
+            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", selection=config.selection)
             r = evaluate_policy(policy, "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
                                 out=out / "final" / side)  # fmt: skip
             results[side] = r.to_json()

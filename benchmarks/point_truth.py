@@ -7,7 +7,7 @@ every point, not against a handful of picks.
 ``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
 what a pick runs before its lift) at every point of the full-coverage grid: the two-step grid's
-spacing (100 / 17 px) over the whole bin, about 1,900 points. The bin is emptied by picking, each
+spacing (100 / 17 px) over the whole bin, 1,728 points. The bin is emptied by picking, each
 time, a random point that the checks pass, so the frames depend on no network and every model
 scored later sees the same ones. Each frame, with its truth, goes to ``DIR/frame-NNNN.npz``.
 
@@ -27,7 +27,8 @@ pass (a random candidate), and the share of frames where any candidate passes; a
 take away (passing points they rule out). The lift is not simulated, so the rare ``dropped`` picks
 count as passes. ``--tta 4`` averages SGPA-Net over the patch's four right-angle rotations
 (exact, no interpolation), an inference-time variant. Prints Markdown and writes
-``DIR/scores.json``.
+``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold; 60 degrees as in the
+detector).
 """
 
 from __future__ import annotations
@@ -145,21 +146,26 @@ def _probabilities(det: TwoStepDetector, f: dict, allowed: np.ndarray, tta: int)
 
 
 def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
-    pos, neg = score[label], score[~label]
+    """P(a passing point scores above a failing one), ties counting one half (a saturated
+    network ties many points at 1.0)."""
+    pos, neg = score[label], np.sort(score[~label])
     if not len(pos) or not len(neg):
         return None
-    order = np.argsort(np.concatenate([pos, neg]), kind="stable")
-    ranks = np.empty(len(order))
-    ranks[order] = np.arange(1, len(order) + 1)
-    return float((ranks[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg)))
+    below = np.searchsorted(neg, pos, side="left")
+    tied = np.searchsorted(neg, pos, side="right") - below
+    return float((below.sum() + 0.5 * tied.sum()) / (len(pos) * len(neg)))
 
 
-def score_frames(folder: Path, models: dict[str, Path], tta: list[int]) -> dict:
+def score_frames(
+    folder: Path, models: dict[str, Path], tta: list[int], max_slope_deg: float | None = 60.0
+) -> dict:
     paths = sorted(folder.glob("frame-*.npz"))
     if not paths:
         raise SystemExit(f"{folder} holds no frame-*.npz; run the frames step first")
     frames = [_load(p) for p in paths]
-    rules = TwoStepDetector.from_runs(None, next(iter(models.values())), mode="full-coverage")
+    rules = TwoStepDetector.from_runs(
+        None, next(iter(models.values())), mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
+    )
     floor = {"frames": len(frames), "candidates": 0, "passing": 0, "frames_with_pass": 0,
              "passing_anywhere": 0, "passing_ruled_out": 0, "random": []}  # fmt: skip
     allowed_of = []
@@ -174,10 +180,13 @@ def score_frames(folder: Path, models: dict[str, Path], tta: list[int]) -> dict:
         floor["frames_with_pass"] += int((passing & allowed).any())
         floor["passing_anywhere"] += int(passing.sum())
         floor["passing_ruled_out"] += int((passing & blocked).sum())
-        floor["random"].append(float(passing[allowed].mean()) if allowed.any() else 0.0)
+        if allowed.any():  # the models are scored on the same frames: those with a candidate
+            floor["random"].append(float(passing[allowed].mean()))
     results: dict = {"floor": {**floor, "random": float(np.mean(floor["random"]))}, "models": []}
     for name, run in models.items():
-        det = TwoStepDetector.from_runs(None, run, mode="full-coverage")
+        det = TwoStepDetector.from_runs(
+            None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
+        )
         for t in tta:
             rows: dict = {s: [] for s in SELECTIONS}
             fails: dict = {s: Counter() for s in SELECTIONS}
@@ -278,13 +287,15 @@ def main() -> None:
     sc.add_argument("folder", type=Path)
     sc.add_argument("--model", action="append", required=True, help="NAME=SGPA_RUN_FOLDER")
     sc.add_argument("--tta", type=int, nargs="+", default=[1], choices=[1, 2, 4])
+    sc.add_argument("--max-slope", type=float, default=60.0, help="the detector's slope rule, degrees")
     args = ap.parse_args()
     if args.step == "frames":
         make_frames(args.out, args.frames, args.objects, args.seed, args.picks_per_arrangement)
         return
     models = dict(m.split("=", 1) for m in args.model)
-    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.tta)
-    (args.folder / "scores.json").write_text(json.dumps(results, indent=2) + "\n")
+    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.tta, args.max_slope)
+    results["max_slope_deg"] = args.max_slope
+    (args.folder / f"scores-slope{args.max_slope:g}.json").write_text(json.dumps(results, indent=2) + "\n")
     print(markdown(results))
 
 

@@ -122,6 +122,10 @@ def evaluate(
         str,
         typer.Option(help="The point among the good ones: surface-centre (default) or kernel (the paper's)."),
     ] = "surface-centre",
+    max_slope: Annotated[
+        float,
+        typer.Option(help="The slope rule: points steeper than this (degrees) are never picked."),
+    ] = 40.0,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
@@ -134,7 +138,7 @@ def evaluate(
         for seed in seeds or [0]:
             pol = make_eval_policy(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
-                selection=selection,
+                selection=selection, max_slope_deg=max_slope,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(

@@ -16,7 +16,8 @@ from suction_train.selection import SELECTIONS
 #: The version of ``learn.toml``. 2 added ``fre_label`` and ``fre_point_rules``; a file without
 #: ``config_version`` is version 1 and reads with the FRE labels of then (the paper's, no rules).
 #: 3 added ``selection``; older files read with the kernel E alone, as their runs picked.
-#: 4 added ``sgpa_keep``; older files keep SGPA-Net's best validation epoch, as their runs did.
+#: 4 added ``sgpa_keep`` and ``max_slope_deg``; older files keep SGPA-Net's best validation epoch
+#: and the detector's 60-degree slope rule, as their runs did.
 CONFIG_VERSION = 4
 
 
@@ -73,6 +74,9 @@ class LearnConfig:
     #: 120 test frames the centre's choice passed 3 to 12 points more often on 14 of 15 networks
     #: (level on one), and it gained 5.7 points over 450 real picks (docs/benchmarks.md).
     selection: str = "surface-centre"
+    #: The detector's slope rule in every detector of the loop (``TwoStepDetector.max_slope_deg``):
+    #: a point steeper than this under the cup is never picked.
+    max_slope_deg: float = 40.0
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -102,6 +106,7 @@ class LearnConfig:
             "fre_label": self.fre_label in FRE_LABELS,
             "selection": self.selection in SELECTIONS,
             "sgpa_keep": self.sgpa_keep in ("best", "last"),
+            "max_slope_deg": 0 < self.max_slope_deg < 90,
         }
         for name, ok in checks.items():
             if not ok:
@@ -205,6 +210,7 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("selection", "kernel")  # before the option, every run picked with kernel E
     if version < 4:
         data.setdefault("sgpa_keep", "best")  # before the option, the trainer kept the best epoch
+        data.setdefault("max_slope_deg", 60.0)  # and the detector's slope rule was 60 degrees
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
     return LearnConfig(**data)

@@ -135,6 +135,10 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append("no-best-guess")
     if getattr(inner, "selection", "kernel") != "kernel":
         parts.append(f"selection={inner.selection}")
+    rules = getattr(inner, "rules", None)
+    if rules is not None and rules.max_slope_deg != 60.0:
+        # 60 degrees was the rule before it was recorded, so such folders keep matching.
+        parts.append(f"max_slope={rules.max_slope_deg:g}")
     return " ".join(parts)
 
 

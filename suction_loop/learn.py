@@ -210,7 +210,10 @@ def _round(
 
     def do_fre_data() -> dict[str, Any]:
         eps = recent_episodes(run, r, config.fre_max_frames)
-        report = build_dataset(eps, _fresh(rd / "fre-data"), build_config, scorer=SGPAScorer(rd / "sgpa"))
+        # The FRE labels count the points the loop's detector may take: its slope rule, not the
+        # SGPA relabelling's (the two are the same setting of a build).
+        fre_config = replace(build_config, gradient_threshold_deg=config.max_slope_deg)
+        report = build_dataset(eps, _fresh(rd / "fre-data"), fre_config, scorer=SGPAScorer(rd / "sgpa"))
         return {
             "frames": report.manifest["counts"]["attempts_read"],
             "label_model": report.manifest["fre_label_model"],
@@ -226,7 +229,9 @@ def _round(
     sgpa = _stage(state, f"r{r:02d}.sgpa", do_sgpa, progress)
     fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
-    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa", selection=config.selection)
+    new_detector = TwoStepDetector.from_runs(
+        rd / "fre", rd / "sgpa", selection=config.selection, max_slope_deg=config.max_slope_deg
+    )
 
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
@@ -251,7 +256,8 @@ def _final(
         side = "seen" if objects == config.objects else "unseen"
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
-            policy = make_eval_policy(name, last / "sgpa", last / "fre", selection=config.selection)
+            policy = make_eval_policy(name, last / "sgpa", last / "fre", selection=config.selection,
+                                      max_slope_deg=config.max_slope_deg)  # fmt: skip
             return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
                                    out=run / "final" / side / name).to_json()  # fmt: skip
 

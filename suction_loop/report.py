@@ -108,7 +108,7 @@ def write_report(run: str | Path) -> Path:
         xs, [(r["fre"]["best"] or {}).get("val_mae") or 0 for r in rounds], "s--", label="FRE val MAE"
     )
     axes[2].set_xlabel("training picks")
-    axes[2].set_title("Best validation per round")
+    axes[2].set_title("Kept epoch's validation per round")
     axes[2].legend(fontsize=7)
     for ax in axes[:2]:
         ax.set_xlabel("epoch")

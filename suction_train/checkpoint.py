@@ -1,7 +1,7 @@
 """Run folders: weights in safetensors, everything else in JSON. No pickles.
 
     run/config.json       what was trained on what (format version, model, preset, dataset hash)
-    run/model.safetensors the best weights by validation (metadata: model name, epoch, metric)
+    run/model.safetensors the kept weights: best by validation, or last (metadata: model name, epoch)
     run/metrics.jsonl     one line per epoch
     run/last.safetensors  model, optimizer tensors and RNG state after the last finished epoch
     run/last.json         the rest of that state (epoch, best so far, optimizer hyper-parameters)

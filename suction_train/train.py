@@ -100,9 +100,9 @@ def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStrea
 
 def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
     old = dict(old)
-    if isinstance(old.get("train"), dict):
-        # A run written before a field existed ran with its default, so it resumes.
-        old["train"] = {**TrainConfig.from_json(old["train"]).to_json(), **old["train"]}
+    if isinstance(old.get("train"), dict) and "keep" not in old["train"]:
+        # Written before ``keep`` existed: that run kept its best epoch, and resumes so.
+        old["train"] = {**old["train"], "keep": "best"}
     for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
         if old.get(key) != new.get(key):
             return what

@@ -453,6 +453,8 @@ def test_detector_with_surface_centre_selection_picks_nearer_the_box_centre() ->
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
     red = _Fixed("sgpa", lambda r, d: torch.where(r[:, 0, 16, 16] > 1.0, 0.9, 0.1))
     picks = {}
+    default = TwoStepDetector(fre, red, precision="fp32")  # type: ignore[arg-type]
+    assert (default.selection, default.rules.max_slope_deg) == ("surface-centre", 40.0)
     for selection in ("kernel", "surface-centre"):
         det = TwoStepDetector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
         d = det.detect(rgb, depth, INTRINSICS, roi)

@@ -90,21 +90,24 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
     assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
     # Version 2 (before ``selection``) picked with the kernel E alone, and version 3 (before
-    # ``sgpa_keep``) kept SGPA-Net's best validation epoch: old runs resume as they ran.
-    assert (config.selection, config.sgpa_keep) == ("surface-centre", "last")
-    without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "")
+    # ``sgpa_keep`` and ``max_slope_deg``) kept SGPA-Net's best validation epoch and ruled out
+    # slopes over 60 degrees: old runs resume as they ran.
+    assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
+    without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
     path.write_text(without_keep.replace("config_version = 4", "config_version = 3"))
-    assert from_toml(path) == dataclasses.replace(config, sgpa_keep="best")
+    assert from_toml(path) == dataclasses.replace(config, sgpa_keep="best", max_slope_deg=60.0)
     path.write_text(
         without_keep.replace("config_version = 4", "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
-    assert from_toml(path) == dataclasses.replace(config, selection="kernel", sgpa_keep="best")
+    assert from_toml(path) == dataclasses.replace(config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0)
     with pytest.raises(TrainError, match="selection"):
         LearnConfig(selection="nearest")
     with pytest.raises(TrainError, match="sgpa_keep"):
         LearnConfig(sgpa_keep="median")
+    with pytest.raises(TrainError, match="max_slope_deg"):
+        LearnConfig(max_slope_deg=90.0)
     path.write_text(to_toml(config).replace("config_version = 4", "config_version = 5"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
