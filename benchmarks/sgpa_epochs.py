@@ -57,6 +57,8 @@ def main() -> None:
         snap = args.out / f"epoch-{epoch:02d}"
         if not (snap / ck.WEIGHTS).exists():
             result = train(args.dataset, run, config, preset=args.preset, stop_after=1)
+            if result.epochs_done != epoch:  # a snapshot lost after its epoch trained
+                raise SystemExit(f"{run} has trained {result.epochs_done} epochs, not {epoch}: start afresh")
             tmp = snap.with_name(snap.name + ".tmp")
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir(parents=True)

@@ -71,8 +71,8 @@ class LearnConfig:
     #: centre of its smooth surface ("surface-centre", the default), or the paper's kernel E alone
     #: ("kernel"). A 32 px patch cannot see where a heavy object's centre of mass is, and SGPA-Net
     #: rates torque failures as good as holds; against the simulator's checks at every point of
-    #: 120 test frames the centre's choice passed 3 to 12 points more often on 14 of 15 networks
-    #: (level on one), and it gained 5.7 points over 450 real picks (docs/benchmarks.md).
+    #: 120 test frames the centre's choice passed more often on 23 of 24 networks (by 6.8 points on
+    #: average, level on one), and it gained 5.7 points over 450 real picks (docs/benchmarks.md).
     selection: str = "surface-centre"
     #: The detector's slope rule in every detector of the loop (``TwoStepDetector.max_slope_deg``):
     #: a point steeper than this under the cup is never picked.

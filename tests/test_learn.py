@@ -101,7 +101,9 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
             'selection = "surface-centre"\n', ""
         )
     )
-    assert from_toml(path) == dataclasses.replace(config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0)
+    assert from_toml(path) == dataclasses.replace(
+        config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0
+    )
     with pytest.raises(TrainError, match="selection"):
         LearnConfig(selection="nearest")
     with pytest.raises(TrainError, match="sgpa_keep"):
@@ -349,18 +351,25 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
 
 
 def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
-    """``selection`` reaches every detector of the loop (the round's, which also makes the next
-    round's greedy picks, the final tests' and the detector baselines'), whose folders record it
-    in the policy's identity."""
+    """``selection`` and ``max_slope_deg`` reach every detector of the loop (the round's, which
+    also makes the next round's greedy picks, the final tests' and the detector baselines'), whose
+    folders record them in the policy's identity."""
     run = tmp_path / "run"
     config = learn_preset("smoke", budget=6, selection="surface-centre", baselines=("random-region",))
+    config = dataclasses.replace(config, max_slope_deg=35.0)
     learn(prepare_run(run, config, None), run)
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "final/seen/two-step", "final/unseen/two-step",
                               "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre") for v in detectors.values()), detectors
+    assert all(v.endswith("selection=surface-centre max_slope=35") for v in detectors.values()), detectors
+    # The FRE labels count the points that rule allows; the round keeps SGPA-Net's last epoch.
+    fre_data = json.loads((run / "rounds" / "r01" / "fre-data" / "manifest.json").read_text())
+    assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
+    assert (
+        json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
+    )
 
 
 def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
