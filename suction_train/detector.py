@@ -123,17 +123,18 @@ class TwoStepDetector:
         #: report the bin as empty (False).
         self.best_guess = best_guess
         #: The geometric rules (``suction_data.dataset.point_rules``): a point whose slope measure
-        #: under the cup exceeds ``max_slope_deg`` (None: off) is too steep, and a point less than ``floor_margin_m`` above the bin floor (``floor_z`` in
-        #: the bin frame, z = 0 in simulation; None: off; it needs the camera's pose,
-        #: ``detect(extrinsics=...)``) is bare floor, so neither is ever chosen. The paper leaves
-        #: the floor to SGPA-Net, but depth relative to the patch cannot tell a bare floor from a
-        #: flat top, and a young network with balanced classes calls both good; the random
-        #: baseline and the heuristic know the floor the same way. The slope limit is 40 degrees,
-        #: stricter than the relabelling's 60 (``BuildConfig.gradient_threshold_deg``, the FRE
-        #: labels' rule): a bellows cup seals up to about 40 degrees of tilt (the simulator's
-        #: ``max_tilt_deg``), SGPA-Net calls 44-86 % of the tilted points good, and against the
-        #: simulator's checks at every point the chosen point passed 93-96 % of 120 frames with
-        #: 40 against 77-92 % with 60 (docs/benchmarks.md).
+        #: under the cup exceeds ``max_slope_deg`` (None: off) is too steep, and a point less than
+        #: ``floor_margin_m`` above the bin floor (``floor_z`` in the bin frame, z = 0 in
+        #: simulation; None: off; it needs the camera's pose, ``detect(extrinsics=...)``) is bare
+        #: floor, so neither is ever chosen. The paper leaves the floor to SGPA-Net, but depth
+        #: relative to the patch cannot tell a bare floor from a flat top, and a young network with
+        #: balanced classes calls both good; the random baseline and the heuristic know the floor
+        #: the same way. The slope limit is 40 degrees, stricter than the relabelling's 60
+        #: (``BuildConfig.gradient_threshold_deg``, also the FRE labels' rule in a build; the loop
+        #: builds its FRE labels with its detector's limit): a bellows cup seals up to about 40
+        #: degrees of tilt (the simulator's ``max_tilt_deg``), SGPA-Net calls 44-86 % of the tilted
+        #: points good, and against the simulator's checks at every point the chosen point passed
+        #: 93-96 % of 120 frames with 40 against 77-92 % with 60 (docs/benchmarks.md).
         try:
             self.rules = PointRules(max_slope_deg, cup_diameter_mm, floor_z, floor_margin_m)
         except SuctionError as exc:
