@@ -2,7 +2,7 @@
 every point, not against a handful of picks.
 
     .venv/bin/python benchmarks/point_truth.py frames --out DIR [--frames 100] [--objects seen]
-    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--tta 1 4]
+    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 60]
 
 ``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
@@ -25,8 +25,7 @@ are never candidates, as in the detector) and reports, per model, averaged over 
 It also reports the floor and the ceiling on the same frames: the share of candidate points that
 pass (a random candidate), and the share of frames where any candidate passes; and what the rules
 take away (passing points they rule out). The lift is not simulated, so the rare ``dropped`` picks
-count as passes. ``--tta 4`` averages SGPA-Net over the patch's four right-angle rotations
-(exact, no interpolation), an inference-time variant. Prints Markdown and writes
+count as passes. Prints Markdown and writes
 ``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold; 60 degrees as in the
 detector).
 """
@@ -48,10 +47,8 @@ from sim_collect.collector import CollectConfig, SimCell, episode_rng
 from sim_collect.cup import static_check
 from sim_collect.robot import PickTarget
 from sim_collect.scene import BinScene, connect
-from suction_data.dataset.fre import patches_at
-from suction_data.dataset.normalize import depth_input, rgb_input
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
-from suction_data.geometry import PATCH_SIZE, PixelBox
+from suction_data.geometry import PixelBox
 from suction_data.surface import pick_point
 from suction_loop.evaluate import TEST_SEED_OFFSET, wilson
 from suction_loop.learn import FINAL_SEED
@@ -131,20 +128,6 @@ def _camera(f: dict) -> tuple[CameraIntrinsics, Pose, PixelBox]:
     return k, pose, PixelBox(*(int(x) for x in f["roi"]))
 
 
-def _probabilities(det: TwoStepDetector, f: dict, allowed: np.ndarray, tta: int) -> np.ndarray:
-    """SGPA-Net's P(good) at the allowed points, averaged over ``tta`` right-angle rotations."""
-    m = PATCH_SIZE // 2
-    rgb = np.pad(f["rgb"], ((m, m), (m, m), (0, 0)))
-    depth = np.pad(f["depth_m"], ((m, m), (m, m)), constant_values=np.nan)
-    p_rgb, p_depth = patches_at(rgb, depth, f["points"][allowed] + m, PATCH_SIZE)
-    total = np.zeros(int(allowed.sum()), np.float64)
-    for r in range(tta):
-        rot_rgb = np.ascontiguousarray(np.rot90(p_rgb, r, axes=(1, 2)))
-        rot_depth = np.ascontiguousarray(np.rot90(p_depth, r, axes=(1, 2)))
-        total += det.sgpa(rgb_input(rot_rgb), depth_input(rot_depth))
-    return (total / tta).astype(np.float32)
-
-
 def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
     """P(a passing point scores above a failing one), ties counting one half (a saturated
     network ties many points at 1.0)."""
@@ -156,9 +139,7 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
     return float((below.sum() + 0.5 * tied.sum()) / (len(pos) * len(neg)))
 
 
-def score_frames(
-    folder: Path, models: dict[str, Path], tta: list[int], max_slope_deg: float | None = 60.0
-) -> dict:
+def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | None = 60.0) -> dict:
     paths = sorted(folder.glob("frame-*.npz"))
     if not paths:
         raise SystemExit(f"{folder} holds no frame-*.npz; run the frames step first")
@@ -187,52 +168,49 @@ def score_frames(
         det = TwoStepDetector.from_runs(
             None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
         )
-        for t in tta:
-            rows: dict = {s: [] for s in SELECTIONS}
-            fails: dict = {s: Counter() for s in SELECTIONS}
-            top1, p10, aucs, seconds = [], [], [], 0.0
-            by_outcome: dict = {}
-            for f, allowed in zip(frames, allowed_of, strict=True):
-                passing = f["codes"] == PASS
-                t0 = time.perf_counter()
-                prob = np.zeros(len(f["points"]), np.float32)
-                if allowed.any():
-                    prob[allowed] = _probabilities(det, f, allowed, t)
-                seconds += time.perf_counter() - t0
-                cand = np.flatnonzero(allowed)
-                if not len(cand):
-                    continue
-                ranked = cand[np.argsort(-prob[cand], kind="stable")]
-                for code in np.unique(f["codes"][cand]):
-                    at = prob[cand][f["codes"][cand] == code]
-                    by_outcome.setdefault(seal.OUTCOMES[code], []).extend(at.tolist())
-                top1.append(bool(passing[ranked[0]]))
-                p10.append(float(passing[ranked[:10]].mean()))
-                auc = _auc(prob[cand], passing[cand])
-                if auc is not None:
-                    aucs.append(auc)
-                for s in SELECTIONS:
-                    det.selection = s
-                    prob_map = prob.reshape(tuple(f["shape"]))
-                    _, choice = det._choose(prob_map, f["points"], (), ~allowed, f["depth_m"])
-                    # As the detector's policy: with no good point, the most probable candidate.
-                    i = ranked[0] if choice is None else choice[0] * int(f["shape"][1]) + choice[1]
-                    rows[s].append(bool(passing[i]))
-                    if not passing[i]:
-                        fails[s][seal.OUTCOMES[f["codes"][i]] if f["codes"][i] >= 0 else "no_depth"] += 1
-            det.selection = "kernel"
+        rows: dict = {s: [] for s in SELECTIONS}
+        fails: dict = {s: Counter() for s in SELECTIONS}
+        top1, p10, aucs, seconds = [], [], [], 0.0
+        by_outcome: dict = {}
+        for f, allowed in zip(frames, allowed_of, strict=True):
+            passing = f["codes"] == PASS
+            t0 = time.perf_counter()
+            prob = det.score_allowed(f["rgb"], f["depth_m"], f["points"], ~allowed)
+            seconds += time.perf_counter() - t0
+            cand = np.flatnonzero(allowed)
+            if not len(cand):
+                continue
+            ranked = cand[np.argsort(-prob[cand], kind="stable")]
+            for code in np.unique(f["codes"][cand]):
+                at = prob[cand][f["codes"][cand] == code]
+                by_outcome.setdefault(seal.OUTCOMES[code], []).extend(at.tolist())
+            top1.append(bool(passing[ranked[0]]))
+            p10.append(float(passing[ranked[:10]].mean()))
+            auc = _auc(prob[cand], passing[cand])
+            if auc is not None:
+                aucs.append(auc)
             for s in SELECTIONS:
-                hits = rows[s]
-                results["models"].append({
-                    "model": name, "run": str(run), "tta": t, "selection": s, "frames": len(hits),
-                    "chosen": float(np.mean(hits)), "chosen_ci95": wilson(sum(hits), len(hits)),
-                    "top1": float(np.mean(top1)), "precision_at_10": float(np.mean(p10)),
-                    "auc": float(np.mean(aucs)) if aucs else None, "auc_frames": len(aucs),
-                    "failures": dict(fails[s].most_common()), "scoring_s_per_frame": seconds / len(frames),
-                    "p_by_outcome": {o: {"points": len(v), "mean_p": float(np.mean(v)),
-                                         "share_good": float(np.mean(np.asarray(v) > 0.5))}
-                                     for o, v in sorted(by_outcome.items(), key=lambda kv: -len(kv[1]))},
-                })  # fmt: skip
+                det.selection = s
+                prob_map = prob.reshape(tuple(f["shape"]))
+                _, choice = det._choose(prob_map, f["points"], (), ~allowed, f["depth_m"])
+                # As the detector's policy: with no good point, the most probable candidate.
+                i = ranked[0] if choice is None else choice[0] * int(f["shape"][1]) + choice[1]
+                rows[s].append(bool(passing[i]))
+                if not passing[i]:
+                    fails[s][seal.OUTCOMES[f["codes"][i]] if f["codes"][i] >= 0 else "no_depth"] += 1
+        det.selection = "kernel"
+        for s in SELECTIONS:
+            hits = rows[s]
+            results["models"].append({
+                "model": name, "run": str(run), "selection": s, "frames": len(hits),
+                "chosen": float(np.mean(hits)), "chosen_ci95": wilson(sum(hits), len(hits)),
+                "top1": float(np.mean(top1)), "precision_at_10": float(np.mean(p10)),
+                "auc": float(np.mean(aucs)) if aucs else None, "auc_frames": len(aucs),
+                "failures": dict(fails[s].most_common()), "scoring_s_per_frame": seconds / len(frames),
+                "p_by_outcome": {o: {"points": len(v), "mean_p": float(np.mean(v)),
+                                     "share_good": float(np.mean(np.asarray(v) > 0.5))}
+                                 for o, v in sorted(by_outcome.items(), key=lambda kv: -len(kv[1]))},
+            })  # fmt: skip
     return results
 
 
@@ -246,25 +224,25 @@ def markdown(results: dict) -> str:
         f"{fl['passing_anywhere']} passing grid points the rules rule out {fl['passing_ruled_out']} "
         f"({fl['passing_ruled_out'] / max(fl['passing_anywhere'], 1):.1%}).",
         "",
-        "| model | TTA | selection | chosen passes (95 % CI) | top-1 | precision@10 | AUC | chosen fails by | s/frame |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| model | selection | chosen passes (95 % CI) | top-1 | precision@10 | AUC | chosen fails by | s/frame |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in results["models"]:
         lo, hi = r["chosen_ci95"]
         auc = "" if r["auc"] is None else f"{r['auc']:.3f}"
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items())
-        lines.append(f"| {r['model']} | {r['tta']} | {r['selection']} | {r['chosen']:.1%} ({lo:.1%}-{hi:.1%}) | "
+        lines.append(f"| {r['model']} | {r['selection']} | {r['chosen']:.1%} ({lo:.1%}-{hi:.1%}) | "
                      f"{r['top1']:.1%} | {r['precision_at_10']:.1%} | {auc} | {fails} | "
                      f"{r['scoring_s_per_frame']:.2f} |")  # fmt: skip
     lines += [
         "",
-        "SGPA-Net on the candidates, by the check's outcome (TTA 1): points, mean P(good), share above 0.5",
+        "SGPA-Net on the candidates, by the check's outcome: points, mean P(good), share above 0.5",
         "",
         "| model | " + " | ".join(seal.OUTCOMES[:-1]) + " |",
         "|---|" + "---|" * (len(seal.OUTCOMES) - 1),
     ]
     for r in results["models"]:
-        if r["tta"] != 1 or r["selection"] != "kernel":
+        if r["selection"] != "kernel":
             continue
         cells = []
         for o in seal.OUTCOMES[:-1]:
@@ -286,14 +264,13 @@ def main() -> None:
     sc = sub.add_parser("score", help="rank the recorded frames' points by SGPA-Nets")
     sc.add_argument("folder", type=Path)
     sc.add_argument("--model", action="append", required=True, help="NAME=SGPA_RUN_FOLDER")
-    sc.add_argument("--tta", type=int, nargs="+", default=[1], choices=[1, 2, 4])
     sc.add_argument("--max-slope", type=float, default=60.0, help="the detector's slope rule, degrees")
     args = ap.parse_args()
     if args.step == "frames":
         make_frames(args.out, args.frames, args.objects, args.seed, args.picks_per_arrangement)
         return
     models = dict(m.split("=", 1) for m in args.model)
-    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.tta, args.max_slope)
+    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.max_slope)
     results["max_slope_deg"] = args.max_slope
     (args.folder / f"scores-slope{args.max_slope:g}.json").write_text(json.dumps(results, indent=2) + "\n")
     print(markdown(results))

@@ -70,7 +70,7 @@ def main() -> None:
             )
             tmp.rename(snap)
         record = [json.loads(x) for x in (run / ck.METRICS).read_text().splitlines()][epoch - 1]
-        truth = score_frames(args.frames, {snap.name: snap}, [1])
+        truth = score_frames(args.frames, {snap.name: snap})
         kernel = next(m for m in truth["models"] if m["selection"] == "kernel")
         centre = next(m for m in truth["models"] if m["selection"] == "surface-centre")
         rows.append({"epoch": epoch, "val_loss": record["val_loss"], "val_ap": record["val_average_precision"],
