@@ -48,7 +48,7 @@ from sim_collect.cup import static_check
 from sim_collect.robot import PickTarget
 from sim_collect.scene import BinScene, connect
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
-from suction_data.geometry import PixelBox
+from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point
 from suction_loop.evaluate import TEST_SEED_OFFSET, wilson
 from suction_loop.learn import FINAL_SEED
@@ -58,6 +58,8 @@ from suction_train.selection import SELECTIONS
 #: Outcome codes in the frame files: the index into ``seal.OUTCOMES``; -1 where depth is missing.
 NO_DEPTH = -1
 PASS = seal.OUTCOMES.index(seal.HELD)
+#: Over the whole bin there is no region edge, so the two centring selections are one.
+WHOLE_BIN = ("kernel", "surface-centre")
 
 
 def _frame_truth(scene: BinScene, cell: SimCell, frame, points: np.ndarray) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -94,14 +96,18 @@ def make_frames(out: Path, frames: int, objects: str, seed: int, picks_per_arran
                 break
             frame = cell.capture()
             points, shape = full_coverage_points(roi)
-            codes = _frame_truth(scene, cell, frame, points)
+            # The two-step detector's points (each region's 17 x 17 grid) do not fall on the
+            # full-coverage grid, so they get their own truth.
+            region_points = np.concatenate([grid_points(r) for r in region_candidates(roi)])
+            truth = _frame_truth(scene, cell, frame, np.concatenate([points, region_points]))
+            codes, region_codes = truth[: len(points)], truth[len(points) :]
             k = frame.intrinsics
             np.savez_compressed(
                 out / f"frame-{n:04d}.npz", rgb=frame.rgb, depth_m=frame.depth.metres().astype(np.float32),
                 k=np.array([k.width, k.height, k.fx, k.fy, k.cx, k.cy]),
                 translation=np.array(frame.extrinsics.translation), rotation=np.array(frame.extrinsics.rotation),
                 roi=np.array([roi.u0, roi.v0, roi.u1, roi.v1]), points=points, shape=np.array(shape),
-                codes=codes, episode=episode - 1,
+                codes=codes, region_points=region_points, region_codes=region_codes, episode=episode - 1,
             )  # fmt: skip
             n += 1
             good = np.flatnonzero(codes == PASS)
@@ -168,8 +174,8 @@ def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | N
         det = TwoStepDetector.from_runs(
             None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
         )
-        rows: dict = {s: [] for s in SELECTIONS}
-        fails: dict = {s: Counter() for s in SELECTIONS}
+        rows: dict = {s: [] for s in WHOLE_BIN}
+        fails: dict = {s: Counter() for s in WHOLE_BIN}
         top1, p10, aucs, seconds = [], [], [], 0.0
         by_outcome: dict = {}
         for f, allowed in zip(frames, allowed_of, strict=True):
@@ -189,7 +195,7 @@ def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | N
             auc = _auc(prob[cand], passing[cand])
             if auc is not None:
                 aucs.append(auc)
-            for s in SELECTIONS:
+            for s in WHOLE_BIN:
                 det.selection = s
                 prob_map = prob.reshape(tuple(f["shape"]))
                 _, choice = det._choose(prob_map, f["points"], (), ~allowed, f["depth_m"])
@@ -199,7 +205,7 @@ def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | N
                 if not passing[i]:
                     fails[s][seal.OUTCOMES[f["codes"][i]] if f["codes"][i] >= 0 else "no_depth"] += 1
         det.selection = "kernel"
-        for s in SELECTIONS:
+        for s in WHOLE_BIN:
             hits = rows[s]
             results["models"].append({
                 "model": name, "run": str(run), "selection": s, "frames": len(hits),
@@ -212,6 +218,90 @@ def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | N
                                  for o, v in sorted(by_outcome.items(), key=lambda kv: -len(kv[1]))},
             })  # fmt: skip
     return results
+
+
+def _truth_at(f: dict) -> dict[tuple[int, int], int]:
+    """Outcome code by pixel over both recorded grids (full coverage and the regions')."""
+    if "region_codes" not in f:
+        raise SystemExit("these frames hold no truth at the regions' points; record them again with this "
+                         "version of the frames step")  # fmt: skip
+    pts = np.concatenate([f["points"], f["region_points"]])
+    codes = np.concatenate([f["codes"], f["region_codes"]])
+    return {(int(u), int(v)): int(c) for (u, v), c in zip(pts, codes, strict=True)}
+
+
+def detect_frames(
+    folder: Path,
+    sgpa: Path,
+    fre: Path | None,
+    modes: list[str],
+    selections: list[str],
+    max_slope_deg: float | None = 40.0,
+    tries: int = 3,
+) -> list[dict]:
+    """The detector itself (``TwoStepDetector.detect``, then its best guess as a policy makes) on
+    each frame, scored by the recorded truth. A failed pick leaves the frame as it was (the lift is
+    not simulated, and a failed seal moves nothing), so the next try is the same frame with the
+    failed pixels excluded, as the loop's ``AvoidRepeats`` does, up to ``tries`` picks."""
+    frames = [_load(p) for p in sorted(folder.glob("frame-*.npz"))]
+    truths = [_truth_at(f) for f in frames]
+    rows = []
+    for mode in modes:
+        for selection in selections:
+            if mode == "full-coverage" and selection == "surface-centre-in-region":
+                continue  # over the whole bin there is no region edge: the same as surface-centre
+            det = TwoStepDetector.from_runs(
+                fre if mode == "two-step" else None, sgpa, mode=mode, max_slope_deg=max_slope_deg,
+                precision="fp32", selection=selection,
+            )  # fmt: skip
+            first, within, attempts, successes, moved = [], [], 0, 0, 0
+            fails: Counter = Counter()
+            t0 = time.perf_counter()
+            for n, (f, truth) in enumerate(zip(frames, truths, strict=True)):
+                k, pose, roi = _camera(f)
+                rng = np.random.default_rng(n)
+                exclude: list[tuple[int, int]] = []
+                outcome = []
+                for _ in range(tries):
+                    d = det.detect(f["rgb"], f["depth_m"], k, roi, tuple(exclude), rng, pose)
+                    if d.empty and not det._best_guess(d, f["depth_m"], k, tuple(exclude)):
+                        break
+                    assert d.pixel is not None
+                    code = truth[d.pixel]
+                    moved += "past_edge" in d.scores
+                    attempts += 1
+                    outcome.append(code == PASS)
+                    if code == PASS:
+                        successes += 1
+                        break
+                    fails[seal.OUTCOMES[code] if code >= 0 else "no_depth"] += 1
+                    exclude.append(d.pixel)
+                first.append(bool(outcome and outcome[0]))
+                within.append(any(outcome))
+            rows.append({
+                "mode": mode, "selection": selection, "frames": len(frames), "tries": tries,
+                "first": float(np.mean(first)), "first_ci95": wilson(sum(first), len(first)),
+                "within_tries": float(np.mean(within)), "attempts": attempts,
+                "per_attempt": successes / max(attempts, 1),
+                "per_attempt_ci95": wilson(successes, attempts), "past_edge_picks": moved,
+                "failures": dict(fails.most_common()), "seconds": time.perf_counter() - t0,
+            })  # fmt: skip
+            print(_detect_row(rows[-1]), flush=True)
+    return rows
+
+
+def _detect_row(r: dict) -> str:
+    lo, hi = r["first_ci95"]
+    fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items())
+    return (f"| {r['mode']} | {r['selection']} | {r['first']:.1%} ({lo:.1%}-{hi:.1%}) | "
+            f"{r['per_attempt']:.1%} ({r['attempts']}) | {r['within_tries']:.1%} | {r['past_edge_picks']} | "
+            f"{fails} | {r['seconds'] / r['frames']:.2f} |")  # fmt: skip
+
+
+DETECT_HEADER = (
+    "| mode | selection | first pick passes (95 % CI) | passes per pick (picks) | passes within tries "
+    "| picks past the region's edge | failures | s/frame |\n|---|---|---|---|---|---|---|---|"
+)
 
 
 def markdown(results: dict) -> str:
@@ -265,7 +355,24 @@ def main() -> None:
     sc.add_argument("folder", type=Path)
     sc.add_argument("--model", action="append", required=True, help="NAME=SGPA_RUN_FOLDER")
     sc.add_argument("--max-slope", type=float, default=60.0, help="the detector's slope rule, degrees")
+    dt = sub.add_parser("detect", help="run the detector on the recorded frames, with retries")
+    dt.add_argument("folder", type=Path)
+    dt.add_argument("--sgpa", type=Path, required=True, help="SGPA-Net run folder")
+    dt.add_argument("--fre", type=Path, help="FRE-Net run folder (for the two-step mode)")
+    dt.add_argument("--modes", nargs="+", default=["two-step", "random-region", "full-coverage"])
+    dt.add_argument("--selections", nargs="+", default=list(SELECTIONS))
+    dt.add_argument("--max-slope", type=float, default=40.0, help="the detector's slope rule, degrees")
+    dt.add_argument("--tries", type=int, default=3)
+    dt.add_argument("--name", default="", help="a label for the JSON file")
     args = ap.parse_args()
+    if args.step == "detect":
+        modes = [m for m in args.modes if m != "two-step" or args.fre is not None]
+        print(DETECT_HEADER)
+        rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope, args.tries)
+        doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope, "rows": rows}
+        name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}.json"
+        (args.folder / name).write_text(json.dumps(doc, indent=2) + "\n")
+        return
     if args.step == "frames":
         make_frames(args.out, args.frames, args.objects, args.seed, args.picks_per_arrangement)
         return

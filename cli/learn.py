@@ -44,7 +44,10 @@ def learn(
     ] = None,
     selection: Annotated[
         str | None,
-        typer.Option(help="The detector's point among the good ones: surface-centre (default) or kernel."),
+        typer.Option(
+            help="The detector's point among the good ones: surface-centre (default; may leave the "
+            "region for its surface's centre), surface-centre-in-region, or kernel (the paper's)."
+        ),
     ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
@@ -120,7 +123,10 @@ def evaluate(
     ] = True,
     selection: Annotated[
         str,
-        typer.Option(help="The point among the good ones: surface-centre (default) or kernel (the paper's)."),
+        typer.Option(
+            help="The point among the good ones: surface-centre (default; may leave the region for "
+            "its surface's centre), surface-centre-in-region, or kernel (the paper's)."
+        ),
     ] = "surface-centre",
     max_slope: Annotated[
         float,

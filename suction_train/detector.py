@@ -38,7 +38,14 @@ from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
 from suction_train.models import TwoStreamNet
-from suction_train.selection import SELECTIONS, kernel, select_point, surface_centre
+from suction_train.selection import (
+    CENTRING,
+    SELECTIONS,
+    kernel,
+    select_point,
+    surface_centre,
+    surface_extent,
+)
 from suction_train.train import runtime
 
 #: Detector modes and the policy name each records in episodes: the paper's method, and the two
@@ -105,8 +112,9 @@ class TwoStepDetector:
         if selection not in SELECTIONS:
             raise TrainError(f"unknown point selection {selection!r}; known: {', '.join(SELECTIONS)}")
         #: How the point is chosen among the good ones: the kernel's choice moved to the good point
-        #: nearest the centre of its smooth surface (``selection.surface_centre``, the default),
-        #: or the kernel E alone (``"kernel"``, the paper).
+        #: nearest the centre of its smooth surface (``selection.surface_centre``), looking past the
+        #: region's edge (``"surface-centre"``, the default: ``_past_edge``) or not
+        #: (``"surface-centre-in-region"``); or the kernel E alone (``"kernel"``, the paper).
         self.selection = selection
         if sgpa.spec.task != "sgpa" or (mode == "two-step" and (fre is None or fre.spec.task != "fre")):
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
@@ -218,10 +226,9 @@ class TwoStepDetector:
         flat = good.reshape(-1)
         if blocked is not None:
             flat[blocked] = 0
-        for u, v in exclude:
-            flat[np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX] = 0
+        flat[_excluded(points, exclude)] = 0
         choice = select_point(good, prob, self.kernel)
-        if choice is not None and self.selection == "surface-centre" and depth_m is not None:
+        if choice is not None and self.selection in CENTRING and depth_m is not None:
             cols = good.shape[1]
             idx = np.flatnonzero(flat)
             j = surface_centre(depth_m, tuple(points[choice[0] * cols + choice[1]]), points[idx])
@@ -286,17 +293,60 @@ class TwoStepDetector:
             if choice is None:
                 continue  # no good point here: fall back to the next best region
             u, v = (int(x) for x in points[choice[0] * GRID_SIZE + choice[1]])
+            score, scores = float(prob[choice]), {}
+            if self.selection == "surface-centre":
+                ts = time.perf_counter()
+                moved = self._past_edge(
+                    rgb, depth_m, k, extrinsics, slope, roi, regions[index], (u, v), exclude
+                )
+                sgpa_time += time.perf_counter() - ts
+                if moved is not None and pick_point(depth_m, k, *moved[0]) is not None:
+                    (u, v), score, scores = moved[0], moved[1], {"past_edge": 1.0}
             point = pick_point(depth_m, k, u, v)
             if point is None:
                 continue
             det.pixel, det.point, det.region_index = (u, v), point, int(index)
             det.normal = surface_normal(depth_m, k, u, v)
-            det.scores = {"sgpa": float(prob[choice])}
+            det.scores = {"sgpa": score, **scores}
             if self.mode == "two-step":
                 det.scores["fre"] = float(fre_scores[index])
             break
         det.timings.update(sgpa=sgpa_time, select=select_time, total=time.perf_counter() - t0)
         return det
+
+    def _past_edge(  # type: ignore[no-untyped-def]
+        self, rgb, depth_m, k, extrinsics, slope, roi: PixelBox, region: PixelBox, uv, exclude
+    ) -> tuple[tuple[int, int], float] | None:
+        """A good point of the chosen point's smooth surface outside ``region``, nearer the
+        surface's centroid than ``uv``, and the nearest such, with its P(good); None when there is
+        none. The candidates are the full-coverage grid's points on that surface (the region's own
+        points were weighed already), under the same rules and exclusions; SGPA-Net scores only
+        those nearer the centre than ``uv``, a few dozen points at most on a large face.
+
+        Why: a region is 100 px and a large face is not. Kept inside the region, the surface's
+        centre became the region's edge nearest it: in one demo run's seen final (``demo-v8``),
+        10 of the two-step detector's 21 failures were torque, at picks a median 34 px from their
+        surface's centroid with 74 % of that surface outside the region, where held picks were
+        3 px from it (docs/benchmarks.md)."""
+        found = surface_extent(depth_m, uv)
+        if found is None:
+            return None
+        surface, (cu, cv) = found
+        pts, _ = full_coverage_points(roi)
+        dist = np.hypot(pts[:, 0] - cu, pts[:, 1] - cv)
+        u, v = pts[:, 0], pts[:, 1]
+        inside = (u >= region.u0) & (u < region.u1) & (v >= region.v0) & (v < region.v1)
+        keep = surface[v, u] & ~inside & (dist < np.hypot(uv[0] - cu, uv[1] - cv))
+        if not keep.any():
+            return None
+        cand, dist = pts[keep], dist[keep]
+        blocked = self.blocked(depth_m, k, extrinsics, cand, slope) | _excluded(cand, exclude)
+        prob = self.score_allowed(rgb, depth_m, cand, blocked)
+        ok = np.flatnonzero((prob > self.good_threshold) & ~blocked)
+        if not len(ok):
+            return None
+        j = int(ok[np.argmin(dist[ok])])
+        return (int(cand[j, 0]), int(cand[j, 1])), float(prob[j])
 
     def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, extrinsics, t0) -> Detection:  # type: ignore[no-untyped-def]
         """SGPA-Net over the whole bin at the two-step grid's spacing, one call; the kernel E
@@ -368,6 +418,14 @@ class TwoStepDetector:
             model_id=self.model_id,
             scores=det.scores,
         )
+
+
+def _excluded(points: np.ndarray, exclude: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """(N,) True for points within ``EXCLUDE_RADIUS_PX`` of an excluded pixel."""
+    out = np.zeros(len(points), bool)
+    for u, v in exclude:
+        out |= np.hypot(points[:, 0] - u, points[:, 1] - v) <= EXCLUDE_RADIUS_PX
+    return out
 
 
 def _pinhole(k: CameraIntrinsics) -> Pinhole:

@@ -54,8 +54,38 @@ def select_point(
     return int(row), int(col)
 
 
-#: ``select_point`` alone (the paper), or then moved to the centre of the chosen point's surface.
-SELECTIONS = ("kernel", "surface-centre")
+#: ``select_point`` alone (the paper); then moved to the centre of the chosen point's smooth surface,
+#: looking past the region's edge for it (the default); or the same kept inside the region (the
+#: sixth and seventh sessions' rule; learn.toml version 4's "surface-centre"). Over the whole bin
+#: (full coverage) the last two are the same.
+SELECTIONS = ("kernel", "surface-centre", "surface-centre-in-region")
+
+#: The selections that move the point to its surface's centre.
+CENTRING = ("surface-centre", "surface-centre-in-region")
+
+
+def surface_extent(
+    depth_m: np.ndarray, uv: tuple[int, int], *, step_m: float = 0.004, max_area_px: int = 20_000
+) -> tuple[np.ndarray, tuple[float, float]] | None:
+    """(mask, centroid (u, v)) of the smooth surface through ``uv``; None when it is not found or
+    is larger than ``max_area_px`` (it has leaked into neighbours: no centre to aim at)."""
+    surface = smooth_surface(depth_m, int(uv[0]), int(uv[1]), step_m)
+    if surface is None or surface.sum() > max_area_px:
+        return None
+    vs, us = np.nonzero(surface)
+    return surface, (float(us.mean()), float(vs.mean()))
+
+
+def nearest_on_surface(
+    surface: np.ndarray, centroid: tuple[float, float], candidates_uv: np.ndarray
+) -> int | None:
+    """Index of the candidate on ``surface`` nearest ``centroid``; None when none lies on it."""
+    on = surface[candidates_uv[:, 1], candidates_uv[:, 0]]
+    if not on.any():
+        return None
+    idx = np.flatnonzero(on)
+    d = np.hypot(candidates_uv[idx, 0] - centroid[0], candidates_uv[idx, 1] - centroid[1])
+    return int(idx[int(np.argmin(d))])
 
 
 def surface_centre(
@@ -68,19 +98,10 @@ def surface_centre(
 ) -> int | None:
     """Index of the candidate nearest the centroid of the smooth surface the chosen point lies
     on, among the candidates on that surface; None (keep the choice) when the surface is not found
-    or is larger than ``max_area_px`` (it has leaked into neighbours: no centre to aim at).
+    or is too large (``surface_extent``).
 
     Why: a cup holding a heavy object off its centre of mass fails on torque, and a 32 px patch
     cannot see where an object's centre is; the centre of the face the network chose is the best
     guess for the point above it that depth alone gives."""
-    surface = smooth_surface(depth_m, int(chosen_uv[0]), int(chosen_uv[1]), step_m)
-    if surface is None or surface.sum() > max_area_px:
-        return None
-    vs, us = np.nonzero(surface)
-    cu, cv = us.mean(), vs.mean()
-    on = surface[candidates_uv[:, 1], candidates_uv[:, 0]]
-    if not on.any():
-        return None
-    idx = np.flatnonzero(on)
-    d = np.hypot(candidates_uv[idx, 0] - cu, candidates_uv[idx, 1] - cv)
-    return int(idx[int(np.argmin(d))])
+    found = surface_extent(depth_m, chosen_uv, step_m=step_m, max_area_px=max_area_px)
+    return None if found is None else nearest_on_surface(*found, candidates_uv)
