@@ -47,8 +47,9 @@ from sim_collect.collector import CollectConfig, SimCell, episode_rng
 from sim_collect.cup import static_check
 from sim_collect.robot import PickTarget
 from sim_collect.scene import BinScene, connect
+from suction_data.dataset.fre import FRE_LABELS, region_labels
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
-from suction_data.geometry import PixelBox, grid_points, region_candidates
+from suction_data.geometry import GRID_SIZE, PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point
 from suction_loop.evaluate import TEST_SEED_OFFSET, wilson
 from suction_loop.learn import FINAL_SEED
@@ -238,20 +239,27 @@ def detect_frames(
     selections: list[str],
     max_slope_deg: float | None = 40.0,
     tries: int = 3,
+    exact_labels: tuple[str, ...] = (),
 ) -> list[dict]:
     """The detector itself (``TwoStepDetector.detect``, then its best guess as a policy makes) on
     each frame, scored by the recorded truth. A failed pick leaves the frame as it was (the lift is
     not simulated, and a failed seal moves nothing), so the next try is the same frame with the
-    failed pixels excluded, as the loop's ``AvoidRepeats`` does, up to ``tries`` picks."""
+    failed pixels excluded, as the loop's ``AvoidRepeats`` does, up to ``tries`` picks.
+
+    ``exact_labels`` adds two-step detectors whose regions are ranked not by FRE-Net but by the
+    FRE label itself, computed exactly from SGPA-Net on all 12 regions (mode
+    ``exact-LABEL``): what FRE-Net would do if it imitated that label perfectly."""
     frames = [_load(p) for p in sorted(folder.glob("frame-*.npz"))]
     truths = [_truth_at(f) for f in frames]
-    rows = []
-    for mode in modes:
+    rows, maps = [], {}  # SGPA-Net's maps of every region, per frame, for the exact labels
+    for mode in [*modes, *(f"exact-{label}" for label in exact_labels)]:
         for selection in selections:
             if mode == "full-coverage" and selection == "surface-centre-in-region":
                 continue  # over the whole bin there is no region edge: the same as surface-centre
+            exact = mode.removeprefix("exact-") if mode.startswith("exact-") else None
             det = TwoStepDetector.from_runs(
-                fre if mode == "two-step" else None, sgpa, mode=mode, max_slope_deg=max_slope_deg,
+                fre if mode == "two-step" or exact else None, sgpa,
+                mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
                 precision="fp32", selection=selection,
             )  # fmt: skip
             first, within, attempts, successes, moved = [], [], 0, 0, 0
@@ -262,6 +270,9 @@ def detect_frames(
                 rng = np.random.default_rng(n)
                 exclude: list[tuple[int, int]] = []
                 outcome = []
+                if exact is not None:
+                    labels = _exact_labels(det, f, k, pose, roi, exact, maps.setdefault(n, {}))
+                    det.score_regions = lambda *_, labels=labels: labels  # type: ignore[method-assign]
                 for _ in range(tries):
                     d = det.detect(f["rgb"], f["depth_m"], k, roi, tuple(exclude), rng, pose)
                     if d.empty and not det._best_guess(d, f["depth_m"], k, tuple(exclude)):
@@ -288,6 +299,24 @@ def detect_frames(
             })  # fmt: skip
             print(_detect_row(rows[-1]), flush=True)
     return rows
+
+
+def _exact_labels(
+    det: TwoStepDetector, f: dict, k: CameraIntrinsics, pose: Pose, roi: PixelBox, label: str, cache: dict
+) -> np.ndarray:
+    """(12,) the FRE label of each region from SGPA-Net's scores, as the dataset build computes
+    it (points the rules rule out count as 0); ``cache`` keeps the frame's maps between labels."""
+    if not cache:
+        scores, allowed = [], []
+        for region in region_candidates(roi):
+            points = grid_points(region)
+            blocked = det.blocked(f["depth_m"], k, pose, points)
+            scores.append(det.score_allowed(f["rgb"], f["depth_m"], points, blocked))
+            allowed.append(~blocked)
+        shape = (len(scores), GRID_SIZE, GRID_SIZE)
+        cache.update(scores=np.stack(scores).reshape(shape), allowed=np.stack(allowed).reshape(shape))
+    labels, _ = region_labels(cache["scores"], cache["allowed"], det.good_threshold, label)
+    return labels
 
 
 def _detect_row(r: dict) -> str:
@@ -364,11 +393,14 @@ def main() -> None:
     dt.add_argument("--max-slope", type=float, default=40.0, help="the detector's slope rule, degrees")
     dt.add_argument("--tries", type=int, default=3)
     dt.add_argument("--name", default="", help="a label for the JSON file")
+    dt.add_argument("--exact-labels", nargs="*", default=[], choices=FRE_LABELS,
+                    help="also rank regions by these FRE labels computed exactly by SGPA-Net")  # fmt: skip
     args = ap.parse_args()
     if args.step == "detect":
         modes = [m for m in args.modes if m != "two-step" or args.fre is not None]
         print(DETECT_HEADER)
-        rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope, args.tries)
+        rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope,
+                             args.tries, tuple(args.exact_labels))  # fmt: skip
         doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope, "rows": rows}
         name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}.json"
         (args.folder / name).write_text(json.dumps(doc, indent=2) + "\n")

@@ -17,8 +17,10 @@ from suction_train.selection import SELECTIONS
 #: ``config_version`` is version 1 and reads with the FRE labels of then (the paper's, no rules).
 #: 3 added ``selection``; older files read with the kernel E alone, as their runs picked.
 #: 4 added ``sgpa_keep`` and ``max_slope_deg``; older files keep SGPA-Net's best validation epoch
-#: and the detector's 60-degree slope rule, as their runs did.
-CONFIG_VERSION = 4
+#: and the detector's 60-degree slope rule, as their runs did. 5: "surface-centre" may leave the
+#: FRE region for its surface's centre; a version 4 file's "surface-centre" reads as
+#: "surface-centre-in-region", as its run picked.
+CONFIG_VERSION = 5
 
 
 @dataclass(frozen=True)
@@ -68,8 +70,9 @@ class LearnConfig:
     fre_point_rules: bool = True
     #: How the detector chooses its point among the good ones, in greedy picks, round tests and
     #: the final tests (``suction_train.selection.SELECTIONS``): the kernel's choice moved to the
-    #: centre of its smooth surface ("surface-centre", the default), or the paper's kernel E alone
-    #: ("kernel"). A 32 px patch cannot see where a heavy object's centre of mass is, and SGPA-Net
+    #: centre of its smooth surface, past the region's edge if the surface goes on
+    #: ("surface-centre", the default) or inside the region ("surface-centre-in-region"), or the
+    #: paper's kernel E alone ("kernel"). A 32 px patch cannot see where a heavy object's centre of mass is, and SGPA-Net
     #: rates torque failures as good as holds; against the simulator's checks at every point of
     #: 120 test frames the centre's choice passed more often on 23 of 24 networks (by 6.8 points on
     #: average, level on one), and it gained 5.7 points over 450 real picks (docs/benchmarks.md).
@@ -211,6 +214,8 @@ def from_toml(path: Path) -> LearnConfig:
     if version < 4:
         data.setdefault("sgpa_keep", "best")  # before the option, the trainer kept the best epoch
         data.setdefault("max_slope_deg", 60.0)  # and the detector's slope rule was 60 degrees
+    if version < 5 and data.get("selection") == "surface-centre":
+        data["selection"] = "surface-centre-in-region"  # the centre was sought inside the region
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
     return LearnConfig(**data)

@@ -123,6 +123,9 @@ def make_eval_policy(
     return AvoidRepeats(det)
 
 
+_RECORDED_AS = {"surface-centre-in-region": "surface-centre", "surface-centre": "surface-centre-past-edge"}
+
+
 def policy_identity(policy: Policy, name: str) -> str:
     """What decides a test's picks: the policy's name and, for a detector, its models (by file
     hash), whether it picks a best guess, and how it selects the point."""
@@ -133,8 +136,11 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append(str(model_id))
     if getattr(inner, "best_guess", True) is False:
         parts.append("no-best-guess")
-    if getattr(inner, "selection", "kernel") != "kernel":
-        parts.append(f"selection={inner.selection}")
+    selection = getattr(inner, "selection", "kernel")
+    if selection != "kernel":
+        # Before learn.toml version 5, "surface-centre" stayed inside the region and was recorded
+        # under that name: such folders keep matching, and the new rule gets a new name.
+        parts.append(f"selection={_RECORDED_AS.get(selection, selection)}")
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.

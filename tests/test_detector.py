@@ -464,3 +464,39 @@ def test_detector_with_surface_centre_selection_picks_nearer_the_box_centre() ->
     assert picks["surface-centre"] < picks["kernel"]
     with pytest.raises(Exception, match="unknown point selection"):
         TwoStepDetector(fre, red, precision="fp32", selection="centre")  # type: ignore[arg-type]
+
+
+def test_surface_centre_looks_past_the_region_edge_for_the_face_centre() -> None:
+    """A face the first region cuts at u = 270. Kept inside the region, the centre is the region's
+    edge nearest it; past the edge, the pick is the good point nearest the face's centre (which
+    SGPA-Net scored too), still credited to the region FRE-Net chose. Only good points qualify:
+    where the network calls the far part of the face bad, the pick stops where the good part ends;
+    and an excluded pixel (a failure there) is not chosen again."""
+    rgb = np.full((480, 640, 3), 60, np.uint8)
+    depth = np.full((480, 640), 0.70, np.float32)
+    u0, v0, u1, v1 = 240, 150, 380, 230
+    rgb[v0:v1, u0:u1] = (230, 20, 20)
+    depth[v0:v1, u0:u1] = 0.60
+    centre = np.array([(u0 + u1 - 1) / 2, (v0 + v1 - 1) / 2])
+    roi = PixelBox(*BIN_BOX)
+    assert region_candidates(roi)[0].u1 == 270
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    red = _Fixed("sgpa", lambda r, d: torch.where(r[:, 0, 16, 16] > 1.0, 0.9, 0.1))
+
+    def pick(selection: str, image: np.ndarray = rgb, exclude=()):  # type: ignore[no-untyped-def]
+        det = TwoStepDetector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
+        d = det.detect(image, depth, INTRINSICS, roi, exclude)
+        assert d.region_index == 0 and d.pixel is not None
+        return d
+
+    inside, past = pick("surface-centre-in-region"), pick("surface-centre")
+    assert 260 <= inside.pixel[0] < 270 and "past_edge" not in inside.scores
+    assert np.hypot(*(np.array(past.pixel) - centre)) < 6 and past.scores["past_edge"] == 1.0
+    assert past.scores["sgpa"] == pytest.approx(0.9) and past.scores["fre"] == pytest.approx(0.9)
+    assert past.point is not None and past.normal is not None
+    half_bad = rgb.copy()
+    half_bad[v0:v1, 300:u1] = (20, 200, 20)  # the same face in depth; the network calls it bad
+    stopped = pick("surface-centre", half_bad)
+    assert 290 <= stopped.pixel[0] < 300, stopped.pixel
+    again = pick("surface-centre", rgb, (past.pixel,))
+    assert np.hypot(*(np.array(again.pixel) - past.pixel)) > 8 and again.pixel[0] >= 270

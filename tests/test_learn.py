@@ -94,10 +94,15 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # slopes over 60 degrees: old runs resume as they ran.
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
-    path.write_text(without_keep.replace("config_version = 4", "config_version = 3"))
-    assert from_toml(path) == dataclasses.replace(config, sgpa_keep="best", max_slope_deg=60.0)
+    path.write_text(without_keep.replace("config_version = 5", "config_version = 3"))
+    assert from_toml(path) == dataclasses.replace(
+        config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region"
+    )
+    # Version 4's "surface-centre" sought the centre inside the FRE region only.
+    path.write_text(to_toml(config).replace("config_version = 5", "config_version = 4"))
+    assert from_toml(path) == dataclasses.replace(config, selection="surface-centre-in-region")
     path.write_text(
-        without_keep.replace("config_version = 4", "config_version = 2").replace(
+        without_keep.replace("config_version = 5", "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
@@ -110,7 +115,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(sgpa_keep="median")
     with pytest.raises(TrainError, match="max_slope_deg"):
         LearnConfig(max_slope_deg=90.0)
-    path.write_text(to_toml(config).replace("config_version = 4", "config_version = 5"))
+    path.write_text(to_toml(config).replace("config_version = 5", "config_version = 6"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -340,6 +345,12 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
     a = AvoidRepeats(Detector("fre:aaa+sgpa:bbb"))
     assert policy_identity(a, "two-step") == "two-step fre:aaa+sgpa:bbb"
     assert policy_identity(Detector("m", best_guess=False), "two-step") == "two-step m no-best-guess"
+    # Folders of before learn.toml version 5 recorded the in-region centre as "surface-centre".
+    centred = Detector("m")
+    for selection, recorded in (("surface-centre-in-region", "surface-centre"),
+                                ("surface-centre", "surface-centre-past-edge")):  # fmt: skip
+        centred.selection = selection
+        assert policy_identity(centred, "two-step") == f"two-step m selection={recorded}"
     out = tmp_path / "e"
     first = evaluate_policy(a, "two-step", objects="primitives", picks=2, seed=0, out=out)
     again = evaluate_policy(AvoidRepeats(Detector("fre:aaa+sgpa:bbb")), "two-step", objects="primitives",
@@ -363,7 +374,9 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "final/seen/two-step", "final/unseen/two-step",
                               "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre max_slope=35") for v in detectors.values()), detectors
+    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35") for v in detectors.values()), (
+        detectors
+    )
     # The FRE labels count the points that rule allows; the round keeps SGPA-Net's last epoch.
     fre_data = json.loads((run / "rounds" / "r01" / "fre-data" / "manifest.json").read_text())
     assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
