@@ -146,14 +146,20 @@ def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
     return float((below.sum() + 0.5 * tied.sum()) / (len(pos) * len(neg)))
 
 
-def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | None = 60.0) -> dict:
+def score_frames(
+    folder: Path,
+    models: dict[str, Path],
+    max_slope_deg: float | None = 60.0,
+    max_planarity_mm: float | None = None,
+) -> dict:
     paths = sorted(folder.glob("frame-*.npz"))
     if not paths:
         raise SystemExit(f"{folder} holds no frame-*.npz; run the frames step first")
     frames = [_load(p) for p in paths]
     rules = TwoStepDetector.from_runs(
-        None, next(iter(models.values())), mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
-    )
+        None, next(iter(models.values())), mode="full-coverage", max_slope_deg=max_slope_deg,
+        precision="fp32", max_planarity_mm=max_planarity_mm,
+    )  # fmt: skip
     floor = {"frames": len(frames), "candidates": 0, "passing": 0, "frames_with_pass": 0,
              "passing_anywhere": 0, "passing_ruled_out": 0, "random": []}  # fmt: skip
     allowed_of = []
@@ -173,8 +179,9 @@ def score_frames(folder: Path, models: dict[str, Path], max_slope_deg: float | N
     results: dict = {"floor": {**floor, "random": float(np.mean(floor["random"]))}, "models": []}
     for name, run in models.items():
         det = TwoStepDetector.from_runs(
-            None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32"
-        )
+            None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32",
+            max_planarity_mm=max_planarity_mm,
+        )  # fmt: skip
         rows: dict = {s: [] for s in WHOLE_BIN}
         fails: dict = {s: Counter() for s in WHOLE_BIN}
         top1, p10, aucs, seconds = [], [], [], 0.0
@@ -240,6 +247,7 @@ def detect_frames(
     max_slope_deg: float | None = 40.0,
     tries: int = 3,
     exact_labels: tuple[str, ...] = (),
+    max_planarity_mm: float | None = None,
 ) -> list[dict]:
     """The detector itself (``TwoStepDetector.detect``, then its best guess as a policy makes) on
     each frame, scored by the recorded truth. A failed pick leaves the frame as it was (the lift is
@@ -260,7 +268,7 @@ def detect_frames(
             det = TwoStepDetector.from_runs(
                 fre if mode == "two-step" or exact else None, sgpa,
                 mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
-                precision="fp32", selection=selection,
+                precision="fp32", selection=selection, max_planarity_mm=max_planarity_mm,
             )  # fmt: skip
             first, within, attempts, successes, moved = [], [], 0, 0, 0
             fails: Counter = Counter()
@@ -384,6 +392,8 @@ def main() -> None:
     sc.add_argument("folder", type=Path)
     sc.add_argument("--model", action="append", required=True, help="NAME=SGPA_RUN_FOLDER")
     sc.add_argument("--max-slope", type=float, default=60.0, help="the detector's slope rule, degrees")
+    sc.add_argument("--max-planarity", type=float, default=0.0,
+                    help="the detector's curvature rule, mm (0, the default here: off)")  # fmt: skip
     dt = sub.add_parser("detect", help="run the detector on the recorded frames, with retries")
     dt.add_argument("folder", type=Path)
     dt.add_argument("--sgpa", type=Path, required=True, help="SGPA-Net run folder")
@@ -392,6 +402,9 @@ def main() -> None:
     dt.add_argument("--selections", nargs="+", default=list(SELECTIONS))
     dt.add_argument("--max-slope", type=float, default=40.0, help="the detector's slope rule, degrees")
     dt.add_argument("--tries", type=int, default=3)
+    dt.add_argument(
+        "--max-planarity", type=float, default=1.5, help="the detector's curvature rule, mm (0: off)"
+    )
     dt.add_argument("--name", default="", help="a label for the JSON file")
     dt.add_argument("--exact-labels", nargs="*", default=[], choices=FRE_LABELS,
                     help="also rank regions by these FRE labels computed exactly by SGPA-Net")  # fmt: skip
@@ -400,8 +413,9 @@ def main() -> None:
         modes = [m for m in args.modes if m != "two-step" or args.fre is not None]
         print(DETECT_HEADER)
         rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope,
-                             args.tries, tuple(args.exact_labels))  # fmt: skip
-        doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope, "rows": rows}
+                             args.tries, tuple(args.exact_labels), args.max_planarity or None)  # fmt: skip
+        doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope,
+               "max_planarity_mm": args.max_planarity or None, "rows": rows}  # fmt: skip
         name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}.json"
         (args.folder / name).write_text(json.dumps(doc, indent=2) + "\n")
         return
@@ -409,9 +423,13 @@ def main() -> None:
         make_frames(args.out, args.frames, args.objects, args.seed, args.picks_per_arrangement)
         return
     models = dict(m.split("=", 1) for m in args.model)
-    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.max_slope)
+    results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.max_slope,
+                           args.max_planarity or None)  # fmt: skip
     results["max_slope_deg"] = args.max_slope
-    (args.folder / f"scores-slope{args.max_slope:g}.json").write_text(json.dumps(results, indent=2) + "\n")
+    planar = f"-planar{args.max_planarity:g}" if args.max_planarity else ""
+    (args.folder / f"scores-slope{args.max_slope:g}{planar}.json").write_text(
+        json.dumps(results, indent=2) + "\n"
+    )
     print(markdown(results))
 
 

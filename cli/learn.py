@@ -132,6 +132,13 @@ def evaluate(
         float,
         typer.Option(help="The slope rule: points steeper than this (degrees) are never picked."),
     ] = 40.0,
+    max_planarity: Annotated[
+        float,
+        typer.Option(
+            help="The curvature rule: points where the cup's lip would stand more than this (mm) from "
+            "flat are never picked; 0 turns it off."
+        ),
+    ] = 1.5,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
@@ -144,7 +151,7 @@ def evaluate(
         for seed in seeds or [0]:
             pol = make_eval_policy(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
-                selection=selection, max_slope_deg=max_slope,
+                selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(

@@ -19,8 +19,9 @@ from suction_train.selection import SELECTIONS
 #: 4 added ``sgpa_keep`` and ``max_slope_deg``; older files keep SGPA-Net's best validation epoch
 #: and the detector's 60-degree slope rule, as their runs did. 5: "surface-centre" may leave the
 #: FRE region for its surface's centre; a version 4 file's "surface-centre" reads as
-#: "surface-centre-in-region", as its run picked.
-CONFIG_VERSION = 5
+#: "surface-centre-in-region", as its run picked. 6 added ``max_planarity_mm``; older files have no
+#: curvature rule.
+CONFIG_VERSION = 6
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,9 @@ class LearnConfig:
     #: The detector's slope rule in every detector of the loop (``TwoStepDetector.max_slope_deg``):
     #: a point steeper than this under the cup is never picked.
     max_slope_deg: float = 40.0
+    #: The detector's curvature rule, likewise (``TwoStepDetector.max_planarity_mm``; None: off): a
+    #: point where the cup's lip would stand more than this from flat is never picked.
+    max_planarity_mm: float | None = 1.5
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -110,6 +114,7 @@ class LearnConfig:
             "selection": self.selection in SELECTIONS,
             "sgpa_keep": self.sgpa_keep in ("best", "last"),
             "max_slope_deg": 0 < self.max_slope_deg < 90,
+            "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -214,6 +219,8 @@ def from_toml(path: Path) -> LearnConfig:
     if version < 4:
         data.setdefault("sgpa_keep", "best")  # before the option, the trainer kept the best epoch
         data.setdefault("max_slope_deg", 60.0)  # and the detector's slope rule was 60 degrees
+    if version < 6:
+        data.setdefault("max_planarity_mm", None)  # before the option, no curvature rule
     if version < 5 and data.get("selection") == "surface-centre":
         data["selection"] = "surface-centre-in-region"  # the centre was sought inside the region
     if "baselines" in data:

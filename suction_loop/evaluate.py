@@ -145,6 +145,8 @@ def policy_identity(policy: Policy, name: str) -> str:
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.
         parts.append(f"max_slope={rules.max_slope_deg:g}")
+    if rules is not None and rules.max_planarity_mm is not None:
+        parts.append(f"max_planarity={rules.max_planarity_mm:g}")
     return " ".join(parts)
 
 

@@ -212,7 +212,8 @@ def _round(
         eps = recent_episodes(run, r, config.fre_max_frames)
         # The FRE labels count the points the loop's detector may take: its slope rule, not the
         # SGPA relabelling's (the two are the same setting of a build).
-        fre_config = replace(build_config, gradient_threshold_deg=config.max_slope_deg)
+        fre_config = replace(build_config, gradient_threshold_deg=config.max_slope_deg,
+                             fre_max_planarity_mm=config.max_planarity_mm)  # fmt: skip
         report = build_dataset(eps, _fresh(rd / "fre-data"), fre_config, scorer=SGPAScorer(rd / "sgpa"))
         return {
             "frames": report.manifest["counts"]["attempts_read"],
@@ -230,8 +231,9 @@ def _round(
     fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
     new_detector = TwoStepDetector.from_runs(
-        rd / "fre", rd / "sgpa", selection=config.selection, max_slope_deg=config.max_slope_deg
-    )
+        rd / "fre", rd / "sgpa", selection=config.selection, max_slope_deg=config.max_slope_deg,
+        max_planarity_mm=config.max_planarity_mm,
+    )  # fmt: skip
 
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
@@ -257,7 +259,8 @@ def _final(
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
             policy = make_eval_policy(name, last / "sgpa", last / "fre", selection=config.selection,
-                                      max_slope_deg=config.max_slope_deg)  # fmt: skip
+                                      max_slope_deg=config.max_slope_deg,
+                                      max_planarity_mm=config.max_planarity_mm)  # fmt: skip
             return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
                                    out=run / "final" / side / name).to_json()  # fmt: skip
 

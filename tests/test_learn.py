@@ -94,20 +94,27 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # slopes over 60 degrees: old runs resume as they ran.
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
-    path.write_text(without_keep.replace("config_version = 5", "config_version = 3"))
+    without_keep = without_keep.replace("max_planarity_mm = 1.5\n", "")
+    path.write_text(without_keep.replace("config_version = 6", "config_version = 3"))
     assert from_toml(path) == dataclasses.replace(
-        config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region"
-    )
-    # Version 4's "surface-centre" sought the centre inside the FRE region only.
-    path.write_text(to_toml(config).replace("config_version = 5", "config_version = 4"))
-    assert from_toml(path) == dataclasses.replace(config, selection="surface-centre-in-region")
+        config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
+        max_planarity_mm=None,
+    )  # fmt: skip
+    # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
+    # before 6 had no curvature rule.
+    no_curvature = to_toml(config).replace("max_planarity_mm = 1.5\n", "")
+    path.write_text(no_curvature.replace("config_version = 6", "config_version = 4"))
+    in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
+    assert from_toml(path) == in_region
+    path.write_text(no_curvature.replace("config_version = 6", "config_version = 5"))
+    assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(
-        without_keep.replace("config_version = 5", "config_version = 2").replace(
+        without_keep.replace("config_version = 6", "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
     assert from_toml(path) == dataclasses.replace(
-        config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0
+        config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0, max_planarity_mm=None
     )
     with pytest.raises(TrainError, match="selection"):
         LearnConfig(selection="nearest")
@@ -115,7 +122,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(sgpa_keep="median")
     with pytest.raises(TrainError, match="max_slope_deg"):
         LearnConfig(max_slope_deg=90.0)
-    path.write_text(to_toml(config).replace("config_version = 5", "config_version = 6"))
+    with pytest.raises(TrainError, match="max_planarity_mm"):
+        LearnConfig(max_planarity_mm=0.0)
+    off = dataclasses.replace(config, max_planarity_mm=None)
+    path.write_text(to_toml(off))
+    assert from_toml(path) == off  # None is written as a comment and reads back as off
+    path.write_text(to_toml(config).replace("config_version = 6", "config_version = 7"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -367,19 +379,22 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     folders record them in the policy's identity."""
     run = tmp_path / "run"
     config = learn_preset("smoke", budget=6, selection="surface-centre", baselines=("random-region",))
-    config = dataclasses.replace(config, max_slope_deg=35.0)
+    config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5)
     learn(prepare_run(run, config, None), run)
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "final/seen/two-step", "final/unseen/two-step",
                               "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35") for v in detectors.values()), (
+    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5")
+               for v in detectors.values()), (
         detectors
     )
     # The FRE labels count the points that rule allows; the round keeps SGPA-Net's last epoch.
     fre_data = json.loads((run / "rounds" / "r01" / "fre-data" / "manifest.json").read_text())
     assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
+    assert fre_data["build_config"]["fre_max_planarity_mm"] == 2.5
+    assert fre_data["fre_label_model"]["rule"].endswith("point rules with lip under 2.5 mm")
     assert (
         json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
     )

@@ -208,6 +208,7 @@ def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[...,
         floor_z=config.floor_z,
         floor_margin_m=config.floor_margin_m,
         percentile=config.gradient_percentile,
+        max_planarity_mm=config.fre_max_planarity_mm,
     )
     camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
     extrinsics = np.asarray(cal["extrinsics"], np.float64)

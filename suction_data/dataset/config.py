@@ -21,6 +21,7 @@ ADDED_SINCE_1_1: dict[str, Any] = {
     "fre_label": "good-fraction",
     "floor_z": 0.0,
     "floor_margin_m": 0.01,
+    "fre_max_planarity_mm": None,
 }
 
 
@@ -68,6 +69,10 @@ class BuildConfig:
     #: The bin floor's height in the episodes' world (bin) frame; None: no floor rule.
     floor_z: float | None = 0.0
     floor_margin_m: float = 0.01
+    #: With ``fre_point_rules``, also the detector's curvature rule (``PointRules.max_planarity_mm``):
+    #: a point where the cup's lip would stand more than this from flat is not good (None: off, as
+    #: the build's own default; the loop sets its detector's).
+    fre_max_planarity_mm: float | None = None
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
 
@@ -101,6 +106,8 @@ class BuildConfig:
             raise bad("fre_label", f"must be one of {', '.join(FRE_LABELS)}")
         if self.floor_margin_m < 0:
             raise bad("floor_margin_m", "must be >= 0")
+        if self.fre_max_planarity_mm is not None and not self.fre_max_planarity_mm > 0:
+            raise bad("fre_max_planarity_mm", "must be positive (or null: off)")
         if self.row_group_rows < 1:
             raise bad("row_group_rows", "must be at least 1")
 
@@ -108,9 +115,12 @@ class BuildConfig:
     def fre_label_rule(self) -> str:
         """What an FRE label means under this config, as recorded with each labelled shard:
         frames labelled by one model under another rule are labelled again."""
-        return f"{self.fre_label}, good above {self.fre_good_threshold:g}" + (
-            ", point rules" if self.fre_point_rules else ""
-        )
+        rules = ""
+        if self.fre_point_rules:
+            rules = ", point rules"
+            if self.fre_max_planarity_mm is not None:
+                rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
+        return f"{self.fre_label}, good above {self.fre_good_threshold:g}{rules}"
 
     @property
     def rotated_crop(self) -> int:

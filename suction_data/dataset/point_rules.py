@@ -1,6 +1,6 @@
 """Geometric rules that rule a candidate suction point out before any network has its say.
 
-Two rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
+Three rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
 (which does not count one as good or as a region's best, so that a region's label is made only of
 points the detector could take there):
 
@@ -9,6 +9,11 @@ points the detector could take there):
   training target's own definition.
 - **floor**: the point lies less than a margin above the bin floor. Depth relative to the patch,
   which is what SGPA-Net sees, cannot tell a bare floor from a flat top; the camera's pose can.
+- **curved**: the cup's lip would not lie flat. A quadric fitted to the depth over the cup's
+  footprint (hundreds of pixels, so the sensor's noise averages out) is sampled on the lip's circle,
+  and the circle's largest distance from its best plane is the lip's predicted gap. A curved face
+  (a banana, a can's side) fails the seal on planarity, and SGPA-Net's 32 px patch, relative depth
+  and a few hundred labelled picks do not resolve the 1-2 mm this takes (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ class Pinhole:
 
 @dataclass(frozen=True)
 class PointRules:
-    """The two rules' settings; None turns a rule off."""
+    """The rules' settings; None turns a rule off."""
 
     #: The relabelling threshold (``BuildConfig.gradient_threshold_deg``).
     max_slope_deg: float | None = 60.0
@@ -49,8 +54,13 @@ class PointRules:
     floor_z: float | None = 0.0
     floor_margin_m: float = 0.01
     percentile: float = 95.0
+    #: The lip's largest predicted distance from a plane, mm (the cup's compliance; the simulator's
+    #: cup seals within 1.5 mm, ``SealParams.planarity_tol_m``).
+    max_planarity_mm: float | None = None
 
     def __post_init__(self) -> None:
+        if self.max_planarity_mm is not None and not self.max_planarity_mm > 0:
+            raise ConfigError(f"max_planarity_mm must be positive, got {self.max_planarity_mm}")
         if self.max_slope_deg is not None and not 0 < self.max_slope_deg < 90:
             raise ConfigError(f"max_slope_deg must be in (0, 90), got {self.max_slope_deg}")
         if self.floor_margin_m < 0:
@@ -81,6 +91,51 @@ class PointRules:
             measure[enough] = row_nanpercentile(values[enough], self.percentile)
         return measure > self.max_slope_deg
 
+    def lip_gap_m(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
+        """(N,) the lip's predicted largest distance from a plane, metres (NaN where too little of
+        the footprint has depth). The quadric z = q(du, dv) is fitted to the footprint's pixels
+        within 1 cm of the point's depth (the surface the cup lands on, not a neighbour below),
+        the lip sampled at 24 angles and a plane fitted to those samples."""
+        n = len(points)
+        focal = (camera.fx + camera.fy) / 2
+        at = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
+        z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
+        metres_per_px = max(z, 1e-3) / focal
+        ring = self.cup_diameter_mm / 2000 / metres_per_px  # the lip's radius, px
+        r = int(np.clip(np.ceil(1.15 * ring), 2, PATCH_SIZE // 2))
+        side = 2 * r + 1
+        padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
+        windows = sliding_window_view(padded, (side, side))[points[:, 1], points[:, 0]].reshape(n, -1)
+        dv, du = (g.ravel() * metres_per_px for g in np.mgrid[-r : r + 1, -r : r + 1])
+        design = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)  # (P, 6)
+        rel = windows - at[:, None]
+        with np.errstate(invalid="ignore"):
+            w = (np.hypot(du, dv) <= 1.15 * ring * metres_per_px)[None] & (np.abs(rel) < 0.01)
+        rel = np.where(w, rel, 0.0)
+        out = np.full(n, np.nan)
+        ok = np.isfinite(at) & (w.sum(axis=1) >= 30)
+        if not ok.any():
+            return out
+        wf = w[ok].astype(np.float64)
+        normal = np.einsum("np,pi,pj->nij", wf, design, design) + 1e-12 * np.eye(6)
+        coef = np.linalg.solve(normal, np.einsum("np,pi,np->ni", wf, design, rel[ok])[..., None])[..., 0]
+        t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        x, y = ring * metres_per_px * np.cos(t), ring * metres_per_px * np.sin(t)
+        lip_z = coef @ np.stack([np.ones_like(x), x, y, x * x, x * y, y * y])  # (n_ok, 24)
+        lip = np.stack(np.broadcast_arrays(x[None], y[None], lip_z), axis=2)
+        lip = lip - lip.mean(axis=1, keepdims=True)
+        plane_normal = np.linalg.svd(lip)[2][:, -1]  # (n_ok, 3)
+        out[ok] = np.abs(np.einsum("nkc,nc->nk", lip, plane_normal)).max(axis=1)
+        return out
+
+    def curved(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
+        """(N,) True where the lip's predicted gap (``lip_gap_m``) exceeds ``max_planarity_mm``.
+        A point without enough depth is left to the other rules and the network."""
+        if self.max_planarity_mm is None or not len(points):
+            return np.zeros(len(points), bool)
+        with np.errstate(invalid="ignore"):
+            return self.lip_gap_m(depth_m, camera, points) > self.max_planarity_mm / 1000
+
     def on_floor(
         self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
     ) -> np.ndarray:
@@ -105,8 +160,12 @@ class PointRules:
         points: np.ndarray,
         slope: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(N,) True where either rule rules the point out."""
-        return self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
+        """(N,) True where any rule rules the point out; the curvature fit only where the cheaper
+        rules have not."""
+        out = self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
+        if self.max_planarity_mm is not None and not out.all():
+            out[~out] = self.curved(depth_m, camera, points[~out])
+        return out
 
 
 def row_nanpercentile(values: np.ndarray, q: float) -> np.ndarray:

@@ -1,0 +1,65 @@
+"""The curvature rule: the cup's lip on a quadric fitted to the depth under it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from suction_data.dataset.point_rules import Pinhole, PointRules
+from suction_data.errors import ConfigError
+
+# 1 mm a pixel at 0.6 m: the 20 mm cup's lip is a 10 px circle.
+CAMERA = Pinhole(600.0, 600.0, 320.0, 240.0)
+Z = 0.6
+
+
+def _cylinder(radius_m: float) -> np.ndarray:
+    """A horizontal cylinder along v (a banana, a can on its side) on a floor 5 cm below its top."""
+    u = (np.arange(640) - 320) * Z / CAMERA.fx
+    top = np.where(np.abs(u) < radius_m, radius_m - np.sqrt(np.maximum(radius_m**2 - u**2, 0)), 0.05)
+    return np.tile(Z + top, (480, 1)).astype(np.float32)
+
+
+def _true_gap(radius_m: float, lip_m: float = 0.010) -> float:
+    """The largest distance of the lip's circle, laid on the cylinder, from its least-squares plane."""
+    t = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+    x, y = lip_m * np.cos(t), lip_m * np.sin(t)
+    lip = np.stack([x, y, radius_m - np.sqrt(radius_m**2 - x**2)], axis=1)
+    lip -= lip.mean(axis=0)
+    return float(np.abs(lip @ np.linalg.svd(lip)[2][-1]).max())
+
+
+def test_lip_gap_is_the_curvature_a_cup_feels() -> None:
+    """On cylinders of radius 12, 15 and 30 mm the 20 mm cup's lip stands 2.9, 2.0 and 0.9 mm
+    from flat; the quadric over the footprint finds that within 10 %."""
+    rules = PointRules(max_planarity_mm=1.5)
+    axis = np.array([[320, 240]])
+    for radius in (0.012, 0.015, 0.030):
+        gap = rules.lip_gap_m(_cylinder(radius), CAMERA, axis)[0]
+        assert gap == pytest.approx(_true_gap(radius), rel=0.10), (radius, gap)
+    assert rules.curved(_cylinder(0.015), CAMERA, axis).tolist() == [True]
+    assert rules.curved(_cylinder(0.030), CAMERA, axis).tolist() == [False]
+
+
+def test_flat_faces_pass_tilted_or_noisy_and_missing_depth_is_left_alone() -> None:
+    rules = PointRules(max_planarity_mm=1.5)
+    _, uu = np.mgrid[0:480, 0:640]
+    tilted = (Z + np.tan(np.radians(30)) * (uu - 320) * Z / CAMERA.fx).astype(np.float32)
+    noisy = (Z + np.random.default_rng(0).normal(0, 0.001, (480, 640))).astype(np.float32)
+    points = np.array([[320, 240], [200, 100], [500, 400]])
+    for depth in (tilted, noisy):
+        assert rules.lip_gap_m(depth, CAMERA, points).max() < 0.0007
+        assert not rules.curved(depth, CAMERA, points).any()
+    holed = noisy.copy()
+    holed[200:280, 280:360] = np.nan
+    assert np.isnan(rules.lip_gap_m(holed, CAMERA, points[:1]))[0]
+    assert rules.curved(holed, CAMERA, points).tolist() == [False, False, False]
+
+
+def test_the_rule_is_off_by_default_and_joins_the_others() -> None:
+    depth = _cylinder(0.012)
+    axis = np.array([[320, 240], [100, 240]])  # the cylinder's top, and the floor beside it
+    assert not PointRules().blocked(depth, CAMERA, None, axis).any()
+    assert PointRules(max_planarity_mm=1.5).blocked(depth, CAMERA, None, axis).tolist() == [True, False]
+    with pytest.raises(ConfigError, match="max_planarity_mm"):
+        PointRules(max_planarity_mm=0.0)
