@@ -416,7 +416,8 @@ def main() -> None:
                              args.tries, tuple(args.exact_labels), args.max_planarity or None)  # fmt: skip
         doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope,
                "max_planarity_mm": args.max_planarity or None, "rows": rows}  # fmt: skip
-        name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}.json"
+        planar = f"-planar{args.max_planarity:g}" if args.max_planarity else ""
+        name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}{planar}.json"
         (args.folder / name).write_text(json.dumps(doc, indent=2) + "\n")
         return
     if args.step == "frames":

@@ -180,11 +180,19 @@ def detect(
     ],
     models: Annotated[list[Path], typer.Option("--model", help="The FRE and SGPA run folders.")],
     out_file: Annotated[Path, typer.Option("--out", help="Overlay image to write.")] = Path("detection.png"),
+    selection: Annotated[
+        str, typer.Option(help="The point among the good ones: surface-centre, surface-centre-in-region or kernel.")
+    ] = "surface-centre",
+    max_slope: Annotated[float, typer.Option(help="The slope rule, degrees.")] = 40.0,
+    max_planarity: Annotated[
+        float, typer.Option(help="The curvature rule: your cup's planarity tolerance, mm; 0 turns it off.")
+    ] = 1.5,
 ) -> None:
     """Run the two-step detector on one frame from disk and draw the result."""
     from suction_loop.detect_file import detect_file
 
-    det = detect_file(rgb, depth, calib, models, out_file)
+    det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
+                      max_planarity_mm=max_planarity or None)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

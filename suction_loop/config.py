@@ -221,6 +221,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("max_slope_deg", 60.0)  # and the detector's slope rule was 60 degrees
     if version < 6:
         data.setdefault("max_planarity_mm", None)  # before the option, no curvature rule
+    if version == 4:
+        data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":
         data["selection"] = "surface-centre-in-region"  # the centre was sought inside the region
     if "baselines" in data:

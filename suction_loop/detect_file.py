@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -95,13 +96,14 @@ def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
 
 
 def detect_file(
-    rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path
+    rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path, **detector_kw: Any
 ) -> Detection:
+    """Detect on one frame from disk; ``detector_kw`` go to ``TwoStepDetector`` (selection, rules)."""
     runs = {read_config(m)["task"]: m for m in models}
     if set(runs) != {"sgpa", "fre"}:
         raise ConfigError("--model needs an FRE run and an SGPA run")
     rgb, depth, k, roi, extrinsics, floor_z = read_frame(rgb_path, depth_path, calib_path)
-    detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z)
+    detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z, **detector_kw)
     det = detector.detect(rgb, depth, k, roi, extrinsics=extrinsics)
     out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out), overlay(rgb, det))

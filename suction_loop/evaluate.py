@@ -24,6 +24,7 @@ from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
+from suction_train.selection import CENTRING
 
 #: Seeds of test scenes live far from training seeds, so no test scene is ever trained on.
 TEST_SEED_OFFSET = 1_000_000
@@ -139,8 +140,12 @@ def policy_identity(policy: Policy, name: str) -> str:
     selection = getattr(inner, "selection", "kernel")
     if selection != "kernel":
         # Before learn.toml version 5, "surface-centre" stayed inside the region and was recorded
-        # under that name: such folders keep matching, and the new rule gets a new name.
-        parts.append(f"selection={_RECORDED_AS.get(selection, selection)}")
+        # under that name: such folders keep matching, and the new rule gets a new name. Over the
+        # whole bin there is no region edge, and the two are the same.
+        recorded = _RECORDED_AS.get(selection, selection)
+        if name == "full-coverage" and selection in CENTRING:
+            recorded = "surface-centre"
+        parts.append(f"selection={recorded}")
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.

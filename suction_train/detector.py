@@ -328,7 +328,7 @@ class TwoStepDetector:
         surface's centroid than ``uv``, and the nearest such, with its P(good); None when there is
         none. The candidates are the full-coverage grid's points on that surface (the region's own
         points were weighed already), under the same rules and exclusions; SGPA-Net scores only
-        those nearer the centre than ``uv``, a few dozen points at most on a large face.
+        those nearer the centre than ``uv`` (on a large face, up to a few hundred).
 
         Why: a region is 100 px and a large face is not. Kept inside the region, the surface's
         centre became the region's edge nearest it: in one demo run's seen final (``demo-v8``),

@@ -425,3 +425,31 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
     assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+
+
+def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import suction_loop.detect_file as detect_file
+    from cli.main import main
+    from suction_train.detector import Detection
+
+    seen: list[dict] = []
+
+    def fake(rgb, depth, calib, models, out, **kw):  # type: ignore[no-untyped-def]
+        seen.append(kw)
+        return Detection(None, None, None, None, [], np.zeros(12, np.float32))
+
+    monkeypatch.setattr(detect_file, "detect_file", fake)
+    for path in ("rgb.png", "depth.png", "calib.json"):
+        (tmp_path / path).write_text("")
+    base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
+            "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
+    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35"]):
+        with pytest.raises(SystemExit) as e:
+            main(base + extra)
+        assert e.value.code in (0, None)
+    assert seen == [
+        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5},
+        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None},
+    ]

@@ -63,3 +63,39 @@ def test_the_rule_is_off_by_default_and_joins_the_others() -> None:
     assert PointRules(max_planarity_mm=1.5).blocked(depth, CAMERA, None, axis).tolist() == [True, False]
     with pytest.raises(ConfigError, match="max_planarity_mm"):
         PointRules(max_planarity_mm=0.0)
+
+
+def test_a_verdict_depends_on_the_point_alone() -> None:
+    """The scale is each point's own depth: checking a cylinder's top together with floor points
+    15 cm further away (as a region's batch would) gives the same gap as checking it alone."""
+    rules = PointRules(max_planarity_mm=1.5)
+    depth = _cylinder(0.018)
+    depth[:, 500:] = 0.75
+    alone = rules.lip_gap_m(depth, CAMERA, np.array([[320, 240]]))
+    batch = rules.lip_gap_m(depth, CAMERA, np.array([[320, 240]] + [[u, 240] for u in range(520, 640, 5)]))
+    assert batch[0] == pytest.approx(alone[0], rel=1e-9)
+    assert rules.curved(depth, CAMERA, np.array([[320, 240], [560, 240]])).tolist() == [
+        bool(alone[0] > 0.0015),
+        False,
+    ]
+
+
+def test_fre_labels_use_the_rule_only_when_the_build_asks() -> None:
+    """A build config leaves the setting out while it is off (so older toolkits can still extend
+    the dataset, and its digest is the one it had), and passes it to the labels' rules when on."""
+    from suction_data.dataset.build import point_rules_for
+    from suction_data.dataset.config import BuildConfig
+
+    off, on = BuildConfig(), BuildConfig(fre_max_planarity_mm=1.5)
+    assert "fre_max_planarity_mm" not in off.to_json() and on.to_json()["fre_max_planarity_mm"] == 1.5
+    assert BuildConfig.from_json(off.to_json()) == off and BuildConfig.from_json(on.to_json()) == on
+    assert off.digest != on.digest and on.fre_label_rule.endswith("point rules with lip under 1.5 mm")
+    entry = {"calibration": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,
+                             "extrinsics": np.eye(4).tolist()}, "cup_diameter_mm": 20.0}  # fmt: skip
+    top = np.array([[320, 240]])
+    depth = _cylinder(0.012)
+    for config, blocked in ((off, False), (on, True)):
+        rule_out = point_rules_for(config, entry)
+        assert rule_out is not None
+        # With the camera as the bin frame the floor rule sees nothing (z = 0.6 m is far above 0).
+        assert rule_out(depth, top, (0, 0)).tolist() == [blocked]

@@ -21,8 +21,12 @@ ADDED_SINCE_1_1: dict[str, Any] = {
     "fre_label": "good-fraction",
     "floor_z": 0.0,
     "floor_margin_m": 0.01,
-    "fre_max_planarity_mm": None,
 }
+
+#: Settings added since without a format change, with the value that means what the toolkits
+#: before them did. At that value a setting is left out of the written config (and so of its
+#: digest), so that a dataset that does not use it stays one that older toolkits can extend.
+ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None}
 
 
 @dataclass(frozen=True)
@@ -129,7 +133,7 @@ class BuildConfig:
         return side + side % 2
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        return {k: v for k, v in asdict(self).items() if not (k in ADDED_OPTIONAL and v == ADDED_OPTIONAL[k])}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> BuildConfig:

@@ -93,39 +93,49 @@ class PointRules:
 
     def lip_gap_m(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
         """(N,) the lip's predicted largest distance from a plane, metres (NaN where too little of
-        the footprint has depth). The quadric z = q(du, dv) is fitted to the footprint's pixels
-        within 1 cm of the point's depth (the surface the cup lands on, not a neighbour below),
-        the lip sampled at 24 angles and a plane fitted to those samples."""
+        the footprint has depth). At each point, at its own depth's scale: a quadric is fitted to
+        the footprint's pixels within 1 cm of the point's depth (the surface the cup lands on, not a
+        neighbour below), the lip's circle is sampled on it at 24 angles, and a plane is fitted to
+        those samples. Each point's verdict depends on its own pixels only, not on which other
+        points are checked with it. The window is ``PATCH_SIZE`` px: a lip wider than that (a
+        camera closer than about 0.4 m at 600 px focal length) is sampled past the fitted pixels."""
         n = len(points)
-        focal = (camera.fx + camera.fy) / 2
-        at = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
-        z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
-        metres_per_px = max(z, 1e-3) / focal
-        ring = self.cup_diameter_mm / 2000 / metres_per_px  # the lip's radius, px
-        r = int(np.clip(np.ceil(1.15 * ring), 2, PATCH_SIZE // 2))
+        out = np.full(n, np.nan)
+        at = depth_m[points[:, 1], points[:, 0]].astype(np.float64) if n else np.zeros(0)
+        known = np.flatnonzero(np.isfinite(at) & (at > 0))
+        if not len(known):
+            return out
+        pts, z0 = points[known], at[known]
+        metres_per_px = z0 / ((camera.fx + camera.fy) / 2)
+        ring = self.cup_diameter_mm / 2000 / metres_per_px  # each point's lip radius, px
+        r = PATCH_SIZE // 2
         side = 2 * r + 1
         padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
-        windows = sliding_window_view(padded, (side, side))[points[:, 1], points[:, 0]].reshape(n, -1)
-        dv, du = (g.ravel() * metres_per_px for g in np.mgrid[-r : r + 1, -r : r + 1])
+        windows = sliding_window_view(padded, (side, side))[pts[:, 1], pts[:, 0]].reshape(len(pts), -1)
+        # Pixel offsets in window units (|x| <= 1) keep the normal equations well conditioned.
+        dv, du = (g.ravel() / r for g in np.mgrid[-r : r + 1, -r : r + 1])
         design = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)  # (P, 6)
-        rel = windows - at[:, None]
+        rel = windows - z0[:, None]
         with np.errstate(invalid="ignore"):
-            w = (np.hypot(du, dv) <= 1.15 * ring * metres_per_px)[None] & (np.abs(rel) < 0.01)
-        rel = np.where(w, rel, 0.0)
-        out = np.full(n, np.nan)
-        ok = np.isfinite(at) & (w.sum(axis=1) >= 30)
+            w = (np.hypot(du, dv)[None] * r <= 1.15 * ring[:, None]) & (np.abs(rel) < 0.01)
+        ok = w.sum(axis=1) >= 30
         if not ok.any():
             return out
-        wf = w[ok].astype(np.float64)
-        normal = np.einsum("np,pi,pj->nij", wf, design, design) + 1e-12 * np.eye(6)
-        coef = np.linalg.solve(normal, np.einsum("np,pi,np->ni", wf, design, rel[ok])[..., None])[..., 0]
+        wf, rel_ok = w[ok].astype(np.float64), np.where(w[ok], rel[ok], 0.0)
+        outer = (design[:, :, None] * design[:, None, :]).reshape(len(design), 36)
+        normal = (wf @ outer).reshape(-1, 6, 6) + 1e-9 * np.eye(6)
+        coef = np.linalg.solve(normal, (rel_ok @ design)[..., None])[..., 0]  # (m, 6)
         t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-        x, y = ring * metres_per_px * np.cos(t), ring * metres_per_px * np.sin(t)
-        lip_z = coef @ np.stack([np.ones_like(x), x, y, x * x, x * y, y * y])  # (n_ok, 24)
-        lip = np.stack(np.broadcast_arrays(x[None], y[None], lip_z), axis=2)
+        rho = (ring[ok] / r)[:, None]
+        x, y = rho * np.cos(t), rho * np.sin(t)  # (m, 24), window units
+        lip_z = coef[:, :1] + coef[:, 1:2] * x + coef[:, 2:3] * y + coef[:, 3:4] * x * x
+        lip_z = lip_z + coef[:, 4:5] * x * y + coef[:, 5:6] * y * y
+        scale = (r * metres_per_px[ok])[:, None]
+        lip = np.stack([x * scale, y * scale, lip_z], axis=2)  # (m, 24, 3), metres
         lip = lip - lip.mean(axis=1, keepdims=True)
-        plane_normal = np.linalg.svd(lip)[2][:, -1]  # (n_ok, 3)
-        out[ok] = np.abs(np.einsum("nkc,nc->nk", lip, plane_normal)).max(axis=1)
+        # The best plane's normal: the covariance's eigenvector of the smallest eigenvalue.
+        plane_normal = np.linalg.eigh(np.einsum("nkc,nkd->ncd", lip, lip))[1][:, :, 0]
+        out[known[ok]] = np.abs(np.einsum("nkc,nc->nk", lip, plane_normal)).max(axis=1)
         return out
 
     def curved(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
