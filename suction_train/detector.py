@@ -147,7 +147,8 @@ class TwoStepDetector:
         #: ``max_planarity_mm`` (None: off) rules out points where the cup's lip, on a quadric fitted
         #: to the depth under it, would stand further than that from flat (``PointRules.curved``;
         #: 1.5 mm, the simulator's cup's tolerance): SGPA-Net had not learnt the banana's curve, and
-        #: on 120 static frames the rule lifted the two-step's passes per pick from 88.3 to 93.5 %.
+        #: on 120 static frames the rule lifted the two-step's passes per pick from 88.3 to 95.0 %,
+        #: and 150 real picks from 84.7 to 90.0 % (docs/benchmarks.md).
         try:
             self.rules = PointRules(
                 max_slope_deg, cup_diameter_mm, floor_z, floor_margin_m, max_planarity_mm=max_planarity_mm

@@ -106,6 +106,9 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     path.write_text(no_curvature.replace("config_version = 6", "config_version = 4"))
     in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
     assert from_toml(path) == in_region
+    path.write_text(no_curvature.replace("config_version = 6", "config_version = 4").replace(
+        'selection = "surface-centre"\n', ""))  # fmt: skip
+    assert from_toml(path) == in_region  # version 4's default selection stayed in the region too
     path.write_text(no_curvature.replace("config_version = 6", "config_version = 5"))
     assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(
