@@ -99,3 +99,22 @@ def test_fre_labels_use_the_rule_only_when_the_build_asks() -> None:
         assert rule_out is not None
         # With the camera as the bin frame the floor rule sees nothing (z = 0.6 m is far above 0).
         assert rule_out(depth, top, (0, 0)).tolist() == [blocked]
+
+
+def test_the_slope_rule_also_judges_each_point_alone() -> None:
+    """The footprint's radius comes from each point's own depth, as for the curvature rule: a steep
+    strip 8-12 px from a point at 0.6 m lies under the 10 px footprint there, and stays under it
+    when the same point is checked beside far floor points (whose depth would shrink a shared
+    footprint to 7 px)."""
+    rules = PointRules(max_slope_deg=40.0)
+    _, uu = np.mgrid[0:480, 0:640]
+    depth = np.full((480, 640), Z, np.float32)
+    depth[:, 500:] = 0.9
+    strip = (uu >= 328) & (uu < 333)
+    depth[strip] += (np.tan(np.radians(70)) * (uu[strip] - 327) * Z / CAMERA.fx).astype(np.float32)
+    depth[:, 333:500] = depth[0, 332]
+    point = np.array([[320, 240]])
+    far = np.array([[u, v] for u in range(510, 640, 6) for v in (100, 200, 300, 400)])
+    assert rules.steep(depth, CAMERA, point).tolist() == [True]
+    assert rules.steep(depth, CAMERA, np.concatenate([point, far]))[0]
+    assert not rules.steep(depth, CAMERA, far).any()

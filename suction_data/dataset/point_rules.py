@@ -77,18 +77,26 @@ class PointRules:
         if self.max_slope_deg is None or not len(points):
             return np.zeros(len(points), bool)
         focal = (camera.fx + camera.fy) / 2
-        at = depth_m[points[:, 1], points[:, 0]]
-        z = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
-        # One footprint for all points (the median depth): the bin is shallow against its distance.
-        r = int(np.clip(round(self.cup_diameter_mm / 2000 * focal / max(z, 1e-3)), 2, PATCH_SIZE // 2))
-        side = 2 * r + 1
+        at = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
+        # Each point's footprint at its own depth (a point without depth: the others' median), so
+        # that a verdict does not depend on which other points are checked with it.
+        fallback = float(np.nanmedian(at)) if np.isfinite(at).any() else 1.0
+        z = np.where(np.isfinite(at) & (at > 0), at, fallback)
+        radii = np.clip(
+            np.rint(self.cup_diameter_mm / 2000 * focal / np.maximum(z, 1e-3)), 2, PATCH_SIZE // 2
+        )
         slope = slope_degrees(depth_m, focal) if slope is None else slope
-        padded = np.pad(slope, r, constant_values=np.nan)
-        values = sliding_window_view(padded, (side, side))[points[:, 1], points[:, 0]][:, disc_mask(side, r)]
-        enough = np.isfinite(values).mean(axis=1) >= 0.5
         measure = np.full(len(points), 90.0)
-        if enough.any():
-            measure[enough] = row_nanpercentile(values[enough], self.percentile)
+        big = int(radii.max())
+        padded = np.pad(slope, big, constant_values=np.nan)
+        for r in np.unique(radii).astype(int):  # a few radii: the bin is shallow against its distance
+            at_r = np.flatnonzero(radii == r)
+            side = 2 * r + 1
+            pts = points[at_r] + (big - r)  # the window's corner in the padded image
+            values = sliding_window_view(padded, (side, side))[pts[:, 1], pts[:, 0]][:, disc_mask(side, r)]
+            enough = np.isfinite(values).mean(axis=1) >= 0.5
+            if enough.any():
+                measure[at_r[enough]] = row_nanpercentile(values[enough], self.percentile)
         return measure > self.max_slope_deg
 
     def lip_gap_m(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
@@ -97,7 +105,7 @@ class PointRules:
         the footprint's pixels within 1 cm of the point's depth (the surface the cup lands on, not a
         neighbour below), the lip's circle is sampled on it at 24 angles, and a plane is fitted to
         those samples. Each point's verdict depends on its own pixels only, not on which other
-        points are checked with it. The window is ``PATCH_SIZE`` px: a lip wider than that (a
+        points are checked with it. The window is at most ``PATCH_SIZE`` px: a lip wider than that (a
         camera closer than about 0.4 m at 600 px focal length) is sampled past the fitted pixels."""
         n = len(points)
         out = np.full(n, np.nan)
@@ -108,7 +116,9 @@ class PointRules:
         pts, z0 = points[known], at[known]
         metres_per_px = z0 / ((camera.fx + camera.fy) / 2)
         ring = self.cup_diameter_mm / 2000 / metres_per_px  # each point's lip radius, px
-        r = PATCH_SIZE // 2
+        # A window that holds every point's footprint: pixels outside a point's own footprint
+        # weigh nothing, so its size changes no verdict (and the window units cancel out).
+        r = int(np.clip(np.ceil(1.15 * ring.max()), 2, PATCH_SIZE // 2))
         side = 2 * r + 1
         padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
         windows = sliding_window_view(padded, (side, side))[pts[:, 1], pts[:, 0]].reshape(len(pts), -1)
