@@ -387,9 +387,7 @@ class TwoStepDetector:
             blocked = det.blocked_maps.get(index)
             if blocked is not None:
                 flat[blocked.reshape(-1)] = -1
-            pts = det.points[index]
-            for u, v in exclude:
-                flat[np.hypot(pts[:, 0] - u, pts[:, 1] - v) <= EXCLUDE_RADIUS_PX] = -1
+            flat[_excluded(det.points[index], exclude)] = -1
             i = int(np.argmax(flat))
             if flat[i] >= 0 and (best is None or flat[i] > best[0]):
                 best = (float(flat[i]), index, i)
