@@ -21,9 +21,9 @@ import shutil
 from pathlib import Path
 
 from suction_data.dataset import build_dataset, read_manifest
-from suction_loop.config import from_toml
+from suction_loop.config import LearnConfig, from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import DATASET_CONFIG, FINAL_SEED, recent_episodes
+from suction_loop.learn import DATASET_CONFIG, FINAL_SEED, fre_build_config, recent_episodes
 from suction_train.config import preset
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
@@ -33,7 +33,9 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
     config = from_toml(run / "learn.toml")
     last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
     rd = run / "rounds" / f"r{last:02d}"
-    build = dataclasses.replace(DATASET_CONFIG, fre_label=label, fre_point_rules=rules)
+    build = fre_build_config(
+        config, dataclasses.replace(DATASET_CONFIG, fre_label=label, fre_point_rules=rules)
+    )
     if not (out / "fre-data" / "manifest.json").exists():
         shutil.rmtree(out / "fre-data", ignore_errors=True)
         eps = recent_episodes(run, last, config.fre_max_frames)
@@ -45,11 +47,11 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
     results_file = out / "results.json"
     results = json.loads(results_file.read_text()) if results_file.exists() else {}
     if "ranking" not in results:
-        results["ranking"] = ranking(out / "fre-data", out / "fre", rd / "sgpa")
+        results["ranking"] = ranking(out / "fre-data", out / "fre", rd / "sgpa", config)
         results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
     for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
         if side not in results:
-            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", selection=config.selection)
+            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", **config.detector_kw())
             r = evaluate_policy(policy, "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
                                 out=out / "final" / side)  # fmt: skip
             results[side] = r.to_json()
@@ -70,7 +72,7 @@ def run_itself(run: Path, out: Path) -> dict[str, dict]:
     saved = json.loads(results_file.read_text()) if results_file.exists() else {}
     if "ranking" not in saved:
         rd = run / "rounds" / f"r{len(summary['rounds']):02d}"
-        saved["ranking"] = ranking(rd / "fre-data", rd / "fre", rd / "sgpa")
+        saved["ranking"] = ranking(rd / "fre-data", rd / "fre", rd / "sgpa", from_toml(run / "learn.toml"))
         results_file.write_text(json.dumps(saved, indent=1, sort_keys=True))
     rd = run / "rounds" / f"r{len(summary['rounds']):02d}"
     built = read_manifest(rd / "fre-data")["build_config"]
@@ -82,7 +84,7 @@ def run_itself(run: Path, out: Path) -> dict[str, dict]:
     }
 
 
-def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path) -> dict[str, float]:
+def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path, config: LearnConfig) -> dict[str, float]:
     """How well FRE-Net learned its labels, on its validation frames: the mean label of the
     region it ranks first, of the best region, and of all regions (a random choice)."""
     import numpy as np
@@ -92,7 +94,7 @@ def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path) -> dict[str, float]:
     from suction_data.geometry import PixelBox
     from suction_train.detector import TwoStepDetector
 
-    det = TwoStepDetector.from_runs(fre_run, sgpa_run)
+    det = TwoStepDetector.from_runs(fre_run, sgpa_run, **config.detector_kw())
     chosen, best, mean = [], [], []
     table = pq.read_table(fre_data / "fre" / "val").to_pandas()
     for row in table.itertuples():

@@ -90,7 +90,7 @@ def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> 
             raise SystemExit(f"{done} was measured for {saved['key']}, not {key}: use another --out")
         return PolicyResult.from_json(saved["result"]), saved["fre_net"]
     model_id = f"ranked-{label}:sgpa:{sgpa_cfg['model_id']}"
-    det = LabelRanked(fre, sgpa, label, config.fre_point_rules, model_id=model_id, selection=config.selection)
+    det = LabelRanked(fre, sgpa, label, config.fre_point_rules, model_id=model_id, **config.detector_kw())
     result = evaluate_policy(
         AvoidRepeats(det), "two-step", objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
     )

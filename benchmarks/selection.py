@@ -46,7 +46,9 @@ def evaluate(
         if done.exists():
             results[side] = PolicyResult.from_json(json.loads(done.read_text()))
             continue
-        det = make_eval_policy(policy, rd / "sgpa", rd / "fre", selection=selection)
+        det = make_eval_policy(
+            policy, rd / "sgpa", rd / "fre", **{**config.detector_kw(), "selection": selection}
+        )
         r = evaluate_policy(
             det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
         )

@@ -129,6 +129,12 @@ class LearnConfig:
     def rounds(self) -> int:
         return -(-self.budget // self.round_picks)
 
+    def detector_kw(self) -> dict[str, Any]:
+        """The settings every detector of the run is built with (``TwoStepDetector``'s keywords):
+        its greedy picks, round tests, final tests, and benchmarks that rebuild them."""
+        return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
+                "max_planarity_mm": self.max_planarity_mm}  # fmt: skip
+
 
 def _demo() -> LearnConfig:
     return LearnConfig(preset="demo", budget=200, round_picks=100, test_picks=30, final_picks=50,

@@ -172,6 +172,7 @@ def _round(
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
     build_config = replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
+    fre_config = fre_build_config(config, build_config)
     picks = min(config.round_picks, config.budget - picks_done)
 
     def p(n: int) -> float:
@@ -210,10 +211,6 @@ def _round(
 
     def do_fre_data() -> dict[str, Any]:
         eps = recent_episodes(run, r, config.fre_max_frames)
-        # The FRE labels count the points the loop's detector may take: its slope rule, not the
-        # SGPA relabelling's (the two are the same setting of a build).
-        fre_config = replace(build_config, gradient_threshold_deg=config.max_slope_deg,
-                             fre_max_planarity_mm=config.max_planarity_mm)  # fmt: skip
         report = build_dataset(eps, _fresh(rd / "fre-data"), fre_config, scorer=SGPAScorer(rd / "sgpa"))
         return {
             "frames": report.manifest["counts"]["attempts_read"],
@@ -230,10 +227,7 @@ def _round(
     sgpa = _stage(state, f"r{r:02d}.sgpa", do_sgpa, progress)
     fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
-    new_detector = TwoStepDetector.from_runs(
-        rd / "fre", rd / "sgpa", selection=config.selection, max_slope_deg=config.max_slope_deg,
-        max_planarity_mm=config.max_planarity_mm,
-    )  # fmt: skip
+    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa", **config.detector_kw())
 
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
@@ -244,6 +238,14 @@ def _round(
     entry = {"round": r, "picks": picks_done + collected["picks"], "collect": collected, "build": built,
              "sgpa": sgpa, "fre_data": fre_data, "fre": fre, "test": test}  # fmt: skip
     return entry, new_detector
+
+
+def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildConfig:
+    """The build that labels a round's FRE frames. The labels count the points the run's detector
+    may take: its slope rule (not the SGPA relabelling's; the two are one setting of a build) and
+    its curvature rule."""
+    return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
+                   fre_max_planarity_mm=config.max_planarity_mm)  # fmt: skip
 
 
 def _final(
@@ -258,9 +260,7 @@ def _final(
         side = "seen" if objects == config.objects else "unseen"
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
-            policy = make_eval_policy(name, last / "sgpa", last / "fre", selection=config.selection,
-                                      max_slope_deg=config.max_slope_deg,
-                                      max_planarity_mm=config.max_planarity_mm)  # fmt: skip
+            policy = make_eval_policy(name, last / "sgpa", last / "fre", **config.detector_kw())
             return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
                                    out=run / "final" / side / name).to_json()  # fmt: skip
 
@@ -276,4 +276,12 @@ def load_summary(run: Path) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-__all__ = ["DATASET_CONFIG", "FINAL_SEED", "learn", "load_summary", "prepare_run", "recent_episodes"]
+__all__ = [
+    "DATASET_CONFIG",
+    "FINAL_SEED",
+    "fre_build_config",
+    "learn",
+    "load_summary",
+    "prepare_run",
+    "recent_episodes",
+]
