@@ -42,7 +42,8 @@ def collect(
     resume: Annotated[bool, typer.Option("--resume", help="Continue the collection in --out.")] = False,
     gui: Annotated[bool, typer.Option("--gui", help="Show the simulator (one worker only).")] = False,
     cache_dir: Annotated[Path | None, typer.Option(
-        help="Cache for processed meshes (default $SUCTION_CACHE_DIR or ~/.cache/suction-toolkit).")] = None,
+        help="Cache for processed meshes (default $SUCTION_CACHE_DIR, else $XDG_CACHE_HOME/suction-toolkit, "
+             "else ~/.cache/suction-toolkit).")] = None,
 ) -> None:  # fmt: skip
     """Collect pick attempts in a simulated bin whose suction outcomes come from a physical seal model."""
     config = CollectConfig(

@@ -176,7 +176,7 @@ def detect(
         Path, typer.Option(help="Depth image: 16-bit PNG in mm, or .npy in metres.", exists=True)
     ],
     calib: Annotated[
-        Path, typer.Option(help="JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1].", exists=True)
+        Path, typer.Option(help="JSON with fx, fy, cx, cy and roi (a list u0, v0, u1, v1).", exists=True)
     ],
     models: Annotated[list[Path], typer.Option("--model", help="The FRE and SGPA run folders.")],
     out_file: Annotated[Path, typer.Option("--out", help="Overlay image to write.")] = Path("detection.png"),

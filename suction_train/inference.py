@@ -96,7 +96,7 @@ class InferenceNet:
 
 def compiled_batch(n: int, max_batch: int) -> int:
     """The batch a compiled network runs ``n`` patches in: the next power of two from 16 up,
-    and never above ``max_batch`` (a chunk is at most that): on the CPU 16 to 128, five sizes."""
+    and never above ``max_batch`` (a chunk is at most that): on the CPU 16 to 128, four sizes."""
     return max(n, min(max(16, 1 << (n - 1).bit_length()), max_batch))
 
 
