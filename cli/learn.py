@@ -49,6 +49,13 @@ def learn(
             "region for its surface's centre), surface-centre-in-region, or kernel (the paper's)."
         ),
     ] = None,
+    sgpa_warm_epochs: Annotated[
+        int | None,
+        typer.Option(
+            help="Warm start: each round's SGPA-Net after the first starts from the previous round's and "
+            "trains this many epochs (default: from scratch every round)."
+        ),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -60,7 +67,7 @@ def learn(
         config = learn_preset(preset_name, budget=budget, round_picks=round_picks, test_picks=test_picks,
                               final_picks=final_picks, target_success=target, objects=objects,
                               unseen_objects=unseen_objects, seed=seed, schedule=schedule, fre_label=fre_label,
-                              selection=selection)  # fmt: skip
+                              selection=selection, sgpa_warm_epochs=sgpa_warm_epochs)  # fmt: skip
     config = prepare_run(out_dir, config, config_file)
     with progress(TextColumn("{task.fields[info]}")) as bar:
         task = bar.add_task("starting", total=config.budget, info="")

@@ -35,6 +35,14 @@ KeepOpt = Annotated[
     str | None,
     typer.Option(help="Which epoch to keep as the model: best (on the validation split) or last."),
 ]
+InitOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--init-from",
+        help="Start from this run's kept weights (same model), e.g. to fine-tune a sim-trained network on real picks.",
+        exists=True,
+    ),
+]
 PretrainedOpt = Annotated[
     str | None,
     typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'."),
@@ -78,10 +86,10 @@ def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
     def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
                 batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
-                balance_classes: BalanceOpt = None, keep: KeepOpt = None) -> None:  # fmt: skip
+                balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
-             balance_classes=balance_classes, keep=keep)  # fmt: skip
+             balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from))  # fmt: skip
 
     command.__doc__ = doc
     return command

@@ -20,8 +20,8 @@ from suction_train.selection import SELECTIONS
 #: and the detector's 60-degree slope rule, as their runs did. 5: "surface-centre" may leave the
 #: FRE region for its surface's centre; a version 4 file's "surface-centre" reads as
 #: "surface-centre-in-region", as its run picked. 6 added ``max_planarity_mm``; older files have no
-#: curvature rule.
-CONFIG_VERSION = 6
+#: curvature rule. 7 added ``sgpa_warm_epochs``; older files train every round from scratch.
+CONFIG_VERSION = 7
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,12 @@ class LearnConfig:
     #: its AP kept an epoch-1 network that calls nearly every point good, the worst of six epochs
     #: against the simulator's checks (AUC 0.606 against 0.687 for the last; docs/benchmarks.md).
     sgpa_keep: str = "last"
+    #: Warm start: from the second round on, each round's SGPA-Net starts from the previous
+    #: round's and trains this many epochs over the whole dataset (None: from scratch, for the
+    #: preset's epochs, every round). The dataset grows by a round's picks each round, so from
+    #: scratch the loop's SGPA training costs grow with the square of the rounds; on a 2-core CPU
+    #: without AMX (fp32) it is the `cpu` preset's largest stage (docs/benchmarks.md).
+    sgpa_warm_epochs: int | None = None
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
@@ -115,6 +121,7 @@ class LearnConfig:
             "sgpa_keep": self.sgpa_keep in ("best", "last"),
             "max_slope_deg": 0 < self.max_slope_deg < 90,
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
+            "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
         }
         for name, ok in checks.items():
             if not ok:

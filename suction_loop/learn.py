@@ -199,12 +199,14 @@ def _round(
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
+        warm = config.sgpa_warm_epochs is not None and r > 1
         sgpa_config = preset(
             config.sgpa_preset,
             "sgpa",
-            epochs=config.sgpa_epochs,
+            epochs=config.sgpa_warm_epochs if warm else config.sgpa_epochs,
             balance_classes=config.sgpa_balance_classes or None,
             keep=config.sgpa_keep,
+            init_from=str(run / "rounds" / f"r{r - 1:02d}" / "sgpa") if warm else None,
         )
         result = train(dataset, rd / "sgpa", sgpa_config, preset=config.sgpa_preset)  # fmt: skip
         return {"best": result.best}

@@ -109,6 +109,26 @@ def read_config(run: Path) -> dict[str, Any]:
     return config
 
 
+def init_weights(model: TwoStreamNet, source: str | os.PathLike[str]) -> str:
+    """Load the kept weights of a run folder (or a ``model.safetensors`` file) into ``model``,
+    which must be the same registered model; returns their model id."""
+    path = Path(source)
+    if path.is_dir():
+        config = read_config(path)
+        if config["model"]["name"] != model.spec.name:
+            raise CheckpointError(
+                f"{path} holds a {config['model']['name']} model, not {model.spec.name}: it cannot start this run"
+            )
+        path = path / WEIGHTS
+    if not path.is_file():
+        raise CheckpointError(f"initial weights {path} not found (has that run finished an epoch?)")
+    try:
+        _plain(model).load_state_dict(load_file(str(path)))
+    except (SafetensorError, RuntimeError) as exc:
+        raise CheckpointError(f"{path} does not fit model {model.spec.name}: {exc}") from None
+    return file_id(path)
+
+
 def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[TwoStreamNet, dict[str, Any]]:
     """The best model of a run, in eval mode, and the run's config."""
     run = Path(run)

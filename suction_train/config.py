@@ -34,6 +34,10 @@ class TrainConfig:
     #: MSE for FRE-Net), or the last. A validation split of a few dozen picks can rank an
     #: undertrained epoch first (docs/training.md).
     keep: Literal["best", "last"] = "best"
+    #: A run folder (or its ``model.safetensors``) of the same model whose kept weights start this
+    #: training instead of ImageNet's or random ones: fine-tuning a network on new picks (a
+    #: sim-trained SGPA-Net on real ones), or the loop's warm start. None: train from scratch.
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         spec = model_spec(self.model)
@@ -60,7 +64,12 @@ class TrainConfig:
         return "CrossEntropyLoss" if self.task == "sgpa" else "BCEWithLogitsLoss"
 
     def to_json(self) -> dict[str, Any]:
-        return {**asdict(self), "loss": self.loss}
+        doc = {**asdict(self), "loss": self.loss}
+        if doc["init_from"] is None:
+            # Left out while off, so the config.json of a run from scratch is what it was before
+            # the option, and such runs still resume.
+            del doc["init_from"]
+        return doc
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> TrainConfig:

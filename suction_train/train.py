@@ -108,6 +108,8 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
             return what
     if old["dataset"]["manifest_digest"] != new["dataset"]["manifest_digest"]:
         return "dataset (its manifest changed)"
+    if (old.get("init") or {}).get("model_id") != (new.get("init") or {}).get("model_id"):
+        return "initial weights (init_from's model changed)"
     return None
 
 
@@ -189,8 +191,11 @@ def train(
     rt = runtime(config.precision)
     _init_distributed(rt)
     torch.manual_seed(config.seed)
-    model = create_model(config.model, pretrained=config.pretrained).to(rt.device)
+    model = create_model(config.model, pretrained=config.pretrained)
     doc = _config_doc(config, preset, dataset, model, rt)
+    if config.init_from is not None:
+        doc["init"] = {"from": config.init_from, "model_id": ck.init_weights(model, config.init_from)}
+    model = model.to(rt.device)
     resumed_from = 0
     optimizer = _optimizer(config, model)
     state: dict[str, Any] = {"epoch": 0, "best": None}

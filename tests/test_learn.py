@@ -16,6 +16,7 @@ from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
 from suction_loop.policies import MixedPolicy
 from suction_loop.schedule import greedy_probability
+from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 
 
@@ -95,7 +96,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
     without_keep = without_keep.replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(without_keep.replace("config_version = 6", "config_version = 3"))
+    path.write_text(without_keep.replace("config_version = 7", "config_version = 3"))
     assert from_toml(path) == dataclasses.replace(
         config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
         max_planarity_mm=None,
@@ -103,16 +104,20 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
     # before 6 had no curvature rule.
     no_curvature = to_toml(config).replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(no_curvature.replace("config_version = 6", "config_version = 4"))
+    path.write_text(no_curvature.replace("config_version = 7", "config_version = 4"))
     in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
     assert from_toml(path) == in_region
-    path.write_text(no_curvature.replace("config_version = 6", "config_version = 4").replace(
+    path.write_text(no_curvature.replace("config_version = 7", "config_version = 4").replace(
         'selection = "surface-centre"\n', ""))  # fmt: skip
     assert from_toml(path) == in_region  # version 4's default selection stayed in the region too
-    path.write_text(no_curvature.replace("config_version = 6", "config_version = 5"))
+    path.write_text(no_curvature.replace("config_version = 7", "config_version = 5"))
     assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
+    # Version 6 had no warm start: every round trained from scratch, as None says.
+    path.write_text(to_toml(config).replace("config_version = 7", "config_version = 6").replace(
+        "# sgpa_warm_epochs = (none)\n", ""))  # fmt: skip
+    assert from_toml(path) == config and config.sgpa_warm_epochs is None
     path.write_text(
-        without_keep.replace("config_version = 6", "config_version = 2").replace(
+        without_keep.replace("config_version = 7", "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
@@ -127,10 +132,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(max_slope_deg=90.0)
     with pytest.raises(TrainError, match="max_planarity_mm"):
         LearnConfig(max_planarity_mm=0.0)
+    with pytest.raises(TrainError, match="sgpa_warm_epochs"):
+        LearnConfig(sgpa_warm_epochs=0)
     off = dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(to_toml(off))
     assert from_toml(path) == off  # None is written as a comment and reads back as off
-    path.write_text(to_toml(config).replace("config_version = 6", "config_version = 7"))
+    path.write_text(to_toml(config).replace("config_version = 7", "config_version = 8"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -379,16 +386,21 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
 def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     """``selection`` and ``max_slope_deg`` reach every detector of the loop (the round's, which
     also makes the next round's greedy picks, the final tests' and the detector baselines'), whose
-    folders record them in the policy's identity."""
+    folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
+    from round 1's."""
     run = tmp_path / "run"
-    config = learn_preset("smoke", budget=6, selection="surface-centre", baselines=("random-region",))
+    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5)
     learn(prepare_run(run, config, None), run)
+    sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
+    assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
+    assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
+    assert sgpa[1]["init"]["model_id"] == load_run(run / "rounds" / "r01" / "sgpa")[1]["model_id"]
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
-    assert set(detectors) == {"rounds/r01/test", "final/seen/two-step", "final/unseen/two-step",
-                              "final/seen/random-region"}  # fmt: skip
+    assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
+                              "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
     assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5")
                for v in detectors.values()), (
         detectors
@@ -419,10 +431,10 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--out", str(tmp_path / "run")])  # fmt: skip
+              "--sgpa-warm-epochs", "3", "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
-    assert (seen[0].fre_label, seen[0].selection) == ("good-fraction", "surface-centre")
+    assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])

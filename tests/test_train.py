@@ -150,6 +150,36 @@ def test_keep_last_keeps_the_last_epoch_and_runs_from_before_it_resume(tmp_path:
     assert train(dataset, tmp_path / "old", preset("smoke", "sgpa", epochs=2)).resumed_from == 1
 
 
+def test_init_from_starts_a_run_from_another_runs_weights(tmp_path: Path, dataset: Path) -> None:
+    base = train(dataset, tmp_path / "base", preset("smoke", "sgpa", epochs=1)).run
+    base_weights = load_file(str(base / "model.safetensors"))
+    # A learning rate of 1e-12 leaves the weights where they started: from base's, not fresh ones.
+    tiny = {"epochs": 1, "lr": 1e-12}
+    warm = train(dataset, tmp_path / "warm", preset("smoke", "sgpa", init_from=str(base), **tiny)).run
+    cold = train(dataset, tmp_path / "cold", preset("smoke", "sgpa", seed=7, **tiny)).run
+    warm_weights = load_file(str(warm / "model.safetensors"))
+    cold_weights = load_file(str(cold / "model.safetensors"))
+    convs = [k for k, v in base_weights.items() if k.endswith("weight") and v.dim() == 4]
+    assert convs
+    for key in convs:
+        assert torch.allclose(warm_weights[key], base_weights[key], atol=1e-6), key
+        assert not torch.allclose(cold_weights[key], base_weights[key], atol=1e-3), key
+    doc = json.loads((warm / "config.json").read_text())
+    assert doc["init"] == {"from": str(base), "model_id": load_run(base)[1]["model_id"]}
+    assert doc["train"]["init_from"] == str(base)
+    # Off, the option leaves a run's config as before it existed (so older runs still resume).
+    assert "init_from" not in json.loads((cold / "config.json").read_text())["train"]
+    # A run whose starting weights changed does not resume as if they had not.
+    train(dataset, tmp_path / "other", preset("smoke", "sgpa", epochs=1, seed=3))
+    (tmp_path / "base" / "model.safetensors").write_bytes((tmp_path / "other" / "model.safetensors").read_bytes())
+    with pytest.raises(TrainError, match="initial weights"):
+        train(dataset, tmp_path / "warm", preset("smoke", "sgpa", init_from=str(base), **tiny))
+    with pytest.raises(TrainError, match="holds a sgpa-tiny model, not sgpa-compact"):
+        train(dataset, tmp_path / "wrong", preset("smoke", "sgpa", model="sgpa-compact", init_from=str(base)))
+    with pytest.raises(TrainError, match="not found"):
+        train(dataset, tmp_path / "none", preset("smoke", "sgpa", init_from=str(tmp_path / "nothing.safetensors")))
+
+
 def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) -> None:
     sgpa = train(dataset, tmp_path / "sgpa", preset("smoke", "sgpa", epochs=1)).run
     # FRE labelling scores 3,468 patches a frame: keep this dataset to a few frames.
