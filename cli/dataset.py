@@ -113,7 +113,9 @@ def build(
     c = report.manifest["counts"]
     out.print(
         f"{out_dir}: added {len(report.added)} episodes ({len(report.already_present)} already present, "
-        f"{len(report.skipped)} unreadable); "
+        f"{len(report.skipped)} unreadable"
+        + (f", {len(report.replaced)} replacing their truncated copies" if report.replaced else "")
+        + "); "
         f"{c['episodes']} episodes, {c['attempts_used']} attempts, "
         f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
         + (f"; {report.fre_relabelled_frames} FRE frames labelled by {scorer.id}" if scorer else ""),

@@ -28,7 +28,7 @@ from suction_loop.config import LearnConfig, from_toml, to_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
 from suction_loop.policies import MixedPolicy
 from suction_loop.schedule import greedy_probability
-from suction_train.config import preset
+from suction_train.config import TrainConfig, preset
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
 from suction_train.scorer import SGPAScorer
@@ -171,7 +171,7 @@ def _round(
     round's detector."""
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
-    build_config = replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
+    build_config = sgpa_build_config(config)
     fre_config = fre_build_config(config, build_config)
     picks = min(config.round_picks, config.budget - picks_done)
 
@@ -199,16 +199,7 @@ def _round(
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
-        warm = config.sgpa_warm_epochs is not None and r > 1
-        sgpa_config = preset(
-            config.sgpa_preset,
-            "sgpa",
-            epochs=config.sgpa_warm_epochs if warm else config.sgpa_epochs,
-            balance_classes=config.sgpa_balance_classes or None,
-            keep=config.sgpa_keep,
-            init_from=str(run / "rounds" / f"r{r - 1:02d}" / "sgpa") if warm else None,
-        )
-        result = train(dataset, rd / "sgpa", sgpa_config, preset=config.sgpa_preset)  # fmt: skip
+        result = train(dataset, rd / "sgpa", sgpa_train_config(config, run, r), preset=config.sgpa_preset)
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
@@ -240,6 +231,24 @@ def _round(
     entry = {"round": r, "picks": picks_done + collected["picks"], "collect": collected, "build": built,
              "sgpa": sgpa, "fre_data": fre_data, "fre": fre, "test": test}  # fmt: skip
     return entry, new_detector
+
+
+def sgpa_build_config(config: LearnConfig) -> BuildConfig:
+    """The build that adds each round's episodes to the run's dataset."""
+    return replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
+
+
+def sgpa_train_config(config: LearnConfig, run: Path, r: int) -> TrainConfig:
+    """Round ``r``'s SGPA training: from scratch, or with a warm start from round ``r - 1``'s."""
+    warm = config.sgpa_warm_epochs is not None and r > 1
+    return preset(
+        config.sgpa_preset,
+        "sgpa",
+        epochs=config.sgpa_warm_epochs if warm else config.sgpa_epochs,
+        balance_classes=config.sgpa_balance_classes or None,
+        keep=config.sgpa_keep,
+        init_from=str(run / "rounds" / f"r{r - 1:02d}" / "sgpa") if warm else None,
+    )
 
 
 def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildConfig:
@@ -286,4 +295,6 @@ __all__ = [
     "load_summary",
     "prepare_run",
     "recent_episodes",
+    "sgpa_build_config",
+    "sgpa_train_config",
 ]

@@ -139,6 +139,29 @@ def test_bad_episodes_are_reported_and_skipped(tmp_path: Path, episodes: list[Pa
         build_dataset([tmp_path / "missing.mcap"], tmp_path / "ds2")
 
 
+def test_a_completed_episode_replaces_its_truncated_copy(tmp_path: Path, episodes: list[Path]) -> None:
+    """A collection cut by a kill is built up to its last whole attempt; once ``collect --resume``
+    completes the same file, the next build replaces that entry instead of adding the first
+    attempts a second time."""
+    ep = tmp_path / "eps" / "ep-0.mcap"
+    ep.parent.mkdir()
+    data = episodes[0].read_bytes()
+    ep.write_bytes(data[: len(data) * 2 // 3])
+    first = build_dataset([ep, episodes[1]], tmp_path / "ds")
+    cut = {e["name"]: e for e in first.manifest["episodes"]}["ep-0.mcap"]
+    assert not cut["complete"] and 0 < cut["attempts"] < 6
+    ep.write_bytes(data)
+    second = build_dataset([ep, episodes[1]], tmp_path / "ds")
+    assert second.replaced == [str(ep)] and second.added == [str(ep)]
+    assert second.manifest["counts"]["attempts_used"] == 12 and second.manifest["counts"]["episodes"] == 2
+    assert not any((tmp_path / "ds" / s["path"]).exists() for s in cut["shards"])
+    assert second.manifest["lineage"][-1]["episodes_replaced"] == 1
+    assert validate_dataset(tmp_path / "ds").ok
+    # The same as building the whole recordings in one go.
+    whole = build_dataset([episodes[0], episodes[1]], tmp_path / "whole")
+    assert shard_bytes(tmp_path / "ds") == shard_bytes(tmp_path / "whole")
+
+
 def test_picks_near_the_border_are_counted(tmp_path: Path) -> None:
     from helpers import write_tiny_episode
 

@@ -352,6 +352,8 @@ class BuildReport:
     problems: list[str]
     manifest: dict[str, Any]
     fre_relabelled_frames: int = 0
+    #: Episodes that replaced an entry built from an earlier, truncated copy of the same recording.
+    replaced: list[str] = field(default_factory=list)
 
 
 def build_dataset(
@@ -429,6 +431,13 @@ def build_dataset(
                     progress(i + 1, len(args), Path(args[i][0]).name)
 
     problems = [f"{e['name']}: {e['problem']}" for e in entries if e["problem"]]
+    replaced, stale_shards = [], []
+    for (path, _), e in zip(todo, entries, strict=True):
+        old_entry = None if e.get("skipped") else _truncated_copy(manifest["episodes"], e)
+        if old_entry is not None:
+            manifest["episodes"].remove(old_entry)
+            stale_shards += [root / s["path"] for s in old_entry["shards"]]
+            replaced.append(path)
     for e in entries:
         (manifest["skipped"] if e.get("skipped") else manifest["episodes"]).append(e)
     manifest["episodes"].sort(key=lambda e: e["sha256"])
@@ -446,12 +455,35 @@ def build_dataset(
                 "time": utc_now(),
                 "toolkit_version": __version__,
                 "episodes_added": len(added),
+                **({"episodes_replaced": len(replaced)} if replaced else {}),
                 "fre_frames_labelled": relabelled,
                 "fre_label_model": scorer.id if scorer is not None else None,
             }
         )
     _finish(root, manifest, config, license)
-    return BuildReport(root, added, skipped, present, problems, manifest, relabelled)
+    for path in stale_shards:  # only once the manifest no longer names them
+        path.unlink(missing_ok=True)
+    return BuildReport(root, added, skipped, present, problems, manifest, relabelled, replaced)
+
+
+#: What a recording's header gives its manifest entry: two files that agree on all of these, with
+#: one name, are copies of the same recording.
+_SAME_RECORDING = ("name", "recorded", "source", "robot", "camera", "lab", "object_set")
+
+
+def _truncated_copy(episodes: list[dict[str, Any]], new: dict[str, Any]) -> dict[str, Any] | None:
+    """The entry that an earlier, truncated copy of ``new``'s recording made, if any: a collection
+    cut by a kill is read up to its last whole attempt, and ``collect --resume`` then completes the
+    same file. Its bytes (and sha256) change, so without this the dataset would hold the first
+    attempts twice, possibly on both sides of the split."""
+    for old in episodes:
+        if (
+            not old["complete"]
+            and all(old.get(k) == new.get(k) for k in _SAME_RECORDING)
+            and new["attempts"] >= old["attempts"]
+        ):
+            return old
+    return None
 
 
 def _finish(root: Path, manifest: dict[str, Any], config: BuildConfig, license: str) -> None:
