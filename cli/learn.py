@@ -148,7 +148,7 @@ def evaluate(
     ] = 1.5,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
-    from suction_loop.evaluate import evaluate_policy, make_eval_policy, write_results
+    from suction_loop.evaluate import evaluate_policy, make_eval_policy, with_saved_results, write_results
     from suction_train.checkpoint import read_config
     from suction_train.errors import TrainError
 
@@ -173,7 +173,9 @@ def evaluate(
             )
     if not results:
         raise TrainError("nothing to evaluate")
-    write_results(results, out_dir, f"Evaluation on {objects}")
+    results = with_saved_results(results, out_dir)
+    sets = sorted({r.objects for r in results})
+    write_results(results, out_dir, f"Evaluation on {', '.join(sets)}")
     out.print((out_dir / "results.md").read_text(), markup=False)
 
 

@@ -269,6 +269,23 @@ def table_ii(results: list[PolicyResult]) -> str:
     return "\n".join(lines)
 
 
+def with_saved_results(results: list[PolicyResult], out: Path) -> list[PolicyResult]:
+    """``results`` after those already in ``out/results.json`` that they do not replace (another
+    policy, object set or seed, whose episodes are still there): evaluating policies one command at
+    a time into one folder keeps every policy's summary. Results of the same episodes folder are
+    replaced, as a rerun of them should."""
+    path = out / "results.json"
+    if not path.is_file():
+        return results
+    try:
+        saved = [PolicyResult.from_json(r) for r in json.loads(path.read_text())]
+    except (json.JSONDecodeError, TypeError, KeyError) as exc:
+        raise TrainError(f"{path} is not a results file ({exc}); move it away or use another --out") from None
+    new = {r.episodes for r in results}
+    kept = [r for r in saved if r.episodes not in new and Path(r.episodes).is_dir()]
+    return kept + results
+
+
 def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluation") -> None:
     """results.json, results.md and a bar chart PNG comparing policies (as the paper's Figure 13)."""
     out.mkdir(parents=True, exist_ok=True)

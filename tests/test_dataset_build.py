@@ -158,7 +158,7 @@ def test_a_completed_episode_replaces_its_truncated_copy(tmp_path: Path, episode
     assert second.manifest["lineage"][-1]["episodes_replaced"] == 1
     assert validate_dataset(tmp_path / "ds").ok
     # The same as building the whole recordings in one go.
-    whole = build_dataset([episodes[0], episodes[1]], tmp_path / "whole")
+    build_dataset([episodes[0], episodes[1]], tmp_path / "whole")
     assert shard_bytes(tmp_path / "ds") == shard_bytes(tmp_path / "whole")
 
 

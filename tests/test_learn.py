@@ -250,6 +250,15 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     assert all(r["picks"] == 2 for r in results)
     assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
     assert (tmp_path / "eval" / "success.png").exists()
+    # One more policy into the same folder keeps the others' summaries; a rerun replaces its own.
+    for _ in range(2):
+        with pytest.raises(SystemExit) as e:
+            main(["evaluate", "--policy", "random", "--objects", "primitives", "--picks", "2",
+                  "--out", str(tmp_path / "eval")])  # fmt: skip
+        assert e.value.code in (0, None)
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic", "random"]
+    assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
               "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
