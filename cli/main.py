@@ -66,6 +66,13 @@ def main(argv: list[str] | None = None) -> None:
     except SuctionError as exc:
         err.print(f"error: {exc}", markup=False)
         sys.exit(1)
+    except OSError as exc:
+        # A path the user gave that the file system refuses (a file where a folder must be, a
+        # folder where a file must be, no permission): its name and the reason, not a traceback.
+        if exc.filename is None:
+            raise
+        err.print(f"error: {exc.filename}: {exc.strerror or exc}", markup=False)
+        sys.exit(1)
     except KeyboardInterrupt:
         err.print("interrupted", markup=False)
         sys.exit(130)

@@ -312,9 +312,15 @@ def load_catalog(spec: str | os.PathLike[str], *, cache_dir: Path | None = None)
         return primitives_catalog()
     if text == "primitives-unseen":
         return primitives_unseen_catalog()
-    path = Path(text).expanduser()
-    if not path.exists():
+    check_catalog_name(text)
+    return folder_catalog(Path(text).expanduser(), cache_dir=cache_dir)
+
+
+def check_catalog_name(spec: str | os.PathLike[str]) -> None:
+    """Refuse, before anything is written, a catalog that is neither a known name nor a path that
+    exists (its meshes are checked when it loads)."""
+    text = str(spec)
+    if text not in CATALOGS and not Path(text).expanduser().exists():
         raise CatalogError(
             f"unknown object catalog {text!r}: not one of {', '.join(CATALOGS)} and not a folder"
         )
-    return folder_catalog(path, cache_dir=cache_dir)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sim_collect import CollectConfig, collect
+from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
 from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import write_atomic
@@ -127,6 +128,10 @@ def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None)
                 f"(or --config {stored}) or use a new --out"
             )
     else:
+        # A misspelt object set fails here, before the folder holds a learn.toml that would refuse
+        # the corrected command as "other settings".
+        check_catalog_name(config.objects)
+        check_catalog_name(config.unseen_objects)
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(stored, to_toml(config).encode())
     return config

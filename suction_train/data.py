@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
@@ -33,6 +34,9 @@ class RowGroup:
     rows: int
 
 
+NOT_LABELLED = "FRE frames are not labelled yet: build the dataset with an SGPA model (--sgpa-model)"
+
+
 def row_groups(root: Path, kind: str, split: str) -> list[RowGroup]:
     """Every row group of the dataset's ``kind`` shards in ``split``, in manifest order."""
     manifest = read_manifest(root)
@@ -40,9 +44,23 @@ def row_groups(root: Path, kind: str, split: str) -> list[RowGroup]:
     for shard in manifest["shards"]:
         if shard["kind"] != kind or shard["split"] != split:
             continue
-        meta = pq.ParquetFile(root / shard["path"]).metadata
+        if kind == "fre" and not shard.get("label_model") and not manifest.get("fre_label_model"):
+            raise TrainError(NOT_LABELLED)
+        path = root / shard["path"]
+        size, expected = (path.stat().st_size if path.is_file() else None), shard.get("bytes", -1)
+        if size is None or expected not in (size, -1):
+            found = "is missing" if size is None else f"has {size} bytes, not the manifest's {expected}"
+            raise TrainError(f"dataset shard {path} {found}: run `suction dataset validate {root}`")
+        meta = _parquet(path).metadata
         out += [RowGroup(shard["path"], i, meta.row_group(i).num_rows) for i in range(meta.num_row_groups)]
     return out
+
+
+def _parquet(path: Path) -> pq.ParquetFile:
+    try:
+        return pq.ParquetFile(path)
+    except (pa.ArrowException, OSError) as exc:
+        raise TrainError(f"dataset shard {path} cannot be read ({exc}): run `suction dataset validate`") from None
 
 
 def decode_sgpa(table, patch: int, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -59,9 +77,7 @@ def decode_fre(table, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every region of every frame: (rgb (N, S, S, 3), depth (N, S, S) metres, label (N,) float32)."""
     cols = table.to_pydict()
     if any(labels is None for labels in cols["labels"]):
-        raise TrainError(
-            "FRE frames are not labelled yet: build the dataset with an SGPA model (--sgpa-model)"
-        )
+        raise TrainError(NOT_LABELLED)
     dtype = "<u2" if unit == "mm" else "<f4"
     rgbs, depths, labels = [], [], []
     for j in range(table.num_rows):
@@ -128,7 +144,12 @@ class ShardStream(IterableDataset):
         hit = self._cache.get(group)
         if hit is not None:
             return hit
-        table = pq.ParquetFile(self.root / group.path).read_row_group(group.index)
+        try:
+            table = _parquet(self.root / group.path).read_row_group(group.index)
+        except (pa.ArrowException, OSError) as exc:
+            raise TrainError(
+                f"dataset shard {self.root / group.path} cannot be read ({exc}): run `suction dataset validate {self.root}`"
+            ) from None
         arrays = (
             decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
         )

@@ -210,10 +210,6 @@ def train(
             resumed_from = state["epoch"]
     if rt.channels_last:
         model = model.to(memory_format=torch.channels_last)
-    if rt.rank == 0:
-        run.mkdir(parents=True, exist_ok=True)
-        write_atomic(run / ck.CONFIG, json.dumps(doc, indent=2, sort_keys=True).encode())
-        _trim_metrics(run, state["epoch"])
     net: nn.Module = model
     if rt.world > 1:
         net = nn.parallel.DistributedDataParallel(model, device_ids=[rt.device.index] if rt.device.type == "cuda" else None)
@@ -229,6 +225,12 @@ def train(
     loader = DataLoader(train_stream, batch_size=None, num_workers=config.num_workers,
                         persistent_workers=config.num_workers > 0)  # fmt: skip
     steps = train_stream.steps or -(-train_stream.rows // config.batch_size)
+    # Written once the inputs are known good: a start refused for its dataset leaves no run folder
+    # behind that would refuse the corrected command as "another dataset".
+    if rt.rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        write_atomic(run / ck.CONFIG, json.dumps(doc, indent=2, sort_keys=True).encode())
+        _trim_metrics(run, state["epoch"])
     done_now = 0
     for epoch in range(state["epoch"] + 1, config.epochs + 1):
         net.train()

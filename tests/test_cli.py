@@ -97,9 +97,19 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     assert json.loads(out)["counts"]["attempts_used"] == 12
     code, out, _ = run(["dataset", "validate", str(ds)], capsys)
     assert code == 0 and ": ok (" in out
+    # A file where a folder must be is one line naming it, not a traceback.
+    code, _, err = run(["build-dataset", str(eps), "--out", str(eps / "ep-0.mcap")], capsys)
+    assert code == 1 and err.strip().splitlines()[-1].startswith(f"error: {eps / 'ep-0.mcap'}")
+    assert "Traceback" not in err
+    code, _, err = run(["train", "sgpa", str(ds), "--preset", "smoke", "--out", str(eps / "ep-0.mcap")], capsys)
+    assert code == 1 and err.strip().splitlines()[-1].startswith("error: ") and "Traceback" not in err
     next(ds.glob("sgpa/*/*.parquet")).write_bytes(b"tampered")
     code, _, err = run(["dataset", "validate", str(ds)], capsys)
     assert code == 1 and "problem: sgpa/" in err and err.strip().endswith("1 problem(s) found")
+    # Training on the damaged dataset says so, and leaves no run folder behind.
+    code, _, err = run(["train", "sgpa", str(ds), "--preset", "smoke", "--out", str(tmp_path / "run")], capsys)
+    assert code == 1 and "suction dataset validate" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "run").exists()
 
 
 def test_bad_build_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -449,6 +449,10 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
     assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--objects", "primitivs", "--out", str(tmp_path / "typo")])
+    assert e.value.code == 1 and "unknown object catalog 'primitivs'" in capsys.readouterr().err
+    assert not (tmp_path / "typo").exists()
 
 
 def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(

@@ -188,6 +188,7 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     build_dataset(eps, labelled, BuildConfig(split_by="attempt", val_fraction=0.5))
     with pytest.raises(TrainError, match="not labelled"):
         train(labelled, tmp_path / "fre0", preset("smoke", "fre"))
+    assert not (tmp_path / "fre0").exists()  # so the same command works once the frames are labelled
     scorer = SGPAScorer(sgpa, precision="fp32")
     probs = scorer(np.zeros((5, 32, 32, 3), np.uint8), np.full((5, 32, 32), 0.7, np.float32))
     assert probs.shape == (5,) and ((probs >= 0) & (probs <= 1)).all()
