@@ -61,13 +61,23 @@ def learn(
     from suction_loop.config import learn_preset
     from suction_loop.learn import learn as run_learn
     from suction_loop.learn import prepare_run
+    from suction_train.errors import TrainError
 
+    overrides = dict(budget=budget, round_picks=round_picks, test_picks=test_picks, final_picks=final_picks,
+                     target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
+                     schedule=schedule, fre_label=fre_label, selection=selection,
+                     sgpa_warm_epochs=sgpa_warm_epochs)  # fmt: skip
     config = None
     if config_file is None:
-        config = learn_preset(preset_name, budget=budget, round_picks=round_picks, test_picks=test_picks,
-                              final_picks=final_picks, target_success=target, objects=objects,
-                              unseen_objects=unseen_objects, seed=seed, schedule=schedule, fre_label=fre_label,
-                              selection=selection, sgpa_warm_epochs=sgpa_warm_epochs)  # fmt: skip
+        config = learn_preset(preset_name, **overrides)
+    else:
+        given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name != "cpu" else [])
+        if given:
+            # Silently ignoring them would run something other than what the command line says.
+            raise TrainError(
+                f"--config reproduces its file as it is; it takes no other settings (given: {', '.join(given)}): "
+                "edit a copy of the file instead"
+            )
     config = prepare_run(out_dir, config, config_file)
     with progress(TextColumn("{task.fields[info]}")) as bar:
         task = bar.add_task("starting", total=config.budget, info="")

@@ -209,7 +209,9 @@ def from_toml(path: Path) -> LearnConfig:
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise TrainError(f"cannot read learn config {path}: {exc}") from None
     version = data.pop("config_version", 1)
-    if not isinstance(version, int) or version > CONFIG_VERSION:
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise TrainError(f"{path}: config_version must be a whole number, got {version!r}")
+    if version > CONFIG_VERSION:
         raise TrainError(
             f"{path}: config_version {version!r} is newer than this toolkit reads ({CONFIG_VERSION})"
         )
@@ -238,6 +240,32 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":
         data["selection"] = "surface-centre-in-region"  # the centre was sought inside the region
+    for key, value in data.items():
+        _check_type(path, key, value)
     if "baselines" in data:
         data["baselines"] = tuple(data["baselines"])
     return LearnConfig(**data)
+
+
+_TYPES: dict[str, tuple[type, ...]] = {"int": (int,), "float": (int, float), "str": (str,), "bool": (bool,)}
+
+
+def _check_type(path: Path, key: str, value: Any) -> None:
+    """A value of the field's type (from its annotation), so that a hand-edited file fails with
+    the key's name rather than deep inside a check."""
+    annotation = str(next(f.type for f in fields(LearnConfig) if f.name == key))
+    if value is None:
+        if "None" not in annotation:
+            raise TrainError(f"{path}: {key} cannot be empty")
+        return
+    if annotation.startswith("tuple["):
+        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+        want = "a list of names"
+    else:
+        allowed = tuple(t for name in annotation.split(" | ") for t in _TYPES.get(name, ()))
+        ok = not allowed or (
+            isinstance(value, allowed) and (bool in allowed or not isinstance(value, bool))
+        )
+        want = " or ".join(n for n in annotation.split(" | ") if n != "None")
+    if not ok:
+        raise TrainError(f"{path}: {key} = {value!r} is not {want}")

@@ -134,6 +134,14 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(max_planarity_mm=0.0)
     with pytest.raises(TrainError, match="sgpa_warm_epochs"):
         LearnConfig(sgpa_warm_epochs=0)
+    # A hand-edited file with a value of the wrong type names the key.
+    for line, message in (('budget = "ten"', "budget = 'ten' is not int"),
+                          ('baselines = "random"', "baselines = 'random' is not a list of names")):  # fmt: skip
+        key = line.split(" ")[0]
+        kept = [x for x in to_toml(config).splitlines() if not x.startswith(f"{key} = ")]
+        path.write_text("\n".join([*kept, line]) + "\n")
+        with pytest.raises(TrainError, match=message):
+            from_toml(path)
     off = dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(to_toml(off))
     assert from_toml(path) == off  # None is written as a comment and reads back as off
@@ -449,6 +457,9 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
     assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
     assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--budget", "6", "--out", str(tmp_path / "b")])
+    assert e.value.code == 1 and "takes no other settings (given: budget)" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitivs", "--out", str(tmp_path / "typo")])
     assert e.value.code == 1 and "unknown object catalog 'primitivs'" in capsys.readouterr().err
