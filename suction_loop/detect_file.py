@@ -95,6 +95,9 @@ def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
     return img
 
 
+OVERLAY_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
 def detect_file(
     rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path, **detector_kw: Any
 ) -> Detection:
@@ -102,6 +105,11 @@ def detect_file(
     runs = {read_config(m)["task"]: m for m in models}
     if set(runs) != {"sgpa", "fre"}:
         raise ConfigError("--model needs an FRE run and an SGPA run")
+    # Checked before the networks run, not after.
+    if out.suffix.lower() not in OVERLAY_SUFFIXES:
+        raise ConfigError(f"--out {out}: the overlay is an image, name it {' or '.join(OVERLAY_SUFFIXES)}")
+    if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
+        raise ConfigError(f"--out {out}: not a file path that can be written")
     rgb, depth, k, roi, extrinsics, floor_z = read_frame(rgb_path, depth_path, calib_path)
     detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z, **detector_kw)
     det = detector.detect(rgb, depth, k, roi, extrinsics=extrinsics)

@@ -116,8 +116,12 @@ def make_eval_policy(
         return make_policy(name)
     if name not in POLICY_NAMES:
         raise TrainError(f"unknown policy {name!r}; known: {', '.join(POLICY_NAMES)}")
-    if sgpa_run is None or (name == "two-step" and fre_run is None):
-        raise TrainError(f"policy {name} needs --model runs: an SGPA run (and an FRE run for two-step)")
+    missing = [t for t, run in (("SGPA", sgpa_run), ("FRE", fre_run if name == "two-step" else "")) if run is None]
+    if missing:
+        raise TrainError(
+            f"policy {name} needs --model runs: an SGPA run (and an FRE run for two-step); "
+            f"no {' or '.join(missing)} run was given"
+        )
     det = TwoStepDetector.from_runs(
         fre_run if name == "two-step" else None, sgpa_run, mode=name, **detector_kw
     )

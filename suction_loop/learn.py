@@ -289,7 +289,13 @@ def load_summary(run: Path) -> dict[str, Any]:
     path = run / "summary.json"
     if not path.exists():
         raise TrainError(f"{run} has no summary.json: is it a finished `suction learn` run?")
-    return json.loads(path.read_text())
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise TrainError(f"cannot read {path}: {exc}") from None
+    if not isinstance(summary, dict) or not {"rounds", "final"} <= set(summary):
+        raise TrainError(f"{path} is not a `suction learn` summary (no rounds and final results)")
+    return summary
 
 
 __all__ = [

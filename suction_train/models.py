@@ -196,7 +196,8 @@ def load_imagenet_trunks(model: TwoStreamNet, path: Path) -> None:
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch and safetensors raise several kinds for a bad file
-        raise CheckpointError(f"cannot read ImageNet weights {path}: {exc}") from None
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise CheckpointError(f"cannot read ImageNet weights {path} (a torchvision .pth or .safetensors): {first}") from None
     features = {k.removeprefix("features."): v for k, v in state.items() if k.startswith("features.")}
     for stream in (model.rgb, model.depth):
         try:

@@ -337,6 +337,9 @@ def test_detect_on_a_frame_from_disk(
     with pytest.raises(SystemExit) as e:
         main(args)
     assert e.value.code == 1 and "needs JSON with fx, fy, cx, cy and roi" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # refused before the networks run
+        main([*args[:-1], str(tmp_path / "overlay.xyz")])
+    assert e.value.code == 1 and "the overlay is an image" in capsys.readouterr().err
 
 
 def test_evaluation_counts_best_guesses_and_arrangements(tmp_path: Path) -> None:

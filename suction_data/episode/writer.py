@@ -61,7 +61,7 @@ class EpisodeWriter:
         except KeyError:
             raise ConfigError(f"compression must be zstd, lz4 or none, got {compression!r}") from None
         if self.path.exists() and not overwrite:
-            raise EpisodeError(f"{self.path} exists; pass overwrite=True to replace it")
+            raise EpisodeError(f"{self.path} exists; replace it only on purpose (--overwrite, overwrite=True)")
         self._file: BinaryIO | None = None
         self._writer: Writer | None = None
         self._channels: dict[str, int] = {}
