@@ -103,6 +103,10 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
     if isinstance(old.get("train"), dict) and "keep" not in old["train"]:
         # Written before ``keep`` existed: that run kept its best epoch, and resumes so.
         old["train"] = {**old["train"], "keep": "best"}
+    # The starting weights are compared by their model id (below), not by the path they were
+    # named with: a run resumed from another working folder, or by an absolute path, is the same.
+    old["train"] = {k: v for k, v in (old.get("train") or {}).items() if k != "init_from"}
+    new = {**new, "train": {k: v for k, v in new["train"].items() if k != "init_from"}}
     for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
         if old.get(key) != new.get(key):
             return what

@@ -169,6 +169,9 @@ def test_init_from_starts_a_run_from_another_runs_weights(tmp_path: Path, datase
     assert doc["train"]["init_from"] == str(base)
     # Off, the option leaves a run's config as before it existed (so older runs still resume).
     assert "init_from" not in json.loads((cold / "config.json").read_text())["train"]
+    # Named by another path to the same weights, the run is the same run.
+    again = train(dataset, tmp_path / "warm", preset("smoke", "sgpa", init_from=os.path.relpath(base), **tiny))
+    assert again.complete and again.resumed_from == 1
     # A run whose starting weights changed does not resume as if they had not.
     train(dataset, tmp_path / "other", preset("smoke", "sgpa", epochs=1, seed=3))
     (tmp_path / "base" / "model.safetensors").write_bytes((tmp_path / "other" / "model.safetensors").read_bytes())
