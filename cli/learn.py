@@ -56,6 +56,9 @@ def learn(
             "trains this many epochs (default: from scratch every round)."
         ),
     ] = None,
+    fre_warm_epochs: Annotated[
+        int | None, typer.Option(help="The same warm start for FRE-Net (default: from scratch every round).")
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -66,7 +69,7 @@ def learn(
     overrides = dict(budget=budget, round_picks=round_picks, test_picks=test_picks, final_picks=final_picks,
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
-                     sgpa_warm_epochs=sgpa_warm_epochs)  # fmt: skip
+                     sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name, **overrides)

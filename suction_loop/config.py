@@ -20,7 +20,7 @@ from suction_train.selection import SELECTIONS
 #: and the detector's 60-degree slope rule, as their runs did. 5: "surface-centre" may leave the
 #: FRE region for its surface's centre; a version 4 file's "surface-centre" reads as
 #: "surface-centre-in-region", as its run picked. 6 added ``max_planarity_mm``; older files have no
-#: curvature rule. 7 added ``sgpa_warm_epochs``; older files train every round from scratch.
+#: curvature rule. 7 added ``sgpa_warm_epochs`` and ``fre_warm_epochs``; older files train every round from scratch.
 CONFIG_VERSION = 7
 
 
@@ -59,10 +59,13 @@ class LearnConfig:
     sgpa_keep: str = "last"
     #: Warm start: from the second round on, each round's SGPA-Net starts from the previous
     #: round's and trains this many epochs over the whole dataset (None: from scratch, for the
-    #: preset's epochs, every round). The dataset grows by a round's picks each round, so from
-    #: scratch the loop's SGPA training costs grow with the square of the rounds; on a 2-core CPU
-    #: without AMX (fp32) it is the `cpu` preset's largest stage (docs/benchmarks.md).
+    #: preset's epochs, every round). The dataset grows by a round's picks each round, so the
+    #: loop's SGPA training costs grow with the square of the rounds; N epochs instead of the
+    #: preset's E divide that cost by about E/N (docs/benchmarks.md).
     sgpa_warm_epochs: int | None = None
+    #: The same for FRE-Net, whose rounds train on up to ``fre_max_frames`` frames each: not a
+    #: growing cost, but on that CPU the largest stage per round after the first few.
+    fre_warm_epochs: int | None = None
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
@@ -122,6 +125,7 @@ class LearnConfig:
             "max_slope_deg": 0 < self.max_slope_deg < 90,
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
+            "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
         }
         for name, ok in checks.items():
             if not ok:

@@ -95,7 +95,7 @@ def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
     return img
 
 
-OVERLAY_SUFFIXES = (".png", ".jpg", ".jpeg")
+OVERLAY_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".ppm")
 
 
 def detect_file(
@@ -107,7 +107,7 @@ def detect_file(
         raise ConfigError("--model needs an FRE run and an SGPA run")
     # Checked before the networks run, not after.
     if out.suffix.lower() not in OVERLAY_SUFFIXES:
-        raise ConfigError(f"--out {out}: the overlay is an image, name it {' or '.join(OVERLAY_SUFFIXES)}")
+        raise ConfigError(f"--out {out}: the overlay is an image, name it {', '.join(OVERLAY_SUFFIXES)}")
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ConfigError(f"--out {out}: not a file path that can be written")
     rgb, depth, k, roi, extrinsics, floor_z = read_frame(rgb_path, depth_path, calib_path)

@@ -285,8 +285,10 @@ def with_saved_results(results: list[PolicyResult], out: Path) -> list[PolicyRes
         saved = [PolicyResult.from_json(r) for r in json.loads(path.read_text())]
     except (json.JSONDecodeError, TypeError, KeyError) as exc:
         raise TrainError(f"{path} is not a results file ({exc}); move it away or use another --out") from None
-    new = {r.episodes for r in results}
-    kept = [r for r in saved if r.episodes not in new and Path(r.episodes).is_dir()]
+    # By the episodes folder's name inside ``out``: the same folder may have been named by another
+    # path (relative, absolute) or from another working directory.
+    new = {Path(r.episodes).name for r in results}
+    kept = [r for r in saved if Path(r.episodes).name not in new and (out / Path(r.episodes).name).is_dir()]
     return kept + results
 
 

@@ -216,8 +216,7 @@ def _round(
         }
 
     def do_fre() -> dict[str, Any]:
-        result = train(rd / "fre-data", rd / "fre", preset(config.fre_preset, "fre", epochs=config.fre_epochs),
-                       preset=config.fre_preset)  # fmt: skip
+        result = train(rd / "fre-data", rd / "fre", fre_train_config(config, run, r), preset=config.fre_preset)
         return {"best": result.best}
 
     collected = _stage(state, f"r{r:02d}.collect", do_collect, progress)
@@ -253,6 +252,17 @@ def sgpa_train_config(config: LearnConfig, run: Path, r: int) -> TrainConfig:
         balance_classes=config.sgpa_balance_classes or None,
         keep=config.sgpa_keep,
         init_from=str(run / "rounds" / f"r{r - 1:02d}" / "sgpa") if warm else None,
+    )
+
+
+def fre_train_config(config: LearnConfig, run: Path, r: int) -> TrainConfig:
+    """Round ``r``'s FRE training, likewise."""
+    warm = config.fre_warm_epochs is not None and r > 1
+    return preset(
+        config.fre_preset,
+        "fre",
+        epochs=config.fre_warm_epochs if warm else config.fre_epochs,
+        init_from=str(run / "rounds" / f"r{r - 1:02d}" / "fre") if warm else None,
     )
 
 
@@ -302,6 +312,7 @@ __all__ = [
     "DATASET_CONFIG",
     "FINAL_SEED",
     "fre_build_config",
+    "fre_train_config",
     "learn",
     "load_summary",
     "prepare_run",

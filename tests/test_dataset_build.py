@@ -160,6 +160,15 @@ def test_a_completed_episode_replaces_its_truncated_copy(tmp_path: Path, episode
     # The same as building the whole recordings in one go.
     build_dataset([episodes[0], episodes[1]], tmp_path / "whole")
     assert shard_bytes(tmp_path / "ds") == shard_bytes(tmp_path / "whole")
+    # Another recording under the same name (another collection's first episode, another seed) is
+    # another episode, even beside a truncated one: nothing is replaced.
+    ep.write_bytes(data[: len(data) * 2 // 3])
+    build_dataset([ep], tmp_path / "ds2")
+    other = tmp_path / "other" / "ep-0.mcap"
+    other.parent.mkdir()
+    other.write_bytes(episodes[2].read_bytes())
+    both = build_dataset([other], tmp_path / "ds2")
+    assert both.replaced == [] and both.manifest["counts"]["episodes"] == 2
 
 
 def test_picks_near_the_border_are_counted(tmp_path: Path) -> None:

@@ -409,13 +409,17 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
     from round 1's."""
     run = tmp_path / "run"
-    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)
+    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1,
+                          fre_warm_epochs=1)  # fmt: skip
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5)
     learn(prepare_run(run, config, None), run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
     assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
     assert sgpa[1]["init"]["model_id"] == load_run(run / "rounds" / "r01" / "sgpa")[1]["model_id"]
+    fre = [json.loads((run / "rounds" / f"r0{r}" / "fre" / "config.json").read_text()) for r in (1, 2)]
+    assert "init" not in fre[0] and fre[1]["init"]["from"] == str(run / "rounds" / "r01" / "fre")
+    assert fre[1]["train"]["epochs"] == 1
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
     detectors = {k: v for k, v in policies.items() if "collect" not in k}

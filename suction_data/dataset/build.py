@@ -10,6 +10,7 @@ and workers.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import warnings
 from collections.abc import Callable, Sequence
@@ -149,6 +150,7 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
                 meta = reader.meta
                 entry.update(_provenance(meta, sha))
                 entry.pop("episode_sha256")
+                entry["header_sha256"] = header_digest(meta)
                 regions = _regions(meta, cfg, entry)
                 calibrations = set()
                 for attempt in reader:
@@ -466,20 +468,25 @@ def build_dataset(
     return BuildReport(root, added, skipped, present, problems, manifest, relabelled, replaced)
 
 
-#: What a recording's header gives its manifest entry: two files that agree on all of these, with
-#: one name, are copies of the same recording.
-_SAME_RECORDING = ("name", "recorded", "source", "robot", "camera", "lab", "object_set")
+def header_digest(meta: EpisodeMeta) -> str:
+    """The sha256 of an episode's whole header (its MCAP metadata record, canonical JSON): the
+    seed, the episode's index in its collection, the policy (with its model ids), the time and
+    the rest. Two files with the same header and name are copies of one recording."""
+    return hashlib.sha256(json.dumps(meta.to_record(), sort_keys=True).encode()).hexdigest()
 
 
 def _truncated_copy(episodes: list[dict[str, Any]], new: dict[str, Any]) -> dict[str, Any] | None:
-    """The entry that an earlier, truncated copy of ``new``'s recording made, if any: a collection
-    cut by a kill is read up to its last whole attempt, and ``collect --resume`` then completes the
-    same file. Its bytes (and sha256) change, so without this the dataset would hold the first
-    attempts twice, possibly on both sides of the split."""
+    """The entry that an earlier, truncated copy of ``new``'s recording made, if any: a simulated
+    collection cut by a kill is read up to its last whole attempt, and ``collect --resume`` then
+    records the same episode again, whole (a real cell's cut episode is kept as it is, so this
+    never happens there). Its bytes (and sha256) change, so without this the dataset would hold
+    the first attempts twice, possibly on both sides of the split. Entries built before the
+    header digest was recorded never match."""
     for old in episodes:
         if (
             not old["complete"]
-            and all(old.get(k) == new.get(k) for k in _SAME_RECORDING)
+            and old.get("header_sha256") is not None
+            and (old["name"], old["header_sha256"]) == (new["name"], new.get("header_sha256"))
             and new["attempts"] >= old["attempts"]
         ):
             return old
