@@ -24,7 +24,7 @@ from pathlib import Path
 
 from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import from_toml
-from suction_loop.learn import sgpa_build_config, sgpa_train_config
+from suction_loop.learn import round_train_config, sgpa_build_config
 from suction_train.train import train
 
 
@@ -54,7 +54,7 @@ def main() -> None:
     epochs = {"scratch": own["train"]["epochs"]}
     for n in args.epochs:
         folder = args.out / f"warm-{n}"
-        sgpa_config = sgpa_train_config(replace(config, sgpa_warm_epochs=n), run, r)
+        sgpa_config = round_train_config(replace(config, sgpa_warm_epochs=n), run, r, "sgpa")
         t0 = time.perf_counter()
         train(data, folder, sgpa_config, preset=config.sgpa_preset)
         lines = [json.loads(x) for x in (folder / "metrics.jsonl").open()]

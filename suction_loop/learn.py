@@ -204,7 +204,9 @@ def _round(
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
-        result = train(dataset, rd / "sgpa", sgpa_train_config(config, run, r), preset=config.sgpa_preset)
+        result = train(
+            dataset, rd / "sgpa", round_train_config(config, run, r, "sgpa"), preset=config.sgpa_preset
+        )
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
@@ -216,7 +218,9 @@ def _round(
         }
 
     def do_fre() -> dict[str, Any]:
-        result = train(rd / "fre-data", rd / "fre", fre_train_config(config, run, r), preset=config.fre_preset)
+        result = train(
+            rd / "fre-data", rd / "fre", round_train_config(config, run, r, "fre"), preset=config.fre_preset
+        )
         return {"best": result.best}
 
     collected = _stage(state, f"r{r:02d}.collect", do_collect, progress)
@@ -242,27 +246,18 @@ def sgpa_build_config(config: LearnConfig) -> BuildConfig:
     return replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
 
 
-def sgpa_train_config(config: LearnConfig, run: Path, r: int) -> TrainConfig:
-    """Round ``r``'s SGPA training: from scratch, or with a warm start from round ``r - 1``'s."""
-    warm = config.sgpa_warm_epochs is not None and r > 1
+def round_train_config(config: LearnConfig, run: Path, r: int, task: str) -> TrainConfig:
+    """Round ``r``'s training of SGPA-Net or FRE-Net (``task``): from scratch, or with a warm
+    start from round ``r - 1``'s network."""
+    if task == "sgpa":
+        name, epochs, warm_epochs = config.sgpa_preset, config.sgpa_epochs, config.sgpa_warm_epochs
+        extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep}
+    else:
+        name, epochs, warm_epochs, extra = config.fre_preset, config.fre_epochs, config.fre_warm_epochs, {}
+    warm = warm_epochs is not None and r > 1
+    previous = str(run / "rounds" / f"r{r - 1:02d}" / task)
     return preset(
-        config.sgpa_preset,
-        "sgpa",
-        epochs=config.sgpa_warm_epochs if warm else config.sgpa_epochs,
-        balance_classes=config.sgpa_balance_classes or None,
-        keep=config.sgpa_keep,
-        init_from=str(run / "rounds" / f"r{r - 1:02d}" / "sgpa") if warm else None,
-    )
-
-
-def fre_train_config(config: LearnConfig, run: Path, r: int) -> TrainConfig:
-    """Round ``r``'s FRE training, likewise."""
-    warm = config.fre_warm_epochs is not None and r > 1
-    return preset(
-        config.fre_preset,
-        "fre",
-        epochs=config.fre_warm_epochs if warm else config.fre_epochs,
-        init_from=str(run / "rounds" / f"r{r - 1:02d}" / "fre") if warm else None,
+        name, task, epochs=warm_epochs if warm else epochs, init_from=previous if warm else None, **extra
     )
 
 
@@ -312,11 +307,10 @@ __all__ = [
     "DATASET_CONFIG",
     "FINAL_SEED",
     "fre_build_config",
-    "fre_train_config",
     "learn",
     "load_summary",
     "prepare_run",
     "recent_episodes",
+    "round_train_config",
     "sgpa_build_config",
-    "sgpa_train_config",
 ]
