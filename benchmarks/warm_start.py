@@ -31,7 +31,7 @@ from suction_train.train import train
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path)
-    parser.add_argument("--round", type=int, required=True, dest="round_")
+    parser.add_argument("--round", type=int, required=True, dest="round_", metavar="R")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--epochs", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args()
