@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Annotated
 
@@ -12,6 +13,7 @@ import typer
 from cli.console import out, progress
 from suction_data.episode import EpisodeWriter, summarize
 from suction_data.episode.summary import EpisodeSummary
+from suction_data.errors import TruncatedEpisodeWarning
 from suction_data.synthetic import synthetic_attempts, synthetic_meta
 
 app = typer.Typer(help="Inspect and write episode files (MCAP).", no_args_is_help=True)
@@ -43,7 +45,10 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="One JSON object per file, as a list.")] = False,
 ) -> None:
     """Attempts, successes, duration, channels, source and format version of episodes."""
-    summaries = [summarize(path) for path in files]
+    with warnings.catch_warnings():
+        if not as_json:  # the table's INCOMPLETE line says it; JSON leaves it to stderr for a human
+            warnings.simplefilter("ignore", TruncatedEpisodeWarning)
+        summaries = [summarize(path) for path in files]
     if as_json:
         out.print(json.dumps([s.to_json() for s in summaries], indent=2), markup=False)
     else:

@@ -499,17 +499,19 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
     manifest_path = out / COLLECTION_FILE
     if resume:
         if not manifest_path.exists():
-            raise ConfigError(f"--resume: {out} holds no {COLLECTION_FILE}; nothing to resume")
+            raise ConfigError(f"cannot resume: {out} holds no {COLLECTION_FILE}; nothing to resume")
         try:
             manifest = json.loads(manifest_path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
-            raise ConfigError(f"--resume: cannot read {manifest_path}: {exc}") from None
+            raise ConfigError(f"cannot resume: cannot read {manifest_path}: {exc}") from None
         stored = manifest.get("config", {})
         for key, now in identity.items():
             if stored.get(key) != now:
                 raise ConfigError(
-                    f"--resume: {out} was collected with {key}={json.dumps(stored.get(key))}, "
-                    f"not {json.dumps(now)}; resume with the same options"
+                    # No option named: collect, replay and evaluate all come here, and only the
+                    # first two have a resume switch.
+                    f"cannot resume: {out} was collected with {key}={json.dumps(stored.get(key))}, "
+                    f"not {json.dumps(now)}; rerun with the options it was made with, or write to another folder"
                 )
         return manifest
     if out.exists() and (manifest_path.exists() or any(out.glob("*.mcap"))):

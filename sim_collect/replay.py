@@ -22,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
@@ -34,7 +35,7 @@ from sim_collect.robot import EpisodeInfo, PickReport, PickTarget, RobotError
 from suction_data.episode.reader import EpisodeReader
 from suction_data.episode.records import Attempt, Frame, PickAction, SimGroundTruth, VacuumReading
 from suction_data.episode.summary import attempt_count
-from suction_data.errors import ConfigError
+from suction_data.errors import ConfigError, TruncatedEpisodeWarning
 from suction_data.geometry import PixelBox
 
 
@@ -65,7 +66,16 @@ class ReplayCell:
         for path in self.paths:
             with EpisodeReader(path) as reader:
                 self.metas.append(reader.meta)
-        self.counts = [attempt_count(p) for p in self.paths]
+        with warnings.catch_warnings():
+            # A cut-short recording is counted here and warned about once, when it is replayed.
+            warnings.simplefilter("ignore", TruncatedEpisodeWarning)
+            self.counts = [attempt_count(p) for p in self.paths]
+        empty = [p.name for p, n in zip(self.paths, self.counts, strict=True) if n == 0]
+        if empty:
+            # Replayed, it would be an episode of no attempts that a dataset build skips anyway.
+            raise RobotError(
+                f"nothing to replay in {', '.join(empty)}: no complete attempt is recorded there"
+            )
         self.hashes = [_sha256(p) for p in self.paths]
         self.camera = self.arm = self.vacuum = self
         self.truth: ReplayCell | None = None

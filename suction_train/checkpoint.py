@@ -109,6 +109,12 @@ def read_config(run: Path) -> dict[str, Any]:
     return config
 
 
+def weights_path(source: str | os.PathLike[str]) -> Path:
+    """The kept weights a run folder or a weights file names (which may not exist)."""
+    path = Path(source)
+    return path / WEIGHTS if path.is_dir() else path
+
+
 def init_weights(model: TwoStreamNet, source: str | os.PathLike[str]) -> str:
     """Load the kept weights of a run folder (or a ``model.safetensors`` file) into ``model``,
     which must be the same registered model; returns their model id."""
@@ -119,7 +125,7 @@ def init_weights(model: TwoStreamNet, source: str | os.PathLike[str]) -> str:
             raise CheckpointError(
                 f"{path} holds a {config['model']['name']} model, not {model.spec.name}: it cannot start this run"
             )
-        path = path / WEIGHTS
+    path = weights_path(path)
     if not path.is_file():
         raise CheckpointError(f"initial weights {path} not found (has that run finished an epoch?)")
     try:

@@ -50,17 +50,21 @@ def row_groups(root: Path, kind: str, split: str) -> list[RowGroup]:
         size, expected = (path.stat().st_size if path.is_file() else None), shard.get("bytes", -1)
         if size is None or expected not in (size, -1):
             found = "is missing" if size is None else f"has {size} bytes, not the manifest's {expected}"
-            raise TrainError(f"dataset shard {path} {found}: run `suction dataset validate {root}`")
-        meta = _parquet(path).metadata
+            raise _shard_error(root, shard["path"], found)
+        meta = _parquet(root, shard["path"]).metadata
         out += [RowGroup(shard["path"], i, meta.row_group(i).num_rows) for i in range(meta.num_row_groups)]
     return out
 
 
-def _parquet(path: Path) -> pq.ParquetFile:
+def _shard_error(root: Path, rel: str, problem: str) -> TrainError:
+    return TrainError(f"dataset shard {root / rel} {problem}: run `suction dataset validate {root}`")
+
+
+def _parquet(root: Path, rel: str) -> pq.ParquetFile:
     try:
-        return pq.ParquetFile(path)
+        return pq.ParquetFile(root / rel)
     except (pa.ArrowException, OSError) as exc:
-        raise TrainError(f"dataset shard {path} cannot be read ({exc}): run `suction dataset validate`") from None
+        raise _shard_error(root, rel, f"cannot be read ({exc})") from None
 
 
 def decode_sgpa(table, patch: int, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,11 +149,9 @@ class ShardStream(IterableDataset):
         if hit is not None:
             return hit
         try:
-            table = _parquet(self.root / group.path).read_row_group(group.index)
+            table = _parquet(self.root, group.path).read_row_group(group.index)
         except (pa.ArrowException, OSError) as exc:
-            raise TrainError(
-                f"dataset shard {self.root / group.path} cannot be read ({exc}): run `suction dataset validate {self.root}`"
-            ) from None
+            raise _shard_error(self.root, group.path, f"cannot be read ({exc})") from None
         arrays = (
             decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
         )

@@ -117,6 +117,17 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
     return None
 
 
+def _init(model: TwoStreamNet, source: str, run: Path) -> dict[str, Any]:
+    """``config.json``'s ``init``: the starting weights loaded into ``model``, or, for a run that
+    resumes from its own checkpoint (which replaces them), the recorded ones once the source
+    folder has been moved or deleted."""
+    if not ck.weights_path(source).is_file() and (run / ck.LAST_JSON).exists():
+        recorded = ck.read_config(run).get("init")
+        if recorded is not None:
+            return {**recorded, "from": source}
+    return {"from": source, "model_id": ck.init_weights(model, source)}
+
+
 def _optimizer(config: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
     if config.optimizer == "sgd":
         return torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum, weight_decay=config.weight_decay)
@@ -198,7 +209,7 @@ def train(
     model = create_model(config.model, pretrained=config.pretrained)
     doc = _config_doc(config, preset, dataset, model, rt)
     if config.init_from is not None:
-        doc["init"] = {"from": config.init_from, "model_id": ck.init_weights(model, config.init_from)}
+        doc["init"] = _init(model, config.init_from, run)
     model = model.to(rt.device)
     resumed_from = 0
     optimizer = _optimizer(config, model)

@@ -61,6 +61,9 @@ def test_cut_file_is_summarised_with_a_warning(tmp_path: Path, capsys: pytest.Ca
     row = json.loads(out)[0]
     assert code == 0 and 0 < row["attempts"] < 4 and row["complete"] is False
     assert err.startswith("warning: ") and "complete attempts" in err
+    # The table says it once, in its INCOMPLETE line, and does not repeat it as a warning.
+    code, out, err = run(["episode", "info", str(path)], capsys)
+    assert code == 0 and out.count("complete attempts") == 1 and "INCOMPLETE" in out and err == ""
 
 
 def test_synth_writes_a_readable_episode(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -89,6 +92,9 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     code, out, err = run(["build-dataset", str(eps), str(tmp_path / "broken.mcap"), "--out", str(ds)], capsys)
     assert code == 0 and "added 3 episodes" in out and "12 attempts" in out
     assert "warning: broken.mcap" in err
+    # Nothing readable exits 1 with one line, instead of 0 and an empty dataset.
+    code, _, err = run(["build-dataset", str(tmp_path / "broken.mcap"), "--out", str(tmp_path / "empty")], capsys)
+    assert code == 1 and err.splitlines()[-1].startswith("error: none of the 1 episode(s) could be read")
     code, out, _ = run(["build-dataset", str(eps), "--out", str(ds)], capsys)
     assert code == 0 and "added 0 episodes (3 already present, 0 unreadable)" in out
     code, out, _ = run(["dataset", "info", str(ds)], capsys)

@@ -137,6 +137,12 @@ def test_bad_episodes_are_reported_and_skipped(tmp_path: Path, episodes: list[Pa
         build_dataset([junk], tmp_path / "strict", strict=True)
     with pytest.raises(DatasetError, match="does not exist"):
         build_dataset([tmp_path / "missing.mcap"], tmp_path / "ds2")
+    # Nothing readable is an error, not an empty dataset, and it leaves nothing that would refuse
+    # the corrected build.
+    with pytest.raises(DatasetError, match=r"none of the 1 episode\(s\) could be read.*junk\.mcap"):
+        build_dataset([junk], tmp_path / "ds3")
+    assert not (tmp_path / "ds3").exists() or not any((tmp_path / "ds3").iterdir())
+    assert len(build_dataset([episodes[1]], tmp_path / "ds3").added) == 1
 
 
 def test_a_completed_episode_replaces_its_truncated_copy(tmp_path: Path, episodes: list[Path]) -> None:

@@ -399,7 +399,8 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
                             picks=2, seed=0, out=out)  # fmt: skip
     assert again.picks == first.picks == 2 and again.successes == first.successes
     for other in (Detector("fre:ccc+sgpa:bbb"), Detector("fre:aaa+sgpa:bbb", best_guess=False)):
-        with pytest.raises(ConfigError, match="collected with policy="):
+        # evaluate has no --resume switch, so the message names none.
+        with pytest.raises(ConfigError, match=r"^cannot resume: .* collected with policy=.*options it was made with"):
             evaluate_policy(AvoidRepeats(other), "two-step", objects="primitives", picks=2, seed=0, out=out)
 
 

@@ -296,7 +296,19 @@ def test_replay_refuses_bad_input(tmp_path):
         ReplayCell([real], tolerance_px=-1)
     with pytest.raises(ConfigError, match="unknown policy"):
         replay([real], tmp_path / "out", policy="psychic")
+    # A recording cut before its first attempt is refused, not replayed into an empty episode;
+    # one cut later warns once (counting it does not warn again).
+    whole = real.read_bytes()
+    head, cut = tmp_path / "head.mcap", tmp_path / "cut.mcap"
+    head.write_bytes(whole[: len(whole) // 8])
+    with pytest.raises(RobotError, match=r"nothing to replay in head\.mcap: no complete attempt"):
+        replay([real, head], tmp_path / "out")
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").glob("*.mcap"))
+    cut.write_bytes(whole[: len(whole) * 3 // 4])
+    with pytest.warns(TruncatedEpisodeWarning) as caught:
+        result = replay([cut], tmp_path / "cut-out")
+    assert len([w for w in caught if issubclass(w.category, TruncatedEpisodeWarning)]) == 1
+    assert result.picks == 1
 
 
 def test_replay_cli(tmp_path, capsys):

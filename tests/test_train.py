@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -181,6 +182,16 @@ def test_init_from_starts_a_run_from_another_runs_weights(tmp_path: Path, datase
         train(dataset, tmp_path / "wrong", preset("smoke", "sgpa", model="sgpa-compact", init_from=str(base)))
     with pytest.raises(TrainError, match="not found"):
         train(dataset, tmp_path / "none", preset("smoke", "sgpa", init_from=str(tmp_path / "nothing.safetensors")))
+    # A run killed after its first epoch resumes from its own checkpoint once its source is gone;
+    # one that never started from those weights does not take the gap for them.
+    two = {**tiny, "epochs": 2}
+    train(dataset, tmp_path / "from-a", preset("smoke", "sgpa", init_from=str(warm), **two), stop_after=1)
+    train(dataset, tmp_path / "from-b", preset("smoke", "sgpa", **two), stop_after=1)
+    shutil.rmtree(warm)
+    resumed = train(dataset, tmp_path / "from-a", preset("smoke", "sgpa", init_from=str(warm), **two))
+    assert resumed.complete and resumed.resumed_from == 1
+    with pytest.raises(TrainError, match="not found"):
+        train(dataset, tmp_path / "from-b", preset("smoke", "sgpa", init_from=str(warm), **two))
 
 
 def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) -> None:

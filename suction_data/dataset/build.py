@@ -433,6 +433,13 @@ def build_dataset(
                     progress(i + 1, len(args), Path(args[i][0]).name)
 
     problems = [f"{e['name']}: {e['problem']}" for e in entries if e["problem"]]
+    if entries and not present and all(e.get("skipped") for e in entries):
+        # Written, this would be a dataset (or a lineage step) of nothing, which exits as if the
+        # build had worked; the files are not remembered, so a fixed copy builds next time.
+        raise DatasetError(
+            f"none of the {len(entries)} episode(s) could be read, nothing was built into {root}: {problems[0]}"
+            + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
+        )
     replaced, stale_shards = [], []
     for (path, _), e in zip(todo, entries, strict=True):
         old_entry = None if e.get("skipped") else _truncated_copy(manifest["episodes"], e)
