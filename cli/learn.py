@@ -59,6 +59,10 @@ def learn(
     fre_warm_epochs: Annotated[
         int | None, typer.Option(help="The same warm start for FRE-Net (default: from scratch every round).")
     ] = None,
+    top_regions: Annotated[
+        int | None,
+        typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions (1-12; default 1, the paper's)."),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -69,7 +73,8 @@ def learn(
     overrides = dict(budget=budget, round_picks=round_picks, test_picks=test_picks, final_picks=final_picks,
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
-                     sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs)  # fmt: skip
+                     sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
+                     top_regions=top_regions)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name, **overrides)
@@ -159,6 +164,10 @@ def evaluate(
             "flat are never picked; 0 turns it off."
         ),
     ] = 1.5,
+    top_regions: Annotated[
+        int,
+        typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
+    ] = 1,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import evaluate_policy, make_eval_policy, with_saved_results, write_results
@@ -172,6 +181,7 @@ def evaluate(
             pol = make_eval_policy(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
                 selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
+                top_regions=top_regions,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
@@ -209,12 +219,16 @@ def detect(
     max_planarity: Annotated[
         float, typer.Option(help="The curvature rule: your cup's planarity tolerance, mm; 0 turns it off.")
     ] = 1.5,
+    top_regions: Annotated[
+        int,
+        typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
+    ] = 1,
 ) -> None:
     """Run the two-step detector on one frame from disk and draw the result."""
     from suction_loop.detect_file import detect_file
 
     det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
-                      max_planarity_mm=max_planarity or None)  # fmt: skip
+                      max_planarity_mm=max_planarity or None, top_regions=top_regions)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

@@ -21,7 +21,8 @@ from suction_train.selection import SELECTIONS
 #: FRE region for its surface's centre; a version 4 file's "surface-centre" reads as
 #: "surface-centre-in-region", as its run picked. 6 added ``max_planarity_mm``; older files have no
 #: curvature rule. 7 added ``sgpa_warm_epochs`` and ``fre_warm_epochs``; older files train every round from scratch.
-CONFIG_VERSION = 7
+#: 8 added ``top_regions``; older files search FRE-Net's first region, as their runs did.
+CONFIG_VERSION = 8
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,9 @@ class LearnConfig:
     #: The detector's curvature rule, likewise (``TwoStepDetector.max_planarity_mm``; None: off): a
     #: point where the cup's lip would stand more than this from flat is never picked.
     max_planarity_mm: float | None = 1.5
+    #: The two-step detector's search, likewise (``TwoStepDetector.top_regions``): SGPA-Net scores
+    #: FRE-Net's best K regions and picks in the one with the best kernel score. 1 is the paper's.
+    top_regions: int = 1
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
@@ -124,6 +128,7 @@ class LearnConfig:
             "sgpa_keep": self.sgpa_keep in ("best", "last"),
             "max_slope_deg": 0 < self.max_slope_deg < 90,
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
+            "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
         }
@@ -144,7 +149,7 @@ class LearnConfig:
         """The settings every detector of the run is built with (``TwoStepDetector``'s keywords):
         its greedy picks, round tests, final tests, and benchmarks that rebuild them."""
         return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
-                "max_planarity_mm": self.max_planarity_mm}  # fmt: skip
+                "max_planarity_mm": self.max_planarity_mm, "top_regions": self.top_regions}  # fmt: skip
 
 
 def _demo() -> LearnConfig:

@@ -150,6 +150,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         if name == "full-coverage" and selection in CENTRING:
             recorded = "surface-centre"
         parts.append(f"selection={recorded}")
+    if name == "two-step" and getattr(inner, "top_regions", 1) != 1:
+        parts.append(f"top_regions={inner.top_regions}")
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.

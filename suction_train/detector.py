@@ -43,6 +43,7 @@ from suction_train.selection import (
     SELECTIONS,
     kernel,
     select_point,
+    selection_map,
     surface_centre,
     surface_extent,
 )
@@ -107,11 +108,21 @@ class TwoStepDetector:
         max_batch: int | None = None,
         selection: str = "surface-centre",
         max_planarity_mm: float | None = 1.5,
+        top_regions: int = 1,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
         if selection not in SELECTIONS:
             raise TrainError(f"unknown point selection {selection!r}; known: {', '.join(SELECTIONS)}")
+        if not (isinstance(top_regions, int) and 1 <= top_regions <= 12):
+            raise TrainError(f"top_regions must be an integer from 1 to 12, got {top_regions!r}")
+        #: Two-step: SGPA-Net scores the ``top_regions`` regions FRE-Net rates highest, and the
+        #: point is chosen in the one whose best kernel score (the convolved map of good points)
+        #: is highest; the rest follow in FRE-Net's order as fallbacks. 1 is the paper's (FRE-Net's
+        #: first region alone); 12 is the whole bin region by region. FRE-Net then narrows the
+        #: search instead of deciding it: with a 1,000-pick run's networks its single region
+        #: held fewer picks than SGPA-Net over the whole bin (docs/benchmarks.md).
+        self.top_regions = top_regions
         #: How the point is chosen among the good ones: the kernel's choice moved to the good point
         #: nearest the centre of its smooth surface (``selection.surface_centre``), looking past the
         #: region's edge (``"surface-centre"``, the default: ``_past_edge``) or not
@@ -244,6 +255,15 @@ class TwoStepDetector:
                 choice = divmod(int(idx[j]), cols)
         return good, choice
 
+    def _area_score(self, points: np.ndarray, blocked: np.ndarray, prob: np.ndarray, exclude) -> float:  # type: ignore[no-untyped-def]
+        """The kernel E's best score in a region (what ``select_point`` maximises), counting only
+        points ``_choose`` may take; -1 without one."""
+        good = (prob > self.good_threshold).astype(np.uint8)
+        flat = good.reshape(-1)
+        flat[blocked] = 0
+        flat[_excluded(points, exclude)] = 0
+        return float(selection_map(good, self.kernel).max()) if good.any() else -1.0
+
     # -- the detector -----------------------------------------------------------------------------
 
     def detect(
@@ -285,13 +305,29 @@ class TwoStepDetector:
         )
         sgpa_time = select_time = 0.0
         slope = None
+        if self.rules.max_slope_deg is not None:
+            slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
+        scored: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+        def score(index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            if index not in scored:
+                points = grid_points(regions[index])
+                blocked = self.blocked(depth_m, k, extrinsics, points, slope)
+                prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(GRID_SIZE, GRID_SIZE)
+                scored[index] = points, blocked, prob
+            return scored[index]
+
+        if self.mode == "two-step" and self.top_regions > 1:
+            ts = time.perf_counter()
+            head = [int(i) for i in order[: self.top_regions]]
+            best = [self._area_score(*score(i), exclude) for i in head]
+            # Highest kernel score first; ties (and regions without a good point) keep FRE-Net's order.
+            head = [head[j] for j in sorted(range(len(head)), key=lambda j: -best[j])]
+            order = np.array(head + [int(i) for i in order[self.top_regions :]])
+            sgpa_time += time.perf_counter() - ts
         for index in order:
             ts = time.perf_counter()
-            points = grid_points(regions[index])
-            if slope is None and self.rules.max_slope_deg is not None:
-                slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
-            blocked = self.blocked(depth_m, k, extrinsics, points, slope)
-            prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(GRID_SIZE, GRID_SIZE)
+            points, blocked, prob = score(int(index))
             tm = time.perf_counter()
             good, choice = self._choose(prob, points, exclude, blocked, depth_m)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good

@@ -500,3 +500,40 @@ def test_surface_centre_looks_past_the_region_edge_for_the_face_centre() -> None
     assert 290 <= stopped.pixel[0] < 300, stopped.pixel
     again = pick("surface-centre", rgb, (past.pixel,))
     assert np.hypot(*(np.array(again.pixel) - past.pixel)) > 8 and again.pixel[0] >= 270
+
+
+def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
+    """With ``top_regions=K`` SGPA-Net scores FRE-Net's first K regions and the pick goes to the
+    one with the best kernel score; regions without a good point still fall back in FRE order."""
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    block = {r * 17 + c for r in range(7, 10) for c in range(7, 10)}
+    wide = {r * 17 + c for r in range(6, 11) for c in range(6, 11)}
+    # Good points by the order regions are scored in (FRE-Net's): one lone point, a 3 x 3 block,
+    # a 5 x 5 block (the kernel's size); then, for the fallback case, nothing until the fourth.
+    layouts = {"ranked": [{144}, block, wide], "fallback": [set(), set(), set(), block]}
+
+    def run(layout: str, k: int) -> tuple[int | None, int]:
+        calls: list[int] = []
+
+        def sgpa_fn(r, d):
+            start = sum(calls)
+            calls.append(len(r))
+            p = torch.zeros(len(r))
+            for j in range(len(r)):
+                region, point = divmod(start + j, 289)
+                if region < len(layouts[layout]) and point in layouts[layout][region]:
+                    p[j] = 0.9
+            return p
+
+        det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None,  # type: ignore[arg-type]
+                              selection="kernel", top_regions=k).detect(rgb, depth, INTRINSICS, roi)  # fmt: skip
+        return det.region_index, sum(calls) // 289
+
+    assert run("ranked", 1) == (0, 1)  # the paper's: FRE-Net's first region, whatever its points
+    assert run("ranked", 2) == (1, 2)
+    assert run("ranked", 3) == (2, 3)
+    assert run("fallback", 2) == (3, 4)
+    with pytest.raises(Exception, match="top_regions"):
+        TwoStepDetector(fre, fre, precision="fp32", top_regions=0)  # type: ignore[arg-type]

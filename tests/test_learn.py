@@ -96,7 +96,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
     without_keep = without_keep.replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(without_keep.replace("config_version = 7", "config_version = 3"))
+    path.write_text(without_keep.replace("config_version = 8", "config_version = 3"))
     assert from_toml(path) == dataclasses.replace(
         config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
         max_planarity_mm=None,
@@ -104,20 +104,20 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
     # before 6 had no curvature rule.
     no_curvature = to_toml(config).replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(no_curvature.replace("config_version = 7", "config_version = 4"))
+    path.write_text(no_curvature.replace("config_version = 8", "config_version = 4"))
     in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
     assert from_toml(path) == in_region
-    path.write_text(no_curvature.replace("config_version = 7", "config_version = 4").replace(
+    path.write_text(no_curvature.replace("config_version = 8", "config_version = 4").replace(
         'selection = "surface-centre"\n', ""))  # fmt: skip
     assert from_toml(path) == in_region  # version 4's default selection stayed in the region too
-    path.write_text(no_curvature.replace("config_version = 7", "config_version = 5"))
+    path.write_text(no_curvature.replace("config_version = 8", "config_version = 5"))
     assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
     # Version 6 had no warm start: every round trained from scratch, as None says.
-    path.write_text(to_toml(config).replace("config_version = 7", "config_version = 6").replace(
+    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 6").replace(
         "# sgpa_warm_epochs = (none)\n", ""))  # fmt: skip
     assert from_toml(path) == config and config.sgpa_warm_epochs is None
     path.write_text(
-        without_keep.replace("config_version = 7", "config_version = 2").replace(
+        without_keep.replace("config_version = 8", "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
@@ -134,6 +134,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         LearnConfig(max_planarity_mm=0.0)
     with pytest.raises(TrainError, match="sgpa_warm_epochs"):
         LearnConfig(sgpa_warm_epochs=0)
+    # Version 7 searched FRE-Net's first region only, as top_regions = 1 does.
+    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 7").replace(
+        "top_regions = 1\n", ""))  # fmt: skip
+    assert from_toml(path) == config and config.top_regions == 1
+    with pytest.raises(TrainError, match="top_regions"):
+        LearnConfig(top_regions=13)
     # A hand-edited file with a value of the wrong type names the key.
     for line, message in (('budget = "ten"', "budget = 'ten' is not int"),
                           ('baselines = "random"', "baselines = 'random' is not a list of names")):  # fmt: skip
@@ -145,7 +151,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     off = dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(to_toml(off))
     assert from_toml(path) == off  # None is written as a comment and reads back as off
-    path.write_text(to_toml(config).replace("config_version = 7", "config_version = 8"))
+    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 9"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -269,10 +275,12 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
-              "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
+              "--top-regions", "2", "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
     assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())[0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
+    collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
+    assert "no-best-guess selection=surface-centre-past-edge top_regions=2 max_slope" in collection["config"]["policy"]
     with pytest.raises(SystemExit) as e:
         main(
             [
@@ -386,6 +394,10 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
 
     a = AvoidRepeats(Detector("fre:aaa+sgpa:bbb"))
     assert policy_identity(a, "two-step") == "two-step fre:aaa+sgpa:bbb"
+    # A wider search is another policy; 1 (the paper's) keeps the older folders' identity.
+    wide = Detector("m")
+    wide.top_regions = 3
+    assert policy_identity(wide, "two-step") == "two-step m top_regions=3"
     assert policy_identity(Detector("m", best_guess=False), "two-step") == "two-step m no-best-guess"
     # Folders of before learn.toml version 5 recorded the in-region centre as "surface-centre".
     centred = Detector("m")
@@ -456,10 +468,11 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--sgpa-warm-epochs", "3", "--out", str(tmp_path / "run")])  # fmt: skip
+              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
+    assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
@@ -492,11 +505,11 @@ def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
         (tmp_path / path).write_text("")
     base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
             "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
-    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35"]):
+    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3"]):
         with pytest.raises(SystemExit) as e:
             main(base + extra)
         assert e.value.code in (0, None)
     assert seen == [
-        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5},
-        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None},
+        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5, "top_regions": 1},
+        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "top_regions": 3},
     ]
