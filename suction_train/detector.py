@@ -255,14 +255,20 @@ class TwoStepDetector:
                 choice = divmod(int(idx[j]), cols)
         return good, choice
 
-    def _area_score(self, points: np.ndarray, blocked: np.ndarray, prob: np.ndarray, exclude) -> float:  # type: ignore[no-untyped-def]
-        """The kernel E's best score in a region (what ``select_point`` maximises), counting only
-        points ``_choose`` may take; -1 without one."""
+    def _area_score(self, points: np.ndarray, blocked: np.ndarray, prob: np.ndarray, exclude) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+        """What ``select_point`` ranks a region's choice by: the kernel E's best score (rounded, so
+        that float noise does not break its ties) and the SGPA probability at that choice, counting
+        only points ``_choose`` may take; (-1, -1) without one. The kernel saturates on any good
+        area as large as itself, so between such regions the probability decides, as it does over
+        the whole bin."""
         good = (prob > self.good_threshold).astype(np.uint8)
         flat = good.reshape(-1)
         flat[blocked] = 0
         flat[_excluded(points, exclude)] = 0
-        return float(selection_map(good, self.kernel).max()) if good.any() else -1.0
+        choice = select_point(good, prob, self.kernel)
+        if choice is None:
+            return -1.0, -1.0
+        return round(float(selection_map(good, self.kernel)[choice]), 6), float(prob[choice])
 
     # -- the detector -----------------------------------------------------------------------------
 
@@ -321,8 +327,9 @@ class TwoStepDetector:
             ts = time.perf_counter()
             head = [int(i) for i in order[: self.top_regions]]
             best = [self._area_score(*score(i), exclude) for i in head]
-            # Highest kernel score first; ties (and regions without a good point) keep FRE-Net's order.
-            head = [head[j] for j in sorted(range(len(head)), key=lambda j: -best[j])]
+            # The region select_point would choose from over all K maps at once first; full ties
+            # (and regions without a good point) keep FRE-Net's order.
+            head = [head[j] for j in sorted(range(len(head)), key=lambda j: (-best[j][0], -best[j][1]))]
             order = np.array(head + [int(i) for i in order[self.top_regions :]])
             sgpa_time += time.perf_counter() - ts
         for index in order:

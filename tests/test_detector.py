@@ -512,7 +512,10 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
     wide = {r * 17 + c for r in range(6, 11) for c in range(6, 11)}
     # Good points by the order regions are scored in (FRE-Net's): one lone point, a 3 x 3 block,
     # a 5 x 5 block (the kernel's size); then, for the fallback case, nothing until the fourth.
-    layouts = {"ranked": [{144}, block, wide], "fallback": [set(), set(), set(), block]}
+    layouts = {"ranked": [{144}, block, wide], "fallback": [set(), set(), set(), block], "tied": [wide, wide]}
+    # Two areas that both fill the kernel tie on its score: the more probable one wins, as over the
+    # whole bin.
+    sure = {("tied", 1): 0.95}
 
     def run(layout: str, k: int) -> tuple[int | None, int]:
         calls: list[int] = []
@@ -524,7 +527,7 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
             for j in range(len(r)):
                 region, point = divmod(start + j, 289)
                 if region < len(layouts[layout]) and point in layouts[layout][region]:
-                    p[j] = 0.9
+                    p[j] = sure.get((layout, region), 0.9)
             return p
 
         det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None,  # type: ignore[arg-type]
@@ -535,5 +538,6 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
     assert run("ranked", 2) == (1, 2)
     assert run("ranked", 3) == (2, 3)
     assert run("fallback", 2) == (3, 4)
+    assert run("tied", 1) == (0, 1) and run("tied", 2) == (1, 2)
     with pytest.raises(Exception, match="top_regions"):
         TwoStepDetector(fre, fre, precision="fp32", top_regions=0)  # type: ignore[arg-type]
