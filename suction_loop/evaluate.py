@@ -246,11 +246,15 @@ def failures_markdown(results: list[PolicyResult], top: int = 3) -> str:
     """Why picks failed, per policy: the simulator's outcome of every failed pick
     (``docs/suction-model.md``) and the objects that failed most."""
     lines = ["| policy | objects | failed | by outcome | most failed objects |", "|---|---|---|---|---|"]
+
+    def most_first(counts: dict[str, int]) -> list[tuple[str, int]]:
+        # Sorted here: a result read back from JSON written with sorted keys is in name order.
+        return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+
     for r in results:
-        # outcomes are stored most common first
-        by = ", ".join(f"{k} {v}" for k, v in r.outcomes.items() if k != "held") or "-"
+        by = ", ".join(f"{k} {v}" for k, v in most_first(r.outcomes) if k != "held") or "-"
         worst = "-" if not r.failed_objects else ", ".join(
-            f"{k} {v}" for k, v in list(r.failed_objects.items())[:top])  # fmt: skip
+            f"{k} {v}" for k, v in most_first(r.failed_objects)[:top])  # fmt: skip
         lines.append(f"| {r.policy} | {r.objects} | {r.picks - r.successes} of {r.picks} | {by} | {worst} |")
     return "\n".join(lines)
 

@@ -63,6 +63,18 @@ def test_wilson_interval() -> None:
     assert wilson(0, 0) == (0.0, 1.0)
 
 
+def test_failure_table_lists_the_most_failed_first() -> None:
+    """Results read back from JSON (written with sorted keys) come in name order; the report's
+    failure table still names the objects and outcomes that failed most."""
+    from suction_loop.evaluate import PolicyResult, failures_markdown
+
+    r = PolicyResult("two-step", "unseen", 150, 135, 0.9, (0.84, 0.94), 0.0,
+                     outcomes={"gap": 3, "held": 135, "not_planar": 2, "shear": 10},
+                     failed_objects={"002_master_chef_can": 2, "014_lemon": 1, "017_orange": 1, "036_wood_block": 10})  # fmt: skip
+    row = failures_markdown([PolicyResult.from_json(json.loads(json.dumps(r.to_json(), sort_keys=True)))])
+    assert "| shear 10, gap 3, not_planar 2 | 036_wood_block 10, 002_master_chef_can 2, 014_lemon 1 |" in row
+
+
 def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     config = learn_preset("demo", seed=3, target_success=0.9)
     path = tmp_path / "learn.toml"
