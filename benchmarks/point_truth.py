@@ -248,6 +248,7 @@ def detect_frames(
     tries: int = 3,
     exact_labels: tuple[str, ...] = (),
     max_planarity_mm: float | None = None,
+    top_regions: tuple[int, ...] = (1,),
 ) -> list[dict]:
     """The detector itself (``TwoStepDetector.detect``, then its best guess as a policy makes) on
     each frame, scored by the recorded truth. A failed pick leaves the frame as it was (the lift is
@@ -256,56 +257,61 @@ def detect_frames(
 
     ``exact_labels`` adds two-step detectors whose regions are ranked not by FRE-Net but by the
     FRE label itself, computed exactly from SGPA-Net on all 12 regions (mode
-    ``exact-LABEL``): what FRE-Net would do if it imitated that label perfectly."""
+    ``exact-LABEL``): what FRE-Net would do if it imitated that label perfectly. ``top_regions``:
+    the two-step detector once per K (``TwoStepDetector.top_regions``; mode ``two-step-topK``
+    for K > 1)."""
     frames = [_load(p) for p in sorted(folder.glob("frame-*.npz"))]
     truths = [_truth_at(f) for f in frames]
     rows, maps = [], {}  # SGPA-Net's maps of every region, per frame, for the exact labels
-    for mode in [*modes, *(f"exact-{label}" for label in exact_labels)]:
-        for selection in selections:
-            if mode == "full-coverage" and selection == "surface-centre-in-region":
-                continue  # over the whole bin there is no region edge: the same as surface-centre
-            exact = mode.removeprefix("exact-") if mode.startswith("exact-") else None
-            det = TwoStepDetector.from_runs(
-                fre if mode == "two-step" or exact else None, sgpa,
-                mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
-                precision="fp32", selection=selection, max_planarity_mm=max_planarity_mm,
-            )  # fmt: skip
-            first, within, attempts, successes, moved = [], [], 0, 0, 0
-            fails: Counter = Counter()
-            t0 = time.perf_counter()
-            for n, (f, truth) in enumerate(zip(frames, truths, strict=True)):
-                k, pose, roi = _camera(f)
-                rng = np.random.default_rng(n)
-                exclude: list[tuple[int, int]] = []
-                outcome = []
-                if exact is not None:
-                    labels = _exact_labels(det, f, k, pose, roi, exact, maps.setdefault(n, {}))
-                    det.score_regions = lambda *_, labels=labels: labels  # type: ignore[method-assign]
-                for _ in range(tries):
-                    d = det.detect(f["rgb"], f["depth_m"], k, roi, tuple(exclude), rng, pose)
-                    if d.empty and not det._best_guess(d, f["depth_m"], k, tuple(exclude)):
-                        break
-                    assert d.pixel is not None
-                    code = truth[d.pixel]
-                    moved += "past_edge" in d.scores
-                    attempts += 1
-                    outcome.append(code == PASS)
-                    if code == PASS:
-                        successes += 1
-                        break
-                    fails[seal.OUTCOMES[code] if code >= 0 else "no_depth"] += 1
-                    exclude.append(d.pixel)
-                first.append(bool(outcome and outcome[0]))
-                within.append(any(outcome))
-            rows.append({
-                "mode": mode, "selection": selection, "frames": len(frames), "tries": tries,
-                "first": float(np.mean(first)), "first_ci95": wilson(sum(first), len(first)),
-                "within_tries": float(np.mean(within)), "attempts": attempts,
-                "per_attempt": successes / max(attempts, 1),
-                "per_attempt_ci95": wilson(successes, attempts), "past_edge_picks": moved,
-                "failures": dict(fails.most_common()), "seconds": time.perf_counter() - t0,
-            })  # fmt: skip
-            print(_detect_row(rows[-1]), flush=True)
+    variants = [(m, k) for m in modes for k in (top_regions if m == "two-step" else (1,))]
+    runs = [*variants, *((f"exact-{label}", 1) for label in exact_labels)]
+    for (mode, top), selection in ((v, s) for v in runs for s in selections):
+        if mode == "full-coverage" and selection == "surface-centre-in-region":
+            continue  # over the whole bin there is no region edge: the same as surface-centre
+        exact = mode.removeprefix("exact-") if mode.startswith("exact-") else None
+        det = TwoStepDetector.from_runs(
+            fre if mode == "two-step" or exact else None, sgpa,
+            mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
+            precision="fp32", selection=selection, max_planarity_mm=max_planarity_mm, top_regions=top,
+        )  # fmt: skip
+        if top > 1:
+            mode = f"two-step-top{top}"
+        first, within, attempts, successes, moved = [], [], 0, 0, 0
+        fails: Counter = Counter()
+        t0 = time.perf_counter()
+        for n, (f, truth) in enumerate(zip(frames, truths, strict=True)):
+            k, pose, roi = _camera(f)
+            rng = np.random.default_rng(n)
+            exclude: list[tuple[int, int]] = []
+            outcome = []
+            if exact is not None:
+                labels = _exact_labels(det, f, k, pose, roi, exact, maps.setdefault(n, {}))
+                det.score_regions = lambda *_, labels=labels: labels  # type: ignore[method-assign]
+            for _ in range(tries):
+                d = det.detect(f["rgb"], f["depth_m"], k, roi, tuple(exclude), rng, pose)
+                if d.empty and not det._best_guess(d, f["depth_m"], k, tuple(exclude)):
+                    break
+                assert d.pixel is not None
+                code = truth[d.pixel]
+                moved += "past_edge" in d.scores
+                attempts += 1
+                outcome.append(code == PASS)
+                if code == PASS:
+                    successes += 1
+                    break
+                fails[seal.OUTCOMES[code] if code >= 0 else "no_depth"] += 1
+                exclude.append(d.pixel)
+            first.append(bool(outcome and outcome[0]))
+            within.append(any(outcome))
+        rows.append({
+            "mode": mode, "selection": selection, "frames": len(frames), "tries": tries,
+            "first": float(np.mean(first)), "first_ci95": wilson(sum(first), len(first)),
+            "within_tries": float(np.mean(within)), "attempts": attempts,
+            "per_attempt": successes / max(attempts, 1),
+            "per_attempt_ci95": wilson(successes, attempts), "past_edge_picks": moved,
+            "failures": dict(fails.most_common()), "seconds": time.perf_counter() - t0,
+        })  # fmt: skip
+        print(_detect_row(rows[-1]), flush=True)
     return rows
 
 
@@ -406,6 +412,8 @@ def main() -> None:
         "--max-planarity", type=float, default=1.5, help="the detector's curvature rule, mm (0: off)"
     )
     dt.add_argument("--name", default="", help="a label for the JSON file")
+    dt.add_argument("--top-regions", type=int, nargs="+", default=[1],
+                    help="the two-step detector's regions searched, once per value")  # fmt: skip
     dt.add_argument("--exact-labels", nargs="*", default=[], choices=FRE_LABELS,
                     help="also rank regions by these FRE labels computed exactly by SGPA-Net")  # fmt: skip
     args = ap.parse_args()
@@ -413,7 +421,8 @@ def main() -> None:
         modes = [m for m in args.modes if m != "two-step" or args.fre is not None]
         print(DETECT_HEADER)
         rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope,
-                             args.tries, tuple(args.exact_labels), args.max_planarity or None)  # fmt: skip
+                             args.tries, tuple(args.exact_labels), args.max_planarity or None,
+                             tuple(args.top_regions))  # fmt: skip
         doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope,
                "max_planarity_mm": args.max_planarity or None, "rows": rows}  # fmt: skip
         planar = f"-planar{args.max_planarity:g}" if args.max_planarity else ""

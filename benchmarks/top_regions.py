@@ -2,13 +2,15 @@
 K = 1 is the paper's two-step, and SGPA-Net over the whole bin is the ceiling; a finished run's
 final networks, on the run's own final scenes.
 
-    .venv/bin/python benchmarks/top_regions.py RUN [RUN ...] --out DIR [--k 1 2 3] [--picks N]
+    .venv/bin/python benchmarks/top_regions.py RUN [RUN ...] --out DIR [--k 1 3 6 12] [--picks N]
         [--objects seen unseen]
 
 Every variant uses the run's last networks, its detector settings and the scenes of its final test
 (seed ``FINAL_SEED``, ``final_picks`` picks unless ``--picks``), so K is the only difference. Reruns
 resume: finished evaluations are read back from DIR. Prints Markdown: success with its interval,
-the failures by outcome, and the median decision time, per run and K.
+the failures by outcome, and the median decision time, per run and K; then where the picks lay in
+FRE-Net's ranking: FRE-Net is rerun on each pick's frame, and the pick's region is the one whose
+FRE score the pick recorded (its rank counts the regions FRE-Net scored higher).
 """
 
 from __future__ import annotations
@@ -17,9 +19,37 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
+
+from suction_data.episode import read_episode
+from suction_data.geometry import region_candidates
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
 from suction_loop.learn import FINAL_SEED
+
+
+def last_round(run: Path) -> Path:
+    done = [int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre" / "model.safetensors").exists()]
+    return run / "rounds" / f"r{max(done):02d}"
+
+
+def fre_ranks(run: Path, episodes: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(rank of each pick's region in FRE-Net's order, held) over the picks that name a region."""
+    from suction_train.detector import TwoStepDetector
+
+    rd = last_round(run)
+    det = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa")
+    ranks, held = [], []
+    for path in sorted(episodes.glob("*.mcap")):
+        episode = read_episode(path)
+        regions = region_candidates(episode.meta.bin_roi)
+        for a in episode.attempts:
+            fre = a.action.scores.get("fre")
+            if fre is not None:
+                scores = det.score_regions(a.frame.rgb, a.frame.depth.metres(), regions)
+                ranks.append(int((scores > fre + 1e-6).sum()))
+                held.append(a.vacuum.held)
+    return np.array(ranks), np.array(held, bool)
 
 
 def evaluate(run: Path, out: Path, k: int, side: str, picks: int | None) -> PolicyResult:
@@ -28,10 +58,7 @@ def evaluate(run: Path, out: Path, k: int, side: str, picks: int | None) -> Poli
     done = folder / "result.json"
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
-    last = max(
-        int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre" / "model.safetensors").exists()
-    )
-    rd = run / "rounds" / f"r{last:02d}"
+    rd = last_round(run)
     det = make_eval_policy("two-step", rd / "sgpa", rd / "fre", **config.detector_kw(), top_regions=k)
     objects = config.objects if side == "seen" else config.unseen_objects
     result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.final_picks,
@@ -44,7 +71,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--k", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--k", type=int, nargs="+", default=[1, 3, 6, 12])
     parser.add_argument("--picks", type=int)
     parser.add_argument("--objects", nargs="+", default=["seen", "unseen"], choices=["seen", "unseen"])
     args = parser.parse_args()
@@ -59,6 +86,18 @@ def main() -> None:
                 ms = r.decision_ms.get("total", {}).get("median")
                 print(f"| {run.name} | {k} | {side} | {r.success_rate:.1%} ({r.successes}/{r.picks}) | "
                       f"{lo:.1%} - {hi:.1%} | {fails} | {ms:.0f} |", flush=True)  # fmt: skip
+    print(
+        "\n| run | K | objects | picks in FRE-Net's first region | in its first three | held in the first three | held elsewhere |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for run in args.runs:
+        for k in args.k:
+            for side in args.objects:
+                ranks, held = fre_ranks(run, args.out / run.name / f"top-{k}" / side / "episodes")
+                top3 = ranks < 3
+                elsewhere = held[~top3].mean() if (~top3).any() else float("nan")
+                print(f"| {run.name} | {k} | {side} | {(ranks == 0).mean():.1%} | {top3.mean():.1%} | "
+                      f"{held[top3].mean():.1%} | {elsewhere:.1%} |", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
