@@ -117,11 +117,12 @@ class TwoStepDetector:
         if not (isinstance(top_regions, int) and 1 <= top_regions <= 12):
             raise TrainError(f"top_regions must be an integer from 1 to 12, got {top_regions!r}")
         #: Two-step: SGPA-Net scores the ``top_regions`` regions FRE-Net rates highest, and the
-        #: point is chosen in the one whose best kernel score (the convolved map of good points)
-        #: is highest; the rest follow in FRE-Net's order as fallbacks. 1 is the paper's (FRE-Net's
-        #: first region alone); 12 is the whole bin region by region. FRE-Net then narrows the
-        #: search instead of deciding it: with a 1,000-pick run's networks its single region
-        #: held fewer picks than SGPA-Net over the whole bin (docs/benchmarks.md).
+        #: point is chosen in the one ``select_point`` would choose from over all their maps (best
+        #: kernel score, then probability; ``_area_score``); the rest follow in FRE-Net's order as
+        #: fallbacks. 1 is the paper's (FRE-Net's first region alone); 12 is the whole bin, region
+        #: by region. FRE-Net then narrows the search instead of deciding it: with a 1,000-pick
+        #: run's networks, K = 6 and 12 held 92-96 % of real picks where K = 1 held 89-90 %
+        #: (docs/benchmarks.md).
         self.top_regions = top_regions
         #: How the point is chosen among the good ones: the kernel's choice moved to the good point
         #: nearest the centre of its smooth surface (``selection.surface_centre``), looking past the
@@ -241,11 +242,8 @@ class TwoStepDetector:
         depth_m: np.ndarray | None = None,
     ):  # type: ignore[no-untyped-def]
         """(good map, chosen (row, col) or None) for a probability map over ``points``."""
-        good = (prob > self.good_threshold).astype(np.uint8)
+        good = self._good_map(prob, points, exclude, blocked)
         flat = good.reshape(-1)
-        if blocked is not None:
-            flat[blocked] = 0
-        flat[_excluded(points, exclude)] = 0
         choice = select_point(good, prob, self.kernel)
         if choice is not None and self.selection in CENTRING and depth_m is not None:
             cols = good.shape[1]
@@ -255,16 +253,30 @@ class TwoStepDetector:
                 choice = divmod(int(idx[j]), cols)
         return good, choice
 
-    def _area_score(self, points: np.ndarray, blocked: np.ndarray, prob: np.ndarray, exclude) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    def _good_map(
+        self,
+        prob: np.ndarray,
+        points: np.ndarray,
+        exclude: tuple[tuple[int, int], ...],
+        blocked: np.ndarray | None,
+    ) -> np.ndarray:
+        """1 where a point is good and may be taken (not ruled out, not excluded), else 0."""
+        good = (prob > self.good_threshold).astype(np.uint8)
+        flat = good.reshape(-1)
+        if blocked is not None:
+            flat[blocked] = 0
+        flat[_excluded(points, exclude)] = 0
+        return good
+
+    def _area_score(
+        self, points: np.ndarray, blocked: np.ndarray, prob: np.ndarray, exclude: tuple[tuple[int, int], ...]
+    ) -> tuple[float, float]:
         """What ``select_point`` ranks a region's choice by: the kernel E's best score (rounded, so
         that float noise does not break its ties) and the SGPA probability at that choice, counting
         only points ``_choose`` may take; (-1, -1) without one. The kernel saturates on any good
         area as large as itself, so between such regions the probability decides, as it does over
         the whole bin."""
-        good = (prob > self.good_threshold).astype(np.uint8)
-        flat = good.reshape(-1)
-        flat[blocked] = 0
-        flat[_excluded(points, exclude)] = 0
+        good = self._good_map(prob, points, exclude, blocked)
         choice = select_point(good, prob, self.kernel)
         if choice is None:
             return -1.0, -1.0
@@ -310,9 +322,7 @@ class TwoStepDetector:
             timings={"fre": time.perf_counter() - t0 if self.mode == "two-step" else 0.0},
         )
         sgpa_time = select_time = 0.0
-        slope = None
-        if self.rules.max_slope_deg is not None:
-            slope = slope_degrees(depth_m, (k.fx + k.fy) / 2)
+        slope = None if self.rules.max_slope_deg is None else slope_degrees(depth_m, (k.fx + k.fy) / 2)
         scored: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
         def score(index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
