@@ -23,7 +23,13 @@ from pathlib import Path
 from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import LearnConfig, from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import DATASET_CONFIG, FINAL_SEED, fre_build_config, recent_episodes
+from suction_loop.learn import (
+    DATASET_CONFIG,
+    FINAL_SEED,
+    fre_build_config,
+    last_trained_round,
+    recent_episodes,
+)
 from suction_train.config import preset
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
@@ -31,14 +37,13 @@ from suction_train.train import train
 
 def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> dict[str, dict]:
     config = from_toml(run / "learn.toml")
-    last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
-    rd = run / "rounds" / f"r{last:02d}"
+    rd = last_trained_round(run)
     build = fre_build_config(
         config, dataclasses.replace(DATASET_CONFIG, fre_label=label, fre_point_rules=rules)
     )
     if not (out / "fre-data" / "manifest.json").exists():
         shutil.rmtree(out / "fre-data", ignore_errors=True)
-        eps = recent_episodes(run, last, config.fre_max_frames)
+        eps = recent_episodes(run, int(rd.name[1:]), config.fre_max_frames)
         build_dataset(eps, out / "fre-data", build, scorer=SGPAScorer(rd / "sgpa"))
     if not (out / "fre" / "done").exists():
         fre_config = preset(config.fre_preset, "fre", epochs=config.fre_epochs)

@@ -32,7 +32,7 @@ from suction_data.dataset.relabel import slope_degrees
 from suction_data.geometry import GRID_SIZE, grid_points
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, wilson
-from suction_loop.learn import FINAL_SEED
+from suction_loop.learn import FINAL_SEED, last_trained_round
 from suction_train.checkpoint import load_run
 from suction_train.detector import TwoStepDetector
 
@@ -70,8 +70,7 @@ class LabelRanked(TwoStepDetector):
 
 
 def final_networks(run: Path) -> Path:
-    last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
-    return run / "rounds" / f"r{last:02d}"
+    return last_trained_round(run)
 
 
 def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> tuple[PolicyResult, dict]:

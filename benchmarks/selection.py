@@ -24,7 +24,7 @@ from pathlib import Path
 
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import FINAL_SEED
+from suction_loop.learn import FINAL_SEED, last_trained_round
 from suction_train.selection import SELECTIONS
 
 
@@ -37,8 +37,7 @@ def evaluate(
         own = {side: done.get(f"final.{side}.{policy}") for side in ("seen", "unseen")}
         if all(own.values()):
             return {side: PolicyResult.from_json(r) for side, r in own.items()}
-    last = max(int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre").exists())
-    rd = run / "rounds" / f"r{last:02d}"
+    rd = last_trained_round(run)
     results = {}
     for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
         folder = out / run.name / f"{policy}-{selection}" / side

@@ -25,19 +25,14 @@ from suction_data.episode import read_episode
 from suction_data.geometry import region_candidates
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
-from suction_loop.learn import FINAL_SEED
-
-
-def last_round(run: Path) -> Path:
-    done = [int(p.name[1:]) for p in (run / "rounds").iterdir() if (p / "fre" / "model.safetensors").exists()]
-    return run / "rounds" / f"r{max(done):02d}"
+from suction_loop.learn import FINAL_SEED, last_trained_round
 
 
 def fre_ranks(run: Path, episodes: Path) -> tuple[np.ndarray, np.ndarray]:
     """(rank of each pick's region in FRE-Net's order, held) over the picks that name a region."""
     from suction_train.detector import TwoStepDetector
 
-    rd = last_round(run)
+    rd = last_trained_round(run)
     det = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa")
     ranks, held = [], []
     for path in sorted(episodes.glob("*.mcap")):
@@ -58,7 +53,7 @@ def evaluate(run: Path, out: Path, k: int, side: str, picks: int | None) -> Poli
     done = folder / "result.json"
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
-    rd = last_round(run)
+    rd = last_trained_round(run)
     det = make_eval_policy("two-step", rd / "sgpa", rd / "fre", **config.detector_kw(), top_regions=k)
     objects = config.objects if side == "seen" else config.unseen_objects
     result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.final_picks,

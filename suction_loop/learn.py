@@ -98,6 +98,14 @@ def _picks_summary(folder: Path) -> dict[str, Any]:
     return {"picks": picks, "successes": successes, "greedy_picks": greedy, "greedy_successes": greedy_held}
 
 
+def last_trained_round(run: Path) -> Path:
+    """The folder of the run's last round with an FRE-Net: the networks of its final test."""
+    done = [int(p.name[1:]) for p in (Path(run) / "rounds").iterdir() if (p / "fre").exists()]
+    if not done:
+        raise TrainError(f"{run} has no trained round yet")
+    return Path(run) / "rounds" / f"r{max(done):02d}"
+
+
 def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
     """The episodes whose frames round ``r`` labels for FRE-Net: the most recent, newest first,
     up to ``max_frames`` frames (at least one episode; None: all)."""

@@ -180,6 +180,9 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
+    from suction_loop.learn import last_trained_round  # the benchmarks' way to the final networks
+
+    assert last_trained_round(smoke_run) == smoke_run / "rounds" / "r02"
     assert rounds[0]["collect"]["greedy_picks"] == 0  # before the first training, every pick explores
     for r in rounds:
         assert r["test"]["picks"] == 3 and r["sgpa"]["best"] and r["fre"]["best"]
