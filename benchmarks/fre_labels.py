@@ -28,6 +28,7 @@ from suction_loop.learn import (
     FINAL_SEED,
     fre_build_config,
     last_trained_round,
+    load_summary,
     recent_episodes,
 )
 from suction_train.config import preset
@@ -66,7 +67,7 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
 
 def run_itself(run: Path, out: Path) -> dict[str, dict]:
     """The run's own last FRE-Net and final test, as the row to compare with."""
-    summary = json.loads((run / "summary.json").read_text())
+    summary = load_summary(run)
     results: dict[str, dict] = {}
     objects = from_toml(run / "learn.toml").objects
     for f in summary["final"]:

@@ -16,7 +16,9 @@ def learn(
     out_dir: Annotated[
         Path, typer.Option("--out", help="Run folder; rerun the same command to resume.")
     ] = Path("runs/learn"),
-    preset_name: Annotated[str, typer.Option("--preset", help="paper, cpu, demo or smoke.")] = "cpu",
+    preset_name: Annotated[
+        str | None, typer.Option("--preset", help="paper, cpu, demo or smoke (default cpu).")
+    ] = None,
     config_file: Annotated[
         Path | None, typer.Option("--config", help="A learn.toml to reproduce.", exists=True)
     ] = None,
@@ -77,9 +79,9 @@ def learn(
                      top_regions=top_regions)  # fmt: skip
     config = None
     if config_file is None:
-        config = learn_preset(preset_name, **overrides)
+        config = learn_preset(preset_name or "cpu", **overrides)
     else:
-        given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name != "cpu" else [])
+        given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name is not None else [])
         if given:
             # Silently ignoring them would run something other than what the command line says.
             raise TrainError(
@@ -170,11 +172,17 @@ def evaluate(
     ] = 1,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
-    from suction_loop.evaluate import evaluate_policy, make_eval_policy, with_saved_results, write_results
-    from suction_train.checkpoint import read_config
+    from suction_loop.evaluate import (
+        episodes_folder,
+        evaluate_policy,
+        make_eval_policy,
+        with_saved_results,
+        write_results,
+    )
+    from suction_train.checkpoint import model_runs
     from suction_train.errors import TrainError
 
-    runs = {read_config(m)["task"]: m for m in models or []}
+    runs = model_runs(models or [])
     results = []
     for name in policy or ["two-step"]:
         for seed in seeds or [0]:
@@ -191,7 +199,7 @@ def evaluate(
                     objects=objects,
                     picks=picks,
                     seed=seed,
-                    out=out_dir / f"{name}-{objects}-{seed}",
+                    out=out_dir / episodes_folder(name, objects, seed),
                 )
             )
     if not results:

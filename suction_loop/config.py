@@ -46,7 +46,7 @@ class LearnConfig:
     fre_preset: str = "cpu"
     sgpa_epochs: int | None = None
     fre_epochs: int | None = None
-    #: Weight SGPA-Net's loss by inverse class frequency. Held picks are 20-35 % of the data, so an
+    #: Weight SGPA-Net's loss by inverse class frequency. Held picks are 17-35 % of the data, so an
     #: unweighted SGPA-Net rarely says more than 0.5 where it is unsure, and the detector's and the
     #: FRE labels' "good" (P > 0.5) then mean "good beyond doubt": few good points, FRE labels
     #: near 0. Weighted, 0.5 is the point where held and failed are equally likely a priori.
@@ -135,6 +135,9 @@ class LearnConfig:
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"learn config {name}={getattr(self, name)!r} is not valid")
+        if self.unseen_objects == self.objects:
+            # The final test's unseen half would be the seen half again, reported twice.
+            raise TrainError(f"learn config unseen_objects must differ from objects ({self.objects!r})")
         from suction_loop.evaluate import POLICY_NAMES
 
         unknown = set(self.baselines) - set(POLICY_NAMES)

@@ -12,7 +12,7 @@ import numpy as np
 from suction_data.episode.records import CameraIntrinsics, Pose
 from suction_data.errors import ConfigError
 from suction_data.geometry import PixelBox, grid_points
-from suction_train.checkpoint import read_config
+from suction_train.checkpoint import model_runs
 from suction_train.detector import Detection, TwoStepDetector
 
 
@@ -26,7 +26,7 @@ def read_frame(
         raise ConfigError(f"{rgb_path} is not an image OpenCV can read")
     rgb = np.ascontiguousarray(bgr[..., ::-1])
     if depth_path.suffix == ".npy":
-        depth = np.load(depth_path, allow_pickle=False).astype(np.float32)
+        depth = _npy_metres(depth_path)
     else:
         raw = cv2.imread(str(depth_path), cv2.IMREAD_UNCHANGED)
         if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
@@ -59,6 +59,22 @@ def read_frame(
     if not roi.inside(k.width, k.height):
         raise ConfigError(f"roi {roi} lies outside the {k.width}x{k.height} image")
     return rgb, depth, k, roi, extrinsics, floor_z
+
+
+def _npy_metres(path: Path) -> np.ndarray:
+    try:
+        depth = np.load(path, allow_pickle=False)
+    except (ValueError, OSError) as exc:
+        raise ConfigError(f"{path}: not a .npy array numpy can read without pickles ({exc})") from None
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
+        raise ConfigError(f"{path}: depth must be one 2-D array (height x width)")
+    if not np.issubdtype(depth.dtype, np.floating):
+        # Integer depth is almost always a camera's millimetres; read as metres it would pass silently.
+        raise ConfigError(
+            f"{path}: .npy depth must be float metres, got {depth.dtype}; "
+            "save millimetres as a 16-bit PNG, or divide by 1000 first"
+        )
+    return depth.astype(np.float32)
 
 
 def overlay(rgb: np.ndarray, det: Detection) -> np.ndarray:
@@ -102,7 +118,7 @@ def detect_file(
     rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path, **detector_kw: Any
 ) -> Detection:
     """Detect on one frame from disk; ``detector_kw`` go to ``TwoStepDetector`` (selection, rules)."""
-    runs = {read_config(m)["task"]: m for m in models}
+    runs = model_runs(models)
     if set(runs) != {"sgpa", "fre"}:
         raise ConfigError("--model needs an FRE run and an SGPA run")
     # Checked before the networks run, not after.
@@ -114,7 +130,8 @@ def detect_file(
     detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z, **detector_kw)
     det = detector.detect(rgb, depth, k, roi, extrinsics=extrinsics)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), overlay(rgb, det))
+    if not cv2.imwrite(str(out), overlay(rgb, det)):
+        raise ConfigError(f"--out {out}: OpenCV could not write the overlay there")
     return det
 
 

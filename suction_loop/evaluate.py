@@ -7,7 +7,7 @@ computed back from those files, so what is reported is what was recorded.
 
 from __future__ import annotations
 
-import json
+import hashlib
 import math
 import time
 from collections import Counter
@@ -18,10 +18,12 @@ from typing import Any
 import numpy as np
 
 from sim_collect import CollectConfig, collect
+from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
+from suction_loop.files import RESULTS, read_json, write_json
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
 from suction_train.selection import CENTRING
@@ -279,18 +281,34 @@ def table_ii(results: list[PolicyResult]) -> str:
     return "\n".join(lines)
 
 
+def episodes_folder(policy: str, objects: str, seed: int) -> str:
+    """The name of one evaluation's episodes folder inside ``--out``. A catalog folder is named by
+    its last part and a digest of its full path: its path would nest the folder, and two folders
+    of one name must not share episodes."""
+    if objects not in CATALOGS:
+        path = Path(objects).expanduser().resolve()
+        objects = f"{path.name or 'objects'}-{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
+    return f"{policy}-{objects}-{seed}"
+
+
+def read_results(out: Path) -> list[PolicyResult]:
+    """The results an evaluation folder (``suction evaluate --out``, a run's ``final/``) holds."""
+    path = out / "results.json"
+    doc = read_json(path, RESULTS)
+    try:
+        return [PolicyResult.from_json(r) for r in doc["results"]]
+    except (TypeError, KeyError, AttributeError) as exc:
+        raise TrainError(f"{path} is not a results file ({exc}); move it away or use another --out") from None
+
+
 def with_saved_results(results: list[PolicyResult], out: Path) -> list[PolicyResult]:
     """``results`` after those already in ``out/results.json`` that they do not replace (another
     policy, object set or seed, whose episodes are still there): evaluating policies one command at
     a time into one folder keeps every policy's summary. Results of the same episodes folder are
     replaced, as a rerun of them should."""
-    path = out / "results.json"
-    if not path.is_file():
+    if not (out / "results.json").is_file():
         return results
-    try:
-        saved = [PolicyResult.from_json(r) for r in json.loads(path.read_text())]
-    except (json.JSONDecodeError, TypeError, KeyError) as exc:
-        raise TrainError(f"{path} is not a results file ({exc}); move it away or use another --out") from None
+    saved = read_results(out)
     # By the episodes folder's name inside ``out``: the same folder may have been named by another
     # path (relative, absolute) or from another working directory.
     new = {Path(r.episodes).name for r in results}
@@ -301,7 +319,7 @@ def with_saved_results(results: list[PolicyResult], out: Path) -> list[PolicyRes
 def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluation") -> None:
     """results.json, results.md and a bar chart PNG comparing policies (as the paper's Figure 13)."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps([r.to_json() for r in results], indent=2) + "\n")
+    write_json(out / "results.json", RESULTS, {"results": [r.to_json() for r in results]})
     md = f"# {title}\n\n{results_markdown(results)}\n\n## Why picks failed\n\n{failures_markdown(results)}\n"
     md += f"\n## Region detection (Table II analogue)\n\n{table_ii(results)}\n"
     md += "\n![success by policy](success.png)\n"

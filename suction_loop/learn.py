@@ -10,7 +10,6 @@ continues from the last completed stage, losing at most the attempt in progress.
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from collections.abc import Callable
@@ -27,6 +26,7 @@ from suction_data.episode import read_episode
 from suction_data.episode.summary import attempt_count
 from suction_loop.config import LearnConfig, from_toml, to_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
+from suction_loop.files import STATE, SUMMARY, read_json, write_json
 from suction_loop.policies import MixedPolicy
 from suction_loop.schedule import greedy_probability
 from suction_train.config import TrainConfig, preset
@@ -49,7 +49,7 @@ class _State:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.data: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {"done": {}}
+        self.data: dict[str, Any] = read_json(path, STATE) if path.exists() else {"done": {}}
 
     def done(self, stage: str) -> bool:
         return stage in self.data["done"]
@@ -59,7 +59,7 @@ class _State:
 
     def finish(self, stage: str, result: Any) -> Any:
         self.data["done"][stage] = result
-        write_atomic(self.path, (json.dumps(self.data, indent=2, sort_keys=True) + "\n").encode())
+        write_json(self.path, STATE, self.data)
         return result
 
 
@@ -115,7 +115,7 @@ def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
         for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
             n = attempt_count(path)
             if max_frames is not None and frames + n > max_frames and eps:
-                break
+                return eps  # not just this round's: an older, smaller episode would leave a gap
             eps.append(path)
             frames += n
     return eps
@@ -164,7 +164,7 @@ def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = N
     last = run / "rounds" / f"r{len(rounds):02d}"
     final = _final(config, run, state, last, progress)
     summary = {"config": asdict(config), "rounds": rounds, "final": final}
-    write_atomic(run / "summary.json", (json.dumps(summary, indent=2, sort_keys=True) + "\n").encode())
+    write_json(run / "summary.json", SUMMARY, summary)
     from suction_loop.report import write_report
 
     write_report(run)
@@ -302,11 +302,8 @@ def load_summary(run: Path) -> dict[str, Any]:
     path = run / "summary.json"
     if not path.exists():
         raise TrainError(f"{run} has no summary.json: is it a finished `suction learn` run?")
-    try:
-        summary = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise TrainError(f"cannot read {path}: {exc}") from None
-    if not isinstance(summary, dict) or not {"rounds", "final"} <= set(summary):
+    summary = read_json(path, SUMMARY)
+    if not {"rounds", "final"} <= set(summary):
         raise TrainError(f"{path} is not a `suction learn` summary (no rounds and final results)")
     return summary
 

@@ -109,6 +109,18 @@ def read_config(run: Path) -> dict[str, Any]:
     return config
 
 
+def model_runs(runs: list[Path]) -> dict[str, Path]:
+    """The ``--model`` run folders by task (``sgpa``, ``fre``); two of one task are refused, since
+    only one of them could be used."""
+    by_task: dict[str, Path] = {}
+    for run in runs:
+        task = read_config(run)["task"]
+        if task in by_task:
+            raise CheckpointError(f"--model {by_task[task]} and --model {run} are both {task} runs; give one")
+        by_task[task] = run
+    return by_task
+
+
 def weights_path(source: str | os.PathLike[str]) -> Path:
     """The kept weights a run folder or a weights file names (which may not exist)."""
     path = Path(source)

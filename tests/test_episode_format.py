@@ -215,6 +215,26 @@ def test_exception_inside_writer_keeps_attempts_and_finishes_file(tmp_path: Path
     assert len(episode.attempts) == 1 and episode.report.complete
 
 
+def test_a_writer_that_fails_to_start_closes_its_file_and_leaves_none(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "ep.mcap"
+    opened: list[object] = []
+
+    def fail(self: EpisodeWriter, file: object) -> None:
+        opened.append(file)
+        raise OSError("disk full")
+
+    monkeypatch.setattr(EpisodeWriter, "_start", fail)
+    with pytest.raises(OSError, match="disk full"), EpisodeWriter(path, tiny_meta()):
+        pass
+    assert opened[0].closed and not path.exists()  # type: ignore[attr-defined]
+    monkeypatch.undo()
+    with EpisodeWriter(path, tiny_meta()) as writer:  # a rerun needs no --overwrite
+        writer.write(tiny_attempt(np.random.default_rng(2), 0))
+    assert len(read_episode(path).attempts) == 1
+
+
 # ---- refusals ------------------------------------------------------------------------------------
 
 

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import write_tiny_episode
 from suction_loop.config import LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
 from suction_loop.evaluate import wilson
-from suction_loop.learn import learn, prepare_run
+from suction_loop.learn import learn, prepare_run, recent_episodes
 from suction_loop.policies import MixedPolicy
 from suction_loop.schedule import greedy_probability
 from suction_train.checkpoint import load_run
@@ -73,6 +74,18 @@ def test_failure_table_lists_the_most_failed_first() -> None:
                      failed_objects={"002_master_chef_can": 2, "014_lemon": 1, "017_orange": 1, "036_wood_block": 10})  # fmt: skip
     row = failures_markdown([PolicyResult.from_json(json.loads(json.dumps(r.to_json(), sort_keys=True)))])
     assert "| shear 10, gap 3, not_planar 2 | 036_wood_block 10, 002_master_chef_can 2, 014_lemon 1 |" in row
+
+
+def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> None:
+    sizes = {"r01": [1], "r02": [3], "r03": [2, 3]}
+    for rd, ns in sizes.items():
+        for i, n in enumerate(ns):
+            write_tiny_episode(tmp_path / "rounds" / rd / "collect" / f"ep-{i}.mcap", n)
+    names = lambda eps: [f"{p.parent.parent.name}/{p.stem}" for p in eps]  # noqa: E731
+    assert names(recent_episodes(tmp_path, 3, None)) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"]
+    # r02's 3 frames would pass the 7: r01's one frame fits but would not be the most recent.
+    assert names(recent_episodes(tmp_path, 3, 7)) == ["r03/ep-1", "r03/ep-0"]
+    assert names(recent_episodes(tmp_path, 3, 1)) == ["r03/ep-1"]  # at least one episode
 
 
 def test_config_round_trips_through_toml(tmp_path: Path) -> None:
@@ -178,6 +191,8 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.0"
+    assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
     from suction_loop.learn import last_trained_round  # the benchmarks' way to the final networks
@@ -274,7 +289,9 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--policy", "random-region", "--policy", "heuristic", "--objects", "primitives", "--picks", "2",
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
-    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    doc = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.0")
+    results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
     assert all(r["picks"] == 2 for r in results)
     assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
@@ -285,14 +302,14 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
             main(["evaluate", "--policy", "random", "--objects", "primitives", "--picks", "2",
                   "--out", str(tmp_path / "eval")])  # fmt: skip
         assert e.value.code in (0, None)
-    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic", "random"]
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
               "--top-regions", "2", "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
     assert e.value.code in (0, None)
-    declining = json.loads((tmp_path / "decline" / "results.json").read_text())[0]
+    declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
     assert "no-best-guess selection=surface-centre-past-edge top_regions=2 max_slope" in collection["config"]["policy"]
@@ -363,6 +380,53 @@ def test_detect_on_a_frame_from_disk(
     with pytest.raises(SystemExit) as e:  # refused before the networks run
         main([*args[:-1], str(tmp_path / "overlay.xyz")])
     assert e.value.code == 1 and "the overlay is an image" in capsys.readouterr().err
+    (tmp_path / "calib.json").write_text(json.dumps(calib))
+    # A camera's millimetres saved with numpy would pass as metres 1000 times too far.
+    depth_at = args.index("--depth") + 1
+    for name, array, message in [
+        ("mm.npy", frame.depth.data, ".npy depth must be float metres, got uint16"),
+        ("rgbd.npy", np.zeros((*frame.rgb.shape[:2], 2), np.float32), "one 2-D array"),
+    ]:
+        np.save(tmp_path / name, array)
+        with pytest.raises(SystemExit) as e:
+            main([*args[:depth_at], str(tmp_path / name), *args[depth_at + 1 :]])
+        assert e.value.code == 1 and message in capsys.readouterr().err
+    (tmp_path / "junk.npy").write_bytes(b"not numpy")
+    with pytest.raises(SystemExit) as e:
+        main([*args[:depth_at], str(tmp_path / "junk.npy"), *args[depth_at + 1 :]])
+    assert e.value.code == 1 and "not a .npy array" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # only one of two SGPA runs could be used
+        main([*args, "--model", str(smoke_run / "rounds" / "r01" / "sgpa")])
+    assert e.value.code == 1 and "are both sgpa runs; give one" in capsys.readouterr().err
+
+
+def test_evaluation_folders_of_catalog_folders_stay_inside_out() -> None:
+    from suction_loop.evaluate import episodes_folder
+
+    assert episodes_folder("two-step", "seen", 3) == "two-step-seen-3"
+    a, b = episodes_folder("random", "/data/a/objs", 0), episodes_folder("random", "/data/b/objs/", 0)
+    assert a.startswith("random-objs-") and a.endswith("-0") and "/" not in a and a != b
+
+
+def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) -> None:
+    from suction_loop.evaluate import read_results
+    from suction_loop.files import RESULTS, SUMMARY, read_json, write_json
+
+    write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
+    doc = json.loads((tmp_path / "s.json").read_text())
+    assert (doc["format"], doc["version"]) == (SUMMARY, "1.0")
+    assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
+    with pytest.raises(TrainError, match="is not a suction-learn-state file"):
+        read_json(tmp_path / "s.json", "suction-learn-state")
+    (tmp_path / "new.json").write_text(json.dumps({"format": SUMMARY, "version": "2.0"}))
+    with pytest.raises(TrainError, match=r"newer toolkit \(suction-learn-summary 2.0\)"):
+        read_json(tmp_path / "new.json", SUMMARY)
+    # Before 1.0 the files had no format; results were a bare list.
+    (tmp_path / "results.json").write_text("[]")
+    assert read_results(tmp_path) == [] and read_json(tmp_path / "results.json", RESULTS) == {"results": []}
+    (tmp_path / "results.json").write_text('{"a": 1}')
+    with pytest.raises(TrainError, match="is not a results file"):
+        read_results(tmp_path)
 
 
 def test_evaluation_counts_best_guesses_and_arrangements(tmp_path: Path) -> None:
@@ -496,6 +560,12 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--budget", "6", "--out", str(tmp_path / "b")])
     assert e.value.code == 1 and "takes no other settings (given: budget)" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # even the preset that is the default
+        main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--preset", "cpu", "--out", str(tmp_path / "b")])
+    assert e.value.code == 1 and "(given: preset)" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--unseen-objects", "primitives", "--out", str(tmp_path / "same")])
+    assert e.value.code == 1 and "unseen_objects must differ from objects" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitivs", "--out", str(tmp_path / "typo")])
     assert e.value.code == 1 and "unknown object catalog 'primitivs'" in capsys.readouterr().err

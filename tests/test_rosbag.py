@@ -315,6 +315,36 @@ def test_rgb8_float_depth_pixel_picks_and_a_pressure_sensor(
         )
 
 
+def test_a_strict_failure_found_while_writing_leaves_earlier_episodes_as_they_were(tmp_path: Path) -> None:
+    # The missing depth under a pick is only seen once its image is decoded, in the writing pass,
+    # after the first episode of the bag has been written.
+    path = tmp_path / "bag.mcap"
+    rng = np.random.default_rng(5)
+    rgb = rng.integers(0, 256, size=(K.height, K.width, 3), dtype=np.uint8)
+    metres = rng.uniform(0.5, 0.9, size=(K.height, K.width)).astype(np.float32)
+    metres[10:20, 10:20] = 0.0
+
+    def record(last_pick: tuple[int, int]) -> None:
+        with bag_file(path) as bag:
+            for sec, (u, v) in [(1, (30, 40)), (2, (50, 60)), (10, (70, 80)), (11, last_pick)]:
+                t = T0 + sec * S
+                bag.image(COLOUR, t - 50_000_000, rgb, "rgb8")
+                bag.image(DEPTH, t - 50_000_000, metres, "32FC1")
+                bag.info(t - 50_000_000, K)
+                bag.pick(t, (u, v, 0.0))
+                bag.vacuum(t + 500_000_000, sec % 2 == 0)
+
+    cfg = config(pick={"kind": "pixel"}, split={"gap_s": 4.0})
+    out = tmp_path / "eps"
+    record((90, 90))
+    assert import_rosbag(path, cfg, out).attempts_per_episode == [2, 2]
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    record((15, 15))
+    with pytest.raises(RosbagImportError, match="pick 3: no depth reading"):
+        import_rosbag(path, cfg, out, strict=True, overwrite=True)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
 def test_a_gap_or_a_new_bin_region_starts_an_episode(tmp_path: Path) -> None:
     path = tmp_path / "shift.mcap"
     rng = np.random.default_rng(4)

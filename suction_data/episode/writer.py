@@ -85,13 +85,20 @@ class EpisodeWriter:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed by close())
+        try:
+            self._writer = self._start(self._file)
+            self._sync()
+        except BaseException:
+            # close() only finishes a started writer: without this the handle would leak, and
+            # the headerless file left behind would block a rerun without --overwrite.
+            self._file.close()
+            self._file, self._writer = None, None
+            self.path.unlink(missing_ok=True)
+            raise
+
+    def _start(self, file: BinaryIO) -> Writer:
         # Chunks are finished by hand after each attempt, so the size limit only bounds memory.
-        writer = Writer(
-            self._file,
-            chunk_size=64 * 1024 * 1024,
-            compression=self._compression,
-            enable_data_crcs=True,
-        )
+        writer = Writer(file, chunk_size=64 * 1024 * 1024, compression=self._compression, enable_data_crcs=True)
         writer.start(profile="", library=LIBRARY)
         writer.add_metadata(fmt.METADATA_NAME, self.meta.to_record())
         schema_ids: dict[str, int] = {}
@@ -104,8 +111,7 @@ class EpisodeWriter:
                 continue
             encoding = "protobuf" if schema in codec.PROTO_TYPES else "json"
             self._channels[topic] = writer.register_channel(topic, encoding, schema_ids[schema])
-        self._writer = writer
-        self._sync()
+        return writer
 
     def close(self) -> None:
         """Finish the file (summary and indexes). Safe to call twice."""

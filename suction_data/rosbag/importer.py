@@ -606,7 +606,7 @@ def import_rosbag(
     Each pick becomes an attempt paired with the newest colour, depth and camera_info messages at
     or before it and labelled by the vacuum reading after it (``docs/rosbag.md`` has the rules).
     A pick that cannot be paired is skipped and listed in the report; with ``strict`` it is an
-    error, raised before any file is written. ``dry_run`` pairs and reports without writing.
+    error, and nothing is written. ``dry_run`` pairs and reports without writing.
     """
     bag, out = Path(bag), Path(out)
     files = bag_files(bag)
@@ -641,8 +641,20 @@ def import_rosbag(
             )
     out.mkdir(parents=True, exist_ok=True)
 
-    writer = _Writer(bag, config, planned, number, paths, strict, progress)
-    writer.run(files, problems)
+    # Episodes are written under a temporary name and renamed only once the whole bag has been
+    # read: a failure (a --strict check that needs the decoded depth, a bag cut short) then
+    # leaves the folder as it was, and --overwrite never replaces good episodes with part of one.
+    partial = [p.with_name(p.name + ".partial") for p in paths]
+    writer = _Writer(bag, config, planned, number, partial, strict, progress)
+    try:
+        writer.run(files, problems)
+    except BaseException:
+        for p in partial:
+            p.unlink(missing_ok=True)
+        raise
+    for tmp, path in zip(partial, paths, strict=True):
+        if tmp.exists():
+            os.replace(tmp, path)
     return ImportReport(
         bag=bag,
         episodes=[p for p, n in zip(paths, writer.attempts, strict=True) if n],
