@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 from rich.progress import TextColumn
 
-from cli.console import err, out, progress
+from cli.console import TimeLeftColumn, err, out, progress
 
 
 def learn(
@@ -89,8 +90,8 @@ def learn(
                 "edit a copy of the file instead"
             )
     config = prepare_run(out_dir, config, config_file)
-    with progress(TextColumn("{task.fields[info]}")) as bar:
-        task = bar.add_task("starting", total=config.budget, info="")
+    with progress(TextColumn("{task.fields[info]}"), TimeLeftColumn()) as bar:
+        task = bar.add_task("starting", total=config.budget, info="", left_s=None)
         picks_before = {"n": 0, "round": 0}
 
         def show(stage: str, info: dict[str, Any]) -> None:
@@ -100,7 +101,7 @@ def learn(
                 rate = info["successes"] / max(info["done"], 1)
                 bar.update(task, completed=picks_before["n"] + info["done"], info=f"success {rate:.0%}")
             else:
-                bar.update(task, description=stage)
+                bar.update(task, description=stage, left_s=info.get("left_s"), left_at=time.monotonic())
 
         summary = run_learn(config, out_dir, progress=show)
     final = {(r["policy"], r["objects"]): r for r in summary["final"]}

@@ -29,13 +29,15 @@ from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_polic
 from suction_loop.files import STATE, SUMMARY, read_json, write_json
 from suction_loop.policies import MixedPolicy
 from suction_loop.schedule import greedy_probability
+from suction_loop.time_left import time_left
 from suction_train.config import TrainConfig, preset
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
-#: progress(stage, info): a stage starts ("round 3: train SGPA") or a pick is made.
+#: progress(stage, info): a stage starts ("r03.sgpa", with ``left_s``, the run's estimated seconds
+#: left, or None before a round has finished) or a pick is made ("pick").
 Progress = Callable[[str, dict[str, Any]], None]
 
 #: The loop's dataset splits by attempt: a round of 100 picks is only two episodes, and every
@@ -47,8 +49,8 @@ FINAL_SEED = 10_000
 class _State:
     """``state.json``: completed stages and their results, written atomically."""
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
+    def __init__(self, path: Path, config: LearnConfig) -> None:
+        self.path, self.config = path, config
         self.data: dict[str, Any] = read_json(path, STATE) if path.exists() else {"done": {}}
 
     def done(self, stage: str) -> bool:
@@ -67,7 +69,7 @@ def _stage(state: _State, name: str, fn: Callable[[], Any], progress: Progress |
     if state.done(name):
         return state.get(name)
     if progress:
-        progress(name, {})
+        progress(name, {"left_s": time_left(state.config, state.data["done"])})
     t0 = time.perf_counter()
     result = fn()
     if isinstance(result, dict):
@@ -148,7 +150,7 @@ def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None)
 def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = None) -> dict[str, Any]:
     """Run (or resume) the loop into ``out``; returns the summary that the report is made from."""
     run = Path(out)
-    state = _State(run / "state.json")
+    state = _State(run / "state.json", config)
     detector: TwoStepDetector | None = None
     picks_done = 0
     rounds: list[dict[str, Any]] = []

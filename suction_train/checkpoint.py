@@ -71,7 +71,8 @@ def save_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimiz
                 scalars.setdefault(str(idx), {})[key] = value
     tensors["rng.torch"] = torch.get_rng_state()
     _save_tensors(run / LAST, tensors, {"format": RUN_FORMAT, "version": RUN_VERSION})
-    doc = {**state, "param_groups": opt["param_groups"], "optim_scalars": scalars}
+    doc = {**state, "param_groups": opt["param_groups"], "optim_scalars": scalars,
+           "format": RUN_FORMAT, "version": RUN_VERSION}  # fmt: skip
     write_atomic(run / LAST_JSON, json.dumps(doc, indent=2, sort_keys=True).encode())
 
 
@@ -81,6 +82,10 @@ def load_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimiz
         doc = json.loads((run / LAST_JSON).read_text())
     except (OSError, SafetensorError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"cannot resume from {run}: {exc}") from None
+    # Like the tensors beside it, last.json names the run format; older files without it read as 1.0.
+    version = str(doc.pop("version", RUN_VERSION))
+    if doc.pop("format", RUN_FORMAT) != RUN_FORMAT or version.split(".")[0] != RUN_VERSION.split(".")[0]:
+        raise CheckpointError(f"cannot resume from {run}: {LAST_JSON} is not {RUN_FORMAT} {RUN_VERSION}")
     _plain(model).load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
     state: dict[int, dict[str, Any]] = {}
     for key, value in tensors.items():

@@ -58,6 +58,25 @@ def test_mixed_policy_follows_the_schedule_and_explores_when_greedy_sees_nothing
     assert none_first(None, None, rng).policy == "random"  # type: ignore[arg-type, union-attr]
 
 
+def test_time_left_follows_the_recorded_stages() -> None:
+    from cli.console import format_left
+    from suction_loop.time_left import time_left
+
+    config = learn_preset("smoke")  # 2 rounds, final tests of 3 picks: two-step twice, random once
+    assert time_left(config, {}) is None
+    r01 = {"collect": 10, "build": 1, "sgpa": 20, "fre-data": 5, "fre": 8, "test": 6}
+    done: dict = {f"r01.{s}": {"seconds": t} for s, t in r01.items()}
+    done["r01.test"]["picks"] = 3
+    # Round 2 as round 1, SGPA-Net's training twice as long (twice the picks); 9 final picks at 2 s.
+    assert time_left(config, done) == pytest.approx(10 + 1 + 40 + 5 + 8 + 6 + 9 * 2)
+    done["r02.collect"] = {"seconds": 12}
+    done["final.seen.random"] = {"seconds": 1}
+    assert time_left(config, done) == pytest.approx(1 + 40 + 5 + 8 + 6 + 6 * 2)
+    assert [format_left(s) for s in (None, 10, 600, 3900)] == [
+        "", "about 1 min left", "about 10 min left", "about 1 h 05 min left"
+    ]  # fmt: skip
+
+
 def test_wilson_interval() -> None:
     lo, hi = wilson(93, 100)
     assert lo == pytest.approx(0.8625, abs=1e-3) and hi == pytest.approx(0.9657, abs=1e-3)
@@ -257,18 +276,25 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
     run = tmp_path / "run"
     config = prepare_run(run, learn_preset("smoke"), None)
     picks = {"n": 0}
+    left: dict[str, float | None] = {}
 
     def killer(stage: str, info: dict) -> None:
         if stage == "pick":
             picks["n"] += 1
             if kill_at == f"pick:{picks['n']}":
                 raise Killed(kill_at)
-        elif stage == kill_at:
-            raise Killed(kill_at)
+        else:
+            left[stage] = info["left_s"]
+            if stage == kill_at:
+                raise Killed(kill_at)
 
     with pytest.raises(Killed):
         learn(config, run, progress=killer)
     assert not (run / "summary.json").exists()
+    # An estimate of the time left once a round has finished, none before.
+    assert left["r01.collect"] is None
+    if kill_at == "final.seen.two-step":
+        assert left["r02.collect"] is not None and left["r02.collect"] > left["final.seen.two-step"] > 0
     learn(prepare_run(run, learn_preset("smoke"), None), run)
     before = json.loads((smoke_run / "summary.json").read_text())
     after = json.loads((run / "summary.json").read_text())
