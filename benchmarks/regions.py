@@ -32,6 +32,7 @@ from suction_data.dataset.relabel import slope_degrees
 from suction_data.geometry import GRID_SIZE, grid_points
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, wilson
+from suction_loop.files import STATE, read_json
 from suction_loop.learn import FINAL_SEED, last_trained_round
 from suction_train.checkpoint import load_run
 from suction_train.detector import TwoStepDetector
@@ -105,7 +106,7 @@ def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> 
 
 
 def own(run: Path, policy: str, side: str) -> PolicyResult | None:
-    r = json.loads((run / "state.json").read_text())["done"].get(f"final.{side}.{policy}")
+    r = read_json(run / "state.json", STATE)["done"].get(f"final.{side}.{policy}")
     return PolicyResult.from_json(r) if r else None
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, wilson
+from suction_loop.files import STATE, read_json
 from suction_loop.learn import FINAL_SEED, last_trained_round
 from suction_train.selection import SELECTIONS
 
@@ -33,7 +34,7 @@ def evaluate(
 ) -> dict[str, PolicyResult]:
     config = from_toml(run / "learn.toml")
     if reuse and selection == "kernel":
-        done = json.loads((run / "state.json").read_text())["done"]
+        done = read_json(run / "state.json", STATE)["done"]
         own = {side: done.get(f"final.{side}.{policy}") for side in ("seen", "unseen")}
         if all(own.values()):
             return {side: PolicyResult.from_json(r) for side, r in own.items()}

@@ -200,7 +200,7 @@ def evaluate(
                     objects=objects,
                     picks=picks,
                     seed=seed,
-                    out=out_dir / episodes_folder(name, objects, seed),
+                    out=episodes_folder(out_dir, name, objects, seed),
                 )
             )
     if not results:

@@ -135,9 +135,6 @@ class LearnConfig:
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"learn config {name}={getattr(self, name)!r} is not valid")
-        if self.unseen_objects == self.objects:
-            # The final test's unseen half would be the seen half again, reported twice.
-            raise TrainError(f"learn config unseen_objects must differ from objects ({self.objects!r})")
         from suction_loop.evaluate import POLICY_NAMES
 
         unknown = set(self.baselines) - set(POLICY_NAMES)

@@ -64,8 +64,11 @@ def read_frame(
 def _npy_metres(path: Path) -> np.ndarray:
     try:
         depth = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, EOFError) as exc:
         raise ConfigError(f"{path}: not a .npy array numpy can read without pickles ({exc})") from None
+    if isinstance(depth, np.lib.npyio.NpzFile):
+        depth.close()
+        raise ConfigError(f"{path}: an .npz archive, not one .npy array")
     if not isinstance(depth, np.ndarray) or depth.ndim != 2:
         raise ConfigError(f"{path}: depth must be one 2-D array (height x width)")
     if not np.issubdtype(depth.dtype, np.floating):

@@ -281,14 +281,18 @@ def table_ii(results: list[PolicyResult]) -> str:
     return "\n".join(lines)
 
 
-def episodes_folder(policy: str, objects: str, seed: int) -> str:
-    """The name of one evaluation's episodes folder inside ``--out``. A catalog folder is named by
-    its last part and a digest of its full path: its path would nest the folder, and two folders
-    of one name must not share episodes."""
-    if objects not in CATALOGS:
-        path = Path(objects).expanduser().resolve()
-        objects = f"{path.name or 'objects'}-{hashlib.sha1(str(path).encode()).hexdigest()[:8]}"
-    return f"{policy}-{objects}-{seed}"
+def episodes_folder(out: Path, policy: str, objects: str, seed: int) -> Path:
+    """One evaluation's episodes folder inside ``out``. A catalog folder is named by its last part
+    and a digest of its full path: its path would nest the folder, and two folders of one name
+    must not share episodes. An evaluation begun before this naming (``POLICY-OBJECTS-SEED`` with
+    the catalog as given) continues in its folder."""
+    if objects in CATALOGS:
+        return out / f"{policy}-{objects}-{seed}"
+    legacy = out / f"{policy}-{objects}-{seed}"
+    if (legacy / "collection.json").exists():
+        return legacy
+    path = Path(objects).expanduser().resolve()
+    return out / f"{policy}-{path.name or 'objects'}-{hashlib.sha1(str(path).encode()).hexdigest()[:8]}-{seed}"
 
 
 def read_results(out: Path) -> list[PolicyResult]:

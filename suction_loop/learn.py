@@ -69,7 +69,7 @@ def _stage(state: _State, name: str, fn: Callable[[], Any], progress: Progress |
     if state.done(name):
         return state.get(name)
     if progress:
-        progress(name, {"left_s": time_left(state.config, state.data["done"])})
+        progress(name, {"left_s": time_left(state.config, state.data["done"], starting=name)})
     t0 = time.perf_counter()
     result = fn()
     if isinstance(result, dict):
@@ -142,6 +142,10 @@ def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None)
         # the corrected command as "other settings".
         check_catalog_name(config.objects)
         check_catalog_name(config.unseen_objects)
+        if config.unseen_objects == config.objects:
+            # The final test's unseen half would be the seen half again, reported twice. (Checked
+            # for new runs only: a folder made before the check still resumes.)
+            raise TrainError(f"unseen_objects must differ from objects ({config.objects!r})")
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(stored, to_toml(config).encode())
     return config

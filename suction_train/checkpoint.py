@@ -84,8 +84,13 @@ def load_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimiz
         raise CheckpointError(f"cannot resume from {run}: {exc}") from None
     # Like the tensors beside it, last.json names the run format; older files without it read as 1.0.
     version = str(doc.pop("version", RUN_VERSION))
-    if doc.pop("format", RUN_FORMAT) != RUN_FORMAT or version.split(".")[0] != RUN_VERSION.split(".")[0]:
-        raise CheckpointError(f"cannot resume from {run}: {LAST_JSON} is not {RUN_FORMAT} {RUN_VERSION}")
+    if doc.pop("format", RUN_FORMAT) != RUN_FORMAT:
+        raise CheckpointError(f"cannot resume from {run}: {LAST_JSON} is not a {RUN_FORMAT} file")
+    if version.split(".")[0] != RUN_VERSION.split(".")[0]:
+        raise CheckpointError(
+            f"cannot resume from {run}: {LAST_JSON} is {RUN_FORMAT} {version}, this toolkit resumes "
+            f"{RUN_VERSION.split('.')[0]}.x; use the toolkit that wrote it, or a new --out"
+        )
     _plain(model).load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
     state: dict[int, dict[str, Any]] = {}
     for key, value in tensors.items():

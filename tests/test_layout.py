@@ -1,5 +1,5 @@
-"""Who may import whom (README "Layout", after ARCHITECTURE.md): checked on the source, so that a
-convenient import across the layers fails here rather than in a user's install."""
+"""Who may import whom (the README's "Layout"): checked on the source, so that a convenient
+import across the layers fails here rather than in a user's install."""
 
 from __future__ import annotations
 

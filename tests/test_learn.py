@@ -72,6 +72,10 @@ def test_time_left_follows_the_recorded_stages() -> None:
     done["r02.collect"] = {"seconds": 12}
     done["final.seen.random"] = {"seconds": 1}
     assert time_left(config, done) == pytest.approx(1 + 40 + 5 + 8 + 6 + 6 * 2)
+    # Stopped early at the target: the final tests are all that is left.
+    assert time_left(config, done, starting="final.seen.two-step") == pytest.approx(6 * 2)
+    # With warm starts round 1 trains longer than the rest: no estimate from it alone.
+    assert time_left(learn_preset("smoke", sgpa_warm_epochs=2), done) is None
     assert [format_left(s) for s in (None, 10, 600, 3900)] == [
         "", "about 1 min left", "about 10 min left", "about 1 h 05 min left"
     ]  # fmt: skip
@@ -426,12 +430,18 @@ def test_detect_on_a_frame_from_disk(
     assert e.value.code == 1 and "are both sgpa runs; give one" in capsys.readouterr().err
 
 
-def test_evaluation_folders_of_catalog_folders_stay_inside_out() -> None:
+def test_evaluation_folders_of_catalog_folders_stay_inside_out(tmp_path: Path) -> None:
     from suction_loop.evaluate import episodes_folder
 
-    assert episodes_folder("two-step", "seen", 3) == "two-step-seen-3"
-    a, b = episodes_folder("random", "/data/a/objs", 0), episodes_folder("random", "/data/b/objs/", 0)
-    assert a.startswith("random-objs-") and a.endswith("-0") and "/" not in a and a != b
+    assert episodes_folder(tmp_path, "two-step", "seen", 3) == tmp_path / "two-step-seen-3"
+    a = episodes_folder(tmp_path, "random", "/data/a/objs", 0)
+    b = episodes_folder(tmp_path, "random", "/data/b/objs/", 0)
+    assert a.parent == b.parent == tmp_path and a.name.startswith("random-objs-") and a.name.endswith("-0")
+    assert a != b
+    # An evaluation begun under the old name continues there.
+    (tmp_path / "random-mugs-0").mkdir()
+    (tmp_path / "random-mugs-0" / "collection.json").write_text("{}")
+    assert episodes_folder(tmp_path, "random", "mugs", 0) == tmp_path / "random-mugs-0"
 
 
 def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) -> None:

@@ -152,7 +152,7 @@ def test_keep_last_keeps_the_last_epoch_and_runs_from_before_it_resume(tmp_path:
     state = json.loads((tmp_path / "old" / "last.json").read_text())
     assert (state.pop("format"), state.pop("version")) == ("suction-run", "1.0")
     (tmp_path / "old" / "last.json").write_text(json.dumps({**state, "version": "2.0"}))
-    with pytest.raises(TrainError, match="last.json is not suction-run 1.0"):
+    with pytest.raises(TrainError, match=r"last.json is suction-run 2.0, this toolkit resumes 1.x"):
         train(dataset, tmp_path / "old", preset("smoke", "sgpa", epochs=2))
     (tmp_path / "old" / "last.json").write_text(json.dumps(state))
     assert train(dataset, tmp_path / "old", preset("smoke", "sgpa", epochs=2)).resumed_from == 1

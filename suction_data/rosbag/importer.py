@@ -655,6 +655,9 @@ def import_rosbag(
     for tmp, path in zip(partial, paths, strict=True):
         if tmp.exists():
             os.replace(tmp, path)
+        else:
+            # Every pick of it was skipped: an earlier import's file of that name is not this one's.
+            path.unlink(missing_ok=True)
     return ImportReport(
         bag=bag,
         episodes=[p for p, n in zip(paths, writer.attempts, strict=True) if n],
