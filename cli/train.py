@@ -11,7 +11,6 @@ from rich.progress import TextColumn
 
 from cli.console import out, progress
 from suction_train.config import PRESETS, preset
-from suction_train.train import train as run_training
 
 app = typer.Typer(help="Train SGPA-Net or FRE-Net (paper Table I, or a faster preset).", no_args_is_help=True)
 
@@ -50,6 +49,8 @@ PretrainedOpt = Annotated[
 
 
 def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
+    from suction_train.train import train as run_training
+
     no_weights = overrides.get("pretrained") == "none"
     config = preset(
         preset_name, task, **{k: v for k, v in overrides.items() if not (k == "pretrained" and no_weights)}

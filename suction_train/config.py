@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from suction_train.errors import TrainError
-from suction_train.models import Task, model_spec
+
+if TYPE_CHECKING:
+    from suction_train.models import Task
 
 Precision = Literal["auto", "fp32", "bf16"]
 
@@ -40,6 +42,9 @@ class TrainConfig:
     init_from: str | None = None
 
     def __post_init__(self) -> None:
+        # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
+        from suction_train.models import model_spec
+
         spec = model_spec(self.model)
         if spec.task != self.task:
             raise TrainError(f"model {self.model!r} is a {spec.task} model, not {self.task}")

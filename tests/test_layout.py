@@ -4,6 +4,7 @@ import across the layers fails here rather than in a user's install."""
 from __future__ import annotations
 
 import ast
+import subprocess
 import sys
 from pathlib import Path
 
@@ -58,3 +59,10 @@ def test_each_package_imports_only_what_the_layout_allows(package: str) -> None:
 def test_the_checker_sees_imports_inside_functions() -> None:
     # A lazy import counts as much as one at the top: sim_collect must not reach torch either way.
     assert "huggingface_hub" in imports("suction_data")["suction_data/dataset/hub.py"]
+
+
+def test_the_cli_starts_without_torch() -> None:
+    # `suction --help` and the data commands should not pay torch's import (seconds on a small CPU).
+    code = "import sys, cli.main; print(sorted({'torch', 'pybullet'} & set(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]", done.stdout
