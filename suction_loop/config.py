@@ -145,6 +145,12 @@ class LearnConfig:
     def rounds(self) -> int:
         return -(-self.budget // self.round_picks)
 
+    def final_tests(self) -> list[tuple[str, str, str]]:
+        """The final tests in the order they run, as (side, policy, objects): the two-step on both
+        object sets, then the baselines in the seen objects' scenes."""
+        return [("seen", "two-step", self.objects), ("unseen", "two-step", self.unseen_objects),
+                *(("seen", b, self.objects) for b in self.baselines)]  # fmt: skip
+
     def detector_kw(self) -> dict[str, Any]:
         """The settings every detector of the run is built with (``TwoStepDetector``'s keywords):
         its greedy picks, round tests, final tests, and benchmarks that rebuild them."""

@@ -288,11 +288,8 @@ def _final(
 ) -> list[dict[str, Any]]:
     """The final tests of the latest networks on seen and unseen objects, and the baselines on
     the very scenes the networks were tested in."""
-    plan = [("two-step", config.objects), ("two-step", config.unseen_objects)]
-    plan += [(b, config.objects) for b in config.baselines]
     results = []
-    for name, objects in plan:
-        side = "seen" if objects == config.objects else "unseen"
+    for side, name, objects in config.final_tests():
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
             policy = make_eval_policy(name, last / "sgpa", last / "fre", **config.detector_kw())

@@ -34,7 +34,7 @@ def time_left(config: LearnConfig, done: dict[str, Any], starting: str = "") -> 
             if f"r{r:02d}.{s}" not in done and not starting.startswith("final."):
                 left += seconds[s] * (r / latest if s == "sgpa" else 1.0)
     per_test_pick = seconds["test"] / max(int(done[f"r{latest:02d}.test"].get("picks", 0)), 1)
-    finals = [f"final.seen.{p}" for p in ("two-step", *config.baselines)] + ["final.unseen.two-step"]
+    finals = [f"final.{side}.{policy}" for side, policy, _ in config.final_tests()]
     left += sum(config.final_picks * per_test_pick for name in finals if name not in done)
     return left
 
