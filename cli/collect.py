@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.progress import TextColumn
@@ -14,12 +14,10 @@ from rich.progress import TextColumn
 from cli.console import out, progress
 from cli.dataset import episode_files
 from sim_collect.camera import CAMERA_PRESETS
-from sim_collect.collector import CollectConfig, CollectResult, Progress
-from sim_collect.collector import collect as run_collect
-from sim_collect.cup import CupConfig
 from sim_collect.policies import POLICIES
-from sim_collect.replay import replay as run_replay
-from sim_collect.scene import SceneConfig
+
+if TYPE_CHECKING:
+    from sim_collect.collector import CollectResult, Progress
 
 
 def collect(
@@ -46,6 +44,12 @@ def collect(
              "else ~/.cache/suction-toolkit).")] = None,
 ) -> None:  # fmt: skip
     """Collect pick attempts in a simulated bin whose suction outcomes come from a physical seal model."""
+    # The simulator's modules load here, not for every command's start (``suction --help`` included).
+    from sim_collect.collector import CollectConfig
+    from sim_collect.collector import collect as run_collect
+    from sim_collect.cup import CupConfig
+    from sim_collect.scene import SceneConfig
+
     config = CollectConfig(
         out=out_dir, picks=picks, objects=objects, seed=seed, workers=workers, policy=policy, camera=camera,
         rearrange_every=rearrange_every, scene=SceneConfig(objects=(min_objects, max_objects)),
@@ -97,6 +101,8 @@ def replay(
     resume: Annotated[bool, typer.Option("--resume", help="Continue the replay in --out.")] = False,
 ) -> None:  # fmt: skip
     """Play recorded episodes (simulated or real) back through the collector's loop with a policy."""
+    from sim_collect.replay import replay as run_replay
+
     files = episode_files(episodes)
     result = _with_bar("replaying", None, lambda show: run_replay(
         files, out_dir, policy=policy, tolerance_px=tolerance_px, seed=seed, created=created, resume=resume,

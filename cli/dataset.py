@@ -9,8 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from cli.console import err, out, progress
-from suction_data.dataset import BuildConfig, DatasetError, build_dataset, read_manifest
-from suction_data.dataset.validate import validate_dataset
+from suction_data.dataset.format import DatasetError
 
 app = typer.Typer(
     help="Inspect, check, merge, filter, export, push and upgrade dataset folders.", no_args_is_help=True
@@ -78,6 +77,8 @@ def build(
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
+    from suction_data.dataset import BuildConfig, build_dataset
+
     given = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
@@ -161,6 +162,8 @@ def info(
     as_json: Annotated[bool, typer.Option("--json", help="Print the manifest's summary as JSON.")] = False,
 ) -> None:
     """Counts, class balance, split and shards of a dataset."""
+    from suction_data.dataset import read_manifest
+
     m = read_manifest(root)
     if as_json:
         keys = (
@@ -185,6 +188,8 @@ def validate(
     root: Annotated[Path, typer.Argument(help="Dataset folder.", exists=True, file_okay=False)],
 ) -> None:
     """Check shard hashes, schemas, versions and counts against the manifest."""
+    from suction_data.dataset.validate import validate_dataset
+
     report = validate_dataset(root)
     if report.ok:
         out.print(f"{root}: ok ({report.shards_checked} shards, {report.rows_checked} rows)", markup=False)

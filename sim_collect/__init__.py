@@ -6,35 +6,85 @@ same loop on any cell that implements ``robot.Cell`` (a lab's robot, ``docs/real
 model; ``policies`` the policy interface and the random policy. Nothing here imports torch.
 """
 
-from sim_collect.camera import CAMERA_PRESETS, CameraPreset, camera_preset
-from sim_collect.catalog import Catalog, ObjectKind, Primitive, load_catalog
-from sim_collect.collector import (
-    CollectConfig,
-    CollectResult,
-    LoopConfig,
-    Progress,
-    SimCell,
-    collect,
-    collect_cell,
-)
-from sim_collect.cup import CupConfig, PickResult, attempt_pick
-from sim_collect.errors import CatalogError, SimulationError
-from sim_collect.noise import DepthNoise
-from sim_collect.policies import POLICIES, Policy, RandomPolicy, make_policy
-from sim_collect.replay import ReplayCell, ReplayPolicy, replay
-from sim_collect.robot import (
-    Arm,
-    Camera,
-    Cell,
-    EpisodeInfo,
-    GroundTruth,
-    PickReport,
-    PickTarget,
-    RobotError,
-    VacuumSensor,
-)
-from sim_collect.scene import BinScene, SceneConfig, connect
-from sim_collect.seal import SealParams, evaluate_seal
+from typing import TYPE_CHECKING
+
+from suction_data.lazy import lazy_exports
+
+if TYPE_CHECKING:
+    from sim_collect.camera import CAMERA_PRESETS, CameraPreset, camera_preset
+    from sim_collect.catalog import Catalog, ObjectKind, Primitive, load_catalog
+    from sim_collect.collector import (
+        CollectConfig,
+        CollectResult,
+        LoopConfig,
+        Progress,
+        SimCell,
+        collect,
+        collect_cell,
+    )
+    from sim_collect.cup import CupConfig, PickResult, attempt_pick
+    from sim_collect.errors import CatalogError, SimulationError
+    from sim_collect.noise import DepthNoise
+    from sim_collect.policies import POLICIES, Policy, RandomPolicy, make_policy
+    from sim_collect.replay import ReplayCell, ReplayPolicy, replay
+    from sim_collect.robot import (
+        Arm,
+        Camera,
+        Cell,
+        EpisodeInfo,
+        GroundTruth,
+        PickReport,
+        PickTarget,
+        RobotError,
+        VacuumSensor,
+    )
+    from sim_collect.scene import BinScene, SceneConfig, connect
+    from sim_collect.seal import SealParams, evaluate_seal
+
+_EXPORTS = {
+    "CAMERA_PRESETS": "camera",
+    "CameraPreset": "camera",
+    "camera_preset": "camera",
+    "Catalog": "catalog",
+    "ObjectKind": "catalog",
+    "Primitive": "catalog",
+    "load_catalog": "catalog",
+    "CollectConfig": "collector",
+    "CollectResult": "collector",
+    "LoopConfig": "collector",
+    "Progress": "collector",
+    "SimCell": "collector",
+    "collect": "collector",
+    "collect_cell": "collector",
+    "CupConfig": "cup",
+    "PickResult": "cup",
+    "attempt_pick": "cup",
+    "CatalogError": "errors",
+    "SimulationError": "errors",
+    "DepthNoise": "noise",
+    "POLICIES": "policies",
+    "Policy": "policies",
+    "RandomPolicy": "policies",
+    "make_policy": "policies",
+    "ReplayCell": "replay",
+    "ReplayPolicy": "replay",
+    "replay": "replay",
+    "Arm": "robot",
+    "Camera": "robot",
+    "Cell": "robot",
+    "EpisodeInfo": "robot",
+    "GroundTruth": "robot",
+    "PickReport": "robot",
+    "PickTarget": "robot",
+    "RobotError": "robot",
+    "VacuumSensor": "robot",
+    "BinScene": "scene",
+    "SceneConfig": "scene",
+    "connect": "scene",
+    "SealParams": "seal",
+    "evaluate_seal": "seal",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "CAMERA_PRESETS",

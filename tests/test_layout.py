@@ -4,6 +4,7 @@ import across the layers fails here rather than in a user's install."""
 from __future__ import annotations
 
 import ast
+import importlib
 import subprocess
 import sys
 from pathlib import Path
@@ -63,6 +64,29 @@ def test_the_checker_sees_imports_inside_functions() -> None:
 
 def test_the_cli_starts_without_torch() -> None:
     # `suction --help` and the data commands should not pay torch's import (seconds on a small CPU).
-    code = "import sys, cli.main; print(sorted({'torch', 'pybullet'} & set(sys.modules)))"
+    assert loaded_by("cli.main", {"torch", "pybullet"}) == []
+
+
+def test_the_cli_starts_without_the_builder_and_the_simulator() -> None:
+    # Only the command that runs them should pay for them; the packages re-export them lazily.
+    heavy = {"pyarrow.compute", "suction_data.dataset.build", "sim_collect.collector", "sim_collect.scene"}
+    assert loaded_by("cli.main", heavy) == []
+
+
+@pytest.mark.parametrize("package", ["sim_collect", "suction_data.dataset"])
+def test_lazy_packages_export_what_they_list(package: str) -> None:
+    code = (
+        f"import {package} as p; missing = [n for n in p.__all__ if getattr(p, n, None) is None]; "
+        "print(missing, sorted(set(p._EXPORTS) ^ set(p.__all__)), set(p.__all__) <= set(dir(p)))"
+    )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
-    assert done.stdout.strip() == "[]", done.stdout
+    assert done.stdout.strip() == "[] [] True", done.stdout
+    with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
+        importlib.import_module(package).nothing_here  # noqa: B018
+
+
+def loaded_by(module: str, watched: set[str]) -> list[str]:
+    """Which of ``watched`` a fresh interpreter has loaded after importing ``module``."""
+    code = f"import sys, {module}; print(sorted(set({sorted(watched)!r}) & set(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    return ast.literal_eval(done.stdout.strip())
