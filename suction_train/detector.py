@@ -325,7 +325,7 @@ class TwoStepDetector:
         slope = None if self.rules.max_slope_deg is None else slope_degrees(depth_m, (k.fx + k.fy) / 2)
         scored: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-        def score(index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def scored_region(index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if index not in scored:
                 points = grid_points(regions[index])
                 blocked = self.blocked(depth_m, k, extrinsics, points, slope)
@@ -336,7 +336,7 @@ class TwoStepDetector:
         if self.mode == "two-step" and self.top_regions > 1:
             ts = time.perf_counter()
             head = [int(i) for i in order[: self.top_regions]]
-            best = [self._area_score(*score(i), exclude) for i in head]
+            best = [self._area_score(*scored_region(i), exclude) for i in head]
             # The region select_point would choose from over all K maps at once first; full ties
             # (and regions without a good point) keep FRE-Net's order.
             head = [head[j] for j in sorted(range(len(head)), key=lambda j: (-best[j][0], -best[j][1]))]
@@ -344,7 +344,7 @@ class TwoStepDetector:
             sgpa_time += time.perf_counter() - ts
         for index in order:
             ts = time.perf_counter()
-            points, blocked, prob = score(int(index))
+            points, blocked, prob = scored_region(int(index))
             tm = time.perf_counter()
             good, choice = self._choose(prob, points, exclude, blocked, depth_m)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good

@@ -120,6 +120,23 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
     assert det.empty and len(det.sgpa_maps) == 12 and det.region_index is None
 
 
+def test_a_chosen_point_without_depth_falls_back_to_the_next_region() -> None:
+    # A real camera's hole (black or shiny surfaces): the first region's best point has no depth
+    # reading within reach, so the detector must go on to the next regions, not fail. (Regions
+    # overlap: the second region's centre lies in the first's hole too.)
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    first = region_candidates(roi)[0]
+    depth = depth.copy()
+    depth[first.v0 : first.v1, first.u0 : first.u1] = np.nan
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    sgpa = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9))
+    det = TwoStepDetector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    assert det.region_index is not None and det.region_index > 0 and not det.empty
+    assert not first.contains(*det.pixel)
+    assert det.point is not None and np.isfinite(det.point).all()
+
+
 def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
     from suction_data.episode import read_episode
 
