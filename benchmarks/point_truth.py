@@ -2,7 +2,7 @@
 every point, not against a handful of picks.
 
     .venv/bin/python benchmarks/point_truth.py frames --out DIR [--frames 100] [--objects seen]
-    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 60]
+    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.5]
 
 ``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
@@ -26,8 +26,10 @@ It also reports the floor and the ceiling on the same frames: the share of candi
 pass (a random candidate), and the share of frames where any candidate passes; and what the rules
 take away (passing points they rule out). The lift is not simulated, so the rare ``dropped`` picks
 count as passes. Prints Markdown and writes
-``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold; 60 degrees as in the
-detector).
+``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold). ``score``'s defaults,
+60 degrees and the curvature rule off, are the detector's of when the benchmark was written (so
+that the commands in docs/benchmarks.md repeat their figures); pass ``--max-slope 40
+--max-planarity 1.5`` for today's detector.
 """
 
 from __future__ import annotations
@@ -397,9 +399,10 @@ def main() -> None:
     sc = sub.add_parser("score", help="rank the recorded frames' points by SGPA-Nets")
     sc.add_argument("folder", type=Path)
     sc.add_argument("--model", action="append", required=True, help="NAME=SGPA_RUN_FOLDER")
-    sc.add_argument("--max-slope", type=float, default=60.0, help="the detector's slope rule, degrees")
+    sc.add_argument("--max-slope", type=float, default=60.0,
+                    help="the slope rule, degrees (60, the default here; the detector's: 40)")  # fmt: skip
     sc.add_argument("--max-planarity", type=float, default=0.0,
-                    help="the detector's curvature rule, mm (0, the default here: off)")  # fmt: skip
+                    help="the curvature rule, mm (0, the default here: off; the detector's: 1.5)")  # fmt: skip
     dt = sub.add_parser("detect", help="run the detector on the recorded frames, with retries")
     dt.add_argument("folder", type=Path)
     dt.add_argument("--sgpa", type=Path, required=True, help="SGPA-Net run folder")
