@@ -29,6 +29,7 @@ test-all: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy suction_data suction_train sim_collect suction_loop cli
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/episode_io.py

@@ -79,7 +79,7 @@ def build(
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
     from suction_data.dataset import BuildConfig, build_dataset
 
-    given = {
+    given: dict[str, Any] = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
         "floor_z": floor_z,

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.progress import TextColumn
 
 from cli.console import out, progress
 from suction_train.config import PRESETS, preset
+
+if TYPE_CHECKING:
+    from suction_train.models import Task
 
 app = typer.Typer(help="Train SGPA-Net or FRE-Net (paper Table I, or a faster preset).", no_args_is_help=True)
 
@@ -48,13 +51,13 @@ PretrainedOpt = Annotated[
 ]
 
 
-def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
+def _run(task: Task, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
     from suction_train.train import train as run_training
 
     no_weights = overrides.get("pretrained") == "none"
     config = preset(
         preset_name, task, **{k: v for k, v in overrides.items() if not (k == "pretrained" and no_weights)}
-    )  # type: ignore[arg-type]
+    )
     if no_weights:
         config = replace(config, pretrained=None)
     metric = "val_average_precision" if task == "sgpa" else "val_mse"
@@ -81,7 +84,7 @@ def _run(task: str, dataset: Path, out_dir: Path, preset_name: str, **overrides:
     )
 
 
-def _command(task: str, doc: str):  # type: ignore[no-untyped-def]
+def _command(task: Task, doc: str):  # type: ignore[no-untyped-def]
     """One typer command per task; both take the same options."""
 
     def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,

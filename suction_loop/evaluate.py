@@ -119,7 +119,7 @@ def make_eval_policy(
     if name not in POLICY_NAMES:
         raise TrainError(f"unknown policy {name!r}; known: {', '.join(POLICY_NAMES)}")
     missing = [t for t, run in (("SGPA", sgpa_run), ("FRE", fre_run if name == "two-step" else "")) if run is None]
-    if missing:
+    if missing or sgpa_run is None:
         raise TrainError(
             f"policy {name} needs --model runs: an SGPA run (and an FRE run for two-step); "
             f"no {' or '.join(missing)} run was given"
@@ -152,8 +152,9 @@ def policy_identity(policy: Policy, name: str) -> str:
         if name == "full-coverage" and selection in CENTRING:
             recorded = "surface-centre"
         parts.append(f"selection={recorded}")
-    if name == "two-step" and getattr(inner, "top_regions", 1) != 1:
-        parts.append(f"top_regions={inner.top_regions}")
+    top_regions = getattr(inner, "top_regions", 1)
+    if name == "two-step" and top_regions != 1:
+        parts.append(f"top_regions={top_regions}")
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.

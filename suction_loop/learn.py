@@ -33,6 +33,7 @@ from suction_loop.time_left import time_left
 from suction_train.config import TrainConfig, preset
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
+from suction_train.models import Task
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
@@ -260,7 +261,7 @@ def sgpa_build_config(config: LearnConfig) -> BuildConfig:
     return replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
 
 
-def round_train_config(config: LearnConfig, run: Path, r: int, task: str) -> TrainConfig:
+def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> TrainConfig:
     """Round ``r``'s training of SGPA-Net or FRE-Net (``task``): from scratch, or with a warm
     start from round ``r - 1``'s network."""
     if task == "sgpa":

@@ -29,7 +29,8 @@ CONFIG, WEIGHTS, METRICS, LAST, LAST_JSON = "config.json", "model.safetensors", 
 
 
 def _plain(model: torch.nn.Module) -> torch.nn.Module:
-    return model.module if hasattr(model, "module") else model
+    inner = getattr(model, "module", None)  # DistributedDataParallel's wrapped model
+    return inner if isinstance(inner, torch.nn.Module) else model
 
 
 def _save_tensors(path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> None:

@@ -46,7 +46,7 @@ class InferenceNet:
         self.fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
         # A copy: the caller's model keeps its fp32 weights (it may be trained further).
         prepared = fold_for_inference(model)
-        self.model = prepared.to(rt.device, dtype=self.dtype, memory_format=self.fmt)
+        self.model = prepared.to(rt.device, dtype=self.dtype).to(memory_format=self.fmt)
         self._run = self.model.probability
         if compile:
             self._run = torch.compile(self.model.probability, dynamic=False, options={"freezing": True})
@@ -116,7 +116,7 @@ def fold_for_inference(model: TwoStreamNet) -> TwoStreamNet:
     made compiled VGG-16 slower than eager)."""
     out = copy.deepcopy(model).eval()
     for seq in [m for m in out.modules() if isinstance(m, torch.nn.Sequential)]:
-        layers, i, new = list(seq), 0, []
+        layers, i, new = list(seq), 0, list[torch.nn.Module]()
         while i < len(layers):
             a, b = layers[i], layers[i + 1] if i + 1 < len(layers) else None
             if isinstance(a, torch.nn.Conv2d) and isinstance(b, torch.nn.BatchNorm2d):

@@ -103,7 +103,8 @@ class TwoStreamNet(nn.Module):
         for m in self.modules():
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:
+                    nn.init.zeros_(m.bias)
             elif isinstance(m, nn.BatchNorm2d):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
@@ -203,9 +204,9 @@ def load_imagenet_trunks(model: TwoStreamNet, path: Path) -> None:
         try:
             stream.load_state_dict(features)
         except RuntimeError as exc:
-            first = str(exc).strip().splitlines()[1:2] or [str(exc)]
+            detail = str(exc).strip().splitlines()[1:2] or [str(exc)]
             raise CheckpointError(
-                f"{path} does not fit trunk {model.spec.trunk}: {first[0].strip()}"
+                f"{path} does not fit trunk {model.spec.trunk}: {detail[0].strip()}"
             ) from None
 
 

@@ -59,13 +59,13 @@ def runtime(precision: str, device: str | None = None) -> Runtime:
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     if device != "cpu" and torch.cuda.is_available():
-        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+        chosen = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
         fast = torch.cuda.is_bf16_supported()
     else:
-        device = torch.device("cpu")
+        chosen = torch.device("cpu")
         fast = bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
     bf16 = precision == "bf16" or (precision == "auto" and fast)
-    return Runtime(device, bf16, bf16 and device.type == "cpu", rank, world)
+    return Runtime(chosen, bf16, bf16 and chosen.type == "cpu", rank, world)
 
 
 def _init_distributed(rt: Runtime) -> None:
@@ -255,15 +255,15 @@ def train(
                 continue  # batch norm cannot train on one sample
             rgb, depth, target = _to(rt, rgb, depth, target)
             with _autocast(rt):
-                out = net(rgb, depth)
-            loss = loss_fn(out.float(), target)
+                logits = net(rgb, depth)
+            loss = loss_fn(logits.float(), target)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             seen += len(target)
             total_loss += float(loss.detach()) * len(target)
             if config.task == "sgpa":
-                correct += int((out.argmax(1) == target).sum())
+                correct += int((logits.argmax(1) == target).sum())
             if progress:
                 progress(epoch, step, steps, {"loss": total_loss / seen})
         elapsed = time.perf_counter() - t0

@@ -18,9 +18,19 @@ from suction_data.dataset.validate import validate_dataset
 class HubApi(Protocol):
     """The two calls of ``huggingface_hub.HfApi`` a push makes (tests pass a recording fake)."""
 
-    def create_repo(self, repo_id: str, **kwargs: Any) -> Any: ...
+    def create_repo(
+        self, repo_id: str, *, repo_type: str | None = ..., private: bool | None = ..., exist_ok: bool = ...
+    ) -> Any: ...
 
-    def upload_folder(self, **kwargs: Any) -> Any: ...
+    def upload_folder(
+        self,
+        *,
+        repo_id: str,
+        folder_path: str | Path,
+        repo_type: str | None = ...,
+        revision: str | None = ...,
+        commit_message: str | None = ...,
+    ) -> Any: ...
 
 
 @dataclass

@@ -247,7 +247,7 @@ def merge_datasets(
                 continue
             origin[entry["sha256"]] = str(root)
             taken.append((root, copy.deepcopy(entry)))
-    skipped = {}
+    skipped: dict[str, dict[str, Any]] = {}
     for manifest in manifests:
         for entry in manifest["skipped"]:
             if entry["sha256"] not in origin:
