@@ -101,7 +101,7 @@ def replay(
     resume: Annotated[bool, typer.Option("--resume", help="Continue the replay in --out.")] = False,
 ) -> None:  # fmt: skip
     """Play recorded episodes (simulated or real) back through the collector's loop with a policy."""
-    from sim_collect.replay import replay as run_replay
+    from sim_collect.playback import replay as run_replay
 
     files = episode_files(episodes)
     result = _with_bar("replaying", None, lambda show: run_replay(

@@ -25,8 +25,8 @@ if TYPE_CHECKING:
     from sim_collect.cup import CupConfig, PickResult, attempt_pick
     from sim_collect.errors import CatalogError, SimulationError
     from sim_collect.noise import DepthNoise
+    from sim_collect.playback import ReplayCell, ReplayPolicy, replay
     from sim_collect.policies import POLICIES, Policy, RandomPolicy, make_policy
-    from sim_collect.replay import ReplayCell, ReplayPolicy, replay
     from sim_collect.robot import (
         Arm,
         Camera,
@@ -66,9 +66,9 @@ _EXPORTS = {
     "Policy": "policies",
     "RandomPolicy": "policies",
     "make_policy": "policies",
-    "ReplayCell": "replay",
-    "ReplayPolicy": "replay",
-    "replay": "replay",
+    "ReplayCell": "playback",
+    "ReplayPolicy": "playback",
+    "replay": "playback",
     "Arm": "robot",
     "Camera": "robot",
     "Cell": "robot",

@@ -2,7 +2,7 @@
 
 ``run_episode`` is the loop (frame, policy, pick, vacuum, write) over any robot cell
 (``sim_collect.robot.Cell``): the pybullet bin (``SimCell``, here), a replay of recorded episodes
-(``sim_collect.replay``), or a lab's own robot (``collect_cell``, ``docs/real-robot.md``).
+(``sim_collect.replay``, in ``sim_collect.playback``), or a lab's own robot (``collect_cell``, ``docs/real-robot.md``).
 
 One episode is one bin arrangement: the bin is (re)filled, then picked at most
 ``rearrange_every`` times or until it is empty. Episode ``k`` of a collection draws everything

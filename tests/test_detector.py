@@ -123,7 +123,7 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
 def test_a_chosen_point_without_depth_falls_back_to_the_next_region() -> None:
     # A real camera's hole (black or shiny surfaces): the first region's best point has no depth
     # reading within reach, so the detector must go on to the next regions, not fail. (Regions
-    # overlap: the second region's centre lies in the first's hole too.)
+    # overlap: the second region's best point lies in the first's hole too.)
     rgb, depth = _frame()
     roi = PixelBox(*BIN_BOX)
     first = region_candidates(roi)[0]

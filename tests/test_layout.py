@@ -75,12 +75,19 @@ def test_the_cli_starts_without_the_builder_and_the_simulator() -> None:
 
 @pytest.mark.parametrize("package", ["sim_collect", "suction_data.dataset"])
 def test_lazy_packages_export_what_they_list(package: str) -> None:
+    # Each name is its module's object, whatever was imported before it (a name shared with a
+    # submodule would be the module once that submodule is imported, so none may be).
     code = (
-        f"import {package} as p; missing = [n for n in p.__all__ if getattr(p, n, None) is None]; "
-        "print(missing, sorted(set(p._EXPORTS) ^ set(p.__all__)), set(p.__all__) <= set(dir(p)))"
+        f"import importlib, {package} as p; "
+        "[importlib.import_module(f'{p.__name__}.{m}') for m in set(p._EXPORTS.values())]; "
+        "wrong = [n for n in p.__all__ "
+        "if getattr(p, n) is not getattr(importlib.import_module(f'{p.__name__}.{p._EXPORTS[n]}'), n)]; "
+        "print(wrong, sorted(set(p._EXPORTS) ^ set(p.__all__)), set(p.__all__) <= set(dir(p)))"
     )
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[] [] True", done.stdout
+    modules = {f.stem for f in (ROOT / package.replace(".", "/")).iterdir()}
+    assert not modules & set(importlib.import_module(package).__all__)
     with pytest.raises(AttributeError, match="no attribute 'nothing_here'"):
         importlib.import_module(package).nothing_here  # noqa: B018
 

@@ -11,8 +11,8 @@ import pytest
 
 from cli.main import main
 from sim_collect.collector import CollectConfig, LoopConfig, collect, collect_cell
+from sim_collect.playback import ReplayCell, replay
 from sim_collect.policies import RandomPolicy
-from sim_collect.replay import ReplayCell, replay
 from sim_collect.robot import NOT_HELD, EpisodeInfo, PickReport, PickTarget, RobotError
 from sim_collect.scene import SceneConfig
 from suction_data.episode import (
