@@ -54,7 +54,7 @@ def evaluate(run: Path, out: Path, k: int, side: str, picks: int | None) -> Poli
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
     rd = last_trained_round(run)
-    det = make_eval_policy("two-step", rd / "sgpa", rd / "fre", **config.detector_kw(), top_regions=k)
+    det = make_eval_policy("two-step", rd / "sgpa", rd / "fre", **{**config.detector_kw(), "top_regions": k})
     objects = config.objects if side == "seen" else config.unseen_objects
     result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.final_picks,
                              seed=FINAL_SEED, out=folder / "episodes")  # fmt: skip

@@ -24,6 +24,20 @@ def pick_point(
     return k.deproject(u, v, float(np.median(known)))
 
 
+def without_depth(depth_m: np.ndarray, points: np.ndarray, half: int = 2) -> np.ndarray:
+    """(N,) True at the ``(u, v)`` points where ``pick_point`` (same ``half``) has no reading to use:
+    a hole in a real camera's depth (black, shiny or transparent surfaces), where no pick can be
+    placed whatever a network thinks of the image."""
+    d = np.arange(-half, half + 1)
+    h, w = depth_m.shape
+    pts = np.asarray(points, dtype=np.intp)
+    # Clipping repeats border pixels instead of dropping them: the same set of pixels pick_point reads.
+    vv = np.clip(pts[:, 1, None, None] + d[None, :, None], 0, h - 1)
+    uu = np.clip(pts[:, 0, None, None] + d[None, None, :], 0, w - 1)
+    win = depth_m[vv, uu]
+    return ~(np.isfinite(win) & (win > 0)).any(axis=(1, 2))
+
+
 def surface_normal(
     depth_m: np.ndarray, k: CameraIntrinsics, u: int, v: int, half: int = 3, band_m: float = 0.005
 ) -> tuple[float, float, float]:

@@ -33,7 +33,7 @@ from suction_data.geometry import (
     grid_points,
     region_candidates,
 )
-from suction_data.surface import pick_point, surface_normal
+from suction_data.surface import pick_point, surface_normal, without_depth
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
@@ -230,8 +230,11 @@ class TwoStepDetector:
         points: np.ndarray,
         slope: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(N,) True where geometry rules a point out before the network's say."""
-        return self.rules.blocked(depth_m, _pinhole(k), _matrix(extrinsics), points, slope)
+        """(N,) True where geometry rules a point out before the network's say, or where the depth
+        has no reading to place a pick at."""
+        return without_depth(depth_m, points) | self.rules.blocked(
+            depth_m, _pinhole(k), _matrix(extrinsics), points, slope
+        )
 
     def _choose(
         self,

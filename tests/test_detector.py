@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from suction_data.geometry import PixelBox, grid_points, region_candidates
+from suction_data.surface import pick_point, without_depth
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.detector import TwoStepDetector
 from suction_train.inference import InferenceNet, compiled_batch
@@ -135,6 +136,39 @@ def test_a_chosen_point_without_depth_falls_back_to_the_next_region() -> None:
     assert det.region_index is not None and det.region_index > 0 and not det.empty
     assert not first.contains(*det.pixel)
     assert det.point is not None and np.isfinite(det.point).all()
+
+
+def test_without_depth_is_where_pick_point_has_no_reading() -> None:
+    rng = np.random.default_rng(0)
+    depth = np.full((60, 80), 0.8, np.float32)
+    for _ in range(12):  # holes of several sizes, some at the border
+        v, u, r = rng.integers(0, 60), rng.integers(0, 80), rng.integers(1, 6)
+        depth[max(v - r, 0) : v + r, max(u - r, 0) : u + r] = np.nan if rng.random() < 0.5 else 0.0
+    points = np.stack([rng.integers(0, 80, 500), rng.integers(0, 60, 500)], axis=1)
+    expected = [pick_point(depth, INTRINSICS, int(u), int(v)) is None for u, v in points]
+    assert without_depth(depth, points).tolist() == expected
+    assert 0 < sum(expected) < len(expected)
+
+
+def test_a_hole_inside_the_best_region_keeps_the_pick_in_that_region() -> None:
+    # The points without depth are ruled out like steep ones, so the region's other good points
+    # stay available instead of the whole region being given up.
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    first = region_candidates(roi)[0]
+    depth = depth.copy()
+    cu, cv = (first.u0 + first.u1) // 2, (first.v0 + first.v1) // 2
+    depth[cv - 20 : cv + 20, cu - 20 : cu + 20] = np.nan
+    # SGPA-Net likes the hole best (it is white in the image), so without the rule it would choose there.
+    rgb = rgb.copy()
+    rgb[cv - 20 : cv + 20, cu - 20 : cu + 20] = 255
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    sgpa = _Fixed("sgpa", lambda r, d: 0.6 + 0.39 * (r.mean(dim=(1, 2, 3)) > 1.5).float())
+    det = TwoStepDetector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    assert det.region_index == 0 and det.point is not None and np.isfinite(det.point).all()
+    u, v = det.pixel
+    assert not (abs(u - cu) < 18 and abs(v - cv) < 18)
+    assert det.blocked_maps[0].reshape(-1)[144]  # the region's centre point lies in the hole
 
 
 def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
