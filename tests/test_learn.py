@@ -6,6 +6,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -303,6 +306,25 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
     before = json.loads((smoke_run / "summary.json").read_text())
     after = json.loads((run / "summary.json").read_text())
     assert _outcome(after) == _outcome(before)
+
+
+@pytest.mark.parametrize(
+    ("script", "args"),
+    [
+        ("top_regions.py", ["--k", "2", "--picks", "2", "--objects", "seen"]),
+        ("selection.py", ["--picks", "2", "--selections", "kernel"]),
+    ],
+)
+def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: str, args: list[str]) -> None:
+    # The benchmarks that rebuild a run's detector break quietly when its settings grow (a keyword
+    # given twice): run each on the smoke run, two picks, as a user would.
+    root = Path(__file__).resolve().parent.parent
+    done = subprocess.run(
+        [sys.executable, str(root / "benchmarks" / script), str(smoke_run), "--out", str(tmp_path), *args],
+        cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "| run |" in done.stdout and "%" in done.stdout
 
 
 def test_a_rerun_with_other_settings_is_refused(smoke_run: Path) -> None:
