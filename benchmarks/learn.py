@@ -2,7 +2,7 @@
 several seeds, the baselines, the time per stage and the wall time.
 
     .venv/bin/python benchmarks/learn.py --preset cpu --seeds 0 1 2 --out runs/bench-learn [--budget N]
-        [--fre-label kernel-area|best-point|good-fraction]
+        [--fre-label kernel-area|best-point|best-logit|good-fraction]
 
 Each seed is a full `suction learn` run in OUT/seed-S (rerunning resumes them). Prints Markdown.
 """

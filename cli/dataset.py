@@ -59,7 +59,7 @@ def build(
     ] = None,
     fre_label: Annotated[
         str | None,
-        typer.Option(help="FRE label: best-point (default), kernel-area or good-fraction (the paper's)."),
+        typer.Option(help="FRE label: best-point (default), best-logit, kernel-area or good-fraction (the paper's)."),
     ] = None,
     point_rules: Annotated[
         bool | None,

@@ -43,7 +43,7 @@ def learn(
     schedule: Annotated[str | None, typer.Option(help="Equation (1): intended or printed.")] = None,
     fre_label: Annotated[
         str | None,
-        typer.Option(help="What FRE labels measure: best-point (default), kernel-area or good-fraction."),
+        typer.Option(help="What FRE labels measure: best-point (default), best-logit, kernel-area or good-fraction."),
     ] = None,
     selection: Annotated[
         str | None,

@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from suction_data.dataset import BuildConfig
-from suction_data.dataset.fre import FrameCrop, cut_frame, kernel_area, patches_at, score_regions
+from suction_data.dataset.fre import (
+    FrameCrop,
+    cut_frame,
+    kernel_area,
+    patches_at,
+    region_labels,
+    score_regions,
+)
 from suction_data.dataset.normalize import depth_input, depth_to_metres, rgb_input
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
 from suction_data.dataset.relabel import gradient_measure, relabel, slope_degrees
@@ -180,6 +187,23 @@ class ColumnScorer:
 
     def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
         return np.clip(rgb[:, 16, 16, 0].astype(np.float32) * 4 / 1000, 0, 1)
+
+
+def test_best_logit_label_is_best_point_on_the_logit_scale() -> None:
+    # Same order as best-point, but the saturated top is spread out: 0.95 and 0.999 far apart.
+    p = np.array([0.0, 0.5, 0.95, 0.999, 1.0], np.float32)
+    scores = np.zeros((5, 17, 17), np.float32)
+    scores[:, 3, 4] = p
+    allowed = np.ones_like(scores, bool)
+    labels, _ = region_labels(scores, allowed, 0.5, "best-logit")
+    logit = np.log(p[1:4].astype(np.float64) / (1 - p[1:4]))
+    assert labels[1:4] == pytest.approx((logit + 8) / 16, abs=1e-6)
+    assert labels[0] == 0.0 and labels[4] == 1.0  # no finite logit: the clip's ends
+    assert labels[3] - labels[2] > 0.2  # best-point: 0.049
+    best, _ = region_labels(scores, allowed, 0.5, "best-point")
+    assert (np.argsort(labels, kind="stable") == np.argsort(best, kind="stable")).all()
+    allowed[3, 3, 4] = False  # a ruled-out best point counts as 0, as in best-point
+    assert region_labels(scores, allowed, 0.5, "best-logit")[0][3] == 0.0
 
 
 def test_best_point_label_and_ruled_out_points() -> None:

@@ -80,6 +80,7 @@ _FRE_LABEL_WORDS = {
     "good-fraction": "the fraction of the points it calls good, as in the paper",
     "best-point": "its probability at the region's best point",
     "kernel-area": "its probabilities convolved with the paper's kernel E, at the region's best point",
+    "best-logit": "its probability at the region's best point, on the logit scale (clipped to +-8, mapped to 0-1)",
 }
 
 

@@ -24,7 +24,14 @@ from suction_data.geometry import KERNEL_E, PixelBox, grid_points
 #: detector chooses a point in the region (the kernel over the map of good points, P > 0.5): a
 #: lone confident point, which saturates ``best-point`` in most regions, is worth a tenth of a
 #: confident face, and a face of points at 0.45 is worth 0.45 though the detector takes none.
-FRE_LABELS = ("good-fraction", "best-point", "kernel-area")
+#: ``best-logit``: ``best-point`` on the logit scale, ``(clip(logit p, -L, L) + L) / 2L`` with
+#: ``L = BEST_LOGIT_RANGE``. Best-point labels put about half a frame's regions within 0.05 of its
+#: best (docs/benchmarks.md), so FRE-Net has nothing to rank them by; on this scale 0.95 and
+#: 0.999 lie 0.25 apart. The order of the regions is best-point's.
+FRE_LABELS = ("good-fraction", "best-point", "kernel-area", "best-logit")
+#: ``best-logit``'s logits beyond +-8 (p above 0.99966) count as 8: float32 probabilities of 1 have
+#: no finite logit, and SGPA-Net's confidence beyond that says little more about a pick.
+BEST_LOGIT_RANGE = 8.0
 
 
 class PatchScorer(Protocol):
@@ -128,6 +135,11 @@ def region_labels(
         labels = np.where(allowed, scores, 0.0).reshape(len(scores), -1).max(axis=1)
     elif label == "kernel-area":
         labels = kernel_area(np.where(allowed, scores, 0.0))
+    elif label == "best-logit":
+        best = np.where(allowed, scores, 0.0).reshape(len(scores), -1).max(axis=1).astype(np.float64)
+        with np.errstate(divide="ignore"):
+            logit = np.log(best) - np.log1p(-best)
+        labels = (np.clip(logit, -BEST_LOGIT_RANGE, BEST_LOGIT_RANGE) + BEST_LOGIT_RANGE) / (2 * BEST_LOGIT_RANGE)
     else:
         raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
     return labels.astype(np.float32), good
