@@ -215,6 +215,55 @@ def test_exception_inside_writer_keeps_attempts_and_finishes_file(tmp_path: Path
     assert len(episode.attempts) == 1 and episode.report.complete
 
 
+def _interrupt_second_attempt(monkeypatch: pytest.MonkeyPatch, writer: EpisodeWriter) -> None:
+    """Raise KeyboardInterrupt on the third message of the writer's second attempt."""
+    inner = writer._writer
+    assert inner is not None
+    add, calls = inner.add_message, []
+
+    def add_message(*args: object, **kw: object) -> None:
+        calls.append(kw.get("sequence"))
+        if calls.count(1) == 3:
+            raise KeyboardInterrupt
+        add(*args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(inner, "add_message", add_message)
+
+
+def test_an_attempt_cut_off_while_written_loses_only_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ctrl-C between an attempt's messages: the file must not end as a complete episode whose
+    # last attempt lacks channels, which no reader could take.
+    path = tmp_path / "ep.mcap"
+    rng = np.random.default_rng(2)
+    with pytest.raises(KeyboardInterrupt), EpisodeWriter(path, tiny_meta()) as writer:
+        writer.write(tiny_attempt(rng, 0))
+        _interrupt_second_attempt(monkeypatch, writer)
+        writer.write(tiny_attempt(rng, 1))
+    with pytest.warns(TruncatedEpisodeWarning):
+        episode = read_episode(path)
+    assert [a.index for a in episode.attempts] == [0] and not episode.report.complete
+    with pytest.raises(CorruptEpisodeError):
+        read_episode(path, strict=True)
+
+
+def test_a_finished_file_with_a_broken_last_attempt_keeps_the_complete_ones(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "ep.mcap"
+    rng = np.random.default_rng(3)
+    writer = EpisodeWriter(path, tiny_meta())
+    writer.open()
+    writer.write(tiny_attempt(rng, 0))
+    _interrupt_second_attempt(monkeypatch, writer)
+    with pytest.raises(KeyboardInterrupt):
+        writer.write(tiny_attempt(rng, 1))
+    writer._mid_attempt = False  # finish it anyway, as another writer might
+    writer.close()
+    with pytest.warns(TruncatedEpisodeWarning, match="cut off while being written"):
+        episode = read_episode(path)
+    assert [a.index for a in episode.attempts] == [0] and not episode.report.complete
+
+
 def test_a_writer_that_fails_to_start_closes_its_file_and_leaves_none(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -217,6 +217,13 @@ class EpisodeReader:
                 self._stop(group, why)
                 return
             if isinstance(record, DataEnd):
+                if group and fmt.TOPIC_VACUUM not in group:
+                    # The vacuum reading is an attempt's last message: without it the attempt was
+                    # cut off in writing, then the file finished (an older writer, or another
+                    # tool), and the complete attempts count, as in a cut file. A reading with
+                    # another channel missing is a broken writer, named below.
+                    self._stop(group, "its last attempt was cut off while being written")
+                    return
                 if group:
                     yield self._attempt(index, group)
                 self.report.complete = True

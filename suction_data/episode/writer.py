@@ -67,6 +67,7 @@ class EpisodeWriter:
         self._channels: dict[str, int] = {}
         self._next_index = 0
         self.attempts_written = 0
+        self._mid_attempt = False
         self.successes = 0
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -118,8 +119,12 @@ class EpisodeWriter:
         if self._writer is None:
             return
         try:
-            self._writer.finish()
-            self._sync()
+            # Cut off inside write() (Ctrl-C, a failing disk): finishing would put the attempt's
+            # first messages before the data-end record, a complete file with a broken last
+            # attempt. Left unfinished, it is what a kill leaves: its complete attempts readable.
+            if not self._mid_attempt:
+                self._writer.finish()
+                self._sync()
         finally:
             assert self._file is not None
             self._file.close()
@@ -167,11 +172,13 @@ class EpisodeWriter:
             messages.append((fmt.TOPIC_SIM_TRUTH, t_sim, codec.encode_sim_truth(attempt.sim, i)))
         # The vacuum reading goes last: it is the label, and marks the attempt complete.
         messages.append((fmt.TOPIC_VACUUM, t_result, codec.encode_vacuum(vacuum, i)))
+        self._mid_attempt = True
         for topic, stamp, data in messages:
             self._writer.add_message(
                 self._channels[topic], log_time=stamp, data=data, publish_time=stamp, sequence=i
             )
         self._writer.flush()
+        self._mid_attempt = False
         self._sync()
         self._next_index += 1
         self.attempts_written += 1
