@@ -329,6 +329,9 @@ def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: in
         path = plan.out / EPISODE_PATTERN.format(k)
         done = _kept(path, cell) if plan.resume else None
         if done is not None:
+            skip = getattr(policy, "skip", None)
+            if skip is not None:
+                skip(done)
             report("kept", (path, done))
         else:
             tmp = path.with_suffix(".mcap.partial") if path.exists() else path

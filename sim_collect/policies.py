@@ -23,7 +23,13 @@ from suction_data.surface import smooth_surface, surface_normal
 
 @runtime_checkable
 class Policy(Protocol):
-    """Chooses a pick in a frame; ``None`` means the bin looks empty."""
+    """Chooses a pick in a frame; ``None`` means the bin looks empty.
+
+    A policy whose choices depend on how many picks it has made (``suction_loop``'s greedy
+    schedule) may also define ``skip(attempts)``: a resumed collection calls it with the attempts
+    of each episode it keeps instead of replaying them, so that the episodes it collects again are
+    the ones an uninterrupted run would have made.
+    """
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None: ...
 

@@ -24,6 +24,10 @@ class MixedPolicy:
         self.greedy, self.explore, self.p = greedy, explore, p
         self.n = start
 
+    def skip(self, attempts: int) -> None:
+        """Count the picks of an episode a resumed collection keeps (``sim_collect.Policy``)."""
+        self.n += attempts
+
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
         use_greedy = self.greedy is not None and rng.random() < self.p(self.n)
         self.n += 1

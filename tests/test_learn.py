@@ -61,6 +61,27 @@ def test_mixed_policy_follows_the_schedule_and_explores_when_greedy_sees_nothing
     assert none_first(None, None, rng).policy == "random"  # type: ignore[arg-type, union-attr]
 
 
+def test_a_resumed_collection_repeats_the_schedule_of_an_uninterrupted_one(tmp_path: Path) -> None:
+    # The greedy share depends on the pick count: an episode collected again after a kill must
+    # see the count it would have seen, not the count at the restart.
+    from sim_collect import CollectConfig, RandomPolicy, collect, make_policy
+
+    def policy() -> MixedPolicy:
+        return MixedPolicy(make_policy("heuristic"), RandomPolicy(), lambda n: 0.0 if n < 3 else 1.0)
+
+    def run(out: Path, resume: bool) -> None:
+        cfg = CollectConfig(out=out, picks=6, objects="primitives", seed=3, rearrange_every=3,
+                            created="2026-01-01T00:00:00+00:00", resume=resume)  # fmt: skip
+        collect(cfg, policy=policy())
+
+    run(tmp_path / "whole", resume=False)
+    run(tmp_path / "cut", resume=False)
+    (tmp_path / "cut" / "episode-00001.mcap").unlink()  # killed before its second episode
+    run(tmp_path / "cut", resume=True)
+    for name in ("episode-00000.mcap", "episode-00001.mcap"):
+        assert (tmp_path / "cut" / name).read_bytes() == (tmp_path / "whole" / name).read_bytes(), name
+
+
 def test_time_left_follows_the_recorded_stages() -> None:
     from cli.console import format_left
     from suction_loop.time_left import time_left
