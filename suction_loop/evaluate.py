@@ -91,6 +91,8 @@ class PolicyResult:
     #: Failed picks per object touched (simulation ground truth; "none" where the cup touched no
     #: object); None where the result predates this field.
     failed_objects: dict[str, int] | None = None
+    #: The scenes' seed (``suction evaluate --seeds``); None where the result predates this field.
+    seed: int | None = None
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -224,7 +226,14 @@ def evaluate_policy(
         best_guess_successes=guess_successes,
         arrangements=len(paths),
         failed_objects=dict(failed.most_common()),
+        seed=seed,
     )
+
+
+def _names(results: list[PolicyResult]) -> list[str]:
+    """Each row's policy, with its seed where the rows have several (else rows look alike)."""
+    several = len({r.seed for r in results}) > 1
+    return [f"{r.policy} (seed {r.seed})" if several and r.seed is not None else r.policy for r in results]
 
 
 def results_markdown(results: list[PolicyResult]) -> str:
@@ -232,7 +241,7 @@ def results_markdown(results: list[PolicyResult]) -> str:
         "| policy | objects | picks | success | 95 % CI | region omission | best guesses (held) | decision ms (median / p95) | picks/hour |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in results:
+    for name, r in zip(_names(results), results, strict=True):
         rate = "n/a" if r.success_rate is None else f"{r.success_rate:.1%}"
         om = "-" if r.omission_rate is None else f"{r.omission_rate:.1%}"
         d = r.decision_ms.get("decide", {})
@@ -240,7 +249,7 @@ def results_markdown(results: list[PolicyResult]) -> str:
         pph = "-" if r.picks_per_hour is None else f"{r.picks_per_hour:.0f}"
         bg = "-" if r.best_guesses is None else f"{r.best_guesses} ({r.best_guess_successes})"
         lines.append(
-            f"| {r.policy} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
+            f"| {name} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
         )
     return "\n".join(lines)
 
@@ -254,11 +263,11 @@ def failures_markdown(results: list[PolicyResult], top: int = 3) -> str:
         # Sorted here: a result read back from JSON written with sorted keys is in name order.
         return sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
 
-    for r in results:
+    for name, r in zip(_names(results), results, strict=True):
         by = ", ".join(f"{k} {v}" for k, v in most_first(r.outcomes) if k != "held") or "-"
         worst = "-" if not r.failed_objects else ", ".join(
             f"{k} {v}" for k, v in most_first(r.failed_objects)[:top])  # fmt: skip
-        lines.append(f"| {r.policy} | {r.objects} | {r.picks - r.successes} of {r.picks} | {by} | {worst} |")
+        lines.append(f"| {name} | {r.objects} | {r.picks - r.successes} of {r.picks} | {by} | {worst} |")
     return "\n".join(lines)
 
 
@@ -338,20 +347,23 @@ def bar_chart(results: list[PolicyResult], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    labels = [f"{r.policy}\n({r.objects})" for r in results]
+    labels = [f"{name}\n({r.objects})" for name, r in zip(_names(results), results, strict=True)]
     rates = [100 * (r.success_rate or 0) for r in results]
     err = [
         [100 * ((r.success_rate or 0) - r.ci95[0]) for r in results],
         [100 * (r.ci95[1] - (r.success_rate or 0)) for r in results],
     ]
     fig, ax = plt.subplots(figsize=(max(5, 1.3 * len(results)), 3.6), dpi=110)
+    # Numbered positions: bars with equal labels would otherwise share one.
+    x = list(range(len(results)))
     ax.bar(
-        labels,
+        x,
         rates,
         yerr=err,
         capsize=4,
         color=["tab:green" if r.policy == "two-step" else "tab:gray" for r in results],
     )
+    ax.set_xticks(x, labels)
     ax.set_ylabel("suction success (%)")
     ax.set_ylim(0, 100)
     ax.set_title(title)

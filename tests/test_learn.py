@@ -123,6 +123,21 @@ def test_failure_table_lists_the_most_failed_first() -> None:
     assert "| shear 10, gap 3, not_planar 2 | 036_wood_block 10, 002_master_chef_can 2, 014_lemon 1 |" in row
 
 
+def test_results_of_several_seeds_are_told_apart(tmp_path: Path) -> None:
+    # `suction evaluate --seeds 0 --seeds 1`: the rows and the chart's bars must say which is which.
+    from suction_loop.evaluate import PolicyResult, bar_chart, failures_markdown, results_markdown
+
+    rows = [PolicyResult("random", "seen", 10, s, s / 10, (0.1, 0.9), None, seed=seed) for seed, s in ((0, 3), (1, 5))]
+    table, failures = results_markdown(rows), failures_markdown(rows)
+    assert "| random (seed 0) | seen | 10 | 30.0% |" in table and "| random (seed 1) | seen | 10 | 50.0% |" in table
+    assert "| random (seed 1) |" in failures
+    assert "(seed" not in results_markdown(rows[:1])  # one seed: rows as before
+    old = PolicyResult.from_json({k: v for k, v in rows[0].to_json().items() if k != "seed"})
+    assert old.seed is None  # results saved before the field read back
+    bar_chart(rows, tmp_path / "chart.png", "two seeds")
+    assert (tmp_path / "chart.png").stat().st_size > 0
+
+
 def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> None:
     sizes = {"r01": [1], "r02": [3], "r03": [2, 3]}
     for rd, ns in sizes.items():
