@@ -23,7 +23,7 @@ from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
-from suction_loop.files import RESULTS, read_json, write_json
+from suction_loop.files import DECISIONS, RESULTS, read_json, write_json
 from suction_train.detector import TwoStepDetector
 from suction_train.errors import TrainError
 from suction_train.selection import CENTRING
@@ -48,13 +48,23 @@ def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 class _Timed:
-    """Times each decision and keeps the detector's per-stage timings."""
+    """Times each decision and keeps the detector's per-stage timings, in ``record`` too: a resumed
+    evaluation keeps its episodes without deciding them again, and their times with them. (The
+    decisions of an episode cut by a kill, then made again, count twice: real times either way.)"""
 
-    def __init__(self, policy: Policy) -> None:
-        self.policy = policy
+    def __init__(self, policy: Policy, record: Path, resume: bool) -> None:
+        self.policy, self.record = policy, record
         self.name = getattr(policy, "name", "policy")
         self.seconds: list[float] = []
         self.stages: list[dict[str, float]] = []
+        if resume and record.is_file():
+            saved = read_json(record, DECISIONS)
+            self.seconds, self.stages = list(saved["seconds"]), list(saved["stages"])
+
+    def skip(self, attempts: int) -> None:
+        skip = getattr(self.policy, "skip", None)
+        if skip is not None:
+            skip(attempts)
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
         t0 = time.perf_counter()
@@ -64,6 +74,7 @@ class _Timed:
         det = getattr(inner, "last", None)
         if det is not None:
             self.stages.append(dict(det.timings))
+        write_json(self.record, DECISIONS, {"seconds": self.seconds, "stages": self.stages})
         return action
 
 
@@ -171,8 +182,8 @@ def evaluate_policy(
 ) -> PolicyResult:
     """Run ``picks`` test picks with ``policy`` in the scenes of ``seed`` (offset away from
     training seeds); the episodes go to ``out``. Rerunning continues a cut evaluation."""
-    timed = _Timed(policy)
     resume = (out / "collection.json").exists()
+    timed = _Timed(policy, out / "decisions.json", resume)
     # The policy's identity is part of what a resumed evaluation must match, so that episodes of
     # one model are never counted as another's.
     config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,

@@ -1,5 +1,5 @@
 """The loop's JSON files (a run's ``state.json`` and ``summary.json``, an evaluation's
-``results.json``): each names its format and version, and is replaced atomically."""
+``results.json`` and each episodes folder's ``decisions.json``): each names its format and version, and is replaced atomically."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from suction_train.errors import TrainError
 #: ``MAJOR.MINOR`` as in ``docs/versioning.md``: a minor adds keys, a major changes what one means.
 LOOP_FILES_VERSION = "1.0"
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
+DECISIONS = "suction-evaluation-decisions"
 
 
 def write_json(path: Path, kind: str, body: dict[str, Any]) -> None:
@@ -43,4 +44,4 @@ def read_json(path: Path, kind: str) -> dict[str, Any]:
     return doc
 
 
-__all__ = ["LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]
+__all__ = ["DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]

@@ -123,6 +123,20 @@ def test_failure_table_lists_the_most_failed_first() -> None:
     assert "| shear 10, gap 3, not_planar 2 | 036_wood_block 10, 002_master_chef_can 2, 014_lemon 1 |" in row
 
 
+def test_a_rerun_evaluation_keeps_its_decision_times(tmp_path: Path) -> None:
+    # The kept episodes are not decided again, so their times must come from the first run.
+    from sim_collect.policies import make_policy
+    from suction_loop.evaluate import evaluate_policy
+
+    def run() -> object:
+        return evaluate_policy(make_policy("heuristic"), "heuristic", objects="primitives", picks=3, seed=0, out=tmp_path)
+
+    first, again = run(), run()
+    assert first.decision_ms["decide"] and again.decision_ms == first.decision_ms  # type: ignore[attr-defined]
+    assert again.picks_per_hour == first.picks_per_hour  # type: ignore[attr-defined]
+    assert json.loads((tmp_path / "decisions.json").read_text())["format"] == "suction-evaluation-decisions"
+
+
 def test_results_of_several_seeds_are_told_apart(tmp_path: Path) -> None:
     # `suction evaluate --seeds 0 --seeds 1`: the rows and the chart's bars must say which is which.
     from suction_loop.evaluate import PolicyResult, bar_chart, failures_markdown, results_markdown
