@@ -251,6 +251,14 @@ def folder_catalog(folder: Path, *, cache_dir: Path | None = None) -> Catalog:
             raise CatalogError(f"cannot read {config}: {exc}") from None
         if not isinstance(options, dict) or set(options) - {"defaults", "objects"}:
             raise CatalogError(f"{config} must be an object with 'defaults' and/or 'objects'")
+        per = options.get("objects", {})
+        if not isinstance(options.get("defaults", {}), dict) or not isinstance(per, dict) or not all(
+            isinstance(v, dict) for v in per.values()
+        ):
+            raise CatalogError(
+                f"{config}: 'defaults' and each entry of 'objects' must be objects of options, "
+                'e.g. {"objects": {"mug.stl": {"mass": 0.3}}}'
+            )
     defaults = {"mass": 0.2, "scale": 1.0, **options.get("defaults", {})}
     per_file: dict = options.get("objects", {})
     files = sorted(f for f in folder.iterdir() if f.suffix.lower() in (".urdf", ".obj", ".stl"))

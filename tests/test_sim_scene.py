@@ -158,6 +158,10 @@ def test_bad_catalogs_fail_with_a_clear_message(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(CatalogError, match=r"no \.urdf"):
         load_catalog(tmp_path / "empty")
+    for bad in ({"defaults": [1]}, {"objects": {"big.stl": 0.3}}, {"objects": ["big.stl"]}):
+        (tmp_path / "mm" / "catalog.json").write_text(json.dumps(bad))
+        with pytest.raises(CatalogError, match="must be objects of options"):
+            load_catalog(tmp_path / "mm", cache_dir=tmp_path / "c")
 
 
 def test_builtin_catalogs_have_enough_kinds():
