@@ -76,6 +76,10 @@ COLLECTION_FILE = "collection.json"
 COLLECTION_FORMAT = "suction-collection"
 COLLECTION_VERSION = "1.0"
 EPISODE_PATTERN = "episode-{:05d}.mcap"
+#: Beside an episode its policy ended before the planned attempts (it returned None: nothing
+#: pickable, or a detector declining): a resume then counts the episode as finished.
+ENDED_SUFFIX = ".ended.json"
+ENDED_FORMAT = "suction-episode-ended"
 #: Configuration keys that must match for ``resume`` to continue a collection.
 _RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup")
 
@@ -247,9 +251,10 @@ def _episode_meta(info: EpisodeInfo, plan: _Plan, k: int, planned: int) -> Episo
 
 def run_episode(
     cell: Cell, policy: Policy, plan: _Plan, k: int, budget: int, path: Path, report: Report
-) -> int | None:
+) -> tuple[int, bool] | None:
     """Episode ``k``: the cell readies the bin, then up to ``budget`` attempts go into ``path``.
-    Returns the attempts written, or None (and writes nothing) when the cell has no episode ``k``."""
+    Returns the attempts written and whether the policy ended the episode, or None (and writes
+    nothing) when the cell has no episode ``k``."""
     rng = episode_rng(plan.seed, k)
     info = cell.begin_episode(k, rng)
     if info is None:
@@ -271,7 +276,7 @@ def run_episode(
             roi = info.bin_roi or PixelBox(0, 0, intr.width, intr.height)
             action = policy(frame, roi, rng)
             if action is None:
-                break
+                return writer.attempts_written, True
             u, v = action.pixel
             if not (0 <= u < intr.width and 0 <= v < intr.height):
                 raise RobotError(f"policy {plan.policy_name!r} chose pixel {action.pixel} outside the image")
@@ -287,11 +292,16 @@ def run_episode(
             writer.write(Attempt(writer.next_index, frame, action, reading, truth))
             report("attempt", outcome_of(reading, truth))
             cell.arm.place(reading.held)
-        return writer.attempts_written
+        return writer.attempts_written, False
+
+
+def _ended_marker(path: Path) -> Path:
+    return path.with_name(path.stem + ENDED_SUFFIX)
 
 
 def episode_finished(path: Path) -> int | None:
-    """Attempts in a finished episode file, or None when it is missing or was cut short."""
+    """Attempts in a finished episode file, or None when it is missing or was cut short. Finished:
+    the planned attempts, an emptied bin, or an end its policy chose (recorded beside it)."""
     if not path.exists():
         return None
     try:
@@ -304,7 +314,11 @@ def episode_finished(path: Path) -> int | None:
         return n
     if n and ep.attempts[-1].sim is not None and ep.attempts[-1].sim.values.get("objects_remaining") == 0:
         return n
-    return None
+    try:
+        ended = json.loads(_ended_marker(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return n if isinstance(ended, dict) and ended.get("attempts") == n else None
 
 
 def _kept(path: Path, cell: Cell) -> int | None:
@@ -334,12 +348,19 @@ def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: in
                 skip(done)
             report("kept", (path, done))
         else:
+            marker = _ended_marker(path)
+            marker.unlink(missing_ok=True)
             tmp = path.with_suffix(".mcap.partial") if path.exists() else path
-            done = run_episode(cell, policy, plan, k, budget, tmp, report)
-            if done is None:
+            outcome = run_episode(cell, policy, plan, k, budget, tmp, report)
+            if outcome is None:
                 return
+            done, ended = outcome
             if tmp != path:
                 os.replace(tmp, path)
+            if ended:
+                body = {"format": ENDED_FORMAT, "version": "1.0", "attempts": done}
+                marker.with_suffix(".tmp").write_text(json.dumps(body) + "\n")
+                os.replace(marker.with_suffix(".tmp"), marker)
             report("episode", (path, done))
         if done == 0:
             # An empty arrangement (every object bounced out, or the policy sees nothing):

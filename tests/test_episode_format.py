@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
@@ -109,16 +109,32 @@ def _read_bytes(tmp_path: Path, data: bytes, name: str):
     return episode, [w for w in caught if issubclass(w.category, TruncatedEpisodeWarning)]
 
 
+def _metadata_end(tmp_path: Path, data: bytes) -> int:
+    """The shortest prefix of ``data`` that reads as an episode (its metadata is whole), found by
+    bisection: about 430 bytes here, which depends on the metadata's size."""
+    lo, hi = 0, len(data)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        try:
+            _read_bytes(tmp_path, data[:mid], "probe.mcap")
+            hi = mid
+        except (NotAnEpisodeError, CorruptEpisodeError):
+            lo = mid + 1
+    return lo
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(fraction=st.floats(0.0, 1.0, exclude_max=True))
+@example(fraction=0.0076)  # inside the metadata record, past the 400 bytes once assumed
 def test_cut_file_reads_up_to_last_complete_attempt(tmp_path: Path, episode_bytes, fraction: float) -> None:
     data, attempts = episode_bytes
     cut = int(len(data) * fraction)
     try:
         episode, warned = _read_bytes(tmp_path, data[:cut], f"cut-{cut}.mcap")
     except (NotAnEpisodeError, CorruptEpisodeError) as exc:
-        # Cut before the metadata: nothing to read, said clearly.
-        assert cut < 400 and ("cut short" in str(exc) or "not an MCAP" in str(exc) or "empty" in str(exc))
+        # Cut before the metadata's end: nothing to read, said clearly.
+        assert cut < _metadata_end(tmp_path, data)
+        assert "cut short" in str(exc) or "not an MCAP" in str(exc) or "empty" in str(exc)
         return
     if episode.report.complete:
         # Cut inside the summary, after the data: nothing was lost.

@@ -59,6 +59,31 @@ def test_episode_contents(tmp_path):
     assert result.successes == sum(a.vacuum.held for e in result.episodes for a in read_episode(e).attempts)
 
 
+def test_an_episode_its_policy_ended_is_finished_on_resume(tmp_path):
+    # A detector that declines (or a policy that sees nothing) ends an episode early; a resume must
+    # keep it rather than decide its picks again.
+    from sim_collect.policies import RandomPolicy
+
+    class EveryOther:
+        def __init__(self) -> None:
+            self.calls, self.inner = 0, RandomPolicy()
+
+        def __call__(self, frame, roi, rng):
+            self.calls += 1
+            return None if self.calls % 2 == 0 else self.inner(frame, roi, rng)
+
+    def never(frame, roi, rng):
+        raise AssertionError("a kept episode was decided again")
+
+    out = tmp_path / "run"
+    first = collect(small(out, picks=4, rearrange_every=2), policy=EveryOther())
+    assert len(first.episodes) == 4 and all(episode_finished(e) == 1 for e in first.episodes)
+    again = collect(small(out, picks=4, rearrange_every=2, resume=True), policy=never)
+    assert again.resumed_picks == 4
+    (out / "episode-00002.ended.json").unlink()  # without the record, it is collected again
+    assert episode_finished(out / "episode-00002.mcap") is None
+
+
 def test_resume_recollects_a_cut_episode_and_keeps_finished_ones(tmp_path):
     out = tmp_path / "run"
     collect(small(out))
