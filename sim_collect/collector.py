@@ -318,7 +318,13 @@ def episode_finished(path: Path) -> int | None:
         ended = json.loads(_ended_marker(path).read_text())
     except (OSError, ValueError):
         return None
-    return n if isinstance(ended, dict) and ended.get("attempts") == n else None
+    # A record of another format, or a newer major version, is not understood: collect again.
+    understood = (
+        isinstance(ended, dict)
+        and ended.get("format") == ENDED_FORMAT
+        and str(ended.get("version")).startswith("1.")
+    )
+    return n if understood and ended.get("attempts") == n else None
 
 
 def _kept(path: Path, cell: Cell) -> int | None:
