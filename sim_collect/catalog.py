@@ -252,8 +252,10 @@ def folder_catalog(folder: Path, *, cache_dir: Path | None = None) -> Catalog:
         if not isinstance(options, dict) or set(options) - {"defaults", "objects"}:
             raise CatalogError(f"{config} must be an object with 'defaults' and/or 'objects'")
         per = options.get("objects", {})
-        if not isinstance(options.get("defaults", {}), dict) or not isinstance(per, dict) or not all(
-            isinstance(v, dict) for v in per.values()
+        if (
+            not isinstance(options.get("defaults", {}), dict)
+            or not isinstance(per, dict)
+            or not all(isinstance(v, dict) for v in per.values())
         ):
             raise CatalogError(
                 f"{config}: 'defaults' and each entry of 'objects' must be objects of options, "

@@ -246,7 +246,9 @@ def _interrupt_second_attempt(monkeypatch: pytest.MonkeyPatch, writer: EpisodeWr
     monkeypatch.setattr(inner, "add_message", add_message)
 
 
-def test_an_attempt_cut_off_while_written_loses_only_itself(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_attempt_cut_off_while_written_loses_only_itself(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # Ctrl-C between an attempt's messages: the file must not end as a complete episode whose
     # last attempt lacks channels, which no reader could take.
     path = tmp_path / "ep.mcap"
