@@ -3,10 +3,11 @@ and test the two-step detector on the run's own final scenes, with the run's las
 
     .venv/bin/python benchmarks/fre_labels.py RUN --out DIR [--variants best-point:rules good-fraction:none ...]
 
-RUN is a finished `suction learn` run. Each variant is LABEL:RULES, LABEL one of
+RUN is a finished `suction learn` run. Each variant is LABEL:RULES[:FRAMES], LABEL one of
 suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and slope rules, the
 default) or `none`. The FRE frames are the ones the run's last round labelled (the same episodes,
-`suction_loop.learn.recent_episodes`), the FRE training is the run's own preset, and every variant
+`suction_loop.learn.recent_episodes`), or with FRAMES the most recent FRAMES frames instead of the
+run's `fre_max_frames`, the FRE training is the run's own preset, and every variant
 is tested on the same scenes (the run's final-test seed), so the FRE label is the only difference.
 The variant `run` is the run's own last FRE-Net and final test. Reruns resume: finished
 variants are read back from DIR. Prints Markdown.
@@ -36,7 +37,9 @@ from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
 
-def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> dict[str, dict]:
+def run_variant(
+    run: Path, out: Path, label: str, rules: bool, picks: int, frames: int | None = None
+) -> dict[str, dict]:
     config = from_toml(run / "learn.toml")
     rd = last_trained_round(run)
     build = fre_build_config(
@@ -44,7 +47,7 @@ def run_variant(run: Path, out: Path, label: str, rules: bool, picks: int) -> di
     )
     if not (out / "fre-data" / "manifest.json").exists():
         shutil.rmtree(out / "fre-data", ignore_errors=True)
-        eps = recent_episodes(run, int(rd.name[1:]), config.fre_max_frames)
+        eps = recent_episodes(run, int(rd.name[1:]), frames or config.fre_max_frames)
         build_dataset(eps, out / "fre-data", build, scorer=SGPAScorer(rd / "sgpa"))
     if not (out / "fre" / "done").exists():
         fre_config = preset(config.fre_preset, "fre", epochs=config.fre_epochs)
@@ -137,10 +140,14 @@ def main() -> None:
             results = run_itself(args.run, args.out / "run")
             label, rules = f"{results['label']} (the run's own)", "rules" if results["rules"] else "none"
         else:
-            label, _, rules = variant.partition(":")
+            label, _, rest = variant.partition(":")
+            rules, _, frames = rest.partition(":")
             results = run_variant(
-                args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks
-            )
+                args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks,
+                int(frames) if frames else None,
+            )  # fmt: skip
+            if frames:
+                label = f"{label}, {frames} frames"
         cells = []
         for side in ("seen", "unseen"):
             k, n = results[side]["successes"], results[side]["picks"]
