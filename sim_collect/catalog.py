@@ -326,6 +326,22 @@ def load_catalog(spec: str | os.PathLike[str], *, cache_dir: Path | None = None)
     return folder_catalog(Path(text).expanduser(), cache_dir=cache_dir)
 
 
+def catalog_fingerprint(spec: str | os.PathLike[str]) -> str | None:
+    """A SHA-256 over every file under a folder catalog (names and bytes; URDFs may reference
+    meshes in subfolders), so that a resumed collection notices objects that changed in the
+    meantime. None for a built-in catalog: the toolkit's version fixes those."""
+    text = str(spec)
+    if text in CATALOGS:
+        return None
+    folder = Path(text).expanduser()
+    digest = hashlib.sha256()
+    for f in sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".")):
+        digest.update(f.relative_to(folder).as_posix().encode() + b"\0")
+        with f.open("rb") as stream:
+            digest.update(hashlib.file_digest(stream, "sha256").digest())
+    return digest.hexdigest()
+
+
 def check_catalog_name(spec: str | os.PathLike[str]) -> None:
     """Refuse, before anything is written, a catalog that is neither a known name nor a path that
     exists (its meshes are checked when it loads)."""

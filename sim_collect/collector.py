@@ -40,7 +40,7 @@ import numpy as np
 
 from sim_collect import seal
 from sim_collect.camera import CameraPreset, RenderedFrame, camera_preset, observe
-from sim_collect.catalog import Catalog, load_catalog
+from sim_collect.catalog import Catalog, catalog_fingerprint, load_catalog
 from sim_collect.cup import CupConfig, PickResult, attempt_pick
 from sim_collect.errors import SimulationError
 from sim_collect.policies import Policy, make_policy
@@ -81,7 +81,11 @@ EPISODE_PATTERN = "episode-{:05d}.mcap"
 ENDED_SUFFIX = ".ended.json"
 ENDED_FORMAT = "suction-episode-ended"
 #: Configuration keys that must match for ``resume`` to continue a collection.
-_RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup")
+_RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup",
+                "robot", "depth_unit")  # fmt: skip
+#: Keys that collections made before they were recorded lack: what those collections used (None:
+#: unknown, so not compared).
+_UNRECORDED = {"robot": "pybullet-floating-cup", "depth_unit": "mm", "catalog_sha256": None}
 
 
 @dataclass(frozen=True)
@@ -131,6 +135,8 @@ class CollectConfig:
         data = {k: getattr(self, k) for k in _RESUME_KEYS}
         data["scene"] = asdict(self.scene)
         data["cup"] = asdict(self.cup)
+        if (fingerprint := catalog_fingerprint(self.objects)) is not None:
+            data["catalog_sha256"] = fingerprint
         return json.loads(json.dumps(data, default=str))
 
 
@@ -536,6 +542,15 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
             raise ConfigError(f"cannot resume: cannot read {manifest_path}: {exc}") from None
         stored = manifest.get("config", {})
         for key, now in identity.items():
+            if key not in stored and key in _UNRECORDED:
+                if _UNRECORDED[key] is None:
+                    continue
+                stored = {**stored, key: _UNRECORDED[key]}
+            if key == "catalog_sha256" and stored.get(key) != now:
+                raise ConfigError(
+                    f"cannot resume: the files of the object catalog {identity.get('objects')} changed "
+                    f"since {out} was collected; restore them, or write to another folder"
+                )
             if stored.get(key) != now:
                 raise ConfigError(
                     # No option named: collect, replay and evaluate all come here, and only the

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -93,3 +94,15 @@ def write_tiny_episode(path: Path, n: int, seed: int = 0, **meta_kw: object) -> 
         for attempt in attempts:
             writer.write(attempt)
     return attempts
+
+
+def cube_stl(path: Path, size: float) -> None:
+    """A binary STL of a cube ``size`` across (in the file's units), centred on the origin."""
+    h = size / 2
+    v = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)])
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]  # fmt: skip
+    data = bytearray(80) + struct.pack("<I", len(faces))
+    for f in faces:
+        data += struct.pack("<3f", 0, 0, 0) + b"".join(struct.pack("<3f", *v[i]) for i in f) + b"\0\0"
+    path.write_bytes(bytes(data))

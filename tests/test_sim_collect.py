@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from helpers import cube_stl
 from sim_collect import seal
 from sim_collect.collector import COLLECTION_FILE, CollectConfig, collect, episode_finished, worker_budget
 from sim_collect.errors import CatalogError
@@ -109,6 +110,36 @@ def test_resume_refuses_other_options(tmp_path):
         collect(small(out, picks=4))
     manifest = json.loads((out / COLLECTION_FILE).read_text())
     assert manifest["config"]["seed"] == 7 and manifest["created"] == CREATED
+
+
+def test_resume_refuses_another_depth_unit_or_changed_catalog_files(tmp_path):
+    # The stored identity once lacked the robot, the depth unit and the catalog's files, so a
+    # resume could mix millimetres with metres, or objects of two masses, in one collection.
+    lab = tmp_path / "lab"
+    lab.mkdir()
+    cube_stl(lab / "block.stl", 50.0)
+    (lab / "catalog.json").write_text(json.dumps({"defaults": {"scale": 0.001, "mass": 0.2}}))
+    out = tmp_path / "run"
+    base = dict(picks=2, objects=str(lab), rearrange_every=2, cache_dir=tmp_path / "cache",
+                scene=SceneConfig(objects=(2, 3)))  # fmt: skip
+    collect(small(out, **base))
+    with pytest.raises(ConfigError, match="depth_unit"):
+        collect(small(out, **base, depth_unit="m", resume=True))
+    with pytest.raises(ConfigError, match="robot"):
+        collect(small(out, **base, robot="ur5e", resume=True))
+    (lab / "catalog.json").write_text(json.dumps({"defaults": {"scale": 0.001, "mass": 0.5}}))
+    with pytest.raises(ConfigError, match=r"object catalog .* changed"):
+        collect(small(out, **base, resume=True))
+    (lab / "catalog.json").write_text(json.dumps({"defaults": {"scale": 0.001, "mass": 0.2}}))
+    assert collect(small(out, **base, resume=True)).resumed_picks == 2
+    # A collection made before these keys were recorded used the defaults, and still resumes.
+    manifest = json.loads((out / COLLECTION_FILE).read_text())
+    for key in ("robot", "depth_unit", "catalog_sha256"):
+        del manifest["config"][key]
+    (out / COLLECTION_FILE).write_text(json.dumps(manifest))
+    assert collect(small(out, **base, resume=True)).resumed_picks == 2
+    with pytest.raises(ConfigError, match="depth_unit"):
+        collect(small(out, **base, depth_unit="m", resume=True))
 
 
 @pytest.mark.parametrize(

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import json
-import struct
 from dataclasses import replace
 
 import numpy as np
 import pybullet as p
 import pytest
 
+from helpers import cube_stl
 from sim_collect.camera import camera_preset, d435_overhead, observe
 from sim_collect.catalog import ObjectKind, Primitive, load_catalog, primitives_catalog
 from sim_collect.errors import CatalogError
@@ -117,21 +117,10 @@ def test_random_policy_picks_object_pixels_from_depth(client):
         assert action.normal[2] < -0.95
 
 
-def _cube_stl(path, size):
-    h = size / 2
-    v = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)])
-    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
-             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]  # fmt: skip
-    data = bytearray(80) + struct.pack("<I", len(faces))
-    for f in faces:
-        data += struct.pack("<3f", 0, 0, 0) + b"".join(struct.pack("<3f", *v[i]) for i in f) + b"\0\0"
-    path.write_bytes(bytes(data))
-
-
 def test_folder_catalog_with_masses_scales_and_a_cache(tmp_path):
     folder = tmp_path / "lab"
     folder.mkdir()
-    _cube_stl(folder / "block.stl", 50.0)  # millimetres
+    cube_stl(folder / "block.stl", 50.0)  # millimetres
     (folder / "catalog.json").write_text(
         json.dumps({"objects": {"block.stl": {"mass": 0.33, "scale": 0.001}}})
     )
@@ -152,7 +141,7 @@ def test_bad_catalogs_fail_with_a_clear_message(tmp_path):
     with pytest.raises(CatalogError, match="broken mesh"):
         load_catalog(tmp_path / "broken", cache_dir=tmp_path / "c")
     (tmp_path / "mm").mkdir()
-    _cube_stl(tmp_path / "mm" / "big.stl", 50.0)
+    cube_stl(tmp_path / "mm" / "big.stl", 50.0)
     with pytest.raises(CatalogError, match="millimetres"):
         load_catalog(tmp_path / "mm", cache_dir=tmp_path / "c")
     (tmp_path / "empty").mkdir()
