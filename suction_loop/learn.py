@@ -62,8 +62,12 @@ class _State:
 
     def finish(self, stage: str, result: Any) -> Any:
         self.data["done"][stage] = result
-        write_json(self.path, STATE, self.data)
+        self.data.get("partial", {}).pop(stage, None)
+        self.save()
         return result
+
+    def save(self) -> None:
+        write_json(self.path, STATE, self.data)
 
 
 def _stage(state: _State, name: str, fn: Callable[[], Any], progress: Progress | None) -> Any:
@@ -71,10 +75,28 @@ def _stage(state: _State, name: str, fn: Callable[[], Any], progress: Progress |
         return state.get(name)
     if progress:
         progress(name, {"left_s": time_left(state.config, state.data["done"], starting=name)})
+    # A stage resumed after a kill reports the time of all its runs, not of the last alone; a run
+    # ended by SIGKILL or a power cut cannot record its time, and is counted as unmeasured.
+    partials = state.data.setdefault("partial", {})
+    partial = partials.setdefault(name, {"seconds": 0.0, "runs": 0, "unmeasured": 0})
+    partial["runs"] += 1
+    partial["unmeasured"] += 1
+    state.save()
     t0 = time.perf_counter()
-    result = fn()
+    try:
+        result = fn()
+    except BaseException:
+        partial["seconds"] += time.perf_counter() - t0
+        partial["unmeasured"] -= 1
+        state.save()
+        raise
+    partial["seconds"] += time.perf_counter() - t0
+    partial["unmeasured"] -= 1
     if isinstance(result, dict):
-        result["seconds"] = time.perf_counter() - t0
+        result["seconds"] = partial["seconds"]
+        if partial["runs"] > 1:
+            result["runs"] = partial["runs"]
+            result["unmeasured_runs"] = partial["unmeasured"]
     return state.finish(name, result)
 
 

@@ -131,17 +131,23 @@ def write_report(run: str | Path) -> Path:
         "| round | training picks | greedy share | training-pick success | test picks | test success | 95 % CI | SGPA val AP | seconds (collect / SGPA / FRE labels / FRE / test) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    resumed = False
     for r in rounds:
+        resumed |= any(r[k].get("unmeasured_runs") for k in ("collect", "sgpa", "fre_data", "fre", "test"))
         c, t = r["collect"], r["test"]
         share = c["greedy_picks"] / max(c["picks"], 1)
         ap = (r["sgpa"]["best"] or {}).get("val_average_precision")
+        # "+": a run of the stage was killed too hard to record its time, so the figure is short.
         secs = " / ".join(
-            f"{r[k].get('seconds', 0):.0f}" for k in ("collect", "sgpa", "fre_data", "fre", "test")
+            f"{r[k].get('seconds', 0):.0f}{'+' if r[k].get('unmeasured_runs') else ''}"
+            for k in ("collect", "sgpa", "fre_data", "fre", "test")
         )
         lines.append(
             f"| {r['round']} | {r['picks']} | {share:.0%} | {c['successes'] / max(c['picks'], 1):.1%} | {t['picks']} | "
             f"{(t['success_rate'] or 0):.1%} | {t['ci95'][0]:.1%} - {t['ci95'][1]:.1%} | {ap if ap is None else round(ap, 3)} | {secs} |"
         )
+    if resumed:
+        lines += ["", "Seconds marked + leave out a run of the stage that was killed before it could record its time."]
     lines += [
         "",
         "## Final tests (Figures 11, 12) and the comparison (Figure 13)",

@@ -9,6 +9,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,9 @@ import pytest
 from helpers import write_tiny_episode
 from suction_loop.config import LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
 from suction_loop.evaluate import wilson
-from suction_loop.learn import learn, prepare_run, recent_episodes
+from suction_loop.learn import _stage, _State, learn, prepare_run, recent_episodes
 from suction_loop.policies import MixedPolicy
+from suction_loop.report import write_report
 from suction_loop.schedule import greedy_probability
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
@@ -267,7 +269,7 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
-    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.0"
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.1"
     assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
@@ -356,6 +358,45 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
     before = json.loads((smoke_run / "summary.json").read_text())
     after = json.loads((run / "summary.json").read_text())
     assert _outcome(after) == _outcome(before)
+    # A kill mid-stage (at a pick) gives that stage two runs, both timed; a kill as a stage
+    # starts leaves none half done.
+    state = json.loads((run / "state.json").read_text())
+    assert not state.get("partial")
+    resumed = {k: (v["runs"], v["unmeasured_runs"]) for k, v in state["done"].items() if "runs" in v}
+    assert list(resumed.values()) == ([(2, 0)] if kill_at.startswith("pick") else [])
+    if kill_at == "pick:4":  # the report marks a stage time that leaves out a run it could not time
+        assert "killed before it could record" not in (run / "report" / "report.md").read_text()
+        after["rounds"][0]["collect"]["unmeasured_runs"] = 1
+        (run / "summary.json").write_text(json.dumps(after))
+        report = write_report(run).read_text()
+        row = next(line for line in report.splitlines() if line.startswith("| 1 |"))
+        assert f"| {after['rounds'][0]['collect']['seconds']:.0f}+ / " in row
+        assert "killed before it could record its time" in report
+
+
+def test_a_resumed_stage_reports_the_time_of_all_its_runs(tmp_path: Path) -> None:
+    state = _State(tmp_path / "state.json", learn_preset("smoke"))
+
+    def slow_then_killed() -> dict:
+        time.sleep(0.05)
+        raise Killed("mid-stage")
+
+    with pytest.raises(Killed):
+        _stage(state, "r01.sgpa", slow_then_killed, None)
+    # A hard kill (SIGKILL, a power cut) writes nothing: its run stays unmeasured.
+    with pytest.raises(Killed):
+        _stage(state, "r01.sgpa", lambda: _hard_kill(state), None)
+    again = _State(tmp_path / "state.json", learn_preset("smoke"))
+    result = _stage(again, "r01.sgpa", lambda: {"epochs": 1}, None)
+    assert result["runs"] == 3 and result["unmeasured_runs"] == 1 and result["seconds"] >= 0.05
+    assert _State(tmp_path / "state.json", learn_preset("smoke")).get("r01.sgpa") == result
+    assert _stage(again, "r01.fre", lambda: {"epochs": 1}, None).keys() == {"epochs", "seconds"}
+
+
+def _hard_kill(state: _State) -> dict:
+    # What a SIGKILL leaves: state.json as the stage started (runs counted, nothing else written).
+    state.save = lambda: None  # type: ignore[method-assign]
+    raise Killed("SIGKILL")
 
 
 @pytest.mark.parametrize(
@@ -392,7 +433,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.0")
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.1")
     results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
     assert all(r["picks"] == 2 for r in results)
@@ -522,7 +563,7 @@ def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) 
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
-    assert (doc["format"], doc["version"]) == (SUMMARY, "1.0")
+    assert (doc["format"], doc["version"]) == (SUMMARY, "1.1")
     assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
