@@ -662,16 +662,28 @@ def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) 
     for proc in procs:
         proc.start()
     running = set(range(len(procs)))
+    # Workers seen dead with exit code 0 but no "done": one more empty poll lets a message still
+    # in the queue arrive; after that the worker left without finishing (os._exit in a policy).
+    silent: set[int] = set()
+    finished = False
     try:
         while running:
             try:
                 worker, kind, data = events.get(timeout=1.0)
             except queue.Empty:
-                for w in list(running):
-                    if not procs[w].is_alive() and procs[w].exitcode not in (0, None):
+                for w in sorted(running):
+                    if procs[w].is_alive() or procs[w].exitcode is None:
+                        continue
+                    if procs[w].exitcode != 0:
                         raise SimulationError(
                             f"collector worker {w} died (exit code {procs[w].exitcode})"
                         ) from None
+                    if w in silent:
+                        raise SimulationError(
+                            f"collector worker {w} exited without finishing its episodes (exit code 0); "
+                            "does the policy exit the process?"
+                        ) from None
+                    silent.add(w)
                 continue
             if kind in ("done", "interrupted"):
                 running.discard(worker)
@@ -683,11 +695,16 @@ def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) 
                 raise SimulationError(f"worker {worker} crashed:\n{data}")
             else:
                 handle(kind, data)
+        finished = True
     finally:
         for proc in procs:
+            # After a failure the other workers' episodes are not wanted: stop them at once rather
+            # than let them collect on (the episode each cuts is collected again on resume).
+            if not finished and proc.is_alive():
+                proc.terminate()
             proc.join(timeout=10)
             if proc.is_alive():
-                proc.terminate()
+                proc.kill()
                 proc.join()
 
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 import pytest
@@ -10,7 +12,7 @@ import pytest
 from helpers import cube_stl
 from sim_collect import seal
 from sim_collect.collector import COLLECTION_FILE, CollectConfig, collect, episode_finished, worker_budget
-from sim_collect.errors import CatalogError
+from sim_collect.errors import CatalogError, SimulationError
 from sim_collect.scene import SceneConfig
 from suction_data.episode import read_episode
 from suction_data.errors import ConfigError, SuctionError
@@ -201,6 +203,43 @@ def test_two_workers_write_separate_episodes(tmp_path):
     # Episode 0 is made by worker 0 either way: the same seed gives the same first episode.
     one = collect(small(tmp_path / "one", picks=4))
     assert (tmp_path / "episode-00000.mcap").read_bytes() == one.episodes[0].read_bytes()
+
+
+class _Leaves:
+    """A policy that ends its worker process with exit code 0 and no word to the collector."""
+
+    def __call__(self, frame, roi, rng):
+        os._exit(0)
+
+
+class _FirstFailsSecondWaits:
+    """In the first worker to pick, a refusal; in the other, a marker file written after a while,
+    if that worker is still running then."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+
+    def __call__(self, frame, roi, rng):
+        try:
+            (self.folder / "first").touch(exist_ok=False)
+        except FileExistsError:
+            time.sleep(3.0)
+            (self.folder / "still-running").touch()
+            return None
+        raise ConfigError("this policy refuses")
+
+
+def test_a_worker_that_exits_without_finishing_is_an_error_not_a_hang(tmp_path):
+    with pytest.raises(SimulationError, match="worker [01] exited without finishing"):
+        collect(small(tmp_path / "out", picks=2, workers=2), policy=_Leaves())
+
+
+def test_a_worker_error_stops_the_other_workers_at_once(tmp_path):
+    with pytest.raises(SuctionError, match="this policy refuses"):
+        collect(small(tmp_path / "out", picks=2, workers=2), policy=_FirstFailsSecondWaits(tmp_path))
+    # The collector used to wait up to 10 s for each other worker: long enough for the marker.
+    time.sleep(5.0)
+    assert (tmp_path / "first").exists() and not (tmp_path / "still-running").exists()
 
 
 def test_errors_are_suction_errors(tmp_path):
