@@ -3,11 +3,12 @@ and test the two-step detector on the run's own final scenes, with the run's las
 
     .venv/bin/python benchmarks/fre_labels.py RUN --out DIR [--variants best-point:rules good-fraction:none ...]
 
-RUN is a finished `suction learn` run. Each variant is LABEL:RULES[:FRAMES], LABEL one of
-suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and slope rules, the
-default) or `none`. The FRE frames are the ones the run's last round labelled (the same episodes,
-`suction_loop.learn.recent_episodes`), or with FRAMES the most recent FRAMES frames instead of the
-run's `fre_max_frames`, the FRE training is the run's own preset, and every variant
+RUN is a finished `suction learn` run. Each variant is LABEL:RULES[:FRAMES][:dihedral], LABEL one
+of suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and slope rules,
+the default) or `none`. The FRE frames are the ones the run's last round labelled (the same
+episodes, `suction_loop.learn.recent_episodes`), or with FRAMES the most recent FRAMES frames
+instead of the run's `fre_max_frames`; the FRE training is the run's own preset, with `dihedral`
+augmentation (`TrainConfig.augment`) when the variant ends so; and every variant
 is tested on the same scenes (the run's final-test seed), so the FRE label is the only difference.
 The variant `run` is the run's own last FRE-Net and final test. Reruns resume: finished
 variants are read back from DIR. Prints Markdown.
@@ -38,7 +39,7 @@ from suction_train.train import train
 
 
 def run_variant(
-    run: Path, out: Path, label: str, rules: bool, picks: int, frames: int | None = None
+    run: Path, out: Path, label: str, rules: bool, picks: int, frames: int | None = None, augment: str = "none"
 ) -> dict[str, dict]:
     config = from_toml(run / "learn.toml")
     rd = last_trained_round(run)
@@ -50,7 +51,7 @@ def run_variant(
         eps = recent_episodes(run, int(rd.name[1:]), frames or config.fre_max_frames)
         build_dataset(eps, out / "fre-data", build, scorer=SGPAScorer(rd / "sgpa"))
     if not (out / "fre" / "done").exists():
-        fre_config = preset(config.fre_preset, "fre", epochs=config.fre_epochs)
+        fre_config = preset(config.fre_preset, "fre", epochs=config.fre_epochs, augment=augment)
         train(out / "fre-data", out / "fre", fre_config, preset=config.fre_preset)
         (out / "fre" / "done").write_text("")
     results_file = out / "results.json"
@@ -140,14 +141,17 @@ def main() -> None:
             results = run_itself(args.run, args.out / "run")
             label, rules = f"{results['label']} (the run's own)", "rules" if results["rules"] else "none"
         else:
-            label, _, rest = variant.partition(":")
-            rules, _, frames = rest.partition(":")
+            label, rules, *more = variant.split(":")
+            augment = "dihedral" if more and more[-1] == "dihedral" else "none"
+            frames = more[0] if more and more[0] != "dihedral" else ""
             results = run_variant(
                 args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks,
-                int(frames) if frames else None,
+                int(frames) if frames else None, augment,
             )  # fmt: skip
             if frames:
                 label = f"{label}, {frames} frames"
+            if augment != "none":
+                label = f"{label}, {augment}"
         cells = []
         for side in ("seen", "unseen"):
             k, n = results[side]["successes"], results[side]["picks"]

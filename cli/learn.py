@@ -66,6 +66,10 @@ def learn(
         int | None,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions (1-12; default 1, the paper's)."),
     ] = None,
+    fre_augment: Annotated[
+        str | None,
+        typer.Option(help="FRE-Net's training augmentation: none (default, the paper's) or dihedral (flips, quarter turns)."),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -77,7 +81,7 @@ def learn(
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
-                     top_regions=top_regions)  # fmt: skip
+                     top_regions=top_regions, fre_augment=fre_augment)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)

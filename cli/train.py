@@ -45,6 +45,10 @@ InitOpt = Annotated[
         exists=True,
     ),
 ]
+AugmentOpt = Annotated[
+    str | None,
+    typer.Option(help="none, or dihedral: each sample in one of its 8 flips and quarter turns, per epoch."),
+]
 PretrainedOpt = Annotated[
     str | None,
     typer.Option(help="ImageNet weights: a local .pth/.safetensors file, 'auto' (hub cache) or 'none'."),
@@ -90,10 +94,12 @@ def _command(task: Task, doc: str):  # type: ignore[no-untyped-def]
     def command(dataset: DatasetArg, out_dir: OutOpt, preset_name: PresetOpt = "cpu", epochs: EpochsOpt = None,
                 batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
-                balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None) -> None:  # fmt: skip
+                balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None,
+                augment: AugmentOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
-             balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from))  # fmt: skip
+             balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from),
+             augment=augment)  # fmt: skip
 
     command.__doc__ = doc
     return command

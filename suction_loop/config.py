@@ -22,7 +22,8 @@ from suction_train.selection import SELECTIONS
 #: "surface-centre-in-region", as its run picked. 6 added ``max_planarity_mm``; older files have no
 #: curvature rule. 7 added ``sgpa_warm_epochs`` and ``fre_warm_epochs``; older files train every round from scratch.
 #: 8 added ``top_regions``; older files search FRE-Net's first region, as their runs did.
-CONFIG_VERSION = 8
+#: 9 added ``fre_augment``; older files train FRE-Net on its regions as they are ("none").
+CONFIG_VERSION = 9
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,10 @@ class LearnConfig:
     #: The same for FRE-Net, whose rounds train on up to ``fre_max_frames`` frames each: not a
     #: growing cost, but on that CPU the largest stage per round after the first few.
     fre_warm_epochs: int | None = None
+    #: FRE-Net's training augmentation (``TrainConfig.augment``): "dihedral" shows each region in
+    #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
+    #: arrangements its frames come from; "none" is the paper's.
+    fre_augment: str = "none"
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
@@ -131,6 +136,7 @@ class LearnConfig:
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
+            "fre_augment": self.fre_augment in ("none", "dihedral"),
         }
         for name, ok in checks.items():
             if not ok:

@@ -290,7 +290,8 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
         name, epochs, warm_epochs = config.sgpa_preset, config.sgpa_epochs, config.sgpa_warm_epochs
         extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep}
     else:
-        name, epochs, warm_epochs, extra = config.fre_preset, config.fre_epochs, config.fre_warm_epochs, {}
+        name, epochs, warm_epochs = config.fre_preset, config.fre_epochs, config.fre_warm_epochs
+        extra = {"augment": config.fre_augment}
     warm = warm_epochs is not None and r > 1
     previous = str(run / "rounds" / f"r{r - 1:02d}" / task)
     return preset(

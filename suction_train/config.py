@@ -40,6 +40,10 @@ class TrainConfig:
     #: training instead of ImageNet's or random ones: fine-tuning a network on new picks (a
     #: sim-trained SGPA-Net on real ones), or the loop's warm start. None: train from scratch.
     init_from: str | None = None
+    #: Training-time augmentation: "dihedral" shows each sample in one of its 8 flips and quarter
+    #: turns, drawn per sample and epoch (a region's pickability does not change when the overhead
+    #: view is turned or mirrored); "none", the paper's. SGPA's dataset already holds 16 rotations.
+    augment: Literal["none", "dihedral"] = "none"
 
     def __post_init__(self) -> None:
         # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
@@ -59,6 +63,7 @@ class TrainConfig:
             "num_workers": self.num_workers >= 0,
             "balance_classes": not (self.balance_classes and self.task == "fre"),
             "keep": self.keep in ("best", "last"),
+            "augment": self.augment in ("none", "dihedral"),
         }
         for name, ok in checks.items():
             if not ok:
@@ -74,6 +79,8 @@ class TrainConfig:
             # Left out while off, so the config.json of a run from scratch is what it was before
             # the option, and such runs still resume.
             del doc["init_from"]
+        if doc["augment"] == "none":
+            del doc["augment"]  # likewise
         return doc
 
     @classmethod

@@ -120,6 +120,7 @@ class ShardStream(IterableDataset):
         steps: int | None = None,
         shuffle_buffer: int = 4096,
         cache: bool = True,
+        augment: str = "none",
     ) -> None:
         self.root = Path(root)
         manifest = read_manifest(self.root)
@@ -131,7 +132,7 @@ class ShardStream(IterableDataset):
         self.kind, self.split, self.batch_size = kind, split, batch_size
         self.input_size, self.shuffle, self.seed = input_size, shuffle, seed
         self.rank, self.world, self.steps = rank, world, steps
-        self.shuffle_buffer, self.cache = shuffle_buffer, cache
+        self.shuffle_buffer, self.cache, self.augment = shuffle_buffer, cache, augment
         self.groups = row_groups(self.root, kind, split)
         if not self.groups:
             raise TrainError(f"{self.root} has no {kind} samples in the {split} split")
@@ -202,6 +203,8 @@ class ShardStream(IterableDataset):
             if self.shuffle:
                 perm = rng.permutation(len(target))
                 rgb, depth, target = rgb[perm], depth[perm], target[perm]
+            if self.augment == "dihedral":
+                rgb, depth = dihedral(rgb, depth, rng)
             full = len(target) // self.batch_size * self.batch_size
             cut = len(target) if last else full
             for s in range(0, cut, self.batch_size):
@@ -212,3 +215,27 @@ class ShardStream(IterableDataset):
                 )
             buf = [(rgb[cut:], depth[cut:], target[cut:])] if cut < len(target) else []
             held = len(target) - cut
+
+
+def dihedral(rgb: np.ndarray, depth: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Each sample of ``rgb`` (N, H, W, 3) and ``depth`` (N, H, W) in one of its 8 flips and quarter
+    turns, drawn from ``rng`` (only the 4 that keep the shape when H != W)."""
+    n, h, w = depth.shape
+    codes = rng.integers(0, 8 if h == w else 4, n)
+    out_rgb, out_depth = rgb.copy(), depth.copy()
+    for code in range(1, 8):
+        idx = np.flatnonzero(codes == code)
+        if not len(idx):
+            continue
+        # Codes 0-3 (non-square): identity, flip up-down, flip left-right, half turn; 4-7 add the
+        # quarter turns and the two diagonal mirrors of a square.
+        turns, mirror = (0, code) if code < 4 else (1, code - 4)
+        r, d = rgb[idx], depth[idx]
+        if mirror & 1:
+            r, d = r[:, ::-1], d[:, ::-1]
+        if mirror & 2:
+            r, d = r[:, :, ::-1], d[:, :, ::-1]
+        if turns:
+            r, d = np.rot90(r, 1, axes=(1, 2)), np.rot90(d, 1, axes=(1, 2))
+        out_rgb[idx], out_depth[idx] = r, d
+    return out_rgb, out_depth

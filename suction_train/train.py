@@ -233,6 +233,7 @@ def train(
     train_stream = ShardStream(
         dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
         start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
+        augment=config.augment,
     )  # fmt: skip
     if rt.world > 1:
         train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from helpers import write_tiny_episode
-from suction_loop.config import LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
+from suction_loop.config import CONFIG_VERSION, LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
 from suction_loop.evaluate import wilson
-from suction_loop.learn import _stage, _State, learn, prepare_run, recent_episodes
+from suction_loop.learn import _stage, _State, learn, prepare_run, recent_episodes, round_train_config
 from suction_loop.policies import MixedPolicy
 from suction_loop.report import write_report
 from suction_loop.schedule import greedy_probability
@@ -199,7 +199,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
     without_keep = without_keep.replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(without_keep.replace("config_version = 8", "config_version = 3"))
+    path.write_text(without_keep.replace(CURRENT, "config_version = 3"))
     assert from_toml(path) == dataclasses.replace(
         config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
         max_planarity_mm=None,
@@ -207,20 +207,20 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
     # before 6 had no curvature rule.
     no_curvature = to_toml(config).replace("max_planarity_mm = 1.5\n", "")
-    path.write_text(no_curvature.replace("config_version = 8", "config_version = 4"))
+    path.write_text(no_curvature.replace(CURRENT, "config_version = 4"))
     in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
     assert from_toml(path) == in_region
-    path.write_text(no_curvature.replace("config_version = 8", "config_version = 4").replace(
+    path.write_text(no_curvature.replace(CURRENT, "config_version = 4").replace(
         'selection = "surface-centre"\n', ""))  # fmt: skip
     assert from_toml(path) == in_region  # version 4's default selection stayed in the region too
-    path.write_text(no_curvature.replace("config_version = 8", "config_version = 5"))
+    path.write_text(no_curvature.replace(CURRENT, "config_version = 5"))
     assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
     # Version 6 had no warm start: every round trained from scratch, as None says.
-    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 6").replace(
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 6").replace(
         "# sgpa_warm_epochs = (none)\n", ""))  # fmt: skip
     assert from_toml(path) == config and config.sgpa_warm_epochs is None
     path.write_text(
-        without_keep.replace("config_version = 8", "config_version = 2").replace(
+        without_keep.replace(CURRENT, "config_version = 2").replace(
             'selection = "surface-centre"\n', ""
         )
     )
@@ -238,11 +238,16 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     with pytest.raises(TrainError, match="sgpa_warm_epochs"):
         LearnConfig(sgpa_warm_epochs=0)
     # Version 7 searched FRE-Net's first region only, as top_regions = 1 does.
-    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 7").replace(
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 7").replace(
         "top_regions = 1\n", ""))  # fmt: skip
     assert from_toml(path) == config and config.top_regions == 1
     with pytest.raises(TrainError, match="top_regions"):
         LearnConfig(top_regions=13)
+    # Version 8 trained FRE-Net unaugmented, as fre_augment = "none" does.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 8").replace('fre_augment = "none"\n', ""))
+    assert from_toml(path) == config and config.fre_augment == "none"
+    with pytest.raises(TrainError, match="fre_augment"):
+        LearnConfig(fre_augment="mixup")
     # A hand-edited file with a value of the wrong type names the key.
     for line, message in (('budget = "ten"', "budget = 'ten' is not int"),
                           ('baselines = "random"', "baselines = 'random' is not a list of names")):  # fmt: skip
@@ -254,7 +259,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     off = dataclasses.replace(config, max_planarity_mm=None)
     path.write_text(to_toml(off))
     assert from_toml(path) == off  # None is written as a comment and reads back as off
-    path.write_text(to_toml(config).replace("config_version = 8", "config_version = 9"))
+    path.write_text(to_toml(config).replace(CURRENT, f"config_version = {CONFIG_VERSION + 1}"))
     with pytest.raises(TrainError, match="newer than this toolkit"):
         from_toml(path)
 
@@ -312,6 +317,9 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     train_seeds = {read_episode(p).meta.seed for p in smoke_run.glob("rounds/*/collect/*.mcap")}
     test_seeds = {read_episode(p).meta.seed for p in smoke_run.glob("rounds/*/test/*.mcap")}
     assert train_seeds and test_seeds and not train_seeds & test_seeds
+
+
+CURRENT = f"config_version = {CONFIG_VERSION}"
 
 
 class Killed(Exception):
@@ -696,11 +704,14 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--out", str(tmp_path / "run")])  # fmt: skip
+              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral",
+              "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
+    fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
+    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])

@@ -230,7 +230,7 @@ class _FirstFailsSecondWaits:
 
 
 def test_a_worker_that_exits_without_finishing_is_an_error_not_a_hang(tmp_path):
-    with pytest.raises(SimulationError, match="worker [01] exited without finishing"):
+    with pytest.raises(SimulationError, match=r"worker [01] exited without finishing"):
         collect(small(tmp_path / "out", picks=2, workers=2), policy=_Leaves())
 
 

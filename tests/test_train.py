@@ -96,6 +96,38 @@ def test_loader_covers_every_row_once_per_epoch_and_splits_by_rank(dataset: Path
     assert depth.abs().max() <= 1.0
 
 
+def _views(a: np.ndarray) -> list[np.ndarray]:
+    """The 8 flips and quarter turns of a square image (H, W, ...)."""
+    turns = [np.rot90(a, k) for k in range(4)]
+    return turns + [t[:, ::-1] for t in turns]
+
+
+def test_dihedral_shows_each_sample_in_one_of_its_eight_views() -> None:
+    from suction_train.data import dihedral
+
+    depth = np.arange(16, dtype=np.float32).reshape(4, 4)  # no symmetry: 8 distinct views
+    rgb = np.stack([depth.astype(np.uint8)] * 3, axis=-1)
+    out_rgb, out_depth = dihedral(np.stack([rgb] * 400), np.stack([depth] * 400), np.random.default_rng(0))
+    seen = {d.tobytes() for d in out_depth}
+    assert seen == {v.tobytes() for v in _views(depth)}
+    assert (out_rgb[..., 1] == out_depth.astype(np.uint8)).all()  # image and depth turn together
+    wide = np.arange(24, dtype=np.float32).reshape(4, 6)
+    _, out = dihedral(np.zeros((200, 4, 6, 3), np.uint8), np.stack([wide] * 200), np.random.default_rng(0))
+    assert out.shape == (200, 4, 6) and len({d.tobytes() for d in out}) == 4
+
+
+def test_augmented_batches_are_views_of_the_same_samples(dataset: Path) -> None:
+    kw = dict(input_size=32, seed=3, shuffle_buffer=10**6)
+    plain = next(iter(ShardStream(dataset, "sgpa", "train", 64, **kw)))
+    aug = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="dihedral", **kw)))
+    assert torch.equal(plain[2], aug[2])
+    moved = 0
+    for a, b in zip(plain[1][:, 0].numpy(), aug[1][:, 0].numpy(), strict=True):
+        assert any(np.array_equal(v, b) for v in _views(a))
+        moved += not np.array_equal(a, b)
+    assert moved > 32
+
+
 def test_a_network_fits_a_tiny_dataset(tmp_path: Path, dataset: Path) -> None:
     config = preset("smoke", "sgpa", epochs=6)
     result = train(dataset, tmp_path / "run", config, preset="smoke")
@@ -217,6 +249,12 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert report.manifest["fre_label_model"]["id"] == scorer.id
     result = train(labelled, tmp_path / "fre", preset("smoke", "fre"))
     assert result.complete and "val_mse" in result.best and "val_mae" in result.best
+    assert "augment" not in json.loads((tmp_path / "fre" / "config.json").read_text())["train"]
+    augmented = train(labelled, tmp_path / "fre-aug", preset("smoke", "fre", augment="dihedral"))
+    assert augmented.complete
+    assert json.loads((tmp_path / "fre-aug" / "config.json").read_text())["train"]["augment"] == "dihedral"
+    with pytest.raises(TrainError, match="augment"):
+        preset("smoke", "fre", augment="mixup")
 
 
 def test_a_model_id_does_not_depend_on_the_metadata_order(tmp_path: Path) -> None:
