@@ -116,6 +116,7 @@ def build(
         f"{out_dir}: added {len(report.added)} episodes ({len(report.already_present)} already present, "
         f"{len(report.skipped)} unreadable"
         + (f", {len(report.replaced)} replacing their truncated copies" if report.replaced else "")
+        + (f", {len(report.superseded)} cut copies of episodes held whole left out" if report.superseded else "")
         + "); "
         f"{c['episodes']} episodes, {c['attempts_used']} attempts, "
         f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
@@ -215,6 +216,8 @@ def merge(
     report = merge_datasets(inputs, out_dir, license=license)
     for sha, kept, dropped in report.duplicates:
         err.print(f"duplicate: episode {sha[:16]} kept from {kept}, dropped from {dropped}", markup=False)
+    for name, kept, dropped in report.cut_copies:
+        err.print(f"cut copy: {name} kept whole from {kept}, its cut copy dropped from {dropped}", markup=False)
     c = report.manifest["counts"]
     out.print(
         f"{out_dir}: {report.episodes} episodes from {len(report.inputs)} datasets "

@@ -177,6 +177,81 @@ def test_a_completed_episode_replaces_its_truncated_copy(tmp_path: Path, episode
     assert both.replaced == [] and both.manifest["counts"]["episodes"] == 2
 
 
+def test_cut_and_whole_copies_keep_the_whole_one_in_any_order(tmp_path: Path, episodes: list[Path]) -> None:
+    data = episodes[0].read_bytes()
+    cut, whole = tmp_path / "cut" / "ep-0.mcap", tmp_path / "whole" / "ep-0.mcap"
+    cut.parent.mkdir()
+    whole.parent.mkdir()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    whole.write_bytes(data)
+    reference = build_dataset([whole], tmp_path / "ref")
+    for order in ([cut, whole], [whole, cut]):  # one batch
+        one = build_dataset(order, tmp_path / f"batch-{order[0].parent.name}")
+        assert one.manifest["counts"]["attempts_used"] == 6 and one.added == [str(whole)]
+        assert one.superseded == [str(cut)] and one.replaced == []
+        assert shard_bytes(one.root) == shard_bytes(reference.root)
+    # The cut copy after the whole one adds nothing.
+    later = build_dataset([cut], tmp_path / "ref")
+    assert later.added == [] and later.superseded == [str(cut)]
+    assert later.manifest["counts"]["attempts_used"] == 6 and validate_dataset(tmp_path / "ref").ok
+
+
+class _Interrupts:
+    """A scorer that stands for Ctrl-C in the middle of FRE labelling."""
+
+    id = "test-interrupts"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        if self.calls == 3:
+            raise KeyboardInterrupt
+        return np.ones(len(rgb), np.float32)
+
+
+def test_a_build_stopped_midway_leaves_the_folder_as_its_manifest_says(tmp_path: Path, episodes: list[Path]) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = episodes[1].read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    # A first build that fails leaves nothing behind, so the corrected command works.
+    with pytest.raises(SuctionError):
+        build_dataset([episodes[0], cut], tmp_path / "new", strict=True)
+    assert not (tmp_path / "new").exists()
+    # Into an existing dataset: the shards of the episodes read before the error go too.
+    root = tmp_path / "ds"
+    build_dataset(episodes[:1], root, scorer=EverythingScorer())
+    before = shard_bytes(root)
+    with pytest.raises(SuctionError):
+        build_dataset([episodes[2], cut], root, strict=True)
+    assert shard_bytes(root) == before and validate_dataset(root).ok
+    # FRE labelling stopped by Ctrl-C: the labelled shards are written beside the ones the
+    # manifest lists, and only a written manifest switches to them.
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset(episodes[2:3], root, scorer=_Interrupts())
+    assert shard_bytes(root) == before and validate_dataset(root).ok
+    again = build_dataset(episodes[2:3], root, scorer=FlatTopScorer())
+    assert again.fre_relabelled_frames == 12 and validate_dataset(root).ok
+    assert set(pq.read_table(root / "fre").to_pandas().label_model) == {"test-flat-top"}
+    # A hard kill (nothing could clean up) leaves stray files and, in a first build, the marker;
+    # the next build clears them.
+    (root / "sgpa" / "train" / "0123456789abcdef.parquet").write_bytes(b"half")
+    (root / "fre" / "tmp-split").mkdir()
+    (root / "fre" / "tmp-split" / ".x.parquet.abc.tmp").write_bytes(b"half")
+    assert not validate_dataset(root).ok
+    build_dataset([], root)
+    assert validate_dataset(root).ok and not list(root.glob("*/*/*.tmp"))
+    killed = tmp_path / "killed"
+    (killed / "sgpa" / "val").mkdir(parents=True)
+    (killed / ".build-in-progress").write_text("")
+    (killed / "sgpa" / "val" / "0123456789abcdef.parquet").write_bytes(b"half")
+    build_dataset(episodes[:1], killed)
+    assert validate_dataset(killed).ok and not (killed / ".build-in-progress").exists()
+    with pytest.raises(DatasetError, match="is a file"):
+        build_dataset(episodes[:1], cut)
+
+
 def test_picks_near_the_border_are_counted(tmp_path: Path) -> None:
     from helpers import write_tiny_episode
 

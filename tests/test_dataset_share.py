@@ -126,6 +126,22 @@ def test_merge_drops_duplicate_episodes_by_hash(
     assert validate_dataset(tmp_path / "m").ok
 
 
+def test_merge_keeps_the_whole_copy_of_a_recording_cut_in_one_input(
+    tmp_path: Path, built: dict[str, Path], labs: dict[str, list[Path]]
+) -> None:
+    data = labs["a"][0].read_bytes()
+    cut = tmp_path / "cut" / labs["a"][0].name
+    cut.parent.mkdir()
+    cut.write_bytes(data[: len(data) // 2])
+    build_dataset([cut], tmp_path / "cut-ds", CONFIG)
+    for inputs in ([tmp_path / "cut-ds", built["a"]], [built["a"], tmp_path / "cut-ds"]):
+        report = merge_datasets(inputs, tmp_path / f"m-{inputs[0].name}")
+        assert report.cut_copies == [(cut.name, str(built["a"]), str(tmp_path / "cut-ds"))]
+        merged = read_manifest(report.root)
+        assert merged["counts"] == read_manifest(built["a"])["counts"] and validate_dataset(report.root).ok
+        assert merged["lineage"][-1]["cut_copies_dropped"] == 1
+
+
 def test_merge_recounts_from_the_data_and_refuses_an_inconsistent_input(
     tmp_path: Path, built: dict[str, Path]
 ) -> None:

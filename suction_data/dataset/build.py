@@ -9,6 +9,7 @@ and workers.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -48,6 +49,34 @@ from suction_data.errors import SuctionError, TruncatedEpisodeWarning
 from suction_data.geometry import PixelBox, region_candidates
 
 Progress = Callable[[int, int, str], None]
+
+#: Written into a folder as its first build starts, removed once its first manifest is: the
+#: folder's shards are this toolkit's before any manifest lists them, so a rerun may clear them.
+BUILDING_MARKER = ".build-in-progress"
+
+
+def sweep_unlisted(root: Path, manifest: dict[str, Any] | None) -> list[str]:
+    """Remove the shard files under ``root`` that ``manifest`` does not list (all of them for
+    None): what a build stopped by an error or a kill left behind (shards of episodes it never
+    recorded, FRE shards it labelled but never switched to, shards it no longer names) and the
+    temporary files of atomic writes. Returns the paths removed, relative to ``root``."""
+    listed = {s["path"] for e in (manifest or {}).get("episodes", []) for s in e["shards"]}
+    removed = []
+    for kind in SCHEMAS:
+        for f in sorted((root / kind).glob("*/*")):
+            rel = f.relative_to(root).as_posix()
+            if f.is_file() and f.name.endswith((".parquet", ".tmp")) and rel not in listed:
+                f.unlink()
+                removed.append(rel)
+    return removed
+
+
+def labelled_shard_path(episode_sha: str, split: str, model_id: str, rule: str) -> str:
+    """Where the FRE shard of an episode and split goes once labelled by a model under a rule: a
+    name of its own, so that the shard the manifest lists stays as it is until the manifest that
+    lists the labelled one is written."""
+    tag = hashlib.sha256(f"{model_id}|{rule}".encode()).hexdigest()[:8]
+    return SHARD_TEMPLATE.format(kind="fre", split=split, episode=f"{episode_sha[:16]}.{tag}")
 
 
 def split_of(key: str, seed: int, val_fraction: float) -> str:
@@ -356,6 +385,8 @@ class BuildReport:
     fre_relabelled_frames: int = 0
     #: Episodes that replaced an entry built from an earlier, truncated copy of the same recording.
     replaced: list[str] = field(default_factory=list)
+    #: Episodes left out as cut copies of recordings the dataset holds (or this build read) longer.
+    superseded: list[str] = field(default_factory=list)
 
 
 def build_dataset(
@@ -380,7 +411,11 @@ def build_dataset(
     root = Path(out)
     if workers < 1:
         raise DatasetError(f"workers must be at least 1, got {workers}")
+    if root.exists() and not root.is_dir():
+        raise DatasetError(f"{root} is a file, not a dataset folder; choose another --out")
     manifest: dict[str, Any]
+    on_disk: dict[str, Any] | None = None  # what the folder holds, to go back to if this build fails
+    created = False
     if (root / MANIFEST).exists():
         manifest = read_manifest(root)
         check_writable(manifest, str(root / MANIFEST))
@@ -391,9 +426,15 @@ def build_dataset(
                 f"{root} was built with a different build config (digest {old.digest}, this one "
                 f"{config.digest}); build into a new folder"
             )
-    elif root.exists() and any(root.iterdir()):
+        on_disk = copy.deepcopy(manifest)
+        sweep_unlisted(root, on_disk)
+    elif root.exists() and any(root.iterdir()) and not (root / BUILDING_MARKER).exists():
         raise DatasetError(f"{root} exists, is not empty and holds no {MANIFEST}; choose another folder")
     else:
+        created = not root.exists()
+        root.mkdir(parents=True, exist_ok=True)
+        sweep_unlisted(root, None)  # a first build that stopped before its manifest
+        (root / BUILDING_MARKER).write_text("a dataset build has started here; rerun it to finish\n")
         manifest = {
             "episodes": [],
             "skipped": [],
@@ -402,6 +443,36 @@ def build_dataset(
             "lineage": [],
         }
     config = config or BuildConfig()
+    try:
+        report = _build(root, manifest, episodes, config, strict, workers, scorer, license, progress)
+    except BaseException:
+        # An error, Ctrl-C or a worker's crash: the folder goes back to what its manifest says,
+        # or, for a first build, to nothing (the marker stays only after a hard kill).
+        sweep_unlisted(root, on_disk)
+        if on_disk is None:
+            (root / BUILDING_MARKER).unlink(missing_ok=True)
+            for sub in sorted(root.glob("*/*"), reverse=True) + sorted(root.glob("*")):
+                if sub.is_dir() and not any(sub.iterdir()):
+                    sub.rmdir()
+            if created and not any(root.iterdir()):
+                root.rmdir()
+        raise
+    sweep_unlisted(root, report.manifest)  # the shards the new manifest no longer names
+    (root / BUILDING_MARKER).unlink(missing_ok=True)
+    return report
+
+
+def _build(
+    root: Path,
+    manifest: dict[str, Any],
+    episodes: Sequence[str | os.PathLike[str]],
+    config: BuildConfig,
+    strict: bool,
+    workers: int,
+    scorer: PatchScorer | None,
+    license: str,
+    progress: Progress | None,
+) -> BuildReport:
 
     known = {e["sha256"] for e in manifest["episodes"]} | {e["sha256"] for e in manifest["skipped"]}
     todo: list[tuple[str, str]] = []
@@ -440,22 +511,33 @@ def build_dataset(
             f"none of the {len(entries)} episode(s) could be read, nothing was built into {root}: {problems[0]}"
             + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
         )
-    replaced, stale_shards = [], []
+    replaced, dropped = [], []
+    batch: dict[int, str] = {}  # this build's entries, by id, to their paths
     for (path, _), e in zip(todo, entries, strict=True):
-        old_entry = None if e.get("skipped") else _truncated_copy(manifest["episodes"], e)
-        if old_entry is not None:
-            manifest["episodes"].remove(old_entry)
-            stale_shards += [root / s["path"] for s in old_entry["shards"]]
-            replaced.append(path)
-    for e in entries:
-        (manifest["skipped"] if e.get("skipped") else manifest["episodes"]).append(e)
+        if e.get("skipped"):
+            manifest["skipped"].append(e)
+            continue
+        # A cut copy and the whole copy of one recording, in either order or in one batch: the
+        # longer one stays (the shards the manifest stops naming are swept once it is written).
+        other = same_recording(manifest["episodes"], e)
+        if other is not None and (other["attempts"], other["complete"]) >= (e["attempts"], e["complete"]):
+            dropped.append(path)
+            continue
+        if other is not None:
+            manifest["episodes"].remove(other)
+            if id(other) in batch:
+                dropped.append(batch[id(other)])  # a cut copy given in the same build
+            else:
+                replaced.append(path)
+        manifest["episodes"].append(e)
+        batch[id(e)] = path
     manifest["episodes"].sort(key=lambda e: e["sha256"])
     manifest["skipped"].sort(key=lambda e: e["sha256"])
 
     relabelled = 0
     if scorer is not None:
         relabelled = label_fre_shards(root, manifest, scorer, config)
-    added = [p for (p, _), e in zip(todo, entries, strict=True) if not e.get("skipped")]
+    added = [p for (p, _), e in zip(todo, entries, strict=True) if not e.get("skipped") and p not in dropped]
     skipped = [p for (p, _), e in zip(todo, entries, strict=True) if e.get("skipped")]
     if added or relabelled or not manifest.get("lineage"):
         manifest.setdefault("lineage", []).append(
@@ -470,9 +552,7 @@ def build_dataset(
             }
         )
     _finish(root, manifest, config, license)
-    for path in stale_shards:  # only once the manifest no longer names them
-        path.unlink(missing_ok=True)
-    return BuildReport(root, added, skipped, present, problems, manifest, relabelled, replaced)
+    return BuildReport(root, added, skipped, present, problems, manifest, relabelled, replaced, dropped)
 
 
 def header_digest(meta: EpisodeMeta) -> str:
@@ -482,19 +562,19 @@ def header_digest(meta: EpisodeMeta) -> str:
     return hashlib.sha256(json.dumps(meta.to_record(), sort_keys=True).encode()).hexdigest()
 
 
-def _truncated_copy(episodes: list[dict[str, Any]], new: dict[str, Any]) -> dict[str, Any] | None:
-    """The entry that an earlier, truncated copy of ``new``'s recording made, if any: a simulated
-    collection cut by a kill is read up to its last whole attempt, and ``collect --resume`` then
-    records the same episode again, whole (a real cell's cut episode is kept as it is, so this
-    never happens there). Its bytes (and sha256) change, so without this the dataset would hold
-    the first attempts twice, possibly on both sides of the split. Entries built before the
-    header digest was recorded never match."""
+def same_recording(episodes: list[dict[str, Any]], new: dict[str, Any]) -> dict[str, Any] | None:
+    """The entry of ``episodes`` that another copy of ``new``'s recording made, where one of the
+    two is cut short, if any: a simulated collection cut by a kill is read up to its last whole
+    attempt, and ``collect --resume`` then records the same episode again, whole (a real cell's
+    cut episode is kept as it is, so this never happens there). Its bytes (and sha256) change, so
+    without this a dataset would hold the first attempts twice, possibly on both sides of the
+    split. The caller keeps the copy with more attempts. Entries built before the header digest
+    was recorded never match."""
     for old in episodes:
         if (
-            not old["complete"]
+            (not old["complete"] or not new["complete"])
             and old.get("header_sha256") is not None
             and (old["name"], old["header_sha256"]) == (new["name"], new.get("header_sha256"))
-            and new["attempts"] >= old["attempts"]
         ):
             return old
     return None
@@ -571,8 +651,9 @@ def label_fre_shards(
         cols.update(
             labels=labels, good_maps=goods, score_maps=scores, label_model=[scorer.id] * table.num_rows
         )
-        new = write_shard(root, shard["path"], "fre", cols, shard_config)
-        shard.update(rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id,
+        rel = labelled_shard_path(entry["sha256"], shard["split"], scorer.id, config.fre_label_rule)
+        new = write_shard(root, rel, "fre", cols, shard_config)
+        shard.update(path=rel, rows=new["rows"], sha256=new["sha256"], bytes=new["bytes"], label_model=scorer.id,
                      label_rule=config.fre_label_rule)  # fmt: skip
         frames += table.num_rows
         if progress:

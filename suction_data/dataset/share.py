@@ -28,7 +28,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from suction_data._version import __version__
-from suction_data.dataset.build import write_table
+from suction_data.dataset.build import same_recording, write_table
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import KINDS, SPLITS, DatasetError, geometry_differences
@@ -194,6 +194,9 @@ class MergeReport:
     shards: int
     bytes: int
     manifest: Manifest
+    #: (episode name, the input whose longer copy was kept, the input whose cut copy was dropped):
+    #: one recording, cut by a kill in one dataset and whole in another.
+    cut_copies: list[tuple[str, str, str]] = field(default_factory=list)
 
 
 def merge_datasets(
@@ -239,12 +242,23 @@ def merge_datasets(
     origin: dict[str, str] = {}
     duplicates: list[tuple[str, str, str]] = []
     taken: list[tuple[Path, dict[str, Any]]] = []
+    cut_copies: list[tuple[str, str, str]] = []
     for root, manifest in zip(roots, manifests, strict=True):
         merged["build_configs"].update(manifest["build_configs"])
         for entry in manifest["episodes"]:
             if entry["sha256"] in origin:
                 duplicates.append((entry["sha256"], origin[entry["sha256"]], str(root)))
                 continue
+            # A cut copy and the whole copy of one recording hold the same first attempts: keep
+            # the longer one, as an incremental build does.
+            other = same_recording([e for _, e in taken], entry)
+            if other is not None:
+                i = next(k for k, (_, e) in enumerate(taken) if e is other)
+                if (other["attempts"], other["complete"]) >= (entry["attempts"], entry["complete"]):
+                    cut_copies.append((entry["name"], str(taken[i][0]), str(root)))
+                    continue
+                cut_copies.append((entry["name"], str(root), str(taken[i][0])))
+                del taken[i]
             origin[entry["sha256"]] = str(root)
             taken.append((root, copy.deepcopy(entry)))
     skipped: dict[str, dict[str, Any]] = {}
@@ -260,6 +274,7 @@ def merge_datasets(
             "toolkit_version": __version__,
             "inputs": [_input_record(r, m) for r, m in zip(roots, manifests, strict=True)],
             "duplicates_dropped": len(duplicates),
+            **({"cut_copies_dropped": len(cut_copies)} if cut_copies else {}),
         }
     )
     paths: set[str] = set()
@@ -280,7 +295,8 @@ def merge_datasets(
         merged["episodes"].extend(entry for _root, entry in taken)
         merged["episodes"].sort(key=lambda e: e["sha256"])
         _write(tmp, merged)
-    return MergeReport(Path(out), [str(r) for r in roots], len(taken), duplicates, len(paths), size, merged)
+    return MergeReport(Path(out), [str(r) for r in roots], len(taken), duplicates, len(paths), size, merged,
+                       cut_copies)  # fmt: skip
 
 
 def _parse_time(text: str, *, end: bool) -> datetime:
