@@ -85,11 +85,20 @@ def build(
         "floor_z": floor_z,
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
-    config = (
-        BuildConfig(**{k: v for k, v in given.items() if v is not None})
-        if any(v is not None for v in given.values())
-        else None
-    )
+    # Options given apply over the existing dataset's config, so that only one that differs
+    # from it is refused.
+    config = None
+    if any(v is not None for v in given.values()):
+        from dataclasses import replace
+
+        from suction_data.dataset import read_manifest
+
+        base = (
+            BuildConfig.from_json(read_manifest(out_dir)["build_config"])
+            if (out_dir / "manifest.json").exists()
+            else BuildConfig()
+        )
+        config = replace(base, **{k: v for k, v in given.items() if v is not None})
     files = episode_files(episodes or [])
     scorer = None
     if sgpa_model is not None:

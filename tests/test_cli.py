@@ -97,6 +97,15 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 1 and err.splitlines()[-1].startswith("error: none of the 1 episode(s) could be read")
     code, out, _ = run(["build-dataset", str(eps), "--out", str(ds)], capsys)
     assert code == 0 and "added 0 episodes (3 already present, 0 unreadable)" in out
+    # An option the dataset was built with is no change; one it was not is refused by name.
+    code, out, _ = run(["build-dataset", str(eps), "--out", str(ds), "--val-fraction", "0.3"], capsys)
+    assert code == 0 and "added 0 episodes" in out
+    paper = tmp_path / "paper-labels"
+    code, _, _ = run(["build-dataset", str(eps / "ep-0.mcap"), "--out", str(paper), "--fre-label", "good-fraction"], capsys)
+    code, out, _ = run(["build-dataset", str(eps / "ep-1.mcap"), "--out", str(paper), "--val-fraction", "0.3"], capsys)
+    assert code == 0 and "added 1 episodes" in out  # the other options stay the dataset's
+    code, _, err = run(["build-dataset", str(eps), "--out", str(ds), "--val-fraction", "0.2"], capsys)
+    assert code == 1 and "val_fraction=0.3, not 0.2" in err
     code, out, _ = run(["dataset", "info", str(ds)], capsys)
     assert code == 0 and "episodes      3 (1 skipped)" in out
     code, out, _ = run(["dataset", "info", "--json", str(ds)], capsys)

@@ -111,7 +111,7 @@ def test_incremental_build_equals_full_build(tmp_path: Path, episodes: list[Path
 
 def test_other_config_into_existing_dataset_is_refused(tmp_path: Path, episodes: list[Path]) -> None:
     build_dataset(episodes[:1], tmp_path / "ds")
-    with pytest.raises(DatasetError, match="different build config"):
+    with pytest.raises(DatasetError, match=r"another build config \(gradient_threshold_deg=60.0, not 20"):
         build_dataset(episodes[1:2], tmp_path / "ds", BuildConfig(gradient_threshold_deg=20))
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "notes.txt").write_text("mine")
@@ -389,3 +389,20 @@ def test_newer_dataset_version_is_refused(tmp_path: Path, episodes: list[Path]) 
     (root / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(DatasetError, match="upgrade"):
         read_manifest(root)
+
+
+def test_missing_depth_is_stored_as_zero_in_either_unit() -> None:
+    import dataclasses
+
+    from helpers import tiny_attempt
+    from suction_data.dataset.build import stored_depth
+    from suction_data.episode import DepthImage, DepthUnit
+
+    attempt = tiny_attempt(np.random.default_rng(0), 0, unit=DepthUnit.METRES)
+    data = attempt.frame.depth.data.copy()
+    data[3, 4] = np.nan  # a metres frame may mark a missing reading NaN
+    frame = dataclasses.replace(attempt.frame, depth=DepthImage(data, DepthUnit.METRES))
+    attempt = dataclasses.replace(attempt, frame=frame)
+    for unit in ("m", "mm"):
+        stored = stored_depth(attempt, unit)
+        assert stored[3, 4] == 0 and np.isfinite(stored).all(), unit

@@ -299,6 +299,12 @@ def test_export_is_a_hub_repository_that_datasets_loads(tmp_path: Path, built: d
     assert fre["train"].num_rows == per["train"]["fre_frames"]
     with pytest.raises(DatasetError, match="unknown export format"):
         export_dataset(built["full"], tmp_path / "x", format="tfrecord")
+    # A name YAML would otherwise split (a colon) stays one string in the card's header.
+    import yaml
+
+    export_dataset(built["full"], tmp_path / "named", pretty_name="Suction: lab A #2")
+    header = (tmp_path / "named" / "README.md").read_text().split("---\n")[1]
+    assert yaml.safe_load(header)["pretty_name"] == "Suction: lab A #2"
 
 
 class FakeHub:

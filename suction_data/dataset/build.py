@@ -16,7 +16,7 @@ import os
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -94,7 +94,8 @@ def stored_depth(attempt: Attempt, unit: str) -> np.ndarray:
     """The frame's depth in the dataset's unit; exact when the units agree."""
     depth = attempt.frame.depth
     if depth.unit.value == unit:
-        return depth.data
+        # Metres may mark a missing reading NaN; the dataset marks it 0, whatever the unit.
+        return np.nan_to_num(depth.data, nan=0.0) if unit == "m" else depth.data
     metres = depth.metres()
     if unit == "mm":
         return np.rint(np.nan_to_num(metres, nan=0.0) * 1000).clip(0, 65535).astype(np.uint16)
@@ -422,9 +423,14 @@ def build_dataset(
         old = BuildConfig.from_json(manifest["build_config"])
         config = config or old
         if old != config:
+            differ = ", ".join(
+                f"{f.name}={getattr(old, f.name)!r}, not {getattr(config, f.name)!r}"
+                for f in fields(BuildConfig)
+                if getattr(old, f.name) != getattr(config, f.name)
+            )
             raise DatasetError(
-                f"{root} was built with a different build config (digest {old.digest}, this one "
-                f"{config.digest}); build into a new folder"
+                f"{root} was built with another build config ({differ}); leave those options out to "
+                "add to it, or build into a new folder"
             )
         on_disk = copy.deepcopy(manifest)
         sweep_unlisted(root, on_disk)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +39,7 @@ def _yaml(manifest: dict[str, Any]) -> str:
         kinds.setdefault(shard["kind"], set()).add(shard["split"])
     lines = [
         "---",
-        f"license: {manifest.get('license', 'cc-by-4.0')}",
+        f"license: {_yaml_text(manifest.get('license', 'cc-by-4.0'))}",
         "task_categories:",
         "- robotics",
         "tags:",
@@ -45,7 +47,7 @@ def _yaml(manifest: dict[str, Any]) -> str:
         "- grasp-affordance",
         "- self-supervised",
         "- rgb-d",
-        f"pretty_name: {manifest.get('pretty_name') or 'Suction grasp attempts (SGPA patches and FRE regions)'}",
+        f"pretty_name: {_yaml_text(manifest.get('pretty_name') or 'Suction grasp attempts (SGPA patches and FRE regions)')}",
         f"size_categories:\n- {size_category(manifest['counts']['attempts_used'])}",
         "configs:",
     ]
@@ -162,3 +164,18 @@ The full column reference is the toolkit's `docs/dataset-format.md`.
 
 def write_card(root: Path, manifest: dict[str, Any]) -> None:
     write_atomic(root / CARD, render_card(manifest).encode())
+
+
+_PLAIN = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._()/+-]*[A-Za-z0-9.)]|[A-Za-z0-9]")
+
+
+def _yaml_text(value: str) -> str:
+    """A user's text as a YAML scalar: as it is when plain letters, digits and punctuation that
+    YAML reads as text, else double-quoted (JSON's string is valid YAML), so that a name with a
+    colon, a hash or a quote stays one string."""
+    text = str(value)
+    return (
+        text
+        if _PLAIN.fullmatch(text) and text.lower() not in ("yes", "no", "true", "false", "null", "on", "off")
+        else json.dumps(text, ensure_ascii=False)
+    )
