@@ -341,9 +341,14 @@ def _kept(path: Path, cell: Cell) -> int | None:
         return None
     # A real bin cannot be put back as it was: a cut episode's complete attempts are kept.
     try:
-        return len(read_episode(path).attempts)
+        attempts = len(read_episode(path).attempts)
     except SuctionError:
         return None
+    # A file cut before its first attempt holds nothing to keep: the episode is collected again
+    # (unless its policy ended it there, as the marker beside it says), so no pick is lost.
+    if attempts == 0 and not _ended_marker(path).exists():
+        return None
+    return attempts
 
 
 def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: int = 0) -> None:

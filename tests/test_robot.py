@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -181,6 +182,35 @@ def test_a_real_cell_keeps_a_cut_episode_on_resume(tmp_path):
     with pytest.raises(ConfigError, match="seed"):
         collect_cell(FakeCell(), RandomPolicy(), LoopConfig(out=tmp_path, picks=6, rearrange_every=3, seed=1,
                                                             resume=True))  # fmt: skip
+
+
+def test_a_real_episode_cut_before_its_first_attempt_is_collected_again(tmp_path):
+    collect_cell(
+        FakeCell(), RandomPolicy(), LoopConfig(out=tmp_path, picks=6, rearrange_every=3, created=CREATED)
+    )
+    second = tmp_path / "episode-00001.mcap"
+    data = second.read_bytes()
+    # The largest cut (in hundredths) that holds the header and no attempt.
+    counts = [_attempts_in(tmp_path / "probe.mcap", data[: len(data) * i // 100]) for i in range(1, 60, 2)]
+    cut = data[: len(data) * (1 + 2 * max(i for i, c in enumerate(counts) if c == 0)) // 100]
+    second.write_bytes(cut)
+    cell = FakeCell(episodes=5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TruncatedEpisodeWarning)
+        result = collect_cell(cell, RandomPolicy(), LoopConfig(out=tmp_path, picks=6, rearrange_every=3,
+                                                               created=CREATED, resume=True))  # fmt: skip
+    assert result.resumed_picks == 3 and result.picks == 6 and cell.began == [1]
+    assert len(read_episode(second).attempts) == 3
+
+
+def _attempts_in(path, data):
+    path.write_bytes(data)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TruncatedEpisodeWarning)
+            return len(read_episode(path).attempts)
+    except SuctionError:
+        return None
 
 
 def test_cell_contract_errors(tmp_path):

@@ -516,6 +516,40 @@ def test_bags_that_cannot_be_paired_at_all_are_errors(tmp_path: Path) -> None:
     assert not (tmp_path / "eps").exists()
 
 
+def test_an_import_of_no_pick_at_all_is_an_error(tmp_path: Path) -> None:
+    # Every reading comes after the vacuum window: each pick is skipped for the same reason, and
+    # an import of nothing must not exit as if it had worked.
+    rng = np.random.default_rng(13)
+    with bag_file(tmp_path / "late.mcap") as bag:
+        for sec in (1, 11):
+            bag.frame(T0 + sec * S - 100_000_000, *small_frame(rng), K)
+            bag.pick(T0 + sec * S, K.deproject(70, 50, 0.6))
+            bag.vacuum(T0 + (sec + 5) * S, True)
+    with pytest.raises(
+        RosbagImportError, match=r"none of its 2 picks could be paired; 2 for this reason: pick 0"
+    ):
+        import_rosbag(tmp_path / "late.mcap", config(), tmp_path / "eps")
+    assert not (tmp_path / "eps").exists()
+    # Every pick failed: most likely a window that ends before the hold, said as a warning.
+    with bag_file(tmp_path / "cell" / "bag.mcap") as bag:
+        for sec in (1, 11):
+            bag.frame(T0 + sec * S - 100_000_000, *small_frame(rng), K)
+            bag.pick(T0 + sec * S, K.deproject(70, 50, 0.6))
+            bag.vacuum(T0 + sec * S + 500_000_000, False)
+    report = import_rosbag(tmp_path / "cell" / "bag.mcap", config(), tmp_path / "eps")
+    assert report.imported == 2 and any("none of the 2 imported picks is held" in p for p in report.problems)
+
+
+def test_a_bag_given_as_dot_names_its_episodes_by_its_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from suction_data.rosbag.importer import _bag_name
+
+    (tmp_path / "run-7").mkdir()
+    monkeypatch.chdir(tmp_path / "run-7")
+    assert _bag_name(Path(".")) == "run-7"
+
+
 def test_unset_header_stamps_ask_for_the_log_clock(tmp_path: Path) -> None:
     rng = np.random.default_rng(9)
     rgb, depth = small_frame(rng)
@@ -581,6 +615,30 @@ def test_a_recording_cut_short_is_read_up_to_the_cut(tmp_path: Path) -> None:
     assert 0 < report.imported < 4
 
 
+def test_a_damaged_chunk_keeps_the_picks_before_it(tmp_path: Path) -> None:
+    # An indexed reader decompresses every chunk before it yields a message: one damaged chunk
+    # in the middle then cost every pick of the file (and all its images sat in memory at once).
+    from mcap.reader import make_reader
+
+    path = tmp_path / "damaged.mcap"
+    rng = np.random.default_rng(12)
+    with bag_file(path, chunk_size=64 * 1024) as bag:
+        for sec in (1, 3, 5, 7, 9, 11):
+            bag.frame(T0 + sec * S - 100_000_000, *small_frame(rng), K)
+            bag.pick(T0 + sec * S, K.deproject(70, 50, 0.6))
+            bag.vacuum(T0 + sec * S + 500_000_000, True)
+    with open(path, "rb") as f:
+        chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
+    middle = chunks[len(chunks) * 2 // 3]
+    data = bytearray(path.read_bytes())
+    at = middle.chunk_start_offset + middle.chunk_length // 2
+    data[at : at + 256] = bytes(256)
+    path.write_bytes(bytes(data))
+    report = import_rosbag(path, config(), tmp_path / "eps")
+    assert report.problems and "damaged.mcap: read up to a damaged or cut end" in report.problems[0]
+    assert 0 < report.imported < 6
+
+
 def test_existing_episodes_are_kept_unless_overwrite(tmp_path: Path) -> None:
     write_small_bag(tmp_path / "bag.mcap", np.random.default_rng(12))
     import_rosbag(tmp_path / "bag.mcap", config(), tmp_path / "eps")
@@ -616,6 +674,9 @@ def test_existing_episodes_are_kept_unless_overwrite(tmp_path: Path) -> None:
         ({"episode": {"extrinsics": {"rotation": [0.0, 0.0, 0.0, 2.0]}}}, "[episode.extrinsics] rotation quaternion must have unit norm"),
         ({"episode": {"extrinsics": {"translation": [0.0, 0.1]}}}, "[episode.extrinsics] translation = [0.0, 0.1]: must be a list of 3 numbers"),
         ({"split": {"gap_s": 0}}, "[split] gap_s = 0.0"),
+        ({"vacuum": {"kind": "pressure", "threshold_kpa": float("nan")}}, "[vacuum] threshold_kpa = nan: must be a number"),
+        ({"vacuum": {"kpa_per_unit": 1000.0}}, 'kpa_per_unit only applies to kind = "pressure"'),
+        ({"episode": {"extrinsics": {"translation": [float("nan"), 0.0, 0.0]}}}, "[episode.extrinsics] translation [nan, 0.0, 0.0] and rotation"),
         ({"version": 2}, "topics config version 2 is not supported"),
         ({"extra_section": {}}, "unknown key(s) in the top level: 'extra_section'"),
     ],
@@ -638,6 +699,20 @@ def test_config_errors_name_the_key(change: dict[str, Any], message: str) -> Non
     with pytest.raises(ConfigError) as info:
         RosbagConfig.from_dict(data, source="topics.toml")
     assert str(info.value).startswith("topics.toml: ") and message in str(info.value)
+
+
+def test_a_bool_vacuum_topic_can_mean_the_seal_is_lost() -> None:
+    from suction_data.rosbag.config import VacuumRule
+
+    assert VacuumRule().held(True) and not VacuumRule().held(False)
+    lost = VacuumRule(held_if="below")  # a normally closed switch, or a "vacuum_lost" topic
+    assert not lost.held(True) and lost.held(False)
+
+
+def test_a_config_that_is_not_text_is_a_clear_error(tmp_path: Path) -> None:
+    (tmp_path / "bag.mcap").write_bytes(b"\x89MCAP0\r\n\xff\xfe")
+    with pytest.raises(ConfigError, match="not a text file"):
+        RosbagConfig.from_toml(tmp_path / "bag.mcap")
 
 
 def test_the_documented_example_config_loads(tmp_path: Path) -> None:

@@ -86,12 +86,18 @@ class VacuumRule:
             raise ConfigError('[vacuum] kind = "pressure" needs threshold_kpa (held on one side of it)')
         if self.kind == "bool" and self.threshold_kpa is not None:
             raise ConfigError('[vacuum] threshold_kpa only applies to kind = "pressure"')
+        if self.kind == "bool" and self.kpa_per_unit != 1.0:
+            raise ConfigError('[vacuum] kpa_per_unit only applies to kind = "pressure"')
+        if self.threshold_kpa is not None and not math.isfinite(self.threshold_kpa):
+            raise ConfigError(f"[vacuum] threshold_kpa = {self.threshold_kpa!r}: must be a number")
         if not (math.isfinite(self.kpa_per_unit) and self.kpa_per_unit != 0):
             raise ConfigError(f"[vacuum] kpa_per_unit = {self.kpa_per_unit!r}: must be a non-zero number")
 
     def held(self, value: float) -> bool:
         if self.kind == "bool":
-            return bool(value)
+            # held_if = "below": the topic is true when the seal is lost (a normally closed
+            # switch, a "vacuum_lost" signal).
+            return bool(value) if self.held_if == "above" else not bool(value)
         assert self.threshold_kpa is not None
         kpa = value * self.kpa_per_unit
         return kpa >= self.threshold_kpa if self.held_if == "above" else kpa <= self.threshold_kpa
@@ -156,6 +162,13 @@ class ExtrinsicsConfig:
     #: A unit quaternion (x, y, z, w).
     rotation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     parent_frame: str = "world"
+
+    def __post_init__(self) -> None:
+        if not all(math.isfinite(v) for v in (*self.translation, *self.rotation)):
+            raise ConfigError(
+                f"[episode.extrinsics] translation {list(self.translation)} and rotation "
+                f"{list(self.rotation)} must be finite numbers"
+            )
 
     def pose(self) -> Pose:
         return Pose(self.translation, self.rotation, parent_frame=self.parent_frame)
@@ -249,6 +262,8 @@ class RosbagConfig:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"cannot read topics config {path}: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise ConfigError(f"{path}: not a text file (the topics config is TOML)") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{path}: not valid TOML: {exc}") from None
         return cls.from_dict(data, source=str(path))

@@ -188,7 +188,10 @@ def _messages(
         ordinals: Counter[str] = Counter()
         decoders: dict[int, Callable[[bytes], Any]] = {}
         with open(path, "rb") as f:
-            it = _reader(f).iter_messages(topics=list(topics), log_time_order=False)
+            # Straight through the file, chunk by chunk: the indexed reader decompresses every
+            # matching chunk before it yields the first message (all of a bag's images at once),
+            # and a damaged chunk anywhere would then lose the messages before it too.
+            it = NonSeekingReader(f).iter_messages(topics=list(topics), log_time_order=False)
             while True:
                 try:
                     schema, channel, message = next(it)
@@ -588,7 +591,20 @@ def _created(ns: int) -> str:
 
 
 def _bag_name(bag: Path) -> str:
+    bag = bag.resolve()  # "." or "..": the folder's own name
     return bag.stem if bag.is_file() else bag.name
+
+
+def _none_paired(bag: Path, skipped: Sequence[SkippedPick]) -> RosbagImportError:
+    """No pick became an attempt: an import of nothing that exits as if it had worked would
+    break a scripted pipeline quietly. Names the most common reason."""
+    reasons = Counter(s.reason for s in skipped)
+    reason, n = reasons.most_common(1)[0]
+    example = next(s for s in skipped if s.reason == reason)
+    return RosbagImportError(
+        f"{bag}: none of its {len(skipped)} picks could be paired; {n} for this reason: {example}"
+        + (f" (other reasons: {', '.join(r for r in reasons if r != reason)})" if len(reasons) > 1 else "")
+    )
 
 
 def import_rosbag(
@@ -618,6 +634,8 @@ def import_rosbag(
             f"{bag}: no messages on the pick topic {config.topics.pick}; nothing to import"
         )
     planned, skipped = _Planner(scan, config).plan()
+    if not planned:
+        raise _none_paired(bag, skipped)
     if strict and skipped:
         more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
         raise RosbagImportError(
@@ -652,12 +670,21 @@ def import_rosbag(
         for p in partial:
             p.unlink(missing_ok=True)
         raise
+    if not sum(writer.attempts):
+        for p in partial:
+            p.unlink(missing_ok=True)
+        raise _none_paired(bag, skipped + writer.skipped)
     for tmp, path in zip(partial, paths, strict=True):
         if tmp.exists():
             os.replace(tmp, path)
         else:
             # Every pick of it was skipped: an earlier import's file of that name is not this one's.
             path.unlink(missing_ok=True)
+    if not writer.held:
+        problems.append(
+            f"none of the {sum(writer.attempts)} imported picks is held: check [vacuum] (window_s must reach "
+            "past the lift into the hold and end before the release; held_if for the sensor's sense)"
+        )
     return ImportReport(
         bag=bag,
         episodes=[p for p, n in zip(paths, writer.attempts, strict=True) if n],
