@@ -39,7 +39,13 @@ from suction_train.train import train
 
 
 def run_variant(
-    run: Path, out: Path, label: str, rules: bool, picks: int, frames: int | None = None, augment: str = "none"
+    run: Path,
+    out: Path,
+    label: str,
+    rules: bool,
+    picks: int,
+    frames: int | None = None,
+    augment: str = "none",
 ) -> dict[str, dict]:
     config = from_toml(run / "learn.toml")
     rd = last_trained_round(run)

@@ -412,6 +412,7 @@ def _hard_kill(state: _State) -> dict:
     [
         ("top_regions.py", ["--k", "2", "--picks", "2", "--objects", "seen"]),
         ("selection.py", ["--picks", "2", "--selections", "kernel"]),
+        ("fre_transfer.py", ["--frames", "2"]),
     ],
 )
 def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: str, args: list[str]) -> None:
@@ -423,7 +424,7 @@ def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: s
         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
-    assert "| run |" in done.stdout and "%" in done.stdout
+    assert "|---|" in done.stdout and "%" in done.stdout
 
 
 def test_a_rerun_with_other_settings_is_refused(smoke_run: Path) -> None:

@@ -1,0 +1,107 @@
+"""How well FRE-Nets rank regions in scenes they were never trained on: the exact FRE label of
+every region of every frame of a finished run's final tests, against the region each FRE-Net
+ranks first. No picks: the same frames for every FRE-Net, so the ranking is the only difference.
+
+    .venv/bin/python benchmarks/fre_transfer.py RUN --out DIR [--fre FRE_RUN ...]
+        [--objects seen unseen] [--frames N]
+
+FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/fre_labels.py`'s variants);
+the run's own last FRE-Net without ``--fre``.
+
+The exact labels are those FRE-Net is trained to predict (the run's `fre_label` and point rules),
+computed by the run's last SGPA-Net on all 12 regions with the detector's rules, once per frame
+and cached in DIR. The frames are the run's final two-step test episodes (scenes of seed
+FINAL_SEED, never trained on). For each FRE-Net: the mean label of its first region, of the best
+region and of all regions (a random region), its gain (first - mean) / (best - mean), and how
+often its first three regions hold the best one. Prints Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from regions import LabelRanked
+
+from suction_data.dataset.manifest import write_atomic
+from suction_data.episode import read_episode
+from suction_data.geometry import region_candidates
+from suction_loop.config import from_toml
+from suction_loop.learn import last_trained_round
+from suction_train.checkpoint import load_run
+from suction_train.detector import TwoStepDetector
+
+
+def test_frames(run: Path, side: str, limit: int | None) -> list:
+    """(rgb, depth in metres, intrinsics, extrinsics, regions) of the run's final two-step test."""
+    frames = []
+    for path in sorted((run / "final" / side / "two-step").glob("*.mcap")):
+        episode = read_episode(path)
+        regions = region_candidates(episode.meta.bin_roi)
+        for a in episode.attempts:
+            f = a.frame
+            frames.append((f.rgb, f.depth.metres(), f.intrinsics, f.extrinsics, regions))
+    return frames[:limit]
+
+
+def exact_labels(run: Path, out: Path, side: str, frames: list) -> np.ndarray:
+    """(frames, 12) labels, computed once and cached in ``out`` (JSON, named by side and count)."""
+    cache = out / f"labels-{side}-{len(frames)}.json"
+    if cache.exists():
+        return np.asarray(json.loads(cache.read_text())["labels"], np.float32)
+    config = from_toml(run / "learn.toml")
+    rd = last_trained_round(run)
+    (fre, _), (sgpa, _) = load_run(rd / "fre"), load_run(rd / "sgpa")
+    labeller = LabelRanked(fre, sgpa, config.fre_label, config.fre_point_rules, **config.detector_kw())
+    labels = []
+    for rgb, depth, k, extrinsics, regions in frames:
+        labeller._camera = (k, extrinsics)
+        noisy = labeller.score_regions(rgb, depth, regions)  # with a tie-break below 1e-6
+        labels.append(np.round(noisy, 5).tolist())
+    write_atomic(cache, json.dumps({"run": str(run), "labels": labels}).encode())
+    return np.asarray(labels, np.float32)
+
+
+def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.ndarray) -> dict[str, float]:
+    config = from_toml(run / "learn.toml")
+    det = TwoStepDetector.from_runs(fre_run, sgpa_run, **config.detector_kw())
+    first, top3 = [], []
+    for (rgb, depth, _k, _e, regions), lab in zip(frames, labels, strict=True):
+        order = np.argsort(-det.score_regions(rgb, depth, regions), kind="stable")
+        first.append(lab[order[0]])
+        top3.append(lab[order[:3]].max() >= lab.max() - 1e-4)
+    best, mean = labels.max(axis=1).mean(), labels.mean(axis=1).mean()
+    f = float(np.mean(first))
+    return {"frames": len(frames), "first": f, "best": float(best), "mean": float(mean),
+            "gain": (f - mean) / (best - mean) if best > mean else float("nan"),
+            "top3_holds_best": float(np.mean(top3))}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--fre", type=Path, nargs="+", help="FRE-Net run folders (default: the run's own)")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen", "unseen"])
+    parser.add_argument("--frames", type=int, help="at most this many frames per side")
+    args = parser.parse_args()
+    sgpa_run = last_trained_round(args.run) / "sgpa"
+    fre_runs = args.fre or [last_trained_round(args.run) / "fre"]
+    print("| FRE-Net | objects | frames | first / best / mean label | gain | first three hold the best |")
+    print("|---|---|---|---|---|---|")
+    for side in args.objects:
+        frames = test_frames(args.run, side, args.frames)
+        labels = exact_labels(args.run, args.out, side, frames)
+        for fre_run in fre_runs:
+            r = ranking(fre_run, sgpa_run, args.run, frames, labels)
+            print(
+                f"| {fre_run} | {side} | {r['frames']} | {r['first']:.3f} / {r['best']:.3f} / {r['mean']:.3f} "
+                f"| {r['gain']:.0%} | {r['top3_holds_best']:.0%} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
