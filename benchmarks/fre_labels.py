@@ -3,7 +3,7 @@ and test the two-step detector on the run's own final scenes, with the run's las
 
     .venv/bin/python benchmarks/fre_labels.py RUN --out DIR [--variants best-point:rules good-fraction:none ...]
 
-RUN is a finished `suction learn` run. Each variant is LABEL:RULES[:FRAMES][:dihedral], LABEL one
+RUN is a finished `suction learn` run. Each variant is LABEL[:RULES[:FRAMES][:dihedral]], LABEL one
 of suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and slope rules,
 the default) or `none`. The FRE frames are the ones the run's last round labelled (the same
 episodes, `suction_loop.learn.recent_episodes`), or with FRAMES the most recent FRAMES frames
@@ -147,9 +147,16 @@ def main() -> None:
             results = run_itself(args.run, args.out / "run")
             label, rules = f"{results['label']} (the run's own)", "rules" if results["rules"] else "none"
         else:
-            label, rules, *more = variant.split(":")
-            augment = "dihedral" if more and more[-1] == "dihedral" else "none"
-            frames = more[0] if more and more[0] != "dihedral" else ""
+            parts = variant.split(":")
+            label, rules, more = parts[0], parts[1] if len(parts) > 1 else "rules", parts[2:]
+            augment, frames = "none", ""
+            for part in more:
+                if part == "dihedral":
+                    augment = part
+                elif part.isdigit():
+                    frames = part
+                else:
+                    parser.error(f"variant {variant!r}: {part!r} is neither a frame count nor 'dihedral'")
             results = run_variant(
                 args.run, args.out / variant.replace(":", "-"), label, rules != "none", args.picks,
                 int(frames) if frames else None, augment,

@@ -19,6 +19,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -327,19 +328,37 @@ def load_catalog(spec: str | os.PathLike[str], *, cache_dir: Path | None = None)
 
 
 def catalog_fingerprint(spec: str | os.PathLike[str]) -> str | None:
-    """A SHA-256 over every file under a folder catalog (names and bytes; URDFs may reference
-    meshes in subfolders), so that a resumed collection notices objects that changed in the
-    meantime. None for a built-in catalog: the toolkit's version fixes those."""
+    """A SHA-256 over the files a folder catalog loads (``catalog.json``, its meshes and URDFs, and
+    the files those URDFs reference), names and bytes, so that a resumed collection notices objects
+    that changed in the meantime; other files in the folder (notes, a git index, episodes) do not
+    count. None for a built-in catalog: the toolkit's version fixes those."""
     text = str(spec)
     if text in CATALOGS:
         return None
-    folder = Path(text).expanduser()
+    folder = Path(text).expanduser().resolve()
     digest = hashlib.sha256()
-    for f in sorted(p for p in folder.rglob("*") if p.is_file() and not p.name.startswith(".")):
-        digest.update(f.relative_to(folder).as_posix().encode() + b"\0")
-        with f.open("rb") as stream:
-            digest.update(hashlib.file_digest(stream, "sha256").digest())
+    try:
+        used = {
+            f for f in folder.iterdir()
+            if f.is_file() and (f.name == "catalog.json" or f.suffix.lower() in _OBJECT_SUFFIXES)
+        }  # fmt: skip
+        for urdf in [f for f in used if f.suffix.lower() == ".urdf"]:
+            for ref in _URDF_FILE.findall(urdf.read_text(errors="replace")):
+                if "://" not in ref and (urdf.parent / ref).is_file():
+                    used.add((urdf.parent / ref).resolve())
+        for f in sorted(used):
+            name = f.relative_to(folder) if f.is_relative_to(folder) else f
+            digest.update(name.as_posix().encode() + b"\0")
+            with f.open("rb") as stream:
+                digest.update(hashlib.file_digest(stream, "sha256").digest())
+    except OSError as exc:
+        raise CatalogError(f"cannot read the object catalog {folder}: {exc}") from None
     return digest.hexdigest()
+
+
+_OBJECT_SUFFIXES = (".urdf", ".obj", ".stl")
+#: A URDF's mesh references: ``<mesh filename="meshes/mug.obj"/>``.
+_URDF_FILE = re.compile(r'filename\s*=\s*"([^"]+)"')
 
 
 def check_catalog_name(spec: str | os.PathLike[str]) -> None:

@@ -83,9 +83,9 @@ ENDED_FORMAT = "suction-episode-ended"
 #: Configuration keys that must match for ``resume`` to continue a collection.
 _RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup",
                 "robot", "depth_unit")  # fmt: skip
-#: Keys that collections made before they were recorded lack: what those collections used (None:
-#: unknown, so not compared).
-_UNRECORDED = {"robot": "pybullet-floating-cup", "depth_unit": "mm", "catalog_sha256": None}
+#: Keys that collections made before they were compared lack in ``collection.json``: read from
+#: the collection's first episode instead (None: not compared).
+_UNRECORDED = ("robot", "depth_unit", "catalog_sha256")
 
 
 @dataclass(frozen=True)
@@ -341,14 +341,15 @@ def _kept(path: Path, cell: Cell) -> int | None:
         return None
     # A real bin cannot be put back as it was: a cut episode's complete attempts are kept.
     try:
-        attempts = len(read_episode(path).attempts)
+        episode = read_episode(path)
     except SuctionError:
         return None
-    # A file cut before its first attempt holds nothing to keep: the episode is collected again
-    # (unless its policy ended it there, as the marker beside it says), so no pick is lost.
-    if attempts == 0 and not _ended_marker(path).exists():
+    # A file cut before its first attempt holds nothing to keep: the episode is collected again,
+    # so no pick is lost. A finished file without attempts (the bin was empty, or the policy
+    # ended it) is kept.
+    if not episode.attempts and not episode.report.complete and not _ended_marker(path).exists():
         return None
-    return attempts
+    return len(episode.attempts)
 
 
 def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: int = 0) -> None:
@@ -535,6 +536,19 @@ def _worker_process(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, 
 # -- the collection -----------------------------------------------------------------------------
 
 
+def _recorded_in_episodes(out: Path) -> dict:
+    """The robot name and depth unit of a collection's first readable episode with an attempt
+    (for a ``collection.json`` from before they were compared); empty if none."""
+    for path in sorted(out.glob("episode-*.mcap")):
+        try:
+            episode = read_episode(path)
+        except SuctionError:
+            continue
+        if episode.attempts:
+            return {"robot": episode.meta.robot, "depth_unit": episode.attempts[0].frame.depth.unit.value}
+    return {}
+
+
 def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None) -> dict:
     """Check the output folder and write (or, resuming, check) ``collection.json``."""
     manifest_path = out / COLLECTION_FILE
@@ -546,11 +560,11 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"cannot resume: cannot read {manifest_path}: {exc}") from None
         stored = manifest.get("config", {})
+        if any(key not in stored for key in _UNRECORDED):
+            stored = {**_recorded_in_episodes(out), **stored}
         for key, now in identity.items():
             if key not in stored and key in _UNRECORDED:
-                if _UNRECORDED[key] is None:
-                    continue
-                stored = {**stored, key: _UNRECORDED[key]}
+                continue
             if key == "catalog_sha256" and stored.get(key) != now:
                 raise ConfigError(
                     f"cannot resume: the files of the object catalog {identity.get('objects')} changed "
@@ -670,7 +684,7 @@ def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) 
     # Workers seen dead with exit code 0 but no "done": one more empty poll lets a message still
     # in the queue arrive; after that the worker left without finishing (os._exit in a policy).
     silent: set[int] = set()
-    finished = False
+    finished = interrupted = False
     try:
         while running:
             try:
@@ -701,8 +715,13 @@ def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) 
             else:
                 handle(kind, data)
         finished = True
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
     finally:
         for proc in procs:
+            if interrupted:
+                proc.join(timeout=5)  # Ctrl-C reached the workers too: let each close its file
             # After a failure the other workers' episodes are not wanted: stop them at once rather
             # than let them collect on (the episode each cuts is collected again on resume).
             if not finished and proc.is_alive():

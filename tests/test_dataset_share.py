@@ -302,9 +302,10 @@ def test_export_is_a_hub_repository_that_datasets_loads(tmp_path: Path, built: d
     # A name YAML would otherwise split (a colon) stays one string in the card's header.
     import yaml
 
-    export_dataset(built["full"], tmp_path / "named", pretty_name="Suction: lab A #2")
-    header = (tmp_path / "named" / "README.md").read_text().split("---\n")[1]
-    assert yaml.safe_load(header)["pretty_name"] == "Suction: lab A #2"
+    for i, name in enumerate(("Suction: lab A #2", "2024", "0x1F")):  # a number would read as one
+        export_dataset(built["full"], tmp_path / f"named-{i}", pretty_name=name)
+        header = (tmp_path / f"named-{i}" / "README.md").read_text().split("---\n")[1]
+        assert yaml.safe_load(header)["pretty_name"] == name
 
 
 class FakeHub:

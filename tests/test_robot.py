@@ -203,6 +203,22 @@ def test_a_real_episode_cut_before_its_first_attempt_is_collected_again(tmp_path
     assert len(read_episode(second).attempts) == 3
 
 
+def test_a_real_episode_that_found_the_bin_empty_is_kept_on_resume(tmp_path):
+    class EmptySecondBin(FakeCell):
+        def begin_episode(self, index, rng):
+            info = super().begin_episode(index, rng)
+            if index == 1:
+                self.bin.ids[:] = 0  # the operator forgot to refill it
+            return info
+
+    config = LoopConfig(out=tmp_path, picks=7, rearrange_every=3, created=CREATED)
+    first = collect_cell(EmptySecondBin(episodes=4), RandomPolicy(), config)
+    assert len(read_episode(tmp_path / "episode-00001.mcap").attempts) == 0
+    cell = EmptySecondBin(episodes=4)
+    again = collect_cell(cell, RandomPolicy(), replace(config, resume=True))
+    assert cell.began == [] and again.picks == first.picks  # nothing collected twice
+
+
 def _attempts_in(path, data):
     path.write_bytes(data)
     try:

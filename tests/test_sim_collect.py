@@ -142,6 +142,21 @@ def test_resume_refuses_another_depth_unit_or_changed_catalog_files(tmp_path):
     assert collect(small(out, **base, resume=True)).resumed_picks == 2
     with pytest.raises(ConfigError, match="depth_unit"):
         collect(small(out, **base, depth_unit="m", resume=True))
+    # Such a collection made in metres: its episodes say so.
+    metres = tmp_path / "metres"
+    collect(small(metres, **base, depth_unit="m"))
+    manifest = json.loads((metres / COLLECTION_FILE).read_text())
+    for key in ("robot", "depth_unit", "catalog_sha256"):
+        del manifest["config"][key]
+    (metres / COLLECTION_FILE).write_text(json.dumps(manifest))
+    assert collect(small(metres, **base, depth_unit="m", resume=True)).resumed_picks == 2
+    with pytest.raises(ConfigError, match="depth_unit"):
+        collect(small(metres, **base, resume=True))
+    # Files the catalog does not load (notes, a git folder, episodes written into it) do not count.
+    (lab / "notes.txt").write_text("mugs from the kitchen")
+    (lab / ".git").mkdir()
+    (lab / ".git" / "index").write_bytes(b"\0" * 8)
+    assert collect(small(out, **base, resume=True)).resumed_picks == 2
 
 
 @pytest.mark.parametrize(

@@ -128,6 +128,23 @@ def test_augmented_batches_are_views_of_the_same_samples(dataset: Path) -> None:
     assert moved > 32
 
 
+def test_training_augments_the_training_split_only(
+    tmp_path: Path, dataset: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import suction_train.train as trainer
+
+    made: list[tuple[str, str]] = []
+
+    class Recording(ShardStream):
+        def __init__(self, root, kind, split, *args, augment="none", **kw):  # type: ignore[no-untyped-def]
+            made.append((split, augment))
+            super().__init__(root, kind, split, *args, augment=augment, **kw)
+
+    monkeypatch.setattr(trainer, "ShardStream", Recording)
+    train(dataset, tmp_path / "run", preset("smoke", "sgpa", epochs=1, augment="dihedral"))
+    assert made == [("train", "dihedral"), ("val", "none")]
+
+
 def test_a_network_fits_a_tiny_dataset(tmp_path: Path, dataset: Path) -> None:
     config = preset("smoke", "sgpa", epochs=6)
     result = train(dataset, tmp_path / "run", config, preset="smoke")

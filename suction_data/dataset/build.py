@@ -517,7 +517,8 @@ def _build(
             f"none of the {len(entries)} episode(s) could be read, nothing was built into {root}: {problems[0]}"
             + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
         )
-    replaced, dropped = [], []
+    replaced: list[str] = []
+    dropped: list[str] = []
     batch: dict[int, str] = {}  # this build's entries, by id, to their paths
     for (path, _), e in zip(todo, entries, strict=True):
         if e.get("skipped"):
@@ -533,6 +534,8 @@ def _build(
             manifest["episodes"].remove(other)
             if id(other) in batch:
                 dropped.append(batch[id(other)])  # a cut copy given in the same build
+                if batch[id(other)] in replaced:  # which had replaced an entry: this one does now
+                    replaced[replaced.index(batch[id(other)])] = path
             else:
                 replaced.append(path)
         manifest["episodes"].append(e)

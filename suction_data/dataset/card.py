@@ -166,7 +166,8 @@ def write_card(root: Path, manifest: dict[str, Any]) -> None:
     write_atomic(root / CARD, render_card(manifest).encode())
 
 
-_PLAIN = re.compile(r"[A-Za-z0-9][A-Za-z0-9 ._()/+-]*[A-Za-z0-9.)]|[A-Za-z0-9]")
+#: Text YAML reads back as the same string: from a letter on (so never a number, a date or hex).
+_PLAIN = re.compile(r"[A-Za-z][A-Za-z0-9 ._()/+-]*[A-Za-z0-9.)]|[A-Za-z]")
 
 
 def _yaml_text(value: str) -> str:

@@ -258,6 +258,7 @@ def merge_datasets(
                     cut_copies.append((entry["name"], str(taken[i][0]), str(root)))
                     continue
                 cut_copies.append((entry["name"], str(root), str(taken[i][0])))
+                origin.pop(other["sha256"])
                 del taken[i]
             origin[entry["sha256"]] = str(root)
             taken.append((root, copy.deepcopy(entry)))

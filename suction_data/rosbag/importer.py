@@ -591,7 +591,7 @@ def _created(ns: int) -> str:
 
 
 def _bag_name(bag: Path) -> str:
-    bag = bag.resolve()  # "." or "..": the folder's own name
+    bag = Path(os.path.abspath(bag))  # "." or "..": the folder's own name (a symlink keeps its own)
     return bag.stem if bag.is_file() else bag.name
 
 
