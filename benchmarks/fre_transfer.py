@@ -3,15 +3,17 @@ every region of every frame of a finished run's final tests, against the region 
 ranks first. No picks: the same frames for every FRE-Net, so the ranking is the only difference.
 
     .venv/bin/python benchmarks/fre_transfer.py RUN --out DIR [--fre FRE_RUN ...]
-        [--objects seen unseen] [--frames N]
+        [--objects seen unseen] [--frames N] [--round R --frames-from tests]
 
 FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/fre_labels.py`'s variants);
 the run's own last FRE-Net without ``--fre``.
 
 The exact labels are those FRE-Net is trained to predict (the run's `fre_label` and point rules),
-computed by the run's last SGPA-Net on all 12 regions with the detector's rules, once per frame
-and cached in DIR. The frames are the run's final two-step test episodes (scenes of seed
-FINAL_SEED, never trained on). For each FRE-Net: the mean label of its first region, of the best
+computed by the run's last SGPA-Net (round R's with --round) on all 12 regions with the
+detector's rules, once per frame and cached in DIR. The frames are the run's final two-step test
+episodes (scenes of seed FINAL_SEED, never trained on), or with `--frames-from tests` the round
+tests' episodes of every round so far (their scenes are never trained on either), which a run
+still in progress already has. For each FRE-Net: the mean label of its first region, of the best
 region and of all regions (a random region), its gain (first - mean) / (best - mean), and how
 often its first three regions hold the best one. Prints Markdown.
 """
@@ -34,10 +36,16 @@ from suction_train.checkpoint import load_run
 from suction_train.detector import TwoStepDetector
 
 
-def test_frames(run: Path, side: str, limit: int | None) -> list:
-    """(rgb, depth in metres, intrinsics, extrinsics, regions) of the run's final two-step test."""
+def test_frames(run: Path, side: str, limit: int | None, source: str = "final") -> list:
+    """(rgb, depth in metres, intrinsics, extrinsics, regions) of the run's final two-step test,
+    or of its round tests (seen objects only)."""
     frames = []
-    for path in sorted((run / "final" / side / "two-step").glob("*.mcap")):
+    paths = (
+        sorted((run / "final" / side / "two-step").glob("*.mcap"))
+        if source == "final"
+        else sorted((run / "rounds").glob("r*/test/*.mcap"))
+    )
+    for path in paths:
         episode = read_episode(path)
         regions = region_candidates(episode.meta.bin_roi)
         for a in episode.attempts:
@@ -46,13 +54,12 @@ def test_frames(run: Path, side: str, limit: int | None) -> list:
     return frames[:limit]
 
 
-def exact_labels(run: Path, out: Path, side: str, frames: list) -> np.ndarray:
-    """(frames, 12) labels, computed once and cached in ``out`` (JSON, named by side and count)."""
-    cache = out / f"labels-{side}-{len(frames)}.json"
+def exact_labels(run: Path, rd: Path, out: Path, name: str, frames: list) -> np.ndarray:
+    """(frames, 12) labels by round ``rd``'s SGPA-Net, computed once and cached in ``out`` (JSON)."""
+    cache = out / f"labels-{name}-{rd.name}-{len(frames)}.json"
     if cache.exists():
         return np.asarray(json.loads(cache.read_text())["labels"], np.float32)
     config = from_toml(run / "learn.toml")
-    rd = last_trained_round(run)
     (fre, _), (sgpa, _) = load_run(rd / "fre"), load_run(rd / "sgpa")
     labeller = LabelRanked(fre, sgpa, config.fre_label, config.fre_point_rules, **config.detector_kw())
     labels = []
@@ -86,14 +93,18 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen", "unseen"])
     parser.add_argument("--frames", type=int, help="at most this many frames per side")
+    parser.add_argument("--round", type=int, help="the networks of this round (default: the last trained)")
+    parser.add_argument("--frames-from", choices=("final", "tests"), default="final")
     args = parser.parse_args()
-    sgpa_run = last_trained_round(args.run) / "sgpa"
-    fre_runs = args.fre or [last_trained_round(args.run) / "fre"]
+    rd = args.run / "rounds" / f"r{args.round:02d}" if args.round else last_trained_round(args.run)
+    sgpa_run = rd / "sgpa"
+    fre_runs = args.fre or [rd / "fre"]
+    sides = args.objects if args.frames_from == "final" else ["seen"]
     print("| FRE-Net | objects | frames | first / best / mean label | gain | first three hold the best |")
     print("|---|---|---|---|---|---|")
-    for side in args.objects:
-        frames = test_frames(args.run, side, args.frames)
-        labels = exact_labels(args.run, args.out, side, frames)
+    for side in sides:
+        frames = test_frames(args.run, side, args.frames, args.frames_from)
+        labels = exact_labels(args.run, rd, args.out, f"{args.frames_from}-{side}", frames)
         for fre_run in fre_runs:
             r = ranking(fre_run, sgpa_run, args.run, frames, labels)
             print(
