@@ -15,7 +15,8 @@ episodes (scenes of seed FINAL_SEED, never trained on), or with `--frames-from t
 tests' episodes of every round so far (their scenes are never trained on either), which a run
 still in progress already has. For each FRE-Net: the mean label of its first region, of the best
 region and of all regions (a random region), its gain (first - mean) / (best - mean), and how
-often its first three regions hold the best one. Prints Markdown.
+often its first three regions hold the best one; then each FRE-Net's first-region label against
+the first FRE-Net's on the same frames, with a 95 % bootstrap interval. Prints Markdown.
 """
 
 from __future__ import annotations
@@ -83,7 +84,16 @@ def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.n
     f = float(np.mean(first))
     return {"frames": len(frames), "first": f, "best": float(best), "mean": float(mean),
             "gain": (f - mean) / (best - mean) if best > mean else float("nan"),
-            "top3_holds_best": float(np.mean(top3))}  # fmt: skip
+            "top3_holds_best": float(np.mean(top3)), "per_frame": np.asarray(first)}  # fmt: skip
+
+
+def paired_ci(
+    a: np.ndarray, b: np.ndarray, rng: np.random.Generator, n: int = 10_000
+) -> tuple[float, float, float]:
+    """Mean of ``b - a`` over the same frames, with a 95 % bootstrap interval over frames."""
+    d = b - a
+    means = d[rng.integers(0, len(d), (n, len(d)))].mean(axis=1)
+    return float(d.mean()), float(np.quantile(means, 0.025)), float(np.quantile(means, 0.975))
 
 
 def main() -> None:
@@ -105,12 +115,19 @@ def main() -> None:
     for side in sides:
         frames = test_frames(args.run, side, args.frames, args.frames_from)
         labels = exact_labels(args.run, rd, args.out, f"{args.frames_from}-{side}", frames)
+        results = []
         for fre_run in fre_runs:
             r = ranking(fre_run, sgpa_run, args.run, frames, labels)
+            results.append(r)
             print(
                 f"| {fre_run} | {side} | {r['frames']} | {r['first']:.3f} / {r['best']:.3f} / {r['mean']:.3f} "
                 f"| {r['gain']:.0%} | {r['top3_holds_best']:.0%} |",
                 flush=True,
+            )
+        for fre_run, r in zip(fre_runs[1:], results[1:], strict=True):
+            d, lo, hi = paired_ci(results[0]["per_frame"], r["per_frame"], np.random.default_rng(0))
+            print(
+                f"\n{fre_run} against {fre_runs[0]} ({side}): first-region label {d:+.3f} (95 % CI {lo:+.3f} to {hi:+.3f})"
             )
 
 
