@@ -5,8 +5,9 @@ ranks first. No picks: the same frames for every FRE-Net, so the ranking is the 
     .venv/bin/python benchmarks/fre_transfer.py RUN --out DIR [--fre FRE_RUN ...]
         [--objects seen unseen] [--frames N] [--round R --frames-from tests]
 
-FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/fre_labels.py`'s variants);
-the run's own last FRE-Net without ``--fre``.
+FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/fre_labels.py`'s variants),
+or several joined by `+` to average their scores (an ensemble); the run's own last FRE-Net
+without ``--fre``.
 
 The exact labels are those FRE-Net is trained to predict (the run's `fre_label` and point rules),
 computed by the run's last SGPA-Net (round R's with --round) on all 12 regions with the
@@ -73,11 +74,16 @@ def exact_labels(run: Path, rd: Path, out: Path, name: str, frames: list) -> np.
 
 
 def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.ndarray) -> dict[str, float]:
+    """``fre_run``: one FRE-Net run folder, or several joined by ``+``, whose scores are averaged
+    (an ensemble)."""
     config = from_toml(run / "learn.toml")
-    det = TwoStepDetector.from_runs(fre_run, sgpa_run, **config.detector_kw())
+    dets = [
+        TwoStepDetector.from_runs(Path(f), sgpa_run, **config.detector_kw()) for f in str(fre_run).split("+")
+    ]
     first, top3 = [], []
     for (rgb, depth, _k, _e, regions), lab in zip(frames, labels, strict=True):
-        order = np.argsort(-det.score_regions(rgb, depth, regions), kind="stable")
+        scores = np.mean([d.score_regions(rgb, depth, regions) for d in dets], axis=0)
+        order = np.argsort(-scores, kind="stable")
         first.append(lab[order[0]])
         top3.append(lab[order[:3]].max() >= lab.max() - 1e-4)
     best, mean = labels.max(axis=1).mean(), labels.mean(axis=1).mean()
