@@ -55,20 +55,20 @@ Progress = Callable[[int, int, str], None]
 BUILDING_MARKER = ".build-in-progress"
 
 
-def sweep_unlisted(root: Path, manifest: dict[str, Any] | None) -> list[str]:
+def sweep_unlisted(root: Path, manifest: dict[str, Any] | None) -> None:
     """Remove the shard files under ``root`` that ``manifest`` does not list (all of them for
     None): what a build stopped by an error or a kill left behind (shards of episodes it never
     recorded, FRE shards it labelled but never switched to, shards it no longer names) and the
-    temporary files of atomic writes. Returns the paths removed, relative to ``root``."""
+    temporary files of atomic writes."""
     listed = {s["path"] for e in (manifest or {}).get("episodes", []) for s in e["shards"]}
-    removed = []
     for kind in SCHEMAS:
-        for f in sorted((root / kind).glob("*/*")):
-            rel = f.relative_to(root).as_posix()
-            if f.is_file() and f.name.endswith((".parquet", ".tmp")) and rel not in listed:
+        for f in (root / kind).glob("*/*"):
+            if (
+                f.is_file()
+                and f.name.endswith((".parquet", ".tmp"))
+                and f.relative_to(root).as_posix() not in listed
+            ):
                 f.unlink()
-                removed.append(rel)
-    return removed
 
 
 def labelled_shard_path(episode_sha: str, split: str, model_id: str, rule: str) -> str:
