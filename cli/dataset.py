@@ -30,6 +30,15 @@ def episode_files(paths: list[Path]) -> list[Path]:
     return files
 
 
+def _held_out(paths: list[Path] | None) -> tuple[str, ...] | None:
+    """``--val-episode``: the sha256 of each file given (of each episode in a folder given)."""
+    if not paths:
+        return None
+    from suction_data.dataset.manifest import sha256_file
+
+    return tuple(sorted({sha256_file(f) for f in episode_files(paths)}))
+
+
 def build(
     episodes: Annotated[
         list[Path] | None,
@@ -54,6 +63,15 @@ def build(
         int | None, typer.Option(help="Seed of the train/validation split (default 0).")
     ] = None,
     split_by: Annotated[str | None, typer.Option(help="Split unit: episode (default) or attempt.")] = None,
+    val_episode: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--val-episode",
+            help="An episode file (or folder of them) whose samples all go to validation, whatever the split "
+            "rule says; repeat for more. Held by content (sha256), so a renamed copy stays held out.",
+            exists=True,
+        ),
+    ] = None,
     depth_unit: Annotated[
         str | None, typer.Option(help="Stored depth: mm (uint16, default) or m (float32).")
     ] = None,
@@ -82,7 +100,7 @@ def build(
     given: dict[str, Any] = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
-        "floor_z": floor_z,
+        "floor_z": floor_z, "val_episodes": _held_out(val_episode),
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
     # Options given apply over the existing dataset's config, so that only one that differs

@@ -70,6 +70,20 @@ def learn(
         str | None,
         typer.Option(help="FRE-Net's training augmentation: none (default, the paper's) or dihedral (flips, quarter turns)."),
     ] = None,
+    fre_val: Annotated[
+        str | None,
+        typer.Option(
+            help="FRE-Net's validation frames: attempt (default; from its training episodes) or episode "
+            "(a further episode: other bin arrangements)."
+        ),
+    ] = None,
+    fre_keep: Annotated[
+        str | None,
+        typer.Option(
+            help="FRE-Net's kept epoch: best (least validation MSE, default), best-region (best label of its "
+            "first-ranked validation regions) or last."
+        ),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -81,7 +95,8 @@ def learn(
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
-                     top_regions=top_regions, fre_augment=fre_augment)  # fmt: skip
+                     top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
+                     fre_keep=fre_keep)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)

@@ -35,7 +35,10 @@ BalanceOpt = Annotated[
 ]
 KeepOpt = Annotated[
     str | None,
-    typer.Option(help="Which epoch to keep as the model: best (on the validation split) or last."),
+    typer.Option(
+        help="Which epoch to keep as the model: best (on the validation split), last, or (FRE) best-region: "
+        "the epoch whose first-ranked validation regions hold the best labels."
+    ),
 ]
 InitOpt = Annotated[
     Path | None,
@@ -72,18 +75,20 @@ def _run(task: Task, dataset: Path, out_dir: Path, preset_name: str, **overrides
             if epoch not in bars:
                 bars[epoch] = bar.add_task(f"epoch {epoch}/{config.epochs}", total=steps, stats="")
             text = f"loss {stats['loss']:.4f}"
-            if metric in stats and stats[metric] is not None:
-                text += f"  {metric} {stats[metric]:.4f}"
+            for name in (metric, "val_first_label"):
+                if stats.get(name) is not None:
+                    text += f"  {name} {stats[name]:.4f}"
             bar.update(bars[epoch], completed=step, stats=text)
 
         result = run_training(dataset, out_dir, config, preset=preset_name, progress=show)
     best = result.best or {}
     resumed = f" (resumed after epoch {result.resumed_from})" if result.resumed_from else ""
-    score = best.get(metric)
+    scores = "".join(
+        f" {name} {round(best[name], 4)}" for name in (metric, "val_first_label") if best.get(name) is not None
+    )
     out.print(
         f"{out_dir}: {result.epochs_done}/{config.epochs} epochs{resumed}; kept epoch {best.get('epoch')} "
-        f"({config.keep}) "
-        f"{metric} {score if score is None else round(score, 4)}",
+        f"({config.keep}){scores or f' {metric} None'}",
         markup=False,
     )
 

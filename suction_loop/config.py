@@ -23,7 +23,9 @@ from suction_train.selection import SELECTIONS
 #: curvature rule. 7 added ``sgpa_warm_epochs`` and ``fre_warm_epochs``; older files train every round from scratch.
 #: 8 added ``top_regions``; older files search FRE-Net's first region, as their runs did.
 #: 9 added ``fre_augment``; older files train FRE-Net on its regions as they are ("none").
-CONFIG_VERSION = 9
+#: 10 added ``fre_val`` and ``fre_keep``; older files validate FRE-Net on a split by attempt and
+#: keep its epoch of least MSE ("attempt", "best").
+CONFIG_VERSION = 10
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,15 @@ class LearnConfig:
     #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
     #: arrangements its frames come from; "none" is the paper's.
     fre_augment: str = "none"
+    #: FRE-Net's validation frames: "attempt", a share of the training episodes' frames, which
+    #: show the very bins it trains on; or "episode", a further episode of other arrangements
+    #: (``fre_episodes``), which is what a new scene asks of it. With "attempt" its validation
+    #: came within 0.01-0.03 of the best region's label while on new scenes it gained about 60 %
+    #: of what ranking could (docs/benchmarks.md).
+    fre_val: str = "attempt"
+    #: Which epoch of each round's FRE-Net the loop keeps (``TrainConfig.keep``): "best" (least
+    #: validation MSE), "best-region" (best label of the first-ranked validation regions) or "last".
+    fre_keep: str = "best"
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
@@ -137,6 +148,8 @@ class LearnConfig:
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
             "fre_augment": self.fre_augment in ("none", "dihedral"),
+            "fre_val": self.fre_val in ("attempt", "episode"),
+            "fre_keep": self.fre_keep in ("best", "best-region", "last"),
         }
         for name, ok in checks.items():
             if not ok:

@@ -21,7 +21,7 @@ from sim_collect import CollectConfig, collect
 from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
 from suction_data.dataset import BuildConfig, build_dataset
-from suction_data.dataset.manifest import write_atomic
+from suction_data.dataset.manifest import sha256_file, write_atomic
 from suction_data.episode import read_episode
 from suction_data.episode.summary import attempt_count
 from suction_loop.config import LearnConfig, from_toml, to_toml
@@ -129,6 +129,21 @@ def last_trained_round(run: Path) -> Path:
     if not done:
         raise TrainError(f"{run} has no trained round yet")
     return Path(run) / "rounds" / f"r{max(done):02d}"
+
+
+def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], list[Path]]:
+    """Round ``r``'s FRE frames: the episodes to train on (``recent_episodes``) and, with
+    ``fre_val = "episode"``, one to validate on that shows other bin arrangements: the newest
+    episode older than those, or in a round that has none, the oldest of them (when there are
+    two or more). Empty when there is no such episode: the validation split is then cut by attempt."""
+    train = recent_episodes(run, r, config.fre_max_frames)
+    if config.fre_val != "episode":
+        return train, []
+    for rr in range(r, 0, -1):
+        older = [p for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")) if p not in train]
+        if older:
+            return train, older[:1]
+    return (train[:-1], train[-1:]) if len(train) > 1 else (train, [])
 
 
 def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
@@ -247,10 +262,14 @@ def _round(
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
-        eps = recent_episodes(run, r, config.fre_max_frames)
-        report = build_dataset(eps, _fresh(rd / "fre-data"), fre_config, scorer=SGPAScorer(rd / "sgpa"))
+        eps, held = fre_episodes(run, r, config)
+        cfg = fre_val_config(fre_config, held)
+        report = build_dataset(eps + held, _fresh(rd / "fre-data"), cfg, scorer=SGPAScorer(rd / "sgpa"))
+        per_split = report.manifest["counts"]["per_split"]
         return {
             "frames": report.manifest["counts"]["attempts_read"],
+            "val_frames": per_split.get("val", {}).get("fre_frames", 0),
+            "val_episodes": [p.name for p in held],
             "label_model": report.manifest["fre_label_model"],
         }
 
@@ -291,7 +310,7 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
         extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep}
     else:
         name, epochs, warm_epochs = config.fre_preset, config.fre_epochs, config.fre_warm_epochs
-        extra = {"augment": config.fre_augment}
+        extra = {"augment": config.fre_augment, "keep": config.fre_keep}
     warm = warm_epochs is not None and r > 1
     previous = str(run / "rounds" / f"r{r - 1:02d}" / task)
     return preset(
@@ -305,6 +324,14 @@ def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildCon
     its curvature rule."""
     return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
                    fre_max_planarity_mm=config.max_planarity_mm)  # fmt: skip
+
+
+def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:
+    """``fre_config`` with ``held``'s frames, and only theirs, in the validation split (none held:
+    the loop's split by attempt)."""
+    if not held:
+        return fre_config
+    return replace(fre_config, val_fraction=0.0, val_episodes=tuple(sorted(sha256_file(p) for p in held)))
 
 
 def _final(

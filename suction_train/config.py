@@ -34,8 +34,10 @@ class TrainConfig:
     shuffle_buffer: int = 4096
     #: Which epoch the run keeps as its model: the best on the validation split (AP for SGPA-Net,
     #: MSE for FRE-Net), or the last. A validation split of a few dozen picks can rank an
-    #: undertrained epoch first (docs/training.md).
-    keep: Literal["best", "last"] = "best"
+    #: undertrained epoch first (docs/training.md). "best-region" (FRE only): the epoch whose
+    #: first-ranked regions of the validation frames hold the best labels, which is what the
+    #: detector uses; worth it where the validation frames show other bins than training's.
+    keep: Literal["best", "best-region", "last"] = "best"
     #: A run folder (or its ``model.safetensors``) of the same model whose kept weights start this
     #: training instead of ImageNet's or random ones: fine-tuning a network on new picks (a
     #: sim-trained SGPA-Net on real ones), or the loop's warm start. None: train from scratch.
@@ -62,7 +64,7 @@ class TrainConfig:
             "precision": self.precision in ("auto", "fp32", "bf16"),
             "num_workers": self.num_workers >= 0,
             "balance_classes": not (self.balance_classes and self.task == "fre"),
-            "keep": self.keep in ("best", "last"),
+            "keep": self.keep in ("best", "last") or (self.keep == "best-region" and self.task == "fre"),
             "augment": self.augment in ("none", "dihedral"),
         }
         for name, ok in checks.items():

@@ -24,7 +24,7 @@ from suction_train import checkpoint as ck
 from suction_train.config import TrainConfig
 from suction_train.data import ShardStream
 from suction_train.errors import TrainError
-from suction_train.metrics import classification, regression
+from suction_train.metrics import classification, region_ranking, regression
 from suction_train.models import TwoStreamNet, create_model
 
 #: progress(epoch, step, steps, stats): stats holds "loss" and, once an epoch ends, validation.
@@ -168,6 +168,8 @@ def evaluate(model: TwoStreamNet, stream: ShardStream, rt: Runtime, loss_fn: nn.
         metrics.update({f"val_{k}": v for k, v in classification(pred, truth).items()})
     else:
         metrics.update({f"val_{k}": v for k, v in regression(pred, truth).items()})
+        ranked = region_ranking(pred, truth, stream.regions_per_frame) or {}
+        metrics.update({f"val_{k}": v for k, v in ranked.items()})
     return metrics
 
 
@@ -180,10 +182,19 @@ def _to(rt: Runtime, rgb: torch.Tensor, depth: torch.Tensor, target: torch.Tenso
     return (rgb.to(rt.device, memory_format=fmt), depth.to(rt.device, memory_format=fmt), target.to(rt.device))
 
 
-def _better(task: str, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
+def _better(config: TrainConfig, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
+    if config.keep == "best-region":
+        # The detector searches FRE-Net's first region only: the epoch whose first regions hold
+        # the best labels, then the lower MSE.
+        if new.get("val_first_label") is None:
+            raise TrainError("keep = 'best-region' needs FRE validation frames with all their regions")
+        if best is None:
+            return True
+        a, b = new["val_first_label"], best["val_first_label"]
+        return a > b or (a == b and new["val_mse"] < best["val_mse"])
     if best is None:
         return True
-    if task == "fre":
+    if config.task == "fre":
         return new["val_mse"] < best["val_mse"]
     # Average precision, not accuracy: with 20 % positives, "always fail" is 80 % accurate, and
     # the detector uses the ranking of points, which is what AP measures.
@@ -273,7 +284,7 @@ def train(
         if config.task == "sgpa":
             record["train_accuracy"] = correct / max(seen, 1)
         record.update(evaluate(model, val_stream, rt, loss_fn))
-        is_best = config.keep == "last" or _better(config.task, record, state["best"])
+        is_best = config.keep == "last" or _better(config, record, state["best"])
         if is_best:
             state["best"] = record
         state["epoch"] = epoch

@@ -106,6 +106,12 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     assert code == 0 and "added 1 episodes" in out  # the other options stay the dataset's
     code, _, err = run(["build-dataset", str(eps), "--out", str(ds), "--val-fraction", "0.2"], capsys)
     assert code == 1 and "val_fraction=0.3, not 0.2" in err
+    held = tmp_path / "held"
+    code, out, _ = run(["build-dataset", str(eps), "--out", str(held), "--val-episode", str(eps / "ep-2.mcap")], capsys)
+    assert code == 0
+    manifest = json.loads((held / "manifest.json").read_text())
+    (entry,) = [e for e in manifest["episodes"] if e["name"] == "ep-2.mcap"]
+    assert set(entry["counts"]) == {"val"} and len(manifest["split"]["val_episodes"]) == 1
     code, out, _ = run(["dataset", "info", str(ds)], capsys)
     assert code == 0 and "episodes      3 (1 skipped)" in out
     code, out, _ = run(["dataset", "info", "--json", str(ds)], capsys)

@@ -92,6 +92,29 @@ def test_split_never_leaks(tmp_path: Path, episodes: list[Path]) -> None:
     assert 0.27 < fractions < 0.33
 
 
+def test_episodes_held_out_by_name_are_validation_whatever_the_rule(tmp_path: Path, episodes: list[Path]) -> None:
+    from suction_data.dataset.card import render_card
+    from suction_data.dataset.manifest import sha256_file
+
+    held = [sha256_file(episodes[1]), sha256_file(episodes[3])]
+    cfg = BuildConfig(split_by="attempt", val_fraction=0.0, val_episodes=tuple(held))
+    root = tmp_path / "held"
+    manifest = build_dataset(episodes, root, cfg).manifest
+    for kind in ("sgpa", "fre"):
+        t = pq.read_table(root / kind).to_pandas()
+        assert set(t[t.split == "val"].episode_sha256) == set(held)
+        assert set(t[t.split == "train"].episode_sha256).isdisjoint(held)
+    assert manifest["split"]["val_episodes"] == held and validate_dataset(root).ok
+    assert "2 episodes held out for validation by name" in render_card(manifest)
+    # Read back from its manifest, the config is the same one: the dataset grows as any other.
+    assert BuildConfig.from_json(manifest["build_config"]) == cfg
+    assert build_dataset(episodes, root).already_present
+    # Without the setting, the config (and its digest) is what it was before the setting existed.
+    assert "val_episodes" not in BuildConfig().to_json()
+    with pytest.raises(SuctionError, match="val_episodes"):
+        BuildConfig(val_episodes=("ep-1.mcap",))
+
+
 def test_same_inputs_give_identical_shards_with_any_worker_count(tmp_path: Path, episodes: list[Path]) -> None:
     build_dataset(episodes, tmp_path / "a")
     build_dataset(list(reversed(episodes)), tmp_path / "b", workers=2)

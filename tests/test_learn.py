@@ -16,9 +16,20 @@ import numpy as np
 import pytest
 
 from helpers import write_tiny_episode
+from suction_data.dataset import BuildConfig
+from suction_data.dataset.manifest import sha256_file
 from suction_loop.config import CONFIG_VERSION, LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
 from suction_loop.evaluate import wilson
-from suction_loop.learn import _stage, _State, learn, prepare_run, recent_episodes, round_train_config
+from suction_loop.learn import (
+    _stage,
+    _State,
+    fre_episodes,
+    fre_val_config,
+    learn,
+    prepare_run,
+    recent_episodes,
+    round_train_config,
+)
 from suction_loop.policies import MixedPolicy
 from suction_loop.report import write_report
 from suction_loop.schedule import greedy_probability
@@ -164,6 +175,17 @@ def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> No
     # r02's 3 frames would pass the 7: r01's one frame fits but would not be the most recent.
     assert names(recent_episodes(tmp_path, 3, 7)) == ["r03/ep-1", "r03/ep-0"]
     assert names(recent_episodes(tmp_path, 3, 1)) == ["r03/ep-1"]  # at least one episode
+    # Validating on other arrangements: the newest episode older than the training ones...
+    by_episode = LearnConfig(fre_val="episode", fre_max_frames=7)
+    train_eps, held = fre_episodes(tmp_path, 3, by_episode)
+    assert names(train_eps) == ["r03/ep-1", "r03/ep-0"] and names(held) == ["r02/ep-0"]
+    # ...or, where all of them are trained on, the oldest of those; none where there is one.
+    train_eps, held = fre_episodes(tmp_path, 3, dataclasses.replace(by_episode, fre_max_frames=None))
+    assert names(train_eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0"] and names(held) == ["r01/ep-0"]
+    assert [names(x) for x in fre_episodes(tmp_path, 1, by_episode)] == [["r01/ep-0"], []]
+    assert fre_episodes(tmp_path, 3, LearnConfig(fre_max_frames=7))[1] == []  # "attempt": as before
+    cfg = fre_val_config(BuildConfig(split_by="attempt"), held)
+    assert cfg.val_fraction == 0 and cfg.val_episodes == (sha256_file(held[0]),)
 
 
 def test_config_round_trips_through_toml(tmp_path: Path) -> None:
@@ -248,6 +270,15 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert from_toml(path) == config and config.fre_augment == "none"
     with pytest.raises(TrainError, match="fre_augment"):
         LearnConfig(fre_augment="mixup")
+    # Version 9 validated FRE-Net on a split by attempt and kept its least-MSE epoch.
+    path.write_text(
+        to_toml(config).replace(CURRENT, "config_version = 9").replace('fre_val = "attempt"\n', "")
+        .replace('fre_keep = "best"\n', "")
+    )  # fmt: skip
+    assert from_toml(path) == config and (config.fre_val, config.fre_keep) == ("attempt", "best")
+    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}):
+        with pytest.raises(TrainError, match=next(iter(bad))):
+            LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
     for line, message in (('budget = "ten"', "budget = 'ten' is not int"),
                           ('baselines = "random"', "baselines = 'random' is not a list of names")):  # fmt: skip
@@ -274,7 +305,7 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
-    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.1"
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.2"
     assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
@@ -413,6 +444,7 @@ def _hard_kill(state: _State) -> dict:
         ("top_regions.py", ["--k", "2", "--picks", "2", "--objects", "seen"]),
         ("selection.py", ["--picks", "2", "--selections", "kernel"]),
         ("fre_transfer.py", ["--frames", "2"]),
+        ("fre_validation.py", ["--rounds", "2", "--seeds", "0", "--frames", "4"]),
     ],
 )
 def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: str, args: list[str]) -> None:
@@ -442,7 +474,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.1")
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.2")
     results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
     assert all(r["picks"] == 2 for r in results)
@@ -572,7 +604,7 @@ def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) 
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
-    assert (doc["format"], doc["version"]) == (SUMMARY, "1.1")
+    assert (doc["format"], doc["version"]) == (SUMMARY, "1.2")
     assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
@@ -661,8 +693,9 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     run = tmp_path / "run"
     config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1,
                           fre_warm_epochs=1)  # fmt: skip
-    config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5)
-    learn(prepare_run(run, config, None), run)
+    config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
+                                 fre_keep="best-region")  # fmt: skip
+    summary = learn(prepare_run(run, config, None), run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
     assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
@@ -670,6 +703,11 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     fre = [json.loads((run / "rounds" / f"r0{r}" / "fre" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in fre[0] and fre[1]["init"]["from"] == str(run / "rounds" / "r01" / "fre")
     assert fre[1]["train"]["epochs"] == 1
+    # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
+    held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
+    assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).name]]
+    assert summary["rounds"][1]["fre_data"]["val_frames"] == 6
+    assert fre[1]["train"]["keep"] == "best-region" and "val_first_label" in summary["rounds"][1]["fre"]["best"]
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
@@ -706,13 +744,14 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
               "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral",
-              "--out", str(tmp_path / "run")])  # fmt: skip
+              "--fre-val", "episode", "--fre-keep", "best-region", "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
     fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
     assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
+    assert seen[0].fre_val == "episode" and fre_train.keep == "best-region"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])

@@ -266,6 +266,15 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert report.manifest["fre_label_model"]["id"] == scorer.id
     result = train(labelled, tmp_path / "fre", preset("smoke", "fre"))
     assert result.complete and "val_mse" in result.best and "val_mae" in result.best
+    best = result.best
+    assert max(best["val_first_label"], best["val_mean_label"]) <= best["val_best_label"]  # a 2-epoch net may be worse than random
+    by_region = train(labelled, tmp_path / "fre-region", preset("smoke", "fre", epochs=3, keep="best-region"))
+    epochs = [json.loads(line) for line in (tmp_path / "fre-region" / "metrics.jsonl").read_text().splitlines()]
+    top = max(e["val_first_label"] for e in epochs)
+    kept = min((e for e in epochs if e["val_first_label"] == top), key=lambda e: e["val_mse"])
+    assert by_region.best["epoch"] == kept["epoch"]
+    with pytest.raises(TrainError, match="keep"):
+        preset("smoke", "sgpa", keep="best-region")
     assert "augment" not in json.loads((tmp_path / "fre" / "config.json").read_text())["train"]
     augmented = train(labelled, tmp_path / "fre-aug", preset("smoke", "fre", augment="dihedral"))
     assert augmented.complete
@@ -293,6 +302,20 @@ def test_a_model_id_does_not_depend_on_the_metadata_order(tmp_path: Path) -> Non
     assert file_id(tmp_path / "two.safetensors") == file_id(tmp_path / "one.safetensors")
     save_file({**weights, "b": torch.zeros(4)}, tmp_path / "other.safetensors", metadata={"epoch": "1"})
     assert file_id(tmp_path / "other.safetensors") != file_id(tmp_path / "one.safetensors")
+
+
+def test_region_ranking_scores_the_first_region_against_the_best_and_a_random_one() -> None:
+    from suction_train.metrics import region_ranking
+
+    labels = np.array([0.2, 0.9, 0.4, 1.0, 0.0, 0.5])  # two frames of three regions
+    pred = np.array([0.1, 0.3, 0.8, 0.9, 0.2, 0.1])  # ranks 0.4 first in frame 1, 1.0 in frame 2
+    m = region_ranking(pred, labels, 3)
+    assert m is not None
+    assert m["first_label"] == pytest.approx(0.7) and m["best_label"] == pytest.approx(0.95)
+    assert m["mean_label"] == pytest.approx(0.5)
+    assert m["first_gain"] == pytest.approx((0.7 - 0.5) / (0.95 - 0.5))
+    assert region_ranking(pred[:5], labels[:5], 3) is None  # not whole frames
+    assert region_ranking(pred, np.full(6, 0.3), 3)["first_gain"] == 0.0  # nothing to gain
 
 
 def test_a_saturated_fre_net_still_learns() -> None:

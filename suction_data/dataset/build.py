@@ -280,7 +280,7 @@ def _add_attempt(
     frame = attempt.frame
     k = frame.intrinsics
     key = sha if cfg.split_by == "episode" else f"{sha}:{attempt.index}"
-    split = split_of(key, cfg.split_seed, cfg.val_fraction)
+    split = "val" if sha in cfg.val_episodes else split_of(key, cfg.split_seed, cfg.val_fraction)
     counts = entry["counts"].setdefault(split, empty_counts())
     raw = stored_depth(attempt, cfg.depth_unit)
     base = {**_provenance(meta, sha), "attempt": attempt.index, "split": split}

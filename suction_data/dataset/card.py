@@ -86,6 +86,12 @@ _FRE_LABEL_WORDS = {
 }
 
 
+def held_out(cfg: dict[str, Any]) -> str:
+    """The card's words for episodes put in the validation split by name (``val_episodes``)."""
+    n = len(cfg.get("val_episodes", ()))
+    return f"; {n} episode{'s' if n != 1 else ''} held out for validation by name" if n else ""
+
+
 def render_card(manifest: dict[str, Any]) -> str:
     counts, balance = manifest["counts"], manifest["class_balance"]
     per = counts["per_split"]
@@ -141,7 +147,7 @@ FRE labels: {("SGPA model `" + fre_model["id"] + "`") if fre_model else "not (al
   corner is blank (depth by nearest neighbour: every stored depth was measured).
 - Depth is stored losslessly as {"uint16 millimetres" if cfg["depth_unit"] == "mm" else "float32 metres"}, 0 = no reading.
 - Split {1 - cfg["val_fraction"]:.0%} / {cfg["val_fraction"]:.0%} by {cfg["split_by"]}, by a seeded hash
-  (seed {cfg["split_seed"]}), so rotations of one attempt never straddle the split.
+  (seed {cfg["split_seed"]}), so rotations of one attempt never straddle the split{held_out(cfg)}.
 
 ## Reading it without the toolkit
 

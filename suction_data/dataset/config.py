@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
@@ -26,7 +27,7 @@ ADDED_SINCE_1_1: dict[str, Any] = {
 #: Settings added since without a format change, with the value that means what the toolkits
 #: before them did. At that value a setting is left out of the written config (and so of its
 #: digest), so that a dataset that does not use it stays one that older toolkits can extend.
-ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None}
+ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None, "val_episodes": ()}
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,10 @@ class BuildConfig:
     val_fraction: float = 0.3
     split_seed: int = 0
     split_by: SplitUnit = "episode"
+    #: Episodes (by the sha256 of their file) whose samples all go to the validation split
+    #: whatever the rule above says: recordings held out on purpose, such as another day's bins
+    #: or the loop's FRE frames of other arrangements than those it trains on.
+    val_episodes: tuple[str, ...] = ()
     region_size: int = REGION_SIZE
     region_rows: int = REGION_ROWS
     region_cols: int = REGION_COLS
@@ -100,6 +105,10 @@ class BuildConfig:
             raise bad("val_fraction", "must be in [0, 1)")
         if self.split_by not in ("episode", "attempt"):
             raise bad("split_by", "must be 'episode' or 'attempt'")
+        # A list read back from JSON becomes the tuple that the config compares and hashes as.
+        object.__setattr__(self, "val_episodes", tuple(self.val_episodes))
+        if not all(isinstance(h, str) and re.fullmatch("[0-9a-f]{64}", h) for h in self.val_episodes):
+            raise bad("val_episodes", "must be the sha256 hex digests of episode files")
         if self.region_size < self.patch_size:
             raise bad("region_size", "must be at least the patch size")
         if min(self.region_rows, self.region_cols, self.grid_size) < 1:

@@ -156,8 +156,11 @@ def complete(manifest: dict[str, Any]) -> None:
         "seed": cfg["split_seed"],
         "val_fraction": cfg["val_fraction"],
         "rule": "val if the first 8 bytes of sha256('<seed>:<key>') / 2**64 < val_fraction; "
-        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt)",
+        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt); "
+        "episodes whose sha256 is in val_episodes are val",
         # Merged datasets keep every sample on the side its source put it: the rule above is
         # then the one for episodes added from now on, and build_configs holds the others.
         "mixed": any({k: c[k] for k in SPLIT_KEYS} != rule for c in manifest["build_configs"].values()),
     }
+    if cfg.get("val_episodes"):
+        manifest["split"]["val_episodes"] = list(cfg["val_episodes"])
