@@ -45,11 +45,10 @@ def episode_data(run: Path, r: int, out: Path) -> tuple[Path, list[str]]:
     config = replace(from_toml(run / "learn.toml"), fre_val="episode")
     folder = out / f"r{r:02d}" / "fre-data"
     eps, held = fre_episodes(run, r, config)
-    if not (folder / "manifest.json").exists():
-        cfg = fre_val_config(fre_build_config(config, sgpa_build_config(config)), held)
-        rd = run / "rounds" / f"r{r:02d}"
-        build_dataset(eps + held, folder, cfg, scorer=SGPAScorer(rd / "sgpa"))
-    return folder, [p.name for p in held]
+    # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.
+    cfg = fre_val_config(fre_build_config(config, sgpa_build_config(config)), held)
+    build_dataset(eps + held, folder, cfg, scorer=SGPAScorer(run / "rounds" / f"r{r:02d}" / "sgpa"))
+    return folder, [p.relative_to(run).as_posix() for p in held]
 
 
 def epochs_of(run: Path, r: int, data: Path, out: Path, seed: int) -> list[tuple[dict, Path]]:
@@ -114,7 +113,10 @@ def main() -> None:
             "\n| kept epoch | new scenes: first label, mean over seeds | gain | against the run's own (95 % CI) |"
         )
         print("|---|---|---|---|")
-        print(f"| the run's own (attempt validation, least MSE) | {own['first']:.3f} | {own['gain']:.0%} | |")
+        ran = from_toml(args.run / "learn.toml")
+        print(
+            f"| the run's own ({ran.fre_val} validation, keep {ran.fre_keep}) | {own['first']:.3f} | {own['gain']:.0%} | |"
+        )
         rules = {
             "episode validation, least MSE": lambda rs: min(rs, key=_mse),
             "episode validation, best first-region label": lambda rs: max(rs, key=_first_region),

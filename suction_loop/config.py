@@ -78,7 +78,9 @@ class LearnConfig:
     #: show the very bins it trains on; or "episode", a further episode of other arrangements
     #: (``fre_episodes``), which is what a new scene asks of it. With "attempt" its validation
     #: came within 0.01-0.03 of the best region's label while on new scenes it gained about 60 %
-    #: of what ranking could (docs/benchmarks.md).
+    #: of what ranking could (docs/benchmarks.md). The further episode's frames are labelled too,
+    #: beyond ``fre_max_frames``. Not with ``fre_warm_epochs``: the previous round's FRE-Net, where
+    #: this one starts, trained on that episode.
     fre_val: str = "attempt"
     #: Which epoch of each round's FRE-Net the loop keeps (``TrainConfig.keep``): "best" (least
     #: validation MSE), "best-region" (best label of the first-ranked validation regions) or "last".
@@ -148,7 +150,8 @@ class LearnConfig:
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
             "fre_augment": self.fre_augment in ("none", "dihedral"),
-            "fre_val": self.fre_val in ("attempt", "episode"),
+            # A warm-started FRE-Net has trained on the older episodes that "episode" validates on.
+            "fre_val": self.fre_val == "attempt" or (self.fre_val == "episode" and self.fre_warm_epochs is None),
             "fre_keep": self.fre_keep in ("best", "best-region", "last"),
         }
         for name, ok in checks.items():

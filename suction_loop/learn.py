@@ -140,7 +140,8 @@ def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], li
     if config.fre_val != "episode":
         return train, []
     for rr in range(r, 0, -1):
-        older = [p for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")) if p not in train]
+        older = [p for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
+                 if p not in train and attempt_count(p) > 0]  # fmt: skip
         if older:
             return train, older[:1]
     return (train[:-1], train[-1:]) if len(train) > 1 else (train, [])
@@ -269,7 +270,7 @@ def _round(
         return {
             "frames": report.manifest["counts"]["attempts_read"],
             "val_frames": per_split.get("val", {}).get("fre_frames", 0),
-            "val_episodes": [p.name for p in held],
+            "val_episodes": [p.relative_to(run).as_posix() for p in held],
             "label_model": report.manifest["fre_label_model"],
         }
 

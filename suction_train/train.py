@@ -249,6 +249,8 @@ def train(
     if rt.world > 1:
         train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
     val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False)
+    if config.keep == "best-region" and val_stream.regions_per_frame < 2:
+        raise TrainError("keep = 'best-region' needs FRE frames of at least 2 regions to rank")
     loader = DataLoader(train_stream, batch_size=None, num_workers=config.num_workers,
                         persistent_workers=config.num_workers > 0)  # fmt: skip
     steps = train_stream.steps or -(-train_stream.rows // config.batch_size)

@@ -107,8 +107,9 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     code, _, err = run(["build-dataset", str(eps), "--out", str(ds), "--val-fraction", "0.2"], capsys)
     assert code == 1 and "val_fraction=0.3, not 0.2" in err
     held = tmp_path / "held"
-    code, out, _ = run(["build-dataset", str(eps), "--out", str(held), "--val-episode", str(eps / "ep-2.mcap")], capsys)
-    assert code == 0
+    one = [str(eps / "ep-0.mcap"), str(eps / "ep-1.mcap")]  # the held-out one need not be listed twice
+    code, out, _ = run(["build-dataset", *one, "--out", str(held), "--val-episode", str(eps / "ep-2.mcap")], capsys)
+    assert code == 0 and "added 3 episodes" in out
     manifest = json.loads((held / "manifest.json").read_text())
     (entry,) = [e for e in manifest["episodes"] if e["name"] == "ep-2.mcap"]
     assert set(entry["counts"]) == {"val"} and len(manifest["split"]["val_episodes"]) == 1

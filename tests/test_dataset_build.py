@@ -104,10 +104,11 @@ def test_episodes_held_out_by_name_are_validation_whatever_the_rule(tmp_path: Pa
         t = pq.read_table(root / kind).to_pandas()
         assert set(t[t.split == "val"].episode_sha256) == set(held)
         assert set(t[t.split == "train"].episode_sha256).isdisjoint(held)
-    assert manifest["split"]["val_episodes"] == held and validate_dataset(root).ok
-    assert "2 episodes held out for validation by name" in render_card(manifest)
+    assert manifest["split"]["val_episodes"] == sorted(held) and validate_dataset(root).ok
+    assert "2 chosen episodes (by file sha256) held out for validation" in render_card(manifest)
     # Read back from its manifest, the config is the same one: the dataset grows as any other.
     assert BuildConfig.from_json(manifest["build_config"]) == cfg
+    assert BuildConfig(split_by="attempt", val_fraction=0.0, val_episodes=tuple(held[::-1])) == cfg  # any order
     assert build_dataset(episodes, root).already_present
     # Without the setting, the config (and its digest) is what it was before the setting existed.
     assert "val_episodes" not in BuildConfig().to_json()

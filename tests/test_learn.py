@@ -691,8 +691,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
     from round 1's."""
     run = tmp_path / "run"
-    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1,
-                          fre_warm_epochs=1)  # fmt: skip
+    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)  # fmt: skip
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
                                  fre_keep="best-region")  # fmt: skip
     summary = learn(prepare_run(run, config, None), run)
@@ -701,11 +700,14 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
     assert sgpa[1]["init"]["model_id"] == load_run(run / "rounds" / "r01" / "sgpa")[1]["model_id"]
     fre = [json.loads((run / "rounds" / f"r0{r}" / "fre" / "config.json").read_text()) for r in (1, 2)]
-    assert "init" not in fre[0] and fre[1]["init"]["from"] == str(run / "rounds" / "r01" / "fre")
-    assert fre[1]["train"]["epochs"] == 1
+    assert "init" not in fre[1]  # FRE-Net validates on round 1's bins, so it starts afresh (below)
+    warm = round_train_config(dataclasses.replace(config, fre_val="attempt", fre_warm_epochs=1), run, 2, "fre")
+    assert (warm.init_from, warm.epochs) == (str(run / "rounds" / "r01" / "fre"), 1)
+    with pytest.raises(TrainError, match="fre_val"):
+        dataclasses.replace(config, fre_warm_epochs=1)
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
-    assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).name]]
+    assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).relative_to(run).as_posix()]]
     assert summary["rounds"][1]["fre_data"]["val_frames"] == 6
     assert fre[1]["train"]["keep"] == "best-region" and "val_first_label" in summary["rounds"][1]["fre"]["best"]
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import torch
 from safetensors.torch import load_file
@@ -255,7 +256,8 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     # FRE labelling scores 3,468 patches a frame: keep this dataset to a few frames.
     eps = [write_synthetic_episode(tmp_path / f"ep-{i}.mcap", 3, seed=200 + i) for i in range(2)]
     labelled = tmp_path / "ds"
-    build_dataset(eps, labelled, BuildConfig(split_by="attempt", val_fraction=0.5))
+    # One frame per row group: validation reads them across groups and shards, in frame order.
+    build_dataset(eps, labelled, BuildConfig(split_by="attempt", val_fraction=0.5, row_group_rows=1))
     with pytest.raises(TrainError, match="not labelled"):
         train(labelled, tmp_path / "fre0", preset("smoke", "fre"))
     assert not (tmp_path / "fre0").exists()  # so the same command works once the frames are labelled
@@ -268,6 +270,11 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert result.complete and "val_mse" in result.best and "val_mae" in result.best
     best = result.best
     assert max(best["val_first_label"], best["val_mean_label"]) <= best["val_best_label"]  # a 2-epoch net may be worse than random
+    frames = pq.read_table(labelled / "fre" / "val").column("labels").to_pylist()
+    assert len(frames) >= 2 and len({len(f) for f in frames}) == 1
+    # Regions grouped into the wrong frames would give another mean of the frames' best labels.
+    assert best["val_best_label"] == pytest.approx(np.mean([max(f) for f in frames]), abs=1e-6)
+    assert best["val_mean_label"] == pytest.approx(np.mean(frames), abs=1e-6)
     by_region = train(labelled, tmp_path / "fre-region", preset("smoke", "fre", epochs=3, keep="best-region"))
     epochs = [json.loads(line) for line in (tmp_path / "fre-region" / "metrics.jsonl").read_text().splitlines()]
     top = max(e["val_first_label"] for e in epochs)

@@ -89,7 +89,7 @@ _FRE_LABEL_WORDS = {
 def held_out(cfg: dict[str, Any]) -> str:
     """The card's words for episodes put in the validation split by name (``val_episodes``)."""
     n = len(cfg.get("val_episodes", ()))
-    return f"; {n} episode{'s' if n != 1 else ''} held out for validation by name" if n else ""
+    return f"; {n} chosen episode{'s' if n != 1 else ''} (by file sha256) held out for validation" if n else ""
 
 
 def render_card(manifest: dict[str, Any]) -> str:

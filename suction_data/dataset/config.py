@@ -105,8 +105,9 @@ class BuildConfig:
             raise bad("val_fraction", "must be in [0, 1)")
         if self.split_by not in ("episode", "attempt"):
             raise bad("split_by", "must be 'episode' or 'attempt'")
-        # A list read back from JSON becomes the tuple that the config compares and hashes as.
-        object.__setattr__(self, "val_episodes", tuple(self.val_episodes))
+        # A list read back from JSON becomes the tuple that the config compares and hashes as;
+        # sorted, so that the same episodes given in another order are the same config.
+        object.__setattr__(self, "val_episodes", tuple(sorted(set(self.val_episodes))))
         if not all(isinstance(h, str) and re.fullmatch("[0-9a-f]{64}", h) for h in self.val_episodes):
             raise bad("val_episodes", "must be the sha256 hex digests of episode files")
         if self.region_size < self.patch_size:

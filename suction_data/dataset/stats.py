@@ -23,6 +23,10 @@ PROVENANCE_KEYS = ("source", "lab", "robot", "camera", "cup_diameter_mm", "objec
 SPLIT_KEYS = ("split_by", "split_seed", "val_fraction")
 
 
+def _split_rule(cfg: dict[str, Any]) -> dict[str, Any]:
+    return {**{k: cfg[k] for k in SPLIT_KEYS}, "val_episodes": sorted(cfg.get("val_episodes", ()))}
+
+
 def empty_counts() -> dict[str, int]:
     return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0}
 
@@ -150,17 +154,18 @@ def complete(manifest: dict[str, Any]) -> None:
     }
     manifest["build_configs"][manifest["build_config_digest"]] = manifest["build_config"]
     cfg = manifest["build_config"]
-    rule = {k: cfg[k] for k in SPLIT_KEYS}
+    rule = _split_rule(cfg)
     manifest["split"] = {
         "unit": cfg["split_by"],
         "seed": cfg["split_seed"],
         "val_fraction": cfg["val_fraction"],
         "rule": "val if the first 8 bytes of sha256('<seed>:<key>') / 2**64 < val_fraction; "
-        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt); "
-        "episodes whose sha256 is in val_episodes are val",
+        "key = episode sha256 (unit episode) or '<episode sha256>:<attempt>' (unit attempt)",
         # Merged datasets keep every sample on the side its source put it: the rule above is
         # then the one for episodes added from now on, and build_configs holds the others.
-        "mixed": any({k: c[k] for k in SPLIT_KEYS} != rule for c in manifest["build_configs"].values()),
+        "mixed": any(_split_rule(c) != rule for c in manifest["build_configs"].values()),
     }
     if cfg.get("val_episodes"):
+        # Only then: the manifest of a dataset without them, and so its digest, stays as it was.
+        manifest["split"]["rule"] += "; episodes whose sha256 is in val_episodes are val"
         manifest["split"]["val_episodes"] = list(cfg["val_episodes"])
