@@ -125,6 +125,10 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     assert "Traceback" not in err
     code, _, err = run(["train", "sgpa", str(ds), "--preset", "smoke", "--out", str(eps / "ep-0.mcap")], capsys)
     assert code == 1 and err.strip().splitlines()[-1].startswith("error: ") and "Traceback" not in err
+    # Ranking regions is FRE's: an SGPA run keeping its best-region epoch is refused by name.
+    args = ["train", "sgpa", str(ds), "--preset", "smoke", "--keep", "best-region", "--out", str(tmp_path / "r")]
+    code, _, err = run(args, capsys)
+    assert code == 1 and "keep='best-region'" in err and not (tmp_path / "r").exists()
     next(ds.glob("sgpa/*/*.parquet")).write_bytes(b"tampered")
     code, _, err = run(["dataset", "validate", str(ds)], capsys)
     assert code == 1 and "problem: sgpa/" in err and err.strip().endswith("1 problem(s) found")
