@@ -80,7 +80,8 @@ class LearnConfig:
     #: came within 0.01-0.03 of the best region's label while on new scenes it gained about 60 %
     #: of what ranking could (docs/benchmarks.md). The further episode's frames are labelled too,
     #: beyond ``fre_max_frames``. Not with ``fre_warm_epochs``: the previous round's FRE-Net, where
-    #: this one starts, trained on that episode.
+    #: this one starts, trained on that episode. On two rounds of one run, neither "episode" nor
+    #: ``fre_keep`` chose FRE-Nets that did better on new scenes (docs/benchmarks.md).
     fre_val: str = "attempt"
     #: Which epoch of each round's FRE-Net the loop keeps (``TrainConfig.keep``): "best" (least
     #: validation MSE), "best-region" (best label of the first-ranked validation regions) or "last".
@@ -150,13 +151,17 @@ class LearnConfig:
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
             "fre_augment": self.fre_augment in ("none", "dihedral"),
-            # A warm-started FRE-Net has trained on the older episodes that "episode" validates on.
-            "fre_val": self.fre_val == "attempt" or (self.fre_val == "episode" and self.fre_warm_epochs is None),
+            "fre_val": self.fre_val in ("attempt", "episode"),
             "fre_keep": self.fre_keep in ("best", "best-region", "last"),
         }
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"learn config {name}={getattr(self, name)!r} is not valid")
+        if self.fre_val == "episode" and self.fre_warm_epochs is not None:
+            raise TrainError(
+                "learn config fre_val='episode' cannot be used with fre_warm_epochs: a warm-started FRE-Net "
+                "has trained on the older episode it would validate on"
+            )
         from suction_loop.evaluate import POLICY_NAMES
 
         unknown = set(self.baselines) - set(POLICY_NAMES)

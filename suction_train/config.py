@@ -36,7 +36,7 @@ class TrainConfig:
     #: MSE for FRE-Net), or the last. A validation split of a few dozen picks can rank an
     #: undertrained epoch first (docs/training.md). "best-region" (FRE only): the epoch whose
     #: first-ranked regions of the validation frames hold the best labels, which is what the
-    #: detector uses; worth it where the validation frames show other bins than training's.
+    #: detector uses; meant for validation frames that show other bins than training's.
     keep: Literal["best", "best-region", "last"] = "best"
     #: A run folder (or its ``model.safetensors``) of the same model whose kept weights start this
     #: training instead of ImageNet's or random ones: fine-tuning a network on new picks (a

@@ -703,7 +703,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert "init" not in fre[1]  # FRE-Net validates on round 1's bins, so it starts afresh (below)
     warm = round_train_config(dataclasses.replace(config, fre_val="attempt", fre_warm_epochs=1), run, 2, "fre")
     assert (warm.init_from, warm.epochs) == (str(run / "rounds" / "r01" / "fre"), 1)
-    with pytest.raises(TrainError, match="fre_val"):
+    with pytest.raises(TrainError, match="fre_val='episode' cannot be used with fre_warm_epochs"):
         dataclasses.replace(config, fre_warm_epochs=1)
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
