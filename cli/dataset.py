@@ -119,7 +119,8 @@ def build(
         config = replace(base, **{k: v for k, v in given.items() if v is not None})
     files = episode_files(episodes or [])
     # A held-out episode is built whether or not it is also among the episodes given.
-    files += [f for f in episode_files(val_episode or []) if f.resolve() not in {g.resolve() for g in files}]
+    given = {f.resolve() for f in files}
+    files += [f for f in episode_files(val_episode or []) if f.resolve() not in given]
     scorer = None
     if sgpa_model is not None:
         from suction_train.scorer import SGPAScorer
