@@ -92,6 +92,14 @@ def build(
             help="Bin floor height in the episodes' world frame, metres (default 0): the FRE labels' floor rule."
         ),
     ] = None,
+    fre_every: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="FRE frames from every Nth attempt of an episode (default 1: all): the frames of one bin "
+            "arrangement differ little, and each costs an SGPA-Net labelling.",
+        ),
+    ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
@@ -100,7 +108,7 @@ def build(
     given: dict[str, Any] = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
-        "floor_z": floor_z, "val_episodes": _held_out(val_episode),
+        "floor_z": floor_z, "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every,
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
     # Options given apply over the existing dataset's config, so that only one that differs

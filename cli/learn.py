@@ -84,6 +84,13 @@ def learn(
             "first-ranked validation regions) or last."
         ),
     ] = None,
+    fre_frames: Annotated[
+        str | None,
+        typer.Option(
+            help="FRE-Net's frames: recent (default; every frame of the newest episodes) or spread (every "
+            "Nth frame of every episode so far, within the same frame budget)."
+        ),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -96,7 +103,7 @@ def learn(
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
-                     fre_keep=fre_keep)  # fmt: skip
+                     fre_keep=fre_keep, fre_frames=fre_frames)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)

@@ -24,8 +24,9 @@ from suction_train.selection import SELECTIONS
 #: 8 added ``top_regions``; older files search FRE-Net's first region, as their runs did.
 #: 9 added ``fre_augment``; older files train FRE-Net on its regions as they are ("none").
 #: 10 added ``fre_val`` and ``fre_keep``; older files validate FRE-Net on a split by attempt and
-#: keep its epoch of least MSE ("attempt", "best").
-CONFIG_VERSION = 10
+#: keep its epoch of least MSE ("attempt", "best"). 11 added ``fre_frames``; older files label the
+#: newest frames ("recent").
+CONFIG_VERSION = 11
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,11 @@ class LearnConfig:
     #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
     #: the most recent frames (None: all, as in the paper).
     fre_max_frames: int | None = 300
+    #: Which frames those are: "recent", every frame of the newest episodes (a few bin
+    #: arrangements); or "spread", every Nth frame of every episode so far, N chosen to fit
+    #: ``fre_max_frames`` (``BuildConfig.fre_frame_every``), so that FRE-Net sees every
+    #: arrangement of the run at the same labelling cost.
+    fre_frames: str = "recent"
     #: What an FRE region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the
     #: probability at its best point ("best-point", the default), the kernel-weighted probability
     #: of its best area ("kernel-area"), or the paper's share of good points ("good-fraction"). The detector picks the best point of the region FRE-Net chooses;
@@ -138,6 +144,7 @@ class LearnConfig:
             "sgpa_preset": self.sgpa_preset in TRAIN_PRESETS,
             "fre_preset": self.fre_preset in TRAIN_PRESETS,
             "fre_max_frames": self.fre_max_frames is None or self.fre_max_frames >= 1,
+            "fre_frames": self.fre_frames in ("recent", "spread"),
             "schedule": self.schedule in ("intended", "printed"),
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
@@ -278,6 +285,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("max_slope_deg", 60.0)  # and the detector's slope rule was 60 degrees
     if version < 6:
         data.setdefault("max_planarity_mm", None)  # before the option, no curvature rule
+    if version < 11:
+        data.setdefault("fre_frames", "recent")  # before the option, the newest frames
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

@@ -11,7 +11,7 @@ from suction_data.dataset.manifest import write_atomic
 from suction_train.errors import TrainError
 
 #: ``MAJOR.MINOR`` as in ``docs/versioning.md``: a minor adds keys, a major changes what one means.
-LOOP_FILES_VERSION = "1.2"
+LOOP_FILES_VERSION = "1.3"
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
 DECISIONS = "suction-evaluation-decisions"
 

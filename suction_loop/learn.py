@@ -136,7 +136,7 @@ def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], li
     ``fre_val = "episode"``, one to validate on that shows other bin arrangements: the newest
     episode older than those, or in a round that has none, the oldest of them (when there are
     two or more). Empty when there is no such episode: the validation split is then cut by attempt."""
-    train = recent_episodes(run, r, config.fre_max_frames)
+    train, _ = fre_frame_plan(run, r, config)
     if config.fre_val != "episode":
         return train, []
     for rr in range(r, 0, -1):
@@ -145,6 +145,25 @@ def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], li
         if older:
             return train, older[:1]
     return (train[:-1], train[-1:]) if len(train) > 1 else (train, [])
+
+
+def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], int]:
+    """Round ``r``'s FRE frames as (episodes, N): every Nth attempt of those episodes
+    (``BuildConfig.fre_frame_every``). ``fre_frames = "recent"``: every attempt of the newest
+    episodes (``recent_episodes``); ``"spread"``: every episode so far, newest first, with the
+    smallest N that keeps the frames within ``fre_max_frames`` (one frame per episode at least)."""
+    if config.fre_frames == "recent":
+        return recent_episodes(run, r, config.fre_max_frames), 1
+    eps = recent_episodes(run, r, None)
+    counts = [attempt_count(p) for p in eps]
+    eps = [p for p, n in zip(eps, counts, strict=True) if n > 0] or eps[:1]
+    counts = [n for n in counts if n > 0]
+    every, limit = 1, config.fre_max_frames
+    if limit is not None and counts:
+        every = min(max(1, -(-sum(counts) // limit)), max(counts))
+        while every < max(counts) and sum(-(-n // every) for n in counts) > limit:
+            every += 1
+    return eps, every
 
 
 def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
@@ -264,11 +283,13 @@ def _round(
 
     def do_fre_data() -> dict[str, Any]:
         eps, held = fre_episodes(run, r, config)
-        cfg = fre_val_config(fre_config, held)
+        _, every = fre_frame_plan(run, r, config)
+        cfg = fre_val_config(replace(fre_config, fre_frame_every=every), held)
         report = build_dataset(eps + held, _fresh(rd / "fre-data"), cfg, scorer=SGPAScorer(rd / "sgpa"))
         per_split = report.manifest["counts"]["per_split"]
         return {
-            "frames": report.manifest["counts"]["attempts_read"],
+            "frames": sum(s["fre_frames"] for s in per_split.values()),
+            "frame_every": every,
             "val_frames": per_split.get("val", {}).get("fre_frames", 0),
             "val_episodes": [p.relative_to(run).as_posix() for p in held],
             "label_model": report.manifest["fre_label_model"],
@@ -367,6 +388,7 @@ __all__ = [
     "DATASET_CONFIG",
     "FINAL_SEED",
     "fre_build_config",
+    "fre_frame_plan",
     "learn",
     "load_summary",
     "prepare_run",

@@ -116,6 +116,27 @@ def test_episodes_held_out_by_name_are_validation_whatever_the_rule(tmp_path: Pa
         BuildConfig(val_episodes=("ep-1.mcap",))
 
 
+def test_fre_frames_can_come_from_every_nth_attempt(tmp_path: Path, episodes: list[Path]) -> None:
+    from suction_data.dataset.card import render_card
+
+    cfg = BuildConfig(fre_frame_every=4)
+    manifest = build_dataset(episodes, tmp_path / "ds", cfg).manifest
+    fre = pq.read_table(tmp_path / "ds" / "fre").to_pandas()
+    # 6 attempts an episode: attempts 0 and 4 of each are FRE frames; SGPA keeps every attempt.
+    assert sorted(set(fre.attempt)) == [0, 4] and len(fre) == 2 * len(episodes)
+    assert len(pq.read_table(tmp_path / "ds" / "sgpa").to_pandas()) == 30 * ROT
+    per = manifest["counts"]["per_split"]
+    assert sum(s["fre_frames"] for s in per.values()) == 10 and validate_dataset(tmp_path / "ds").ok
+    assert BuildConfig.from_json(manifest["build_config"]) == cfg
+    assert "from every 4th attempt of an episode" in render_card(manifest)
+    # Every attempt, the default, leaves the config and its digest as they were before the setting.
+    assert "fre_frame_every" not in BuildConfig().to_json()
+    assert "from every" not in render_card(build_dataset(episodes[:1], tmp_path / "all").manifest)
+    for bad in (0, 1.5):
+        with pytest.raises(SuctionError, match="fre_frame_every"):
+            BuildConfig(fre_frame_every=bad)  # type: ignore[arg-type]
+
+
 def test_same_inputs_give_identical_shards_with_any_worker_count(tmp_path: Path, episodes: list[Path]) -> None:
     build_dataset(episodes, tmp_path / "a")
     build_dataset(list(reversed(episodes)), tmp_path / "b", workers=2)

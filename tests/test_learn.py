@@ -24,6 +24,7 @@ from suction_loop.learn import (
     _stage,
     _State,
     fre_episodes,
+    fre_frame_plan,
     fre_val_config,
     learn,
     prepare_run,
@@ -186,6 +187,15 @@ def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> No
     assert fre_episodes(tmp_path, 3, LearnConfig(fre_max_frames=7))[1] == []  # "attempt": as before
     cfg = fre_val_config(BuildConfig(split_by="attempt"), held)
     assert cfg.val_fraction == 0 and cfg.val_episodes == (sha256_file(held[0]),)
+    # Spread: every episode so far, with the smallest stride that keeps 9 frames within the budget.
+    spread = LearnConfig(fre_frames="spread", fre_max_frames=7)
+    eps, every = fre_frame_plan(tmp_path, 3, spread)
+    assert names(eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"] and every == 2  # 2 + 1 + 2 + 1 frames
+    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=4))[1] == 3  # 1 + 1 + 1 + 1
+    # Fewer frames than episodes: one frame of each (the first attempt), not a stride past them all.
+    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=2))[1] == 3
+    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=None))[1] == 1
+    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7)) == (recent_episodes(tmp_path, 3, 7), 1)
 
 
 def test_config_round_trips_through_toml(tmp_path: Path) -> None:
@@ -276,7 +286,10 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
         .replace('fre_keep = "best"\n', "")
     )  # fmt: skip
     assert from_toml(path) == config and (config.fre_val, config.fre_keep) == ("attempt", "best")
-    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}):
+    # Version 10 labelled the newest frames, as fre_frames = "recent" does.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 10").replace('fre_frames = "recent"\n', ""))
+    assert from_toml(path) == config and config.fre_frames == "recent"
+    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}):
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -305,7 +318,7 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
-    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.2"
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.3"
     assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
@@ -445,6 +458,7 @@ def _hard_kill(state: _State) -> dict:
         ("selection.py", ["--picks", "2", "--selections", "kernel"]),
         ("fre_transfer.py", ["--frames", "2"]),
         ("fre_validation.py", ["--rounds", "2", "--seeds", "0", "--frames", "4"]),
+        ("fre_frames.py", ["--rounds", "2", "--seeds", "0", "1", "--frames", "4", "--variants", "recent", "spread"]),
     ],
 )
 def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: str, args: list[str]) -> None:
@@ -474,7 +488,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.2")
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.3")
     results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
     assert all(r["picks"] == 2 for r in results)
@@ -604,7 +618,7 @@ def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) 
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
-    assert (doc["format"], doc["version"]) == (SUMMARY, "1.2")
+    assert (doc["format"], doc["version"]) == (SUMMARY, "1.3")
     assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
@@ -693,7 +707,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     run = tmp_path / "run"
     config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)  # fmt: skip
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
-                                 fre_keep="best-region")  # fmt: skip
+                                 fre_keep="best-region", fre_frames="spread")  # fmt: skip
     summary = learn(prepare_run(run, config, None), run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
@@ -708,7 +722,11 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
     assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).relative_to(run).as_posix()]]
-    assert summary["rounds"][1]["fre_data"]["val_frames"] == 6
+    # Spread over both rounds' 12 frames within the preset's 6: every other attempt of each.
+    assert [entry["fre_data"]["frame_every"] for entry in summary["rounds"]] == [1, 2]
+    assert summary["rounds"][1]["fre_data"]["val_frames"] == 3
+    r02 = json.loads((run / "rounds" / "r02" / "fre-data" / "manifest.json").read_text())
+    assert r02["build_config"]["fre_frame_every"] == 2
     assert fre[1]["train"]["keep"] == "best-region" and "val_first_label" in summary["rounds"][1]["fre"]["best"]
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
@@ -746,14 +764,15 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
               "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral",
-              "--fre-val", "episode", "--fre-keep", "best-region", "--out", str(tmp_path / "run")])  # fmt: skip
+              "--fre-val", "episode", "--fre-keep", "best-region", "--fre-frames", "spread",
+              "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
     assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
     fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
     assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
-    assert seen[0].fre_val == "episode" and fre_train.keep == "best-region"
+    assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])

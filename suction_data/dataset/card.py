@@ -92,6 +92,11 @@ def held_out(cfg: dict[str, Any]) -> str:
     return f"; {n} chosen episode{'s' if n != 1 else ''} (by file sha256) held out for validation" if n else ""
 
 
+def _frame_stride(cfg: dict[str, Any]) -> str:
+    every = cfg.get("fre_frame_every", 1)
+    return f", from every {every}th attempt of an episode" if every > 1 else ""
+
+
 def render_card(manifest: dict[str, Any]) -> str:
     counts, balance = manifest["counts"], manifest["class_balance"]
     per = counts["per_split"]
@@ -130,7 +135,7 @@ suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VE
 |---|---|---|
 | attempts used | {per["train"]["attempts"]} | {per["val"]["attempts"]} |
 | SGPA rows (x{cfg["rotations"]} rotations) | {per["train"]["sgpa_rows"]} | {per["val"]["sgpa_rows"]} |
-| FRE frames (x{cfg["region_rows"] * cfg["region_cols"]} regions) | {per["train"]["fre_frames"]} | {per["val"]["fre_frames"]} |
+| FRE frames (x{cfg["region_rows"] * cfg["region_cols"]} regions){_frame_stride(cfg)} | {per["train"]["fre_frames"]} | {per["val"]["fre_frames"]} |
 
 Class balance: {pct(before["positive_fraction"])} held before relabelling, {pct(after["positive_fraction"])}
 positive after ({balance["all"]["relabelled"]} held samples relabelled negative on steep or broken

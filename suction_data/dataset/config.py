@@ -27,7 +27,7 @@ ADDED_SINCE_1_1: dict[str, Any] = {
 #: Settings added since without a format change, with the value that means what the toolkits
 #: before them did. At that value a setting is left out of the written config (and so of its
 #: digest), so that a dataset that does not use it stays one that older toolkits can extend.
-ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None, "val_episodes": ()}
+ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None, "val_episodes": (), "fre_frame_every": 1}
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,11 @@ class BuildConfig:
     #: a point where the cup's lip would stand more than this from flat is not good (None: off, as
     #: the build's own default; the loop sets its detector's).
     fre_max_planarity_mm: float | None = None
+    #: FRE frames come from every this-many-th attempt of each episode (attempts 0, N, 2N, ...; 1:
+    #: every attempt). The frames of one bin arrangement differ by a picked object or two, and
+    #: labelling a frame costs thousands of SGPA patches: a stride spreads a labelling budget over
+    #: more arrangements. SGPA samples come from every attempt whatever this says.
+    fre_frame_every: int = 1
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
 
@@ -122,6 +127,8 @@ class BuildConfig:
             raise bad("floor_margin_m", "must be >= 0")
         if self.fre_max_planarity_mm is not None and not self.fre_max_planarity_mm > 0:
             raise bad("fre_max_planarity_mm", "must be positive (or null: off)")
+        if not (isinstance(self.fre_frame_every, int) and self.fre_frame_every >= 1):
+            raise bad("fre_frame_every", "must be an integer, at least 1")
         if self.row_group_rows < 1:
             raise bad("row_group_rows", "must be at least 1")
 

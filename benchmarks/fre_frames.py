@@ -1,0 +1,125 @@
+"""Which frames should FRE-Net learn from? For rounds of a loop run, FRE-Net is trained again on
+the round's frames chosen in other ways, and each is scored on scenes never trained on, as
+``fre_transfer.py`` does (the exact label of the region it ranks first; no picks).
+
+    .venv/bin/python benchmarks/fre_frames.py RUN --out DIR --rounds 5 [--variants recent spread all]
+        [--seeds 0 1] [--frames 250]
+
+Variants, each labelled by the round's SGPA-Net with the run's FRE build settings:
+- ``recent``: the run's own frames (``fre_frames = "recent"``: the newest episodes, up to
+  ``fre_max_frames`` frames); seed 0 is the run's own FRE-Net, other seeds train on its data again;
+- ``spread``: the same number of frames spread over every episode so far (``fre_frames =
+  "spread"``: every Nth attempt of each, ``BuildConfig.fre_frame_every``), so they show every bin
+  arrangement of the run;
+- ``all``: every frame of every episode (the paper's; labelling and training cost grow with it).
+
+The new-scene frames are the run's round tests, labelled by each round's SGPA-Net and cached in
+DIR under ``fre_transfer.py``'s names. For each variant it prints the frames, arrangements
+(episodes) and seconds of labelling, and per training seed and averaged over seeds the label of
+FRE-Net's first region against the best and mean region's; then each variant against
+``recent`` on the same frames with a 95 % bootstrap interval. Prints Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from fre_transfer import exact_labels, paired_ci, ranking, test_frames
+
+from suction_data.dataset import build_dataset
+from suction_loop.config import from_toml
+from suction_loop.learn import fre_build_config, fre_frame_plan, round_train_config, sgpa_build_config
+from suction_train.scorer import SGPAScorer
+from suction_train.train import train
+
+VARIANTS = ("recent", "spread", "all")
+
+
+def variant_data(run: Path, r: int, variant: str, out: Path) -> tuple[Path, int, int, float]:
+    """(FRE data folder, frames, episodes, labelling seconds) of round ``r`` chosen as ``variant``."""
+    config = from_toml(run / "learn.toml")
+    if variant == "recent" and config.fre_frames == "recent":
+        folder = run / "rounds" / f"r{r:02d}" / "fre-data"
+        return folder, *_counts(folder), float("nan")
+    if variant == "all":
+        config = replace(config, fre_max_frames=None, fre_frames="recent")
+    else:
+        config = replace(config, fre_frames=variant)
+    episodes, every = fre_frame_plan(run, r, config)
+    cfg = replace(fre_build_config(config, sgpa_build_config(config)), fre_frame_every=every)
+    folder = out / f"r{r:02d}" / variant / "fre-data"
+    t0 = time.perf_counter()
+    # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.
+    build_dataset(episodes, folder, cfg, scorer=SGPAScorer(run / "rounds" / f"r{r:02d}" / "sgpa"))
+    return folder, *_counts(folder), time.perf_counter() - t0
+
+
+def _counts(folder: Path) -> tuple[int, int]:
+    from suction_data.dataset import read_manifest
+
+    counts = read_manifest(folder)["counts"]
+    return sum(s["fre_frames"] for s in counts["per_split"].values()), counts["episodes"]
+
+
+def trained(run: Path, r: int, variant: str, data: Path, out: Path, seed: int) -> Path:
+    """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes)."""
+    config = from_toml(run / "learn.toml")
+    own = run / "rounds" / f"r{r:02d}" / "fre"
+    if variant == "recent" and seed == 0 and config.fre_frames == "recent":
+        return own
+    folder = out / f"r{r:02d}" / variant / f"seed-{seed}"
+    train(
+        data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre_preset
+    )
+    return folder
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--rounds", type=int, nargs="+", required=True)
+    parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=["recent", "spread"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--frames", type=int, default=250, help="new-scene frames (round tests, in order)")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(0)
+    for r in args.rounds:
+        rd = args.run / "rounds" / f"r{r:02d}"
+        frames = test_frames(args.run, "seen", args.frames, "tests")
+        labels = exact_labels(args.run, rd, args.out, "tests-seen", frames)
+        print(f"\n### Round {r}: {len(frames)} new-scene frames\n")
+        print(
+            "| frames chosen | FRE frames | episodes | labelling s | seed | first / best / mean label | gain |"
+        )
+        print("|---|---|---|---|---|---|---|")
+        per_variant: dict[str, np.ndarray] = {}
+        for variant in args.variants:
+            data, n, episodes, seconds = variant_data(args.run, r, variant, args.out)
+            per_seed = []
+            for seed in args.seeds:
+                t = ranking(
+                    trained(args.run, r, variant, data, args.out, seed), rd / "sgpa", args.run, frames, labels
+                )
+                per_seed.append(t["per_frame"])
+                print(f"| {variant} | {n} | {episodes} | {seconds:.0f} | {seed} | {t['first']:.3f} / {t['best']:.3f} / "
+                      f"{t['mean']:.3f} | {t['gain']:.0%} |", flush=True)  # fmt: skip
+            per_variant[variant] = np.mean(per_seed, axis=0)
+            first = float(per_variant[variant].mean())
+            best, mean = float(labels.max(axis=1).mean()), float(labels.mean(axis=1).mean())
+            print(f"| {variant} | {n} | {episodes} | | mean of {len(args.seeds)} | {first:.3f} / {best:.3f} / "
+                  f"{mean:.3f} | {(first - mean) / (best - mean):.0%} |", flush=True)  # fmt: skip
+        base = args.variants[0]
+        for variant in args.variants[1:]:
+            d, lo, hi = paired_ci(per_variant[base], per_variant[variant], rng)
+            print(f"\nRound {r}, {variant} against {base}, first-region label averaged over seeds: "
+                  f"{d:+.3f} (95 % CI {lo:+.3f} to {hi:+.3f})", flush=True)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
