@@ -3,7 +3,7 @@ the round's frames chosen in other ways, and each is scored on scenes never trai
 ``fre_transfer.py`` does (the exact label of the region it ranks first; no picks).
 
     .venv/bin/python benchmarks/fre_frames.py RUN --out DIR --rounds 5 [--variants recent spread all]
-        [--seeds 0 1] [--frames 250]
+        [--seeds 0 1] [--frames 250] [--picks 150]
 
 Variants, each labelled by the round's SGPA-Net with the run's FRE build settings:
 - ``recent``: the run's own frames (``fre_frames = "recent"``: the newest episodes, up to
@@ -17,7 +17,9 @@ The new-scene frames are the run's round tests, labelled by each round's SGPA-Ne
 DIR under ``fre_transfer.py``'s names. For each variant it prints the frames, arrangements
 (episodes) and seconds of labelling, and per training seed and averaged over seeds the label of
 FRE-Net's first region against the best and mean region's; then each variant against
-``recent`` on the same frames with a 95 % bootstrap interval. Prints Markdown.
+``recent`` on the same frames with a 95 % bootstrap interval. With ``--picks N``, each FRE-Net
+also picks N times with the round's SGPA-Net in the final test's scenes on seen objects (the
+loop's detector settings), and the successes are pooled over seeds. Prints Markdown.
 """
 
 from __future__ import annotations
@@ -32,7 +34,14 @@ from fre_transfer import exact_labels, paired_ci, ranking, test_frames
 
 from suction_data.dataset import build_dataset
 from suction_loop.config import from_toml
-from suction_loop.learn import fre_build_config, fre_frame_plan, round_train_config, sgpa_build_config
+from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
+from suction_loop.learn import (
+    FINAL_SEED,
+    fre_build_config,
+    fre_frame_plan,
+    round_train_config,
+    sgpa_build_config,
+)
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
@@ -78,6 +87,16 @@ def trained(run: Path, r: int, variant: str, data: Path, out: Path, seed: int) -
     return folder
 
 
+def picks(run: Path, r: int, fre: Path, out: Path, n: int) -> tuple[int, int]:
+    """(successes, picks) of the two-step with ``fre`` and round ``r``'s SGPA-Net, ``n`` picks on
+    seen objects in the final test's scenes (resumes)."""
+    config = from_toml(run / "learn.toml")
+    sgpa = run / "rounds" / f"r{r:02d}" / "sgpa"
+    policy = make_eval_policy("two-step", sgpa, fre, **config.detector_kw())
+    result = evaluate_policy(policy, "two-step", objects=config.objects, picks=n, seed=FINAL_SEED, out=out)
+    return result.successes, result.picks
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path)
@@ -86,6 +105,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=["recent", "spread"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--frames", type=int, default=250, help="new-scene frames (round tests, in order)")
+    parser.add_argument("--picks", type=int, default=0, help="final-test picks per FRE-Net (0: none)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(0)
@@ -94,31 +114,42 @@ def main() -> None:
         frames = test_frames(args.run, "seen", args.frames, "tests")
         labels = exact_labels(args.run, rd, args.out, "tests-seen", frames)
         print(f"\n### Round {r}: {len(frames)} new-scene frames\n")
-        print(
-            "| frames chosen | FRE frames | episodes | labelling s | seed | first / best / mean label | gain |"
-        )
-        print("|---|---|---|---|---|---|---|")
+        print("| frames chosen | FRE frames | episodes | labelling s | seed | first / best / mean label | gain "
+              "| final-test picks held (95 % CI) |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|---|")
+        best, mean = float(labels.max(axis=1).mean()), float(labels.mean(axis=1).mean())
         per_variant: dict[str, np.ndarray] = {}
         for variant in args.variants:
             data, n, episodes, seconds = variant_data(args.run, r, variant, args.out)
-            per_seed = []
+            per_seed, held = [], [0, 0]
             for seed in args.seeds:
-                t = ranking(
-                    trained(args.run, r, variant, data, args.out, seed), rd / "sgpa", args.run, frames, labels
-                )
+                fre = trained(args.run, r, variant, data, args.out, seed)
+                t = ranking(fre, rd / "sgpa", args.run, frames, labels)
                 per_seed.append(t["per_frame"])
+                cell = ""
+                if args.picks:
+                    k, m = picks(
+                        args.run, r, fre, args.out / f"r{r:02d}" / variant / f"picks-{seed}", args.picks
+                    )
+                    held = [held[0] + k, held[1] + m]
+                    cell = _rate(k, m)
                 print(f"| {variant} | {n} | {episodes} | {seconds:.0f} | {seed} | {t['first']:.3f} / {t['best']:.3f} / "
-                      f"{t['mean']:.3f} | {t['gain']:.0%} |", flush=True)  # fmt: skip
+                      f"{t['mean']:.3f} | {t['gain']:.0%} | {cell} |", flush=True)  # fmt: skip
             per_variant[variant] = np.mean(per_seed, axis=0)
             first = float(per_variant[variant].mean())
-            best, mean = float(labels.max(axis=1).mean()), float(labels.mean(axis=1).mean())
+            pooled = _rate(*held) if args.picks else ""
             print(f"| {variant} | {n} | {episodes} | | mean of {len(args.seeds)} | {first:.3f} / {best:.3f} / "
-                  f"{mean:.3f} | {(first - mean) / (best - mean):.0%} |", flush=True)  # fmt: skip
+                  f"{mean:.3f} | {(first - mean) / (best - mean):.0%} | {pooled} |", flush=True)  # fmt: skip
         base = args.variants[0]
         for variant in args.variants[1:]:
             d, lo, hi = paired_ci(per_variant[base], per_variant[variant], rng)
             print(f"\nRound {r}, {variant} against {base}, first-region label averaged over seeds: "
                   f"{d:+.3f} (95 % CI {lo:+.3f} to {hi:+.3f})", flush=True)  # fmt: skip
+
+
+def _rate(k: int, n: int) -> str:
+    lo, hi = wilson(k, n)
+    return f"{k}/{n} = {k / n:.1%} ({lo:.1%}-{hi:.1%})"
 
 
 if __name__ == "__main__":
