@@ -6,12 +6,15 @@ the round's frames chosen in other ways, and each is scored on scenes never trai
         [--seeds 0 1] [--frames 250] [--picks 150]
 
 Variants, each labelled by the round's SGPA-Net with the run's FRE build settings:
-- ``recent``: the run's own frames (``fre_frames = "recent"``: the newest episodes, up to
-  ``fre_max_frames`` frames); seed 0 is the run's own FRE-Net, other seeds train on its data again;
+- ``recent``: the newest episodes, up to ``fre_max_frames`` frames (``fre_frames = "recent"``);
 - ``spread``: the same number of frames spread over every episode so far (``fre_frames =
   "spread"``: every Nth attempt of each, ``BuildConfig.fre_frame_every``), so they show every bin
   arrangement of the run;
 - ``all``: every frame of every episode (the paper's; labelling and training cost grow with it).
+
+The run's own choice (its ``fre_frames``) is its own data, and for seed 0 its own FRE-Net (the
+loop trains with seed 0); other seeds train on that data again. Every variant is validated as
+the run was (``fre_val``).
 
 The new-scene frames are the run's round tests, labelled by each round's SGPA-Net and cached in
 DIR under ``fre_transfer.py``'s names. For each variant it prints the frames, arrangements
@@ -25,6 +28,7 @@ loop's detector settings), and the successes are pooled over seeds. Prints Markd
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -35,13 +39,7 @@ from fre_transfer import exact_labels, paired_ci, ranking, test_frames
 from suction_data.dataset import build_dataset
 from suction_loop.config import from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import (
-    FINAL_SEED,
-    fre_build_config,
-    fre_frame_plan,
-    round_train_config,
-    sgpa_build_config,
-)
+from suction_loop.learn import FINAL_SEED, fre_round_data, round_train_config
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
@@ -49,22 +47,30 @@ VARIANTS = ("recent", "spread", "all")
 
 
 def variant_data(run: Path, r: int, variant: str, out: Path) -> tuple[Path, int, int, float]:
-    """(FRE data folder, frames, episodes, labelling seconds) of round ``r`` chosen as ``variant``."""
+    """(FRE data folder, frames, episodes, labelling seconds) of round ``r`` chosen as ``variant``,
+    with the run's validation (``fre_val``) as the loop builds it."""
     config = from_toml(run / "learn.toml")
-    if variant == "recent" and config.fre_frames == "recent":
-        folder = run / "rounds" / f"r{r:02d}" / "fre-data"
-        return folder, *_counts(folder), float("nan")
+    if config.fre_warm_epochs is not None:
+        raise SystemExit(
+            "the run warm-starts FRE-Net from the previous round's, which trained on its own frames"
+        )
     if variant == "all":
         config = replace(config, fre_max_frames=None, fre_frames="recent")
     else:
         config = replace(config, fre_frames=variant)
-    episodes, every = fre_frame_plan(run, r, config)
-    cfg = replace(fre_build_config(config, sgpa_build_config(config)), fre_frame_every=every)
+    if variant == from_toml(run / "learn.toml").fre_frames:
+        folder = run / "rounds" / f"r{r:02d}" / "fre-data"
+        return folder, *_counts(folder), _state_seconds(run, f"r{r:02d}.fre-data")
+    episodes, cfg, _ = fre_round_data(run, r, config)
     folder = out / f"r{r:02d}" / variant / "fre-data"
     t0 = time.perf_counter()
     # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.
     build_dataset(episodes, folder, cfg, scorer=SGPAScorer(run / "rounds" / f"r{r:02d}" / "sgpa"))
     return folder, *_counts(folder), time.perf_counter() - t0
+
+
+def _state_seconds(run: Path, stage: str) -> float:
+    return float(json.loads((run / "state.json").read_text())["done"][stage].get("seconds", float("nan")))
 
 
 def _counts(folder: Path) -> tuple[int, int]:
@@ -78,7 +84,7 @@ def trained(run: Path, r: int, variant: str, data: Path, out: Path, seed: int) -
     """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes)."""
     config = from_toml(run / "learn.toml")
     own = run / "rounds" / f"r{r:02d}" / "fre"
-    if variant == "recent" and seed == 0 and config.fre_frames == "recent":
+    if variant == config.fre_frames and seed == 0:
         return own
     folder = out / f"r{r:02d}" / variant / f"seed-{seed}"
     train(
@@ -139,7 +145,7 @@ def main() -> None:
             first = float(per_variant[variant].mean())
             pooled = _rate(*held) if args.picks else ""
             print(f"| {variant} | {n} | {episodes} | | mean of {len(args.seeds)} | {first:.3f} / {best:.3f} / "
-                  f"{mean:.3f} | {(first - mean) / (best - mean):.0%} | {pooled} |", flush=True)  # fmt: skip
+                  f"{mean:.3f} | {(first - mean) / (best - mean) if best > mean else float('nan'):.0%} | {pooled} |", flush=True)  # fmt: skip
         base = args.variants[0]
         for variant in args.variants[1:]:
             d, lo, hi = paired_ci(per_variant[base], per_variant[variant], rng)

@@ -28,13 +28,7 @@ from fre_transfer import exact_labels, paired_ci, ranking, test_frames
 
 from suction_data.dataset import build_dataset
 from suction_loop.config import from_toml
-from suction_loop.learn import (
-    fre_build_config,
-    fre_episodes,
-    fre_val_config,
-    round_train_config,
-    sgpa_build_config,
-)
+from suction_loop.learn import fre_round_data, round_train_config
 from suction_train.checkpoint import CONFIG, WEIGHTS
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
@@ -44,10 +38,9 @@ def episode_data(run: Path, r: int, out: Path) -> tuple[Path, list[str]]:
     """Round ``r``'s FRE frames with a validation episode of other arrangements, labelled by its SGPA-Net."""
     config = replace(from_toml(run / "learn.toml"), fre_val="episode")
     folder = out / f"r{r:02d}" / "fre-data"
-    eps, held = fre_episodes(run, r, config)
+    episodes, cfg, held = fre_round_data(run, r, config)
     # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.
-    cfg = fre_val_config(fre_build_config(config, sgpa_build_config(config)), held)
-    build_dataset(eps + held, folder, cfg, scorer=SGPAScorer(run / "rounds" / f"r{r:02d}" / "sgpa"))
+    build_dataset(episodes, folder, cfg, scorer=SGPAScorer(run / "rounds" / f"r{r:02d}" / "sgpa"))
     return folder, [p.relative_to(run).as_posix() for p in held]
 
 

@@ -87,8 +87,8 @@ class LearnConfig:
     #: Which epoch of each round's FRE-Net the loop keeps (``TrainConfig.keep``): "best" (least
     #: validation MSE), "best-region" (best label of the first-ranked validation regions) or "last".
     fre_keep: str = "best"
-    #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many of
-    #: the most recent frames (None: all, as in the paper).
+    #: FRE labels cost 3,468 SGPA patches a frame: label and train FRE-Net on at most this many
+    #: frames (None: all, as in the paper), besides a validation episode's.
     fre_max_frames: int | None = 300
     #: Which frames those are: "recent", every frame of the newest episodes (a few bin
     #: arrangements); or "spread", every Nth frame of every episode so far, N chosen to fit

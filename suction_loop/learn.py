@@ -131,39 +131,57 @@ def last_trained_round(run: Path) -> Path:
     return Path(run) / "rounds" / f"r{max(done):02d}"
 
 
-def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], list[Path]]:
-    """Round ``r``'s FRE frames: the episodes to train on (``recent_episodes``) and, with
-    ``fre_val = "episode"``, one to validate on that shows other bin arrangements: the newest
-    episode older than those, or in a round that has none, the oldest of them (when there are
-    two or more). Empty when there is no such episode: the validation split is then cut by attempt."""
-    train, _ = fre_frame_plan(run, r, config)
-    if config.fre_val != "episode":
-        return train, []
-    for rr in range(r, 0, -1):
-        older = [p for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
+def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], list[Path], int]:
+    """Round ``r``'s FRE frames as (episodes to train on, episodes to validate on, N): every Nth
+    attempt of the training episodes (``BuildConfig.fre_frame_every``) and every attempt of the
+    validation ones.
+
+    ``fre_frames = "recent"``: the newest episodes (``recent_episodes``), N = 1. ``"spread"``:
+    every episode so far, newest first, with the smallest N that keeps their frames within
+    ``fre_max_frames`` (one frame per episode at least, so more episodes than that exceed it).
+    With ``fre_val = "episode"``, one episode shows other bin arrangements than the training
+    ones: the newest one older than those, or where there is none, the oldest of them (when
+    there are two or more); with "spread", the oldest episode. None: the validation split is
+    then cut by attempt."""
+    if config.fre_frames == "recent":
+        train, every = recent_episodes(run, r, config.fre_max_frames), 1
+    else:
+        train = [p for p in recent_episodes(run, r, None) if attempt_count(p) > 0] or recent_episodes(run, r, 1)
+    held: list[Path] = []
+    if config.fre_val == "episode":
+        older = [p for rr in range(r, 0, -1) for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
                  if p not in train and attempt_count(p) > 0]  # fmt: skip
         if older:
-            return train, older[:1]
-    return (train[:-1], train[-1:]) if len(train) > 1 else (train, [])
+            held = older[:1]
+        elif len(train) > 1:
+            train, held = train[:-1], train[-1:]
+    if config.fre_frames == "spread":
+        every = _stride([attempt_count(p) for p in train], config.fre_max_frames)
+    return train, held, every
 
 
-def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], int]:
-    """Round ``r``'s FRE frames as (episodes, N): every Nth attempt of those episodes
-    (``BuildConfig.fre_frame_every``). ``fre_frames = "recent"``: every attempt of the newest
-    episodes (``recent_episodes``); ``"spread"``: every episode so far, newest first, with the
-    smallest N that keeps the frames within ``fre_max_frames`` (one frame per episode at least)."""
-    if config.fre_frames == "recent":
-        return recent_episodes(run, r, config.fre_max_frames), 1
-    eps = recent_episodes(run, r, None)
-    counts = [attempt_count(p) for p in eps]
-    eps = [p for p, n in zip(eps, counts, strict=True) if n > 0] or eps[:1]
-    counts = [n for n in counts if n > 0]
-    every, limit = 1, config.fre_max_frames
-    if limit is not None and counts:
-        every = min(max(1, -(-sum(counts) // limit)), max(counts))
-        while every < max(counts) and sum(-(-n // every) for n in counts) > limit:
-            every += 1
-    return eps, every
+def _stride(counts: list[int], limit: int | None) -> int:
+    """The smallest N for which every Nth attempt of episodes of ``counts`` attempts makes at most
+    ``limit`` frames, or one frame an episode where that is more."""
+    if limit is None or not counts or max(counts) == 0:
+        return 1
+    every = min(max(1, -(-sum(counts) // limit)), max(counts))
+    while every < max(counts) and sum(-(-n // every) for n in counts) > limit:
+        every += 1
+    return every
+
+
+def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], list[Path]]:
+    """Round ``r``'s FRE episodes: (to train on, to validate on), as ``fre_frame_plan`` says."""
+    train, held, _ = fre_frame_plan(run, r, config)
+    return train, held
+
+
+def fre_round_data(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], BuildConfig, list[Path]]:
+    """What round ``r``'s FRE-data build takes: (episodes, build config, the validation episodes)."""
+    train, held, every = fre_frame_plan(run, r, config)
+    cfg = fre_build_config(config, sgpa_build_config(config))
+    return train + held, fre_val_config(replace(cfg, fre_frame_every=every), held), held
 
 
 def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
@@ -249,7 +267,6 @@ def _round(
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
     build_config = sgpa_build_config(config)
-    fre_config = fre_build_config(config, build_config)
     picks = min(config.round_picks, config.budget - picks_done)
 
     def p(n: int) -> float:
@@ -282,14 +299,12 @@ def _round(
         return {"best": result.best}
 
     def do_fre_data() -> dict[str, Any]:
-        eps, held = fre_episodes(run, r, config)
-        _, every = fre_frame_plan(run, r, config)
-        cfg = fre_val_config(replace(fre_config, fre_frame_every=every), held)
-        report = build_dataset(eps + held, _fresh(rd / "fre-data"), cfg, scorer=SGPAScorer(rd / "sgpa"))
+        episodes, cfg, held = fre_round_data(run, r, config)
+        report = build_dataset(episodes, _fresh(rd / "fre-data"), cfg, scorer=SGPAScorer(rd / "sgpa"))
         per_split = report.manifest["counts"]["per_split"]
         return {
             "frames": sum(s["fre_frames"] for s in per_split.values()),
-            "frame_every": every,
+            "frame_every": cfg.fre_frame_every,
             "val_frames": per_split.get("val", {}).get("fre_frames", 0),
             "val_episodes": [p.relative_to(run).as_posix() for p in held],
             "label_model": report.manifest["fre_label_model"],
@@ -389,6 +404,7 @@ __all__ = [
     "FINAL_SEED",
     "fre_build_config",
     "fre_frame_plan",
+    "fre_round_data",
     "learn",
     "load_summary",
     "prepare_run",

@@ -113,6 +113,11 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     manifest = json.loads((held / "manifest.json").read_text())
     (entry,) = [e for e in manifest["episodes"] if e["name"] == "ep-2.mcap"]
     assert set(entry["counts"]) == {"val"} and len(manifest["split"]["val_episodes"]) == 1
+    strided = tmp_path / "strided"
+    code, _, _ = run(["build-dataset", str(eps / "ep-0.mcap"), "--out", str(strided), "--fre-every", "3"], capsys)
+    assert code == 0 and json.loads((strided / "manifest.json").read_text())["build_config"]["fre_frame_every"] == 3
+    code, _, err = run(["build-dataset", str(eps / "ep-1.mcap"), "--out", str(strided), "--fre-every", "2"], capsys)
+    assert code == 1 and "fre_frame_every=3, not 2" in err
     code, out, _ = run(["dataset", "info", str(ds)], capsys)
     assert code == 0 and "episodes      3 (1 skipped)" in out
     code, out, _ = run(["dataset", "info", "--json", str(ds)], capsys)

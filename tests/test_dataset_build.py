@@ -118,6 +118,7 @@ def test_episodes_held_out_by_name_are_validation_whatever_the_rule(tmp_path: Pa
 
 def test_fre_frames_can_come_from_every_nth_attempt(tmp_path: Path, episodes: list[Path]) -> None:
     from suction_data.dataset.card import render_card
+    from suction_data.dataset.manifest import sha256_file
 
     cfg = BuildConfig(fre_frame_every=4)
     manifest = build_dataset(episodes, tmp_path / "ds", cfg).manifest
@@ -128,10 +129,16 @@ def test_fre_frames_can_come_from_every_nth_attempt(tmp_path: Path, episodes: li
     per = manifest["counts"]["per_split"]
     assert sum(s["fre_frames"] for s in per.values()) == 10 and validate_dataset(tmp_path / "ds").ok
     assert BuildConfig.from_json(manifest["build_config"]) == cfg
-    assert "from every 4th attempt of an episode" in render_card(manifest)
+    assert "from attempts 0, 4, 8, ... of each episode" in render_card(manifest)
     # Every attempt, the default, leaves the config and its digest as they were before the setting.
     assert "fre_frame_every" not in BuildConfig().to_json()
-    assert "from every" not in render_card(build_dataset(episodes[:1], tmp_path / "all").manifest)
+    assert "from attempts" not in render_card(build_dataset(episodes[:1], tmp_path / "all").manifest)
+    # An episode held out for validation keeps every frame: it is all that validation has.
+    held = BuildConfig(fre_frame_every=4, val_fraction=0.0, val_episodes=(sha256_file(episodes[0]),))
+    build_dataset(episodes, tmp_path / "held", held)
+    fre = pq.read_table(tmp_path / "held" / "fre").to_pandas()
+    assert sorted(fre[fre.split == "val"].attempt) == [0, 1, 2, 3, 4, 5]
+    assert set(fre[fre.split == "train"].attempt) == {0, 4}
     for bad in (0, 1.5):
         with pytest.raises(SuctionError, match="fre_frame_every"):
             BuildConfig(fre_frame_every=bad)  # type: ignore[arg-type]

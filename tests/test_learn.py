@@ -25,6 +25,7 @@ from suction_loop.learn import (
     _State,
     fre_episodes,
     fre_frame_plan,
+    fre_round_data,
     fre_val_config,
     learn,
     prepare_run,
@@ -189,13 +190,21 @@ def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> No
     assert cfg.val_fraction == 0 and cfg.val_episodes == (sha256_file(held[0]),)
     # Spread: every episode so far, with the smallest stride that keeps 9 frames within the budget.
     spread = LearnConfig(fre_frames="spread", fre_max_frames=7)
-    eps, every = fre_frame_plan(tmp_path, 3, spread)
+    eps, held, every = fre_frame_plan(tmp_path, 3, spread)
     assert names(eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"] and every == 2  # 2 + 1 + 2 + 1 frames
-    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=4))[1] == 3  # 1 + 1 + 1 + 1
+    assert held == [] and fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=4))[2] == 3
     # Fewer frames than episodes: one frame of each (the first attempt), not a stride past them all.
-    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=2))[1] == 3
-    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=None))[1] == 1
-    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7)) == (recent_episodes(tmp_path, 3, 7), 1)
+    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=2))[2] == 3
+    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=None))[2] == 1
+    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7)) == (recent_episodes(tmp_path, 3, 7), [], 1)
+    # Validated on an episode: the oldest, whole; the stride fits the training episodes' 8 frames.
+    eps, held, every = fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_val="episode", fre_max_frames=4))
+    assert names(held) == ["r01/ep-0"] and len(eps) == 3 and every == 3
+    episodes, cfg, held = fre_round_data(tmp_path, 3, dataclasses.replace(spread, fre_val="episode", fre_max_frames=4))
+    assert episodes == [*eps, *held] and cfg.fre_frame_every == 3 and cfg.val_episodes == (sha256_file(held[0]),)
+    # An episode without attempts gives no frames and takes no part in the stride.
+    write_tiny_episode(tmp_path / "rounds" / "r03" / "collect" / "ep-2.mcap", 0)
+    assert names(fre_frame_plan(tmp_path, 3, spread)[0]) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"]
 
 
 def test_config_round_trips_through_toml(tmp_path: Path) -> None:
@@ -707,7 +716,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     run = tmp_path / "run"
     config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)  # fmt: skip
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
-                                 fre_keep="best-region", fre_frames="spread")  # fmt: skip
+                                 fre_keep="best-region", fre_frames="spread", fre_max_frames=3)  # fmt: skip
     summary = learn(prepare_run(run, config, None), run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
@@ -722,9 +731,9 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
     assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).relative_to(run).as_posix()]]
-    # Spread over both rounds' 12 frames within the preset's 6: every other attempt of each.
-    assert [entry["fre_data"]["frame_every"] for entry in summary["rounds"]] == [1, 2]
-    assert summary["rounds"][1]["fre_data"]["val_frames"] == 3
+    # Spread: every other attempt of each training episode fits 3 frames; the held-out one is whole.
+    assert [entry["fre_data"]["frame_every"] for entry in summary["rounds"]] == [2, 2]
+    assert summary["rounds"][1]["fre_data"]["val_frames"] == 6
     r02 = json.loads((run / "rounds" / "r02" / "fre-data" / "manifest.json").read_text())
     assert r02["build_config"]["fre_frame_every"] == 2
     assert fre[1]["train"]["keep"] == "best-region" and "val_first_label" in summary["rounds"][1]["fre"]["best"]

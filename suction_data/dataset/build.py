@@ -284,7 +284,9 @@ def _add_attempt(
     counts = entry["counts"].setdefault(split, empty_counts())
     raw = stored_depth(attempt, cfg.depth_unit)
     base = {**_provenance(meta, sha), "attempt": attempt.index, "split": split}
-    if regions is not None and meta.bin_roi is not None and attempt.index % cfg.fre_frame_every == 0:
+    # Held-out episodes give every frame: few arrangements already, they are what validation has.
+    every = 1 if sha in cfg.val_episodes else cfg.fre_frame_every
+    if regions is not None and meta.bin_roi is not None and attempt.index % every == 0:
         crop = cut_frame(frame.rgb, raw, meta.bin_roi, cfg.patch_size)
         cols.add(
             "fre",

@@ -94,7 +94,8 @@ def held_out(cfg: dict[str, Any]) -> str:
 
 def _frame_stride(cfg: dict[str, Any]) -> str:
     every = cfg.get("fre_frame_every", 1)
-    return f", from every {every}th attempt of an episode" if every > 1 else ""
+    which = "each episode not held out" if cfg.get("val_episodes") else "each episode"
+    return f", from attempts 0, {every}, {2 * every}, ... of {which}" if every > 1 else ""
 
 
 def render_card(manifest: dict[str, Any]) -> str:

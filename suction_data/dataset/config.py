@@ -85,7 +85,8 @@ class BuildConfig:
     #: FRE frames come from every this-many-th attempt of each episode (attempts 0, N, 2N, ...; 1:
     #: every attempt). The frames of one bin arrangement differ by a picked object or two, and
     #: labelling a frame costs thousands of SGPA patches: a stride spreads a labelling budget over
-    #: more arrangements. SGPA samples come from every attempt whatever this says.
+    #: more arrangements. SGPA samples, and the FRE frames of ``val_episodes``, come from every
+    #: attempt whatever this says.
     fre_frame_every: int = 1
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
