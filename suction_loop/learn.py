@@ -146,7 +146,8 @@ def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
     if config.fre_frames == "recent":
         train, every = recent_episodes(run, r, config.fre_max_frames), 1
     else:
-        train = [p for p in recent_episodes(run, r, None) if attempt_count(p) > 0] or recent_episodes(run, r, 1)
+        every_episode = recent_episodes(run, r, None)
+        train = [p for p in every_episode if attempt_count(p) > 0] or every_episode[:1]
     held: list[Path] = []
     if config.fre_val == "episode":
         older = [p for rr in range(r, 0, -1) for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
