@@ -93,7 +93,10 @@ class LearnConfig:
     #: Which frames those are: "recent", every frame of the newest episodes (a few bin
     #: arrangements); or "spread", every Nth frame of every episode so far, N chosen to fit
     #: ``fre_max_frames`` (``BuildConfig.fre_frame_every``), so that FRE-Net sees every
-    #: arrangement of the run at the same labelling cost.
+    #: arrangement of the run at the same labelling cost. On rounds 4 and 5 of a `cpu` run, two
+    #: training seeds each, spread frames ranked new scenes' regions better (+0.02-0.03 in the
+    #: first region's label) and held no more final-test picks (505 against 507 of 600;
+    #: docs/benchmarks.md), so "recent" stays the default.
     fre_frames: str = "recent"
     #: What an FRE region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the
     #: probability at its best point ("best-point", the default), the kernel-weighted probability
