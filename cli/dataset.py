@@ -127,8 +127,8 @@ def build(
         config = replace(base, **{k: v for k, v in given.items() if v is not None})
     files = episode_files(episodes or [])
     # A held-out episode is built whether or not it is also among the episodes given.
-    given = {f.resolve() for f in files}
-    files += [f for f in episode_files(val_episode or []) if f.resolve() not in given]
+    listed = {f.resolve() for f in files}
+    files += [f for f in episode_files(val_episode or []) if f.resolve() not in listed]
     scorer = None
     if sgpa_model is not None:
         from suction_train.scorer import SGPAScorer
