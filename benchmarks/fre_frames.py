@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from fre_transfer import exact_labels, paired_ci, ranking, test_frames
 
-from suction_data.dataset import build_dataset
+from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
 from suction_loop.learn import FINAL_SEED, fre_round_data, round_train_config
@@ -49,18 +49,19 @@ VARIANTS = ("recent", "spread", "all")
 def variant_data(run: Path, r: int, variant: str, out: Path) -> tuple[Path, int, int, float]:
     """(FRE data folder, frames, episodes, labelling seconds) of round ``r`` chosen as ``variant``,
     with the run's validation (``fre_val``) as the loop builds it."""
-    config = from_toml(run / "learn.toml")
-    if config.fre_warm_epochs is not None:
+    ran = from_toml(run / "learn.toml")
+    if ran.fre_warm_epochs is not None:
         raise SystemExit(
             "the run warm-starts FRE-Net from the previous round's, which trained on its own frames"
         )
-    if variant == "all":
-        config = replace(config, fre_max_frames=None, fre_frames="recent")
-    else:
-        config = replace(config, fre_frames=variant)
-    if variant == from_toml(run / "learn.toml").fre_frames:
+    if variant == ran.fre_frames:
         folder = run / "rounds" / f"r{r:02d}" / "fre-data"
         return folder, *_counts(folder), _state_seconds(run, f"r{r:02d}.fre-data")
+    config = (
+        replace(ran, fre_max_frames=None, fre_frames="recent")
+        if variant == "all"
+        else replace(ran, fre_frames=variant)
+    )
     episodes, cfg, _ = fre_round_data(run, r, config)
     folder = out / f"r{r:02d}" / variant / "fre-data"
     t0 = time.perf_counter()
@@ -74,8 +75,6 @@ def _state_seconds(run: Path, stage: str) -> float:
 
 
 def _counts(folder: Path) -> tuple[int, int]:
-    from suction_data.dataset import read_manifest
-
     counts = read_manifest(folder)["counts"]
     return sum(s["fre_frames"] for s in counts["per_split"].values()), counts["episodes"]
 
