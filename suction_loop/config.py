@@ -77,7 +77,7 @@ class LearnConfig:
     fre_augment: str = "none"
     #: FRE-Net's validation frames: "attempt", a share of the training episodes' frames, which
     #: show the very bins it trains on; or "episode", a further episode of other arrangements
-    #: (``fre_episodes``), which is what a new scene asks of it. With "attempt" its validation
+    #: (``fre_frame_plan``), which is what a new scene asks of it. With "attempt" its validation
     #: came within 0.01-0.03 of the best region's label while on new scenes it gained about 60 %
     #: of what ranking could (docs/benchmarks.md). The further episode's frames are labelled too,
     #: beyond ``fre_max_frames``. Not with ``fre_warm_epochs``: the previous round's FRE-Net, where

@@ -146,8 +146,8 @@ def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
     if config.fre_frames == "recent":
         train, every = recent_episodes(run, r, config.fre_max_frames), 1
     else:
-        every_episode = recent_episodes(run, r, None)
-        train = [p for p in every_episode if attempt_count(p) > 0] or every_episode[:1]
+        counts = {p: attempt_count(p) for p in recent_episodes(run, r, None)}
+        train = [p for p, n in counts.items() if n > 0] or list(counts)[:1]
     held: list[Path] = []
     if config.fre_val == "episode":
         older = [p for rr in range(r, 0, -1) for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
@@ -157,7 +157,7 @@ def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
         elif len(train) > 1:
             train, held = train[:-1], train[-1:]
     if config.fre_frames == "spread":
-        every = _stride([attempt_count(p) for p in train], config.fre_max_frames)
+        every = _stride([counts[p] for p in train], config.fre_max_frames)
     return train, held, every
 
 
@@ -170,12 +170,6 @@ def _stride(counts: list[int], limit: int | None) -> int:
     while every < max(counts) and sum(-(-n // every) for n in counts) > limit:
         every += 1
     return every
-
-
-def fre_episodes(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], list[Path]]:
-    """Round ``r``'s FRE episodes: (to train on, to validate on), as ``fre_frame_plan`` says."""
-    train, held, _ = fre_frame_plan(run, r, config)
-    return train, held
 
 
 def fre_round_data(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], BuildConfig, list[Path]]:

@@ -23,7 +23,6 @@ from suction_loop.evaluate import wilson
 from suction_loop.learn import (
     _stage,
     _State,
-    fre_episodes,
     fre_frame_plan,
     fre_round_data,
     fre_val_config,
@@ -179,13 +178,13 @@ def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> No
     assert names(recent_episodes(tmp_path, 3, 1)) == ["r03/ep-1"]  # at least one episode
     # Validating on other arrangements: the newest episode older than the training ones...
     by_episode = LearnConfig(fre_val="episode", fre_max_frames=7)
-    train_eps, held = fre_episodes(tmp_path, 3, by_episode)
+    train_eps, held, _ = fre_frame_plan(tmp_path, 3, by_episode)
     assert names(train_eps) == ["r03/ep-1", "r03/ep-0"] and names(held) == ["r02/ep-0"]
     # ...or, where all of them are trained on, the oldest of those; none where there is one.
-    train_eps, held = fre_episodes(tmp_path, 3, dataclasses.replace(by_episode, fre_max_frames=None))
+    train_eps, held, _ = fre_frame_plan(tmp_path, 3, dataclasses.replace(by_episode, fre_max_frames=None))
     assert names(train_eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0"] and names(held) == ["r01/ep-0"]
-    assert [names(x) for x in fre_episodes(tmp_path, 1, by_episode)] == [["r01/ep-0"], []]
-    assert fre_episodes(tmp_path, 3, LearnConfig(fre_max_frames=7))[1] == []  # "attempt": as before
+    assert [names(x) for x in fre_frame_plan(tmp_path, 1, by_episode)[:2]] == [["r01/ep-0"], []]
+    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7))[1] == []  # "attempt": as before
     cfg = fre_val_config(BuildConfig(split_by="attempt"), held)
     assert cfg.val_fraction == 0 and cfg.val_episodes == (sha256_file(held[0]),)
     # Spread: every episode so far, with the smallest stride that keeps 9 frames within the budget.
