@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -91,6 +92,13 @@ def learn(
             "Nth frame of every episode so far, within the same frame budget)."
         ),
     ] = None,
+    max_obstacle: Annotated[
+        float | None,
+        typer.Option(
+            help="The detector's clearance rule: points with anything more than this (mm) higher within "
+            "the cup's reach are never picked (default 10; 0 turns it off)."
+        ),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -103,12 +111,15 @@ def learn(
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
-                     fre_keep=fre_keep, fre_frames=fre_frames)  # fmt: skip
+                     fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)
+        if max_obstacle == 0:
+            config = replace(config, max_obstacle_mm=None)
     else:
         given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name is not None else [])
+        given += ["max_obstacle_mm"] if max_obstacle == 0 else []
         if given:
             # Silently ignoring them would run something other than what the command line says.
             raise TrainError(
@@ -193,6 +204,13 @@ def evaluate(
             "flat are never picked; 0 turns it off."
         ),
     ] = 1.5,
+    max_obstacle: Annotated[
+        float,
+        typer.Option(
+            help="The clearance rule: points with anything more than this (mm) higher within the cup's "
+            "reach (its radius plus 4 mm) are never picked; 0 turns it off."
+        ),
+    ] = 10.0,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -216,7 +234,7 @@ def evaluate(
             pol = make_eval_policy(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
                 selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
-                top_regions=top_regions,
+                max_obstacle_mm=max_obstacle or None, top_regions=top_regions,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
@@ -254,6 +272,9 @@ def detect(
     max_planarity: Annotated[
         float, typer.Option(help="The curvature rule: your cup's planarity tolerance, mm; 0 turns it off.")
     ] = 1.5,
+    max_obstacle: Annotated[
+        float, typer.Option(help="The clearance rule: the highest obstacle within the cup's reach, mm; 0: off.")
+    ] = 10.0,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -263,7 +284,8 @@ def detect(
     from suction_loop.detect_file import detect_file
 
     det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
-                      max_planarity_mm=max_planarity or None, top_regions=top_regions)  # fmt: skip
+                      max_planarity_mm=max_planarity or None, max_obstacle_mm=max_obstacle or None,
+                      top_regions=top_regions)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

@@ -25,8 +25,8 @@ from suction_train.selection import SELECTIONS
 #: 9 added ``fre_augment``; older files train FRE-Net on its regions as they are ("none").
 #: 10 added ``fre_val`` and ``fre_keep``; older files validate FRE-Net on a split by attempt and
 #: keep its epoch of least MSE ("attempt", "best"). 11 added ``fre_frames``; older files label the
-#: newest frames ("recent").
-CONFIG_VERSION = 11
+#: newest frames ("recent"). 12 added ``max_obstacle_mm``; older files have no clearance rule.
+CONFIG_VERSION = 12
 
 
 @dataclass(frozen=True)
@@ -122,6 +122,9 @@ class LearnConfig:
     #: The detector's curvature rule, likewise (``TwoStepDetector.max_planarity_mm``; None: off): a
     #: point where the cup's lip would stand more than this from flat is never picked.
     max_planarity_mm: float | None = 1.5
+    #: The detector's clearance rule, likewise (``TwoStepDetector.max_obstacle_mm``; None: off): a
+    #: point with anything more than this higher within the cup's reach is never picked.
+    max_obstacle_mm: float | None = 10.0
     #: The two-step detector's search, likewise (``TwoStepDetector.top_regions``): SGPA-Net scores
     #: FRE-Net's best K regions and picks in the one with the best kernel score. 1 is the paper's.
     top_regions: int = 1
@@ -157,6 +160,7 @@ class LearnConfig:
             "sgpa_keep": self.sgpa_keep in ("best", "last"),
             "max_slope_deg": 0 < self.max_slope_deg < 90,
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
+            "max_obstacle_mm": self.max_obstacle_mm is None or self.max_obstacle_mm > 0,
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
@@ -192,7 +196,8 @@ class LearnConfig:
         """The settings every detector of the run is built with (``TwoStepDetector``'s keywords):
         its greedy picks, round tests, final tests, and benchmarks that rebuild them."""
         return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
-                "max_planarity_mm": self.max_planarity_mm, "top_regions": self.top_regions}  # fmt: skip
+                "max_planarity_mm": self.max_planarity_mm, "max_obstacle_mm": self.max_obstacle_mm,
+                "top_regions": self.top_regions}  # fmt: skip
 
 
 def _demo() -> LearnConfig:
@@ -290,6 +295,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("max_planarity_mm", None)  # before the option, no curvature rule
     if version < 11:
         data.setdefault("fre_frames", "recent")  # before the option, the newest frames
+    if version < 12:
+        data.setdefault("max_obstacle_mm", None)  # before the option, no clearance rule
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

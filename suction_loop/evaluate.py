@@ -174,6 +174,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append(f"max_slope={rules.max_slope_deg:g}")
     if rules is not None and rules.max_planarity_mm is not None:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
+    if rules is not None and rules.max_obstacle_mm is not None:
+        parts.append(f"max_obstacle={rules.max_obstacle_mm:g}")
     return " ".join(parts)
 
 

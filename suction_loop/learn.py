@@ -355,7 +355,8 @@ def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildCon
     may take: its slope rule (not the SGPA relabelling's; the two are one setting of a build) and
     its curvature rule."""
     return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
-                   fre_max_planarity_mm=config.max_planarity_mm)  # fmt: skip
+                   fre_max_planarity_mm=config.max_planarity_mm,
+                   fre_max_obstacle_mm=config.max_obstacle_mm)  # fmt: skip
 
 
 def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:

@@ -109,6 +109,7 @@ class TwoStepDetector:
         selection: str = "surface-centre",
         max_planarity_mm: float | None = 1.5,
         top_regions: int = 1,
+        max_obstacle_mm: float | None = 10.0,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -161,9 +162,21 @@ class TwoStepDetector:
         #: 1.5 mm, the simulator's cup's tolerance): SGPA-Net had not learnt the banana's curve, and
         #: on 120 static frames the rule lifted the two-step's passes per pick from 88.3 to 95.0 %,
         #: and 150 real picks from 84.7 to 90.0 % (docs/benchmarks.md).
+        #: ``max_obstacle_mm`` (None: off) rules out points where anything seen within the cup's
+        #: reach (its lip's radius plus ``PointRules.clearance_mm``, 4 mm), across its approach, stands
+        #: more than that above the point: the cup would come down on it first, and the lip lands on
+        #: two objects (the simulator's ``gap``). SGPA-Net's 32 px patch sees the neighbour, but in a
+        #: few hundred picks it has not learnt that a few pixels of it decide. On the final scenes of a
+        #: ``cpu`` run's round-2 networks, all 10 ``gap`` failures of 150 picks had something 24-64 mm
+        #: higher within 14 mm, and none of the 118 holds anything over 10 mm (docs/benchmarks.md).
         try:
             self.rules = PointRules(
-                max_slope_deg, cup_diameter_mm, floor_z, floor_margin_m, max_planarity_mm=max_planarity_mm
+                max_slope_deg,
+                cup_diameter_mm,
+                floor_z,
+                floor_margin_m,
+                max_planarity_mm=max_planarity_mm,
+                max_obstacle_mm=max_obstacle_mm,
             )
         except SuctionError as exc:
             raise TrainError(f"detector: {exc}") from None

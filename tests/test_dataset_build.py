@@ -138,6 +138,16 @@ def test_fre_frames_can_come_from_every_nth_attempt(tmp_path: Path, episodes: li
     build_dataset(episodes, tmp_path / "held", held)
     fre = pq.read_table(tmp_path / "held" / "fre").to_pandas()
     assert sorted(fre[fre.split == "val"].attempt) == [0, 1, 2, 3, 4, 5]
+    # Split by attempt, the stride counts each split's attempts: validation keeps its frames, where
+    # attempts 0, 4, 8, ... of an episode could all fall in training.
+    by_attempt = BuildConfig(fre_frame_every=4, split_by="attempt", val_fraction=0.5)
+    manifest = build_dataset(episodes, tmp_path / "by-attempt", by_attempt).manifest
+    frames = pq.read_table(tmp_path / "by-attempt" / "fre").to_pandas()
+    sgpa = pq.read_table(tmp_path / "by-attempt" / "sgpa").to_pandas()
+    for (episode, split), attempts in sgpa.groupby(["episode_sha256", "split"]).attempt:
+        taken = frames[(frames.episode_sha256 == episode) & (frames.split == split)].attempt
+        assert sorted(taken) == sorted(set(attempts))[::4], (episode, split)
+    assert (frames.split == "val").any() and "counted in each split" in render_card(manifest)
     assert set(fre[fre.split == "train"].attempt) == {0, 4}
     for bad in (0, 1.5):
         with pytest.raises(SuctionError, match="fre_frame_every"):

@@ -103,10 +103,11 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
             p[at] = 0.9
         return p
 
-    # The slope rule off: every point is scored, so a patch's place in the calls is its point's.
-    det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None).detect(
-        rgb, depth, INTRINSICS, roi
-    )  # type: ignore[arg-type]
+    # The slope and clearance rules off: every point is scored, so a patch's place in the calls is
+    # its point's.
+    det = TwoStepDetector(
+        fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None, max_obstacle_mm=None
+    ).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
     assert sum(calls) == 3 * 289
     assert det.region_index == 2 and not det.empty
     region = det.region
@@ -206,8 +207,10 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
         return p
 
     # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules
-    # out; no slope rule either, so that every point is scored and found by its place in the calls.
-    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None, max_slope_deg=None)  # type: ignore[arg-type]
+    # out; no slope or clearance rule either, so that every point is scored and found by its place
+    # in the calls.
+    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None, max_slope_deg=None,  # type: ignore[arg-type]
+                            max_obstacle_mm=None)  # fmt: skip
     action = guess(frame, roi, np.random.default_rng(0))
     assert (
         action is not None
@@ -582,7 +585,8 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
             return p
 
         det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None,  # type: ignore[arg-type]
-                              selection="kernel", top_regions=k).detect(rgb, depth, INTRINSICS, roi)  # fmt: skip
+                              max_obstacle_mm=None, selection="kernel",
+                              top_regions=k).detect(rgb, depth, INTRINSICS, roi)  # fmt: skip
         return det.region_index, sum(calls) // 289
 
     assert run("ranked", 1) == (0, 1)  # the paper's: FRE-Net's first region, whatever its points

@@ -297,7 +297,10 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 10 labelled the newest frames, as fre_frames = "recent" does.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 10").replace('fre_frames = "recent"\n', ""))
     assert from_toml(path) == config and config.fre_frames == "recent"
-    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}):
+    # Version 11 had no clearance rule.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 11").replace("max_obstacle_mm = 10.0\n", ""))
+    assert from_toml(path) == dataclasses.replace(config, max_obstacle_mm=None) and config.max_obstacle_mm == 10.0
+    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0}):
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -708,7 +711,7 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
 
 
 def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
-    """``selection`` and ``max_slope_deg`` reach every detector of the loop (the round's, which
+    """``selection`` and the rules reach every detector of the loop (the round's, which
     also makes the next round's greedy picks, the final tests' and the detector baselines'), whose
     folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
     from round 1's."""
@@ -741,7 +744,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
                               "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5")
+    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_obstacle=10")
                for v in detectors.values()), (
         detectors
     )
@@ -749,7 +752,8 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     fre_data = json.loads((run / "rounds" / "r01" / "fre-data" / "manifest.json").read_text())
     assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
     assert fre_data["build_config"]["fre_max_planarity_mm"] == 2.5
-    assert fre_data["fre_label_model"]["rule"].endswith("point rules with lip under 2.5 mm")
+    assert fre_data["build_config"]["fre_max_obstacle_mm"] == 10.0
+    assert fre_data["fre_label_model"]["rule"].endswith("point rules with lip under 2.5 mm, nothing 10 mm higher in reach")
     assert (
         json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
     )
@@ -781,7 +785,17 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
     assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
     assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
-    assert from_toml(tmp_path / "run" / "learn.toml") == seen[0]
+    assert from_toml(tmp_path / "run" / "learn.toml") == seen[0] and seen[0].max_obstacle_mm == 10.0
+    # The clearance rule: a height, or 0 for off (None in learn.toml).
+    for value, expected in (("12", 12.0), ("0", None)):
+        with pytest.raises(SystemExit) as e:
+            main(["learn", "--preset", "smoke", "--max-obstacle", value, "--out", str(tmp_path / f"obst{value}")])
+        assert e.value.code == 0 and seen[-1].max_obstacle_mm == expected
+        assert from_toml(tmp_path / f"obst{value}" / "learn.toml") == seen[-1]
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--config", str(tmp_path / "obst0" / "learn.toml"), "--max-obstacle", "0",
+              "--out", str(tmp_path / "b")])  # fmt: skip
+    assert e.value.code == 1 and "(given: max_obstacle_mm)" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
     assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
@@ -819,11 +833,14 @@ def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
         (tmp_path / path).write_text("")
     base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
             "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
-    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3"]):
+    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3",
+                       "--max-obstacle", "0"]):  # fmt: skip
         with pytest.raises(SystemExit) as e:
             main(base + extra)
         assert e.value.code in (0, None)
     assert seen == [
-        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5, "top_regions": 1},
-        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "top_regions": 3},
+        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5, "max_obstacle_mm": 10.0,
+         "top_regions": 1},
+        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "max_obstacle_mm": None,
+         "top_regions": 3},
     ]

@@ -1,6 +1,10 @@
-"""The curvature rule: the cup's lip on a quadric fitted to the depth under it."""
+"""The geometric point rules: the curvature rule (the cup's lip on a quadric fitted to the depth
+under it), the slope rule, and the clearance rule (nothing within the cup's reach stands above
+the point)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -118,3 +122,74 @@ def test_the_slope_rule_also_judges_each_point_alone() -> None:
     assert rules.steep(depth, CAMERA, point).tolist() == [True]
     assert rules.steep(depth, CAMERA, np.concatenate([point, far]))[0]
     assert not rules.steep(depth, CAMERA, far).any()
+
+
+# A camera 0.6 m above the floor looking straight down: the bin frame's z is the camera's -z.
+LOOKING_DOWN = np.diag([1.0, -1.0, -1.0, 1.0])
+LOOKING_DOWN[2, 3] = Z
+
+
+def _wall(x_m: float, top_z: float) -> np.ndarray:
+    """The floor, and past ``x = x_m`` a block whose top is at depth ``top_z``; its face towards the
+    image's centre is seen obliquely: the ray through column u meets the plane x = x_m at depth
+    ``x_m * fx / (u - cx)``."""
+    u = np.arange(640, dtype=np.float64) - CAMERA.cx
+    with np.errstate(divide="ignore"):
+        row = np.where(u > 0, np.clip(x_m * CAMERA.fx / u, top_z, Z), Z)
+    return np.tile(row, (480, 1)).astype(np.float32)
+
+
+def test_the_clearance_rule_measures_in_3d() -> None:
+    """A 5 cm block 12 mm from a floor point, within the 10 mm lip's reach plus 4 mm: the cup
+    would land on it. Near the image's border its face is seen displaced: the pixels where it
+    stands 10 mm above the floor are 15 px from the point, outside a 14 px disc, yet the rule,
+    in 3-D, rules the point out; 32 mm away it does not."""
+    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    depth = _wall(0.192, 0.55)
+    near, far = [500, 240], [480, 240]  # x = 180 and 160 mm: 12 and 32 mm from the block
+    assert np.flatnonzero(depth[240] < Z - 0.010)[0] - near[0] > 14
+    rise = rules.obstacle_m(depth, CAMERA, None, np.array([near, far]))
+    assert 0.03 < rise[0] <= 0.05 and rise[1] == pytest.approx(0.0, abs=1e-6)
+    assert rules.obstructed(depth, CAMERA, None, np.array([near, far])).tolist() == [True, False]
+    # The bin's vertical from the camera's pose is the same axis here.
+    assert rules.obstacle_m(depth, CAMERA, LOOKING_DOWN, np.array([near, far])) == pytest.approx(rise)
+
+
+def test_the_clearance_rule_passes_tilted_faces_and_joins_the_others() -> None:
+    """A face tilted 30 degrees rises 8 mm within the reach: not an obstacle at 10 mm. The rule is
+    off by default, runs in ``blocked`` when on, and leaves points without depth alone."""
+    _, uu = np.mgrid[0:480, 0:640]
+    # The plane z = Z - tan(30 deg) x in the camera frame, x = (u - cx) z / fx.
+    tilted = (Z / (1 + np.tan(np.radians(30)) * (uu - 320) / CAMERA.fx)).astype(np.float32)
+    points = np.array([[320, 240], [200, 100], [500, 400]])
+    on = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    assert on.obstacle_m(tilted, CAMERA, None, points).max() < 0.009
+    assert not on.obstructed(tilted, CAMERA, None, points).any()
+    depth = _wall(0.192, 0.55)
+    depth[230:250, 470:490] = np.nan
+    point = np.array([[500, 240], [480, 240]])
+    assert not PointRules(None, floor_z=None).blocked(depth, CAMERA, None, point).any()
+    assert on.blocked(depth, CAMERA, None, point).tolist() == [True, False]
+    assert np.isnan(on.obstacle_m(depth, CAMERA, None, point)[1])
+    for bad in ({"max_obstacle_mm": 0.0}, {"clearance_mm": -1.0}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            PointRules(**bad)  # type: ignore[arg-type]
+
+
+def test_fre_labels_use_the_clearance_rule_only_when_the_build_asks() -> None:
+    from suction_data.dataset.build import point_rules_for
+    from suction_data.dataset.config import BuildConfig
+
+    off, on = BuildConfig(), BuildConfig(fre_max_obstacle_mm=10.0)
+    assert "fre_max_obstacle_mm" not in off.to_json() and on.to_json()["fre_max_obstacle_mm"] == 10.0
+    assert BuildConfig.from_json(on.to_json()) == on and off.digest != on.digest
+    assert on.fre_label_rule.endswith("point rules, nothing 10 mm higher in reach")
+    with pytest.raises(ConfigError, match="fre_max_obstacle_mm"):
+        BuildConfig(fre_max_obstacle_mm=-1.0)
+    entry = {"calibration": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,
+                             "extrinsics": LOOKING_DOWN.tolist()}, "cup_diameter_mm": 20.0}  # fmt: skip
+    # Floor points beside the block (floor_z=None: the floor rule would rule out both).
+    for config, blocked in ((off, [False, False]), (on, [True, False])):
+        rule_out = point_rules_for(dataclasses.replace(config, floor_z=None), entry)
+        assert rule_out is not None
+        assert rule_out(_wall(0.192, 0.55), np.array([[500, 240], [480, 240]]), (0, 0)).tolist() == blocked

@@ -14,6 +14,7 @@ import hashlib
 import json
 import os
 import warnings
+from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, fields
@@ -183,10 +184,11 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
                 entry["header_sha256"] = header_digest(meta)
                 regions = _regions(meta, cfg, entry)
                 calibrations = set()
+                in_split: Counter[str] = Counter()
                 for attempt in reader:
                     entry["attempts"] += 1
                     calibrations.add(_calibration_key(attempt))
-                    _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions)
+                    _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions, in_split)
                 entry["calibration"] = _calibration(calibrations, entry)
                 entry["complete"] = reader.report.complete
                 entry["problem"] = reader.report.problem
@@ -241,6 +243,7 @@ def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[...,
         floor_margin_m=config.floor_margin_m,
         percentile=config.gradient_percentile,
         max_planarity_mm=config.fre_max_planarity_mm,
+        max_obstacle_mm=config.fre_max_obstacle_mm,
     )
     camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
     extrinsics = np.asarray(cal["extrinsics"], np.float64)
@@ -276,7 +279,11 @@ def _add_attempt(
     side: int,
     lo: int,
     regions: list[PixelBox] | None,
+    in_split: Counter[str],
 ) -> None:
+    """``in_split``: the episode's attempts so far in each split; FRE frames take every
+    ``fre_frame_every``-th of them, so that with a split by attempt the validation split keeps its
+    share of frames (every Nth attempt of the episode may fall in training only)."""
     frame = attempt.frame
     k = frame.intrinsics
     key = sha if cfg.split_by == "episode" else f"{sha}:{attempt.index}"
@@ -286,7 +293,8 @@ def _add_attempt(
     base = {**_provenance(meta, sha), "attempt": attempt.index, "split": split}
     # Held-out episodes give every frame: few arrangements already, they are what validation has.
     every = 1 if sha in cfg.val_episodes else cfg.fre_frame_every
-    if regions is not None and meta.bin_roi is not None and attempt.index % every == 0:
+    nth, in_split[split] = in_split[split], in_split[split] + 1
+    if regions is not None and meta.bin_roi is not None and nth % every == 0:
         crop = cut_frame(frame.rgb, raw, meta.bin_roi, cfg.patch_size)
         cols.add(
             "fre",

@@ -95,6 +95,8 @@ def held_out(cfg: dict[str, Any]) -> str:
 def _frame_stride(cfg: dict[str, Any]) -> str:
     every = cfg.get("fre_frame_every", 1)
     which = "each episode not held out" if cfg.get("val_episodes") else "each episode"
+    if cfg.get("split_by") == "attempt":
+        which += ", counted in each split"
     return f", from attempts 0, {every}, {2 * every}, ... of {which}" if every > 1 else ""
 
 

@@ -27,7 +27,12 @@ ADDED_SINCE_1_1: dict[str, Any] = {
 #: Settings added since without a format change, with the value that means what the toolkits
 #: before them did. At that value a setting is left out of the written config (and so of its
 #: digest), so that a dataset that does not use it stays one that older toolkits can extend.
-ADDED_OPTIONAL: dict[str, Any] = {"fre_max_planarity_mm": None, "val_episodes": (), "fre_frame_every": 1}
+ADDED_OPTIONAL: dict[str, Any] = {
+    "fre_max_planarity_mm": None,
+    "val_episodes": (),
+    "fre_frame_every": 1,
+    "fre_max_obstacle_mm": None,
+}
 
 
 @dataclass(frozen=True)
@@ -82,8 +87,12 @@ class BuildConfig:
     #: a point where the cup's lip would stand more than this from flat is not good (None: off, as
     #: the build's own default; the loop sets its detector's).
     fre_max_planarity_mm: float | None = None
-    #: FRE frames come from every this-many-th attempt of each episode (attempts 0, N, 2N, ...; 1:
-    #: every attempt). The frames of one bin arrangement differ by a picked object or two, and
+    #: With ``fre_point_rules``, also the detector's clearance rule (``PointRules.max_obstacle_mm``):
+    #: a point with something more than this higher within the cup's reach is not good (None: off,
+    #: as the build's own default; the loop sets its detector's).
+    fre_max_obstacle_mm: float | None = None
+    #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
+    #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked object or two, and
     #: labelling a frame costs thousands of SGPA patches: a stride spreads a labelling budget over
     #: more arrangements. SGPA samples, and the FRE frames of ``val_episodes``, come from every
     #: attempt whatever this says.
@@ -128,6 +137,8 @@ class BuildConfig:
             raise bad("floor_margin_m", "must be >= 0")
         if self.fre_max_planarity_mm is not None and not self.fre_max_planarity_mm > 0:
             raise bad("fre_max_planarity_mm", "must be positive (or null: off)")
+        if self.fre_max_obstacle_mm is not None and not self.fre_max_obstacle_mm > 0:
+            raise bad("fre_max_obstacle_mm", "must be positive (or null: off)")
         if not (isinstance(self.fre_frame_every, int) and self.fre_frame_every >= 1):
             raise bad("fre_frame_every", "must be an integer, at least 1")
         if self.row_group_rows < 1:
@@ -142,6 +153,8 @@ class BuildConfig:
             rules = ", point rules"
             if self.fre_max_planarity_mm is not None:
                 rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
+            if self.fre_max_obstacle_mm is not None:
+                rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach"
         return f"{self.fre_label}, good above {self.fre_good_threshold:g}{rules}"
 
     @property

@@ -1,6 +1,6 @@
 """Geometric rules that rule a candidate suction point out before any network has its say.
 
-Three rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
+Four rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
 (which does not count one as good or as a region's best, so that a region's label is made only of
 points the detector could take there):
 
@@ -14,6 +14,9 @@ points the detector could take there):
   and the circle's largest distance from its best plane is the lip's predicted gap. A curved face
   (a banana, a can's side) fails the seal on planarity, and SGPA-Net's 32 px patch, relative depth
   and a few hundred labelled picks do not resolve the 1-2 mm this takes (docs/benchmarks.md).
+- **obstructed**: something seen within the cup's reach (the lip's radius and a margin) stands
+  higher than a limit above the point, measured in 3-D along the cup's approach. The cup comes
+  down on that neighbour first and its lip lands on two objects.
 """
 
 from __future__ import annotations
@@ -57,8 +60,19 @@ class PointRules:
     #: The lip's largest predicted distance from a plane, mm (the cup's compliance; the simulator's
     #: cup seals within 1.5 mm, ``SealParams.planarity_tol_m``).
     max_planarity_mm: float | None = None
+    #: The clearance rule: a point is ruled out where anything seen within the lip's radius plus
+    #: ``clearance_mm`` of it, across the cup's approach, stands more than this above it (mm). The
+    #: cup comes down on that first: the lip lands on two objects (the simulator's ``gap``).
+    max_obstacle_mm: float | None = None
+    #: Beyond the lip's radius: a neighbour's edge pixels go missing in depth (a stereo camera's
+    #: edge dropouts, the simulator's too), so its edge is nearer than its first seen pixel.
+    clearance_mm: float = 4.0
 
     def __post_init__(self) -> None:
+        if self.max_obstacle_mm is not None and not self.max_obstacle_mm > 0:
+            raise ConfigError(f"max_obstacle_mm must be positive, got {self.max_obstacle_mm}")
+        if self.clearance_mm < 0:
+            raise ConfigError(f"clearance_mm must be >= 0, got {self.clearance_mm}")
         if self.max_planarity_mm is not None and not self.max_planarity_mm > 0:
             raise ConfigError(f"max_planarity_mm must be positive, got {self.max_planarity_mm}")
         if self.max_slope_deg is not None and not 0 < self.max_slope_deg < 90:
@@ -107,10 +121,8 @@ class PointRules:
         those samples. Each point's verdict depends on its own pixels only, not on which other
         points are checked with it. The window is at most ``PATCH_SIZE`` px: a lip wider than that (a
         camera closer than about 0.4 m at 600 px focal length) is sampled past the fitted pixels."""
-        n = len(points)
-        out = np.full(n, np.nan)
-        at = depth_m[points[:, 1], points[:, 0]].astype(np.float64) if n else np.zeros(0)
-        known = np.flatnonzero(np.isfinite(at) & (at > 0))
+        out = np.full(len(points), np.nan)
+        at, known = _known_depth(depth_m, points)
         if not len(known):
             return out
         pts, z0 = points[known], at[known]
@@ -156,6 +168,53 @@ class PointRules:
         with np.errstate(invalid="ignore"):
             return self.lip_gap_m(depth_m, camera, points) > self.max_planarity_mm / 1000
 
+    def obstacle_m(
+        self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
+    ) -> np.ndarray:
+        """(N,) how far the highest pixel seen within ``clearance_mm`` past the lip's radius stands
+        above each point, metres (among the pixels within twice that reach in the image), measured
+        along the cup's approach: the bin's vertical with ``extrinsics`` (the camera's 4 x 4 pose in
+        the bin frame), the camera's axis without (NaN where the point has no depth; 0 when nothing
+        stands above it). In 3-D, not in the image: near the image's border a taller neighbour is
+        seen displaced outwards by centimetres, so a disc of pixels misjudges it."""
+        out = np.full(len(points), np.nan)
+        at, known = _known_depth(depth_m, points)
+        if not len(known):
+            return out
+        up = np.array([0.0, 0.0, -1.0]) if extrinsics is None else np.asarray(extrinsics, np.float64)[2, :3]
+        up = up / np.linalg.norm(up)
+        reach = (self.cup_diameter_mm / 2 + self.clearance_mm) / 1000
+        focal = (camera.fx + camera.fy) / 2
+        # Twice the reach in pixels: a neighbour standing higher is seen displaced outwards from
+        # the principal point, by (offset from it) x (height) / (depth), but the part of its face
+        # just over ``max_obstacle_mm`` is displaced least, and that is what the rule must find.
+        r = int(np.clip(np.ceil(2 * reach * focal / at[known].min()), 2, 2 * PATCH_SIZE))
+        padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
+        dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
+        for chunk in np.array_split(known, max(1, len(known) // 256)):
+            u, v, z0 = points[chunk, 0].astype(np.float64), points[chunk, 1].astype(np.float64), at[chunk]
+            z = sliding_window_view(padded, (2 * r + 1, 2 * r + 1))[points[chunk, 1], points[chunk, 0]]
+            z = z.reshape(len(chunk), -1)
+            # The window's pixels less the point, in the camera frame.
+            dx = ((u[:, None] + du - camera.cx) * z - (u[:, None] - camera.cx) * z0[:, None]) / camera.fx
+            dy = ((v[:, None] + dv - camera.cy) * z - (v[:, None] - camera.cy) * z0[:, None]) / camera.fy
+            dz = z - z0[:, None]
+            rise = dx * up[0] + dy * up[1] + dz * up[2]
+            with np.errstate(invalid="ignore"):
+                near = (dx * dx + dy * dy + dz * dz - rise * rise) < reach * reach
+                out[chunk] = np.where(near, rise, -np.inf).max(axis=1)
+        return out
+
+    def obstructed(
+        self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
+    ) -> np.ndarray:
+        """(N,) True where something stands more than ``max_obstacle_mm`` above the point within
+        the cup's reach (``obstacle_m``). A point without depth is left to the other rules."""
+        if self.max_obstacle_mm is None or not len(points):
+            return np.zeros(len(points), bool)
+        with np.errstate(invalid="ignore"):
+            return self.obstacle_m(depth_m, camera, extrinsics, points) > self.max_obstacle_mm / 1000
+
     def on_floor(
         self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
     ) -> np.ndarray:
@@ -180,12 +239,20 @@ class PointRules:
         points: np.ndarray,
         slope: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(N,) True where any rule rules the point out; the curvature fit only where the cheaper
-        rules have not."""
+        """(N,) True where any rule rules the point out; the clearance and curvature rules only
+        where the cheaper ones have not."""
         out = self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
+        if self.max_obstacle_mm is not None and not out.all():
+            out[~out] = self.obstructed(depth_m, camera, extrinsics, points[~out])
         if self.max_planarity_mm is not None and not out.all():
             out[~out] = self.curved(depth_m, camera, points[~out])
         return out
+
+
+def _known_depth(depth_m: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(depth at each point, float64; indices of the points with a reading)."""
+    at = depth_m[points[:, 1], points[:, 0]].astype(np.float64) if len(points) else np.zeros(0)
+    return at, np.flatnonzero(np.isfinite(at) & (at > 0))
 
 
 def row_nanpercentile(values: np.ndarray, q: float) -> np.ndarray:

@@ -1,0 +1,157 @@
+"""Detector settings compared in real picks: a run's networks of one round, the run's own final
+scenes, one or more variants of its detector settings.
+
+    .venv/bin/python benchmarks/detector_options.py RUN --out DIR [--round R]
+        --variant NAME[:KEY=VALUE,...] [--variant ...] [--objects seen unseen] [--picks N]
+
+A variant overrides the run's ``LearnConfig.detector_kw()`` (the settings its greedy picks and
+tests used) with ``TwoStepDetector`` keywords: ``--variant paper`` is the run's own detector,
+``--variant strict:max_planarity_mm=1.0`` its curvature rule at 1 mm, ``--variant
+whole:mode=full-coverage`` SGPA-Net over the whole bin (``mode`` picks the detector mode; ``none``
+is Python's None). Every variant plays the scenes of the run's final test (seed ``FINAL_SEED``,
+``final_picks`` picks unless ``--picks``) with round R's networks (the last trained round by
+default), so the settings are the only difference. Reruns resume: finished evaluations are read
+back from DIR/RUN/rRR/NAME/OBJECTS.
+
+Prints Markdown: success with its interval and the failures by outcome per variant; then, over
+each variant's picks, the curvature rule's predicted lip gap (``PointRules.lip_gap_m``) at the
+picked pixel against what the simulator measured there (``planarity_m``), for the picks that held
+and for the ``not_planar`` failures: what a stricter rule would catch and what it would cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from suction_data.dataset.point_rules import Pinhole, PointRules
+from suction_data.episode import read_episode
+from suction_loop.config import from_toml
+from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
+from suction_loop.learn import FINAL_SEED, last_trained_round
+from suction_train.errors import TrainError
+
+
+def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
+    """``NAME[:KEY=VALUE,...]`` -> (name, keywords); values are read as int, float, None or text."""
+    name, _, rest = text.partition(":")
+    kw: dict[str, Any] = {}
+    for item in filter(None, rest.split(",")):
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise TrainError(f"variant {text!r}: {item!r} is not KEY=VALUE")
+        value: Any = raw
+        if raw.lower() == "none":
+            value = None
+        else:
+            for cast in (int, float):
+                try:
+                    value = cast(raw)
+                    break
+                except ValueError:
+                    pass
+        kw[key] = value
+    if not name:
+        raise TrainError(f"variant {text!r} has no name")
+    return name, kw
+
+
+def round_folder(run: Path, r: int | None) -> Path:
+    if r is None:
+        return last_trained_round(run)
+    folder = run / "rounds" / f"r{r:02d}"
+    if not (folder / "fre" / "model.safetensors").exists():
+        raise TrainError(f"{folder} has no trained FRE-Net")
+    return folder
+
+
+def evaluate(run: Path, rd: Path, out: Path, name: str, kw: dict[str, Any], side: str,
+             picks: int | None) -> PolicyResult:  # fmt: skip
+    config = from_toml(run / "learn.toml")
+    folder = out / run.name / rd.name / name / side
+    done = folder / "result.json"
+    if done.exists():
+        return PolicyResult.from_json(json.loads(done.read_text()))
+    settings = {**config.detector_kw(), **kw}
+    mode = settings.pop("mode", "two-step")
+    det = make_eval_policy(mode, rd / "sgpa", rd / "fre", **settings)
+    objects = config.objects if side == "seen" else config.unseen_objects
+    result = evaluate_policy(det, mode, objects=objects, picks=picks or config.final_picks,
+                             seed=FINAL_SEED, out=folder / "episodes")  # fmt: skip
+    (folder / "settings.json").write_text(json.dumps({"mode": mode, **settings}, indent=1, sort_keys=True))
+    done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
+    return result
+
+
+def lip_gaps(episodes: Path, cup_diameter_mm: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(predicted lip gap mm, the simulator's planarity mm or NaN, outcome) of every pick."""
+    rules = PointRules(None, cup_diameter_mm, None, 0.01, max_planarity_mm=1.5)
+    predicted, measured, outcomes = [], [], []
+    for path in sorted(episodes.glob("*.mcap")):
+        for a in read_episode(path).attempts:
+            k = a.frame.intrinsics
+            camera = Pinhole(k.fx, k.fy, k.cx, k.cy)
+            gap = rules.lip_gap_m(a.frame.depth.metres(), camera, np.array([a.action.pixel]))[0]
+            predicted.append(gap * 1000)
+            sim = a.sim
+            measured.append(sim.values.get("planarity_m", np.nan) * 1000 if sim else np.nan)
+            outcomes.append(sim.outcome if sim else ("held" if a.vacuum.held else "failed"))
+    return np.array(predicted), np.array(measured), outcomes
+
+
+def _share(values: np.ndarray, above: float) -> str:
+    return f"{(values > above).sum()}/{len(values)}" if len(values) else "-"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--round", type=int, help="the last trained round by default")
+    parser.add_argument("--variant", action="append", required=True, help="NAME[:KEY=VALUE,...]")
+    parser.add_argument("--objects", nargs="+", default=["seen"], choices=["seen", "unseen"])
+    parser.add_argument("--picks", type=int)
+    parser.add_argument("--cup-mm", type=float, default=20.0, help="the cup's diameter, as the detector's")
+    parser.add_argument("--thresholds", type=float, nargs="+", default=[0.75, 1.0, 1.25, 1.5])
+    args = parser.parse_args()
+    variants = [parse_variant(v) for v in args.variant]
+    rd = round_folder(args.run, args.round)
+    print(f"{args.run} round {rd.name}\n")
+    print("| variant | objects | success | 95 % CI | failures | decision ms (median) |")
+    print("|---|---|---|---|---|---|")
+    for name, kw in variants:
+        for side in args.objects:
+            r = evaluate(args.run, rd, args.out, name, kw, side, args.picks)
+            lo, hi = r.ci95
+            fails = ", ".join(f"{o} {n}" for o, n in sorted(r.outcomes.items()) if o != "held")
+            ms = r.decision_ms.get("total", {}).get("median", float("nan"))
+            print(f"| {name} | {side} | {r.success_rate:.1%} ({r.successes}/{r.picks}) | "
+                  f"{lo:.1%} - {hi:.1%} | {fails} | {ms:.0f} |", flush=True)  # fmt: skip
+    cols = " | ".join(f"> {t:g} mm" for t in args.thresholds)
+    print(
+        "\nPredicted lip gap at the picked pixel, over each variant's picks: median, and how many exceed each threshold.\n"
+    )
+    print(
+        f"| variant | objects | picks | median predicted, held | median predicted, not_planar | simulator's planarity of not_planar (median) | held: {cols} | not_planar: {cols} |"
+    )
+    print("|---|---|---|---|---|---|" + "---|" * 2 * len(args.thresholds))
+    for name, _ in variants:
+        for side in args.objects:
+            episodes = args.out / args.run.name / rd.name / name / side / "episodes"
+            pred, meas, outcomes = lip_gaps(episodes, args.cup_mm)
+            o = np.array(outcomes)
+            held, bad = pred[o == "held"], pred[o == "not_planar"]
+            med = lambda x: f"{np.nanmedian(x):.2f}" if len(x) else "-"  # noqa: E731
+            row = " | ".join(_share(held, t) for t in args.thresholds)
+            row2 = " | ".join(_share(bad, t) for t in args.thresholds)
+            print(
+                f"| {name} | {side} | {len(o)} | {med(held)} | {med(bad)} | {med(meas[o == 'not_planar'])} | {row} | {row2} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
