@@ -16,7 +16,8 @@ back from DIR/RUN/rRR/NAME/OBJECTS.
 Prints Markdown: success with its interval and the failures by outcome per variant; then, over
 each variant's picks, the curvature rule's predicted lip gap (``PointRules.lip_gap_m``) at the
 picked pixel against what the simulator measured there (``planarity_m``), for the picks that held
-and for the ``not_planar`` failures: what a stricter rule would catch and what it would cost.
+and for the ``not_planar`` failures (what a stricter rule would catch and what it would cost); and
+the clearance rule's measure (``PointRules.obstacle_m``) at the picked pixel, by outcome.
 """
 
 from __future__ import annotations
@@ -87,20 +88,23 @@ def evaluate(run: Path, rd: Path, out: Path, name: str, kw: dict[str, Any], side
     return result
 
 
-def lip_gaps(episodes: Path, cup_diameter_mm: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """(predicted lip gap mm, the simulator's planarity mm or NaN, outcome) of every pick."""
-    rules = PointRules(None, cup_diameter_mm, None, 0.01, max_planarity_mm=1.5)
-    predicted, measured, outcomes = [], [], []
+def pick_geometry(episodes: Path, cup_diameter_mm: float) -> dict[str, np.ndarray]:
+    """Per pick of the episodes: the curvature rule's predicted lip gap (mm), the simulator's
+    planarity there (mm, NaN unless measured), the clearance rule's highest pixel in reach above
+    the pick (mm, ``PointRules.obstacle_m``), and the outcome."""
+    rules = PointRules(None, cup_diameter_mm, None, 0.01, max_planarity_mm=1.5, max_obstacle_mm=10.0)
+    rows: dict[str, list] = {"lip_gap": [], "planarity": [], "obstacle": [], "outcome": []}
     for path in sorted(episodes.glob("*.mcap")):
         for a in read_episode(path).attempts:
-            k = a.frame.intrinsics
+            k, depth, pixel = a.frame.intrinsics, a.frame.depth.metres(), np.array([a.action.pixel])
             camera = Pinhole(k.fx, k.fy, k.cx, k.cy)
-            gap = rules.lip_gap_m(a.frame.depth.metres(), camera, np.array([a.action.pixel]))[0]
-            predicted.append(gap * 1000)
+            pose = None if a.frame.extrinsics is None else a.frame.extrinsics.matrix
+            rows["lip_gap"].append(rules.lip_gap_m(depth, camera, pixel)[0] * 1000)
+            rows["obstacle"].append(rules.obstacle_m(depth, camera, pose, pixel)[0] * 1000)
             sim = a.sim
-            measured.append(sim.values.get("planarity_m", np.nan) * 1000 if sim else np.nan)
-            outcomes.append(sim.outcome if sim else ("held" if a.vacuum.held else "failed"))
-    return np.array(predicted), np.array(measured), outcomes
+            rows["planarity"].append(sim.values.get("planarity_m", np.nan) * 1000 if sim else np.nan)
+            rows["outcome"].append(sim.outcome if sim else ("held" if a.vacuum.held else "failed"))
+    return {key: np.array(values) for key, values in rows.items()}
 
 
 def _share(values: np.ndarray, above: float) -> str:
@@ -132,25 +136,37 @@ def main() -> None:
             print(f"| {name} | {side} | {r.success_rate:.1%} ({r.successes}/{r.picks}) | "
                   f"{lo:.1%} - {hi:.1%} | {fails} | {ms:.0f} |", flush=True)  # fmt: skip
     cols = " | ".join(f"> {t:g} mm" for t in args.thresholds)
+    geometry = {
+        (name, side): pick_geometry(
+            args.out / args.run.name / rd.name / name / side / "episodes", args.cup_mm
+        )
+        for name, _ in variants
+        for side in args.objects
+    }
+    med = lambda x: f"{np.nanmedian(x):.2f}" if len(x) else "-"  # noqa: E731
     print(
-        "\nPredicted lip gap at the picked pixel, over each variant's picks: median, and how many exceed each threshold.\n"
+        "\nThe curvature rule's predicted lip gap at the picked pixel: median, and how many exceed each threshold.\n"
     )
-    print(
-        f"| variant | objects | picks | median predicted, held | median predicted, not_planar | simulator's planarity of not_planar (median) | held: {cols} | not_planar: {cols} |"
-    )
+    print(f"| variant | objects | picks | median predicted, held | median predicted, not_planar | "
+          f"simulator's planarity of not_planar (median) | held: {cols} | not_planar: {cols} |")  # fmt: skip
     print("|---|---|---|---|---|---|" + "---|" * 2 * len(args.thresholds))
-    for name, _ in variants:
-        for side in args.objects:
-            episodes = args.out / args.run.name / rd.name / name / side / "episodes"
-            pred, meas, outcomes = lip_gaps(episodes, args.cup_mm)
-            o = np.array(outcomes)
-            held, bad = pred[o == "held"], pred[o == "not_planar"]
-            med = lambda x: f"{np.nanmedian(x):.2f}" if len(x) else "-"  # noqa: E731
-            row = " | ".join(_share(held, t) for t in args.thresholds)
-            row2 = " | ".join(_share(bad, t) for t in args.thresholds)
-            print(
-                f"| {name} | {side} | {len(o)} | {med(held)} | {med(bad)} | {med(meas[o == 'not_planar'])} | {row} | {row2} |"
-            )
+    for (name, side), g in geometry.items():
+        o, pred = g["outcome"], g["lip_gap"]
+        held, bad = pred[o == "held"], pred[o == "not_planar"]
+        row = " | ".join(_share(held, t) for t in args.thresholds)
+        row2 = " | ".join(_share(bad, t) for t in args.thresholds)
+        print(f"| {name} | {side} | {len(o)} | {med(held)} | {med(bad)} | {med(g['planarity'][o == 'not_planar'])} "
+              f"| {row} | {row2} |")  # fmt: skip
+    print(
+        "\nThe clearance rule's highest pixel within the cup's reach above the picked pixel, by outcome (mm).\n"
+    )
+    print("| variant | objects | outcome | picks | 10th / 50th / 90th percentile | over 10 mm |")
+    print("|---|---|---|---|---|---|")
+    for (name, side), g in geometry.items():
+        for outcome in sorted(set(g["outcome"])):
+            h = g["obstacle"][g["outcome"] == outcome]
+            q = " / ".join(f"{x:.1f}" for x in np.nanpercentile(h, [10, 50, 90]))
+            print(f"| {name} | {side} | {outcome} | {len(h)} | {q} | {_share(h, 10.0)} |")
 
 
 if __name__ == "__main__":

@@ -151,6 +151,10 @@ def test_the_clearance_rule_measures_in_3d() -> None:
     rise = rules.obstacle_m(depth, CAMERA, None, np.array([near, far]))
     assert 0.03 < rise[0] <= 0.05 and rise[1] == pytest.approx(0.0, abs=1e-6)
     assert rules.obstructed(depth, CAMERA, None, np.array([near, far])).tolist() == [True, False]
+    # Checked beside a point far nearer the camera (whose window would be larger), the same.
+    beside = rules.obstacle_m(np.where(np.arange(640) < 40, 0.3, depth).astype(np.float32), CAMERA, None,
+                              np.array([near, far, [20, 240]]))  # fmt: skip
+    assert beside[:2] == pytest.approx(rise)
     # The bin's vertical from the camera's pose is the same axis here.
     assert rules.obstacle_m(depth, CAMERA, LOOKING_DOWN, np.array([near, far])) == pytest.approx(rise)
 

@@ -185,16 +185,20 @@ class PointRules:
         up = up / np.linalg.norm(up)
         reach = (self.cup_diameter_mm / 2 + self.clearance_mm) / 1000
         focal = (camera.fx + camera.fy) / 2
-        # Twice the reach in pixels: a neighbour standing higher is seen displaced outwards from
-        # the principal point, by (offset from it) x (height) / (depth), but the part of its face
-        # just over ``max_obstacle_mm`` is displaced least, and that is what the rule must find.
-        r = int(np.clip(np.ceil(2 * reach * focal / at[known].min()), 2, 2 * PATCH_SIZE))
+        # Each point's window is twice its reach in pixels at its own depth (so that its verdict
+        # does not depend on the other points checked with it): a neighbour standing higher is seen
+        # displaced outwards from the principal point, by (offset from it) x (height) / (depth),
+        # but the part of its face just over ``max_obstacle_mm`` is displaced least, and that is
+        # what the rule must find.
+        half = np.clip(np.ceil(2 * reach * focal / at), 2, 2 * PATCH_SIZE)
+        r = int(half[known].max())
         padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
         dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
         for chunk in np.array_split(known, max(1, len(known) // 256)):
             u, v, z0 = points[chunk, 0].astype(np.float64), points[chunk, 1].astype(np.float64), at[chunk]
             z = sliding_window_view(padded, (2 * r + 1, 2 * r + 1))[points[chunk, 1], points[chunk, 0]]
             z = z.reshape(len(chunk), -1)
+            z = np.where(np.maximum(np.abs(du), np.abs(dv)) <= half[chunk, None], z, np.nan)
             # The window's pixels less the point, in the camera frame.
             dx = ((u[:, None] + du - camera.cx) * z - (u[:, None] - camera.cx) * z0[:, None]) / camera.fx
             dy = ((v[:, None] + dv - camera.cy) * z - (v[:, None] - camera.cy) * z0[:, None]) / camera.fy
