@@ -353,7 +353,7 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
 def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildConfig:
     """The build that labels a round's FRE frames. The labels count the points the run's detector
     may take: its slope rule (not the SGPA relabelling's; the two are one setting of a build) and
-    its curvature rule."""
+    its curvature and clearance rules."""
     return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
                    fre_max_planarity_mm=config.max_planarity_mm,
                    fre_max_obstacle_mm=config.max_obstacle_mm)  # fmt: skip

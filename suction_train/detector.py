@@ -166,9 +166,9 @@ class TwoStepDetector:
         #: reach (its lip's radius plus ``PointRules.clearance_mm``, 4 mm), across its approach, stands
         #: more than that above the point: the cup would come down on it first, and the lip lands on
         #: two objects (the simulator's ``gap``). SGPA-Net's 32 px patch sees the neighbour, but in a
-        #: few hundred picks it has not learnt that a few pixels of it decide. On the final scenes of a
-        #: ``cpu`` run's round-2 networks, all 10 ``gap`` failures of 150 picks had something 24-64 mm
-        #: higher within 14 mm, and none of the 118 holds anything over 10 mm (docs/benchmarks.md).
+        #: few hundred picks it has not learnt that a few pixels of it decide. On a ``cpu`` run's
+        #: networks of rounds 2-5, in the final test's seen scenes, the rule lifted 600 picks from
+        #: 84.5 to 87.2 % (``gap`` failures 19 to 3; docs/benchmarks.md).
         try:
             self.rules = PointRules(
                 max_slope_deg,

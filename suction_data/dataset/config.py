@@ -92,10 +92,10 @@ class BuildConfig:
     #: as the build's own default; the loop sets its detector's).
     fre_max_obstacle_mm: float | None = None
     #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
-    #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked object or two, and
-    #: labelling a frame costs thousands of SGPA patches: a stride spreads a labelling budget over
-    #: more arrangements. SGPA samples, and the FRE frames of ``val_episodes``, come from every
-    #: attempt whatever this says.
+    #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked
+    #: object or two, and labelling a frame costs thousands of SGPA patches: a stride spreads a
+    #: labelling budget over more arrangements. SGPA samples, and the FRE frames of
+    #: ``val_episodes``, come from every attempt whatever this says.
     fre_frame_every: int = 1
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
