@@ -190,7 +190,8 @@ class PointRules:
         # displaced outwards from the principal point, by (offset from it) x (height) / (depth),
         # but the part of its face just over ``max_obstacle_mm`` is displaced least, and that is
         # what the rule must find.
-        half = np.clip(np.ceil(2 * reach * focal / at), 2, 2 * PATCH_SIZE)
+        half = np.zeros(len(points))
+        half[known] = np.clip(np.ceil(2 * reach * focal / at[known]), 2, 2 * PATCH_SIZE)
         r = int(half[known].max())
         padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
         dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
