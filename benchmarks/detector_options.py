@@ -70,10 +70,12 @@ def round_folder(run: Path, r: int | None) -> Path:
     return folder
 
 
-def evaluate(run: Path, rd: Path, out: Path, name: str, kw: dict[str, Any], side: str,
-             picks: int | None) -> PolicyResult:  # fmt: skip
+def evaluate(
+    run: Path, rd: Path, folder: Path, kw: dict[str, Any], side: str, picks: int | None
+) -> PolicyResult:
+    """Round folder ``rd``'s networks with the run's detector settings overridden by ``kw``, in the
+    run's final ``side`` scenes; episodes and ``result.json`` in ``folder`` (read back if there)."""
     config = from_toml(run / "learn.toml")
-    folder = out / run.name / rd.name / name / side
     done = folder / "result.json"
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
@@ -129,7 +131,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for name, kw in variants:
         for side in args.objects:
-            r = evaluate(args.run, rd, args.out, name, kw, side, args.picks)
+            r = evaluate(args.run, rd, args.out / args.run.name / rd.name / name / side, kw, side, args.picks)
             lo, hi = r.ci95
             fails = ", ".join(f"{o} {n}" for o, n in sorted(r.outcomes.items()) if o != "held")
             ms = r.decision_ms.get("total", {}).get("median", float("nan"))

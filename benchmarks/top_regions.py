@@ -16,16 +16,15 @@ FRE score the pick recorded (its rank counts the regions FRE-Net scored higher).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
+from detector_options import evaluate as evaluate_settings
 
 from suction_data.episode import read_episode
 from suction_data.geometry import region_candidates
-from suction_loop.config import from_toml
-from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
-from suction_loop.learn import FINAL_SEED, last_trained_round
+from suction_loop.evaluate import PolicyResult
+from suction_loop.learn import last_trained_round
 
 
 def fre_ranks(run: Path, episodes: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -48,18 +47,8 @@ def fre_ranks(run: Path, episodes: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate(run: Path, out: Path, k: int, side: str, picks: int | None) -> PolicyResult:
-    config = from_toml(run / "learn.toml")
     folder = out / run.name / f"top-{k}" / side
-    done = folder / "result.json"
-    if done.exists():
-        return PolicyResult.from_json(json.loads(done.read_text()))
-    rd = last_trained_round(run)
-    det = make_eval_policy("two-step", rd / "sgpa", rd / "fre", **{**config.detector_kw(), "top_regions": k})
-    objects = config.objects if side == "seen" else config.unseen_objects
-    result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.final_picks,
-                             seed=FINAL_SEED, out=folder / "episodes")  # fmt: skip
-    done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
-    return result
+    return evaluate_settings(run, last_trained_round(run), folder, {"top_regions": k}, side, picks)
 
 
 def main() -> None:
