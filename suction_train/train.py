@@ -52,10 +52,16 @@ class Runtime:
     world: int
 
 
+def _cpu_has_bf16() -> bool:
+    # Private torch probes; a torch without one reads as "no" (fp32, the safe choice).
+    probes = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in probes)
+
+
 def runtime(precision: str, device: str | None = None) -> Runtime:
     """Device (CUDA when there is one, unless ``device`` says otherwise), precision and ranks.
-    bf16 + channels-last are chosen where measured faster (a CPU with AMX tiles, or CUDA); see
-    docs/benchmarks.md."""
+    bf16 + channels-last are chosen where measured faster: CUDA, or a CPU with bf16 matrix
+    instructions (AMX tiles, or AVX-512 BF16 as on Zen 4); see docs/benchmarks.md."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     if device != "cpu" and torch.cuda.is_available():
@@ -63,7 +69,7 @@ def runtime(precision: str, device: str | None = None) -> Runtime:
         fast = torch.cuda.is_bf16_supported()
     else:
         chosen = torch.device("cpu")
-        fast = bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
+        fast = _cpu_has_bf16()
     bf16 = precision == "bf16" or (precision == "auto" and fast)
     return Runtime(chosen, bf16, bf16 and chosen.type == "cpu", rank, world)
 

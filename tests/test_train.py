@@ -380,3 +380,18 @@ save_file(state, os.path.join({str(tmp_path)!r}, "rank-" + os.environ["RANK"] + 
         assert torch.equal(a[key], b[key]), key
     lines = (tmp_path / "ddp-run" / "metrics.jsonl").read_text().splitlines()
     assert len(lines) == 2 and json.loads(lines[0])["train_samples"] > 0
+
+
+@pytest.mark.parametrize(
+    ("amx", "avx512_bf16", "want"), [(True, False, True), (False, True, True), (False, False, False)]
+)
+def test_auto_precision_picks_bf16_on_cpus_with_bf16_instructions(monkeypatch, amx, avx512_bf16, want):
+    from suction_train import train as train_module
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: amx, raising=False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16, raising=False)
+    rt = train_module.runtime("auto")
+    assert (rt.bf16, rt.channels_last) == (want, want)
+    assert not train_module.runtime("fp32").bf16
+    assert train_module.runtime("bf16").bf16
