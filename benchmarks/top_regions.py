@@ -36,6 +36,8 @@ def fre_ranks(run: Path, episodes: Path) -> tuple[np.ndarray, np.ndarray]:
     ranks, held = [], []
     for path in sorted(episodes.glob("*.mcap")):
         episode = read_episode(path)
+        if episode.meta.bin_roi is None:  # the loop's episodes always carry one
+            raise SystemExit(f"{path}: no bin_roi in its metadata, so its regions are unknown")
         regions = region_candidates(episode.meta.bin_roi)
         for a in episode.attempts:
             fre = a.action.scores.get("fre")
