@@ -29,7 +29,7 @@ test-all: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/mypy suction_data suction_train sim_collect suction_loop cli
+	$(BIN)/mypy suction_data suction_train sim_collect suction_loop cli benchmarks
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/episode_io.py

@@ -25,14 +25,17 @@ import torch
 from suction_data.geometry import PixelBox
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
 from suction_train.detector import TwoStepDetector, full_coverage_points
+from suction_train.inference import InferenceNet
 from suction_train.models import create_model
 from suction_train.selection import select_point
 
 
-class AutocastNet:
+class AutocastNet(InferenceNet):
     """The detector's networks as they ran before bf16 weights: fp32 weights under autocast (the
     baseline that the shipped ``InferenceNet`` is measured against)."""
 
+    # An InferenceNet only so that it can stand in the detector's slots: it replaces the whole
+    # call, so the base's set-up (folded, converted weights) is deliberately not run.
     def __init__(self, net) -> None:
         self.rt, self.fmt = net.rt, net.fmt
         self.model = net.model.float()

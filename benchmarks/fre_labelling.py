@@ -16,8 +16,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -29,11 +31,14 @@ from suction_data.dataset.fre import FrameCrop, region_labels, score_regions
 from suction_data.geometry import PixelBox, grid_points
 from suction_train.scorer import SGPAScorer
 
+RuleOut = Callable[[np.ndarray, np.ndarray], np.ndarray]
+Frame = tuple[FrameCrop, np.ndarray, list[PixelBox], RuleOut | None]
 
-def frames(root: Path, limit: int) -> list[tuple[FrameCrop, np.ndarray, list[PixelBox], object]]:
+
+def frames(root: Path, limit: int) -> list[Frame]:
     manifest = read_manifest(root)
     config = BuildConfig.from_json(manifest["build_config"])
-    out = []
+    out: list[Frame] = []
     for entry in manifest["episodes"]:
         rules = point_rules_for(config, entry)
         for shard in (s for s in entry["shards"] if s["kind"] == "fre"):
@@ -58,7 +63,7 @@ def main() -> None:
     if not todo or any(f[3] is None for f in todo):
         raise SystemExit("the dataset needs FRE frames with camera calibrations (format 1.2 or later)")
     scorer = SGPAScorer(args.sgpa)
-    kw = dict(grid=17, patch=32, good_threshold=0.5, label="best-point")
+    kw: dict[str, Any] = dict(grid=17, patch=32, good_threshold=0.5, label="best-point")
     # Which points the rules rule out, and the labels of scoring everything first.
     ruled = []
     for crop, depth, regions, rule_out in todo:
@@ -72,6 +77,7 @@ def main() -> None:
         labels = []
         for crop, depth, regions, rule_out in todo:
             _, _, scores = score_regions(crop, depth, regions, scorer, **kw)  # no rule_out: all scored
+            assert rule_out is not None  # main stops on a frame without rules
             ou, ov = crop.origin
             points = np.concatenate([grid_points(r, 17) for r in regions]) - np.array([ou, ov])
             allowed = ~rule_out(depth, points).reshape(scores.shape)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TypedDict
 
 import numpy as np
 from regions import LabelRanked
@@ -49,6 +50,8 @@ def test_frames(run: Path, side: str, limit: int | None, source: str = "final") 
     )
     for path in paths:
         episode = read_episode(path)
+        if episode.meta.bin_roi is None:  # the loop's episodes always carry one
+            raise SystemExit(f"{path}: no bin_roi in its metadata, so its regions are unknown")
         regions = region_candidates(episode.meta.bin_roi)
         for a in episode.attempts:
             f = a.frame
@@ -73,7 +76,17 @@ def exact_labels(run: Path, rd: Path, out: Path, name: str, frames: list) -> np.
     return np.asarray(labels, np.float32)
 
 
-def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.ndarray) -> dict[str, float]:
+class Ranking(TypedDict):
+    frames: int
+    first: float
+    best: float
+    mean: float
+    gain: float
+    top3_holds_best: float
+    per_frame: np.ndarray
+
+
+def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.ndarray) -> Ranking:
     """``fre_run``: one FRE-Net run folder, or several joined by ``+``, whose scores are averaged
     (an ensemble)."""
     config = from_toml(run / "learn.toml")

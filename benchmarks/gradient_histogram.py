@@ -30,7 +30,7 @@ def main() -> None:
     )
     g = t.column("gradient_deg").to_numpy()
     held = t.column("label_original").to_numpy() == 1
-    bins = np.arange(0, 92, 2.5)
+    bins = np.arange(0, 92, 2.5).tolist()  # the same edges; hist is typed for a sequence, not an array
     fig, ax = plt.subplots(figsize=(7, 3.6), dpi=110)
     ax.hist(g[~held], bins=bins, alpha=0.6, label=f"failed ({(~held).sum()})", color="tab:red")
     ax.hist(g[held], bins=bins, alpha=0.7, label=f"held ({held.sum()})", color="tab:green")

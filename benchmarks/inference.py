@@ -20,13 +20,14 @@ import numpy as np
 import torch
 
 from suction_train.inference import InferenceNet
-from suction_train.models import create_model
-from suction_train.train import runtime
+from suction_train.models import TwoStreamNet, create_model
+from suction_train.train import Runtime, runtime
 
 
-def unfolded(net: InferenceNet, model: torch.nn.Module) -> InferenceNet:
+def unfolded(net: InferenceNet, model: TwoStreamNet) -> InferenceNet:
     """The same InferenceNet with the model as trained (batch norms and layer order kept)."""
-    net.model = model.eval().to(net.rt.device, dtype=net.dtype, memory_format=net.fmt)
+    # Two calls, as InferenceNet makes them: torch's stubs take ``memory_format`` only on its own.
+    net.model = model.eval().to(net.rt.device, dtype=net.dtype).to(memory_format=net.fmt)
     net._run = net.model.probability
     return net
 
@@ -52,6 +53,7 @@ def main() -> None:
         model = create_model(name)
         for m in model.modules():
             if isinstance(m, torch.nn.BatchNorm2d):
+                assert m.running_mean is not None and m.running_var is not None  # tracked by default
                 m.running_mean.uniform_(-0.5, 0.5)
                 m.running_var.uniform_(0.5, 2.0)
         whole = args.batch
@@ -76,13 +78,15 @@ def main() -> None:
     print()
     print("| trunk | " + " | ".join(f"max_batch {b}: patches/s" for b in args.max_batch) + " | ratio at the best |")
     print("|---|" + "---|" * (len(args.max_batch) + 1))
-    for name, med in chunked.items():
-        best = min(med.values())
-        cells = " | ".join(f"{args.batch / med[b]:,.0f}" for b in args.max_batch)
-        print(f"| {name.split('-')[1]} | {cells} | {best / med[args.max_batch[0]]:.2f}x |")
+    for name, by_size in chunked.items():
+        best = min(by_size.values())
+        cells = " | ".join(f"{args.batch / by_size[b]:,.0f}" for b in args.max_batch)
+        print(f"| {name.split('-')[1]} | {cells} | {best / by_size[args.max_batch[0]]:.2f}x |")
 
 
-def _chunked(model, rt, x_rgb, x_depth, sizes, repeats):  # type: ignore[no-untyped-def]
+def _chunked(
+    model: TwoStreamNet, rt: Runtime, x_rgb: np.ndarray, x_depth: np.ndarray, sizes: list[int], repeats: int
+) -> dict[int, float]:
     """Median seconds of one call per chunk size, interleaved."""
     nets = {b: InferenceNet(model, rt, max_batch=b) for b in sizes}
     for net in nets.values():

@@ -133,7 +133,9 @@ def _load(path: Path) -> dict:
 def _camera(f: dict) -> tuple[CameraIntrinsics, Pose, PixelBox]:
     w, h, fx, fy, cx, cy = f["k"]
     k = CameraIntrinsics(int(w), int(h), float(fx), float(fy), float(cx), float(cy))
-    pose = Pose(tuple(float(x) for x in f["translation"]), tuple(float(x) for x in f["rotation"]))
+    tx, ty, tz = (float(x) for x in f["translation"])
+    qx, qy, qz, qw = (float(x) for x in f["rotation"])
+    pose = Pose((tx, ty, tz), (qx, qy, qz, qw))
     return k, pose, PixelBox(*(int(x) for x in f["roi"]))
 
 
@@ -163,7 +165,8 @@ def score_frames(
         precision="fp32", max_planarity_mm=max_planarity_mm,
     )  # fmt: skip
     floor = {"frames": len(frames), "candidates": 0, "passing": 0, "frames_with_pass": 0,
-             "passing_anywhere": 0, "passing_ruled_out": 0, "random": []}  # fmt: skip
+             "passing_anywhere": 0, "passing_ruled_out": 0}  # fmt: skip
+    random_pass: list[float] = []  # per frame with a candidate, the share of its candidates that pass
     allowed_of = []
     for f in frames:
         k, pose, _ = _camera(f)
@@ -177,8 +180,8 @@ def score_frames(
         floor["passing_anywhere"] += int(passing.sum())
         floor["passing_ruled_out"] += int((passing & blocked).sum())
         if allowed.any():  # the models are scored on the same frames: those with a candidate
-            floor["random"].append(float(passing[allowed].mean()))
-    results: dict = {"floor": {**floor, "random": float(np.mean(floor["random"]))}, "models": []}
+            random_pass.append(float(passing[allowed].mean()))
+    results: dict = {"floor": {**floor, "random": float(np.mean(random_pass))}, "models": []}
     for name, run in models.items():
         det = TwoStepDetector.from_runs(
             None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32",
@@ -264,7 +267,8 @@ def detect_frames(
     for K > 1)."""
     frames = [_load(p) for p in sorted(folder.glob("frame-*.npz"))]
     truths = [_truth_at(f) for f in frames]
-    rows, maps = [], {}  # SGPA-Net's maps of every region, per frame, for the exact labels
+    rows: list[dict] = []
+    maps: dict[int, dict] = {}  # SGPA-Net's maps of every region, per frame, for the exact labels
     variants = [(m, k) for m in modes for k in (top_regions if m == "two-step" else (1,))]
     runs = [*variants, *((f"exact-{label}", 1) for label in exact_labels)]
     for (mode, top), selection in ((v, s) for v in runs for s in selections):

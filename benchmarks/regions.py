@@ -29,6 +29,7 @@ from sim_collect.policies import AvoidRepeats
 from suction_data.dataset.fre import FRE_LABELS, region_labels
 from suction_data.dataset.manifest import write_atomic
 from suction_data.dataset.relabel import slope_degrees
+from suction_data.episode.records import CameraIntrinsics, Pose
 from suction_data.geometry import GRID_SIZE, grid_points
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, wilson
@@ -47,13 +48,14 @@ class LabelRanked(TwoStepDetector):
         self.label, self.point_rules = label, point_rules
         self.ties = np.random.default_rng(0)
         self.frames: list[tuple[float, float, float]] = []  # (FRE-Net's first, best, mean) label
-        self._camera = None
+        self._camera: tuple[CameraIntrinsics, Pose | None] | None = None
 
     def detect(self, rgb, depth_m, k, roi, exclude=(), rng=None, extrinsics=None):  # type: ignore[no-untyped-def]
         self._camera = (k, extrinsics)
         return super().detect(rgb, depth_m, k, roi, exclude, rng, extrinsics)
 
     def score_regions(self, rgb: np.ndarray, depth_m: np.ndarray, regions) -> np.ndarray:  # type: ignore[no-untyped-def]
+        assert self._camera is not None  # detect sets it before it ranks regions
         k, extrinsics = self._camera
         slope = slope_degrees(depth_m, (k.fx + k.fy) / 2) if self.rules.max_slope_deg is not None else None
         points = np.concatenate([grid_points(r) for r in regions])
@@ -139,9 +141,9 @@ def main() -> None:
             for name, r, fre in rows:
                 lo, hi = wilson(r.successes, r.picks)
                 fails = Counter({k: n for k, n in r.outcomes.items() if k != "held"})
-                fails = ", ".join(f"{k} {n}" for k, n in fails.most_common(3))
+                failures = ", ".join(f"{k} {n}" for k, n in fails.most_common(3))
                 print(
-                    f"| {run} ({config.fre_label}) | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {fails} | {fre} |"
+                    f"| {run} ({config.fre_label}) | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {failures} | {fre} |"
                 )
                 acc = pooled.setdefault((name.split(" (")[0], side), [0, 0])
                 acc[0], acc[1] = acc[0] + r.successes, acc[1] + r.picks

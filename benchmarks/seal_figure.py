@@ -40,12 +40,13 @@ def prim(
     return ObjectKind(name, mass, rgba, primitive=Primitive(shape, size))
 
 
-def panels() -> list[
-    tuple[str, list[tuple[ObjectKind, tuple[float, float, float], tuple[float, float, float]]]]
-]:
+Placement = tuple[ObjectKind, tuple[float, float, float], tuple[float, float, float]]
+
+
+def panels() -> list[tuple[str, list[Placement]]]:
     """(title, [(kind, position, roll-pitch-yaw)])."""
     box = prim("box", "box", (0.12, 0.08, 0.04), 0.2)
-    out = [
+    out: list[tuple[str, list[Placement]]] = [
         ("box 12x8 cm, 0.2 kg", [(box, (0.0, 0.0, 0.02), (0, 0, 0))]),
         ("two boxes, 6 mm gap", [(prim("a", "box", (0.07, 0.08, 0.04), 0.2), (-0.038, 0, 0.02), (0, 0, 0)),
                                  (prim("b", "box", (0.07, 0.08, 0.04), 0.2), (0.038, 0, 0.02), (0, 0, 0))]),

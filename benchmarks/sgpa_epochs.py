@@ -59,6 +59,7 @@ def main() -> None:
             result = train(args.dataset, run, config, preset=args.preset, stop_after=1)
             if result.epochs_done != epoch:  # a snapshot lost after its epoch trained
                 raise SystemExit(f"{run} has trained {result.epochs_done} epochs, not {epoch}: start afresh")
+            assert result.model is not None  # train always hands back the model it ran
             tmp = snap.with_name(snap.name + ".tmp")
             shutil.rmtree(tmp, ignore_errors=True)
             tmp.mkdir(parents=True)

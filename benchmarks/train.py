@@ -114,6 +114,7 @@ def main() -> None:
             t0 = time.perf_counter()
             result = train(root, Path(tmp) / "run-cpu", config, preset="cpu")
             wall = time.perf_counter() - t0
+            assert result.best is not None  # a finished run keeps one of its epochs
             print(f"\n`cpu` preset, SGPA-Net: {config.epochs} epochs on {counts['train']['sgpa_rows']} samples in "
                   f"{wall:.0f} s ({wall / 60:.1f} min); best val accuracy {result.best['val_accuracy']:.3f} "
                   f"(epoch {result.best['epoch']}, chance {1 - result.best['val_positive_fraction']:.3f})")  # fmt: skip
