@@ -20,6 +20,7 @@ import numpy as np
 from sim_collect import CollectConfig, collect
 from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
+from suction_data.dataset.point_rules import OBSTACLE_PIXELS
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
@@ -175,7 +176,9 @@ def policy_identity(policy: Policy, name: str) -> str:
     if rules is not None and rules.max_planarity_mm is not None:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
     if rules is not None and rules.max_obstacle_mm is not None:
-        parts.append(f"max_obstacle={rules.max_obstacle_mm:g}")
+        # The pixel count names the rule's form, so folders picked under the earlier one (the
+        # single highest pixel) are not resumed as this one's.
+        parts.append(f"max_obstacle={rules.max_obstacle_mm:g}x{OBSTACLE_PIXELS}px")
     return " ".join(parts)
 
 

@@ -744,7 +744,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
                               "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_obstacle=10")
+    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_obstacle=10x3px")
                for v in detectors.values()), (
         detectors
     )
@@ -753,7 +753,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
     assert fre_data["build_config"]["fre_max_planarity_mm"] == 2.5
     assert fre_data["build_config"]["fre_max_obstacle_mm"] == 10.0
-    assert fre_data["fre_label_model"]["rule"].endswith("point rules with lip under 2.5 mm, nothing 10 mm higher in reach")
+    assert fre_data["fre_label_model"]["rule"].endswith("point rules with lip under 2.5 mm, nothing 10 mm higher in reach (3 px)")
     assert (
         json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
     )

@@ -180,6 +180,50 @@ def test_the_clearance_rule_passes_tilted_faces_and_joins_the_others() -> None:
             PointRules(**bad)  # type: ignore[arg-type]
 
 
+def test_the_clearance_rule_stands_depth_noise_and_needs_more_than_a_stray_pixel() -> None:
+    """A flat face under D435-like noise (3 mm, as at 1.1 m): the single highest of the ~200
+    pixels in reach, over the point's own noisy reading, stood above 10 mm at a third of the points;
+    now almost none. One stray pixel 5 cm up within reach does not rule a point out; a 2 x 2 patch
+    of them, a few square millimetres of an obstacle, does."""
+    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    d435 = Pinhole(615.0, 615.0, 320.0, 240.0)  # a face 1.08 m away: the reach is 8 px
+    face = (1.08 + np.random.default_rng(1).normal(0, 0.003, (480, 640))).astype(np.float32)
+    grid = np.array([[u, v] for u in range(100, 540, 11) for v in range(80, 400, 11)])
+    assert rules.obstructed(face, d435, None, grid).mean() < 0.05
+    noisy = (Z + np.random.default_rng(1).normal(0, 0.003, (480, 640))).astype(np.float32)
+    assert rules.obstructed(_wall(0.192, 0.55) + noisy - Z, CAMERA, None, np.array([[500, 240]])).tolist() == [True]
+    flat = np.full((480, 640), Z, np.float32)
+    stray = flat.copy()
+    stray[240, 326] = Z - 0.05
+    patch = flat.copy()
+    patch[240:242, 326:328] = Z - 0.05
+    point = np.array([[320, 240]])
+    assert rules.obstructed(stray, CAMERA, None, point).tolist() == [False]
+    assert rules.obstructed(patch, CAMERA, None, point).tolist() == [True]
+    # The point's own height is its 3 x 3 median: a stray reading at the point itself moves nothing.
+    dent = flat.copy()
+    dent[240, 320] = Z + 0.03
+    assert rules.obstacle_m(dent, CAMERA, None, point)[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_the_clearance_rule_measures_along_the_bins_vertical_from_a_tilted_camera() -> None:
+    """A camera pitched 20 degrees sees the bare floor as a tilted plane. Along the bin's vertical
+    (the pose's third row) nothing in reach rises; along the camera's axis the floor's far side
+    rises by the reach times tan 20 degrees, about 5 mm."""
+    c, s = np.cos(np.radians(20)), np.sin(np.radians(20))
+    pose = np.eye(4)
+    pose[:3, :3] = np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]) @ np.diag([1.0, -1.0, -1.0])
+    pose[2, 3] = Z
+    vv, uu = np.mgrid[0:480, 0:640]
+    rays = np.stack([(uu - CAMERA.cx) / CAMERA.fx, (vv - CAMERA.cy) / CAMERA.fy, np.ones_like(uu, float)], -1)
+    floor = (-Z / (rays @ pose[2, :3])).astype(np.float32)  # depth where each ray meets z = 0
+    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    points = np.array([[320, 240], [200, 150], [450, 330]])
+    assert np.abs(rules.obstacle_m(floor, CAMERA, pose, points)).max() < 0.0005
+    tilt = rules.obstacle_m(floor, CAMERA, None, points)
+    assert tilt == pytest.approx(0.014 * np.tan(np.radians(20)), abs=0.0015)
+
+
 def test_fre_labels_use_the_clearance_rule_only_when_the_build_asks() -> None:
     from suction_data.dataset.build import point_rules_for
     from suction_data.dataset.config import BuildConfig
@@ -187,7 +231,7 @@ def test_fre_labels_use_the_clearance_rule_only_when_the_build_asks() -> None:
     off, on = BuildConfig(), BuildConfig(fre_max_obstacle_mm=10.0)
     assert "fre_max_obstacle_mm" not in off.to_json() and on.to_json()["fre_max_obstacle_mm"] == 10.0
     assert BuildConfig.from_json(on.to_json()) == on and off.digest != on.digest
-    assert on.fre_label_rule.endswith("point rules, nothing 10 mm higher in reach")
+    assert on.fre_label_rule.endswith("point rules, nothing 10 mm higher in reach (3 px)")
     with pytest.raises(ConfigError, match="fre_max_obstacle_mm"):
         BuildConfig(fre_max_obstacle_mm=-1.0)
     entry = {"calibration": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,

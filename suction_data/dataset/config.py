@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from suction_data.dataset.fre import FRE_LABELS
+from suction_data.dataset.point_rules import OBSTACLE_PIXELS
 from suction_data.errors import ConfigError
 from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 
@@ -154,7 +155,8 @@ class BuildConfig:
             if self.fre_max_planarity_mm is not None:
                 rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
             if self.fre_max_obstacle_mm is not None:
-                rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach"
+                # The pixel count names the rule's form: frames labelled before it are labelled again.
+                rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"
         return f"{self.fre_label}, good above {self.fre_good_threshold:g}{rules}"
 
     @property

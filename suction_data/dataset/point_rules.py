@@ -30,6 +30,11 @@ from suction_data.dataset.relabel import disc_mask, slope_degrees
 from suction_data.errors import ConfigError
 from suction_data.geometry import PATCH_SIZE
 
+#: How many pixels within reach must stand above the limit for the clearance rule to rule a point
+#: out: at 1 m a pixel is 1.6 mm across, so 3 are a few square millimetres of an obstacle, more
+#: than the sensor's noise makes of a flat face and less than a neighbour's edge shows.
+OBSTACLE_PIXELS = 3
+
 
 @dataclass(frozen=True)
 class Pinhole:
@@ -171,16 +176,23 @@ class PointRules:
     def obstacle_m(
         self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
     ) -> np.ndarray:
-        """(N,) how far the highest pixel seen within ``clearance_mm`` past the lip's radius stands
-        above each point, metres (among the pixels within twice that reach in the image), measured
-        along the cup's approach: the bin's vertical with ``extrinsics`` (the camera's 4 x 4 pose in
-        the bin frame), the camera's axis without (NaN where the point has no depth; 0 when nothing
-        stands above it). In 3-D, not in the image: near the image's border a taller neighbour is
-        seen displaced outwards by centimetres, so a disc of pixels misjudges it."""
+        """(N,) how high the pixels seen within ``clearance_mm`` past the lip's radius stand above
+        each point, metres: the height that ``OBSTACLE_PIXELS`` of them reach (among the pixels
+        within twice that reach in the image), measured along the cup's approach: the bin's vertical
+        with ``extrinsics`` (the camera's 4 x 4 pose in the bin frame), the camera's axis without
+        (NaN where the point has no depth; 0 when nothing stands above it). In 3-D, not in the
+        image: near the image's border a taller neighbour is seen displaced outwards by
+        centimetres, so a disc of pixels misjudges it.
+
+        The point's height is the median of its 3 x 3 pixels, and a few pixels must stand high,
+        not one: with a D435's noise (3 mm at 1.1 m) the single highest of some 200 pixels over the
+        single point's reading ruled out 30 % of the points of a flat face at 1.08 m; this way,
+        1.5 % (docs/evaluate.md)."""
         out = np.full(len(points), np.nan)
         at, known = _known_depth(depth_m, points)
         if not len(known):
             return out
+        at[known] = _median_3x3(depth_m, points[known])
         up = np.array([0.0, 0.0, -1.0]) if extrinsics is None else np.asarray(extrinsics, np.float64)[2, :3]
         up = up / np.linalg.norm(up)
         reach = (self.cup_diameter_mm / 2 + self.clearance_mm) / 1000
@@ -207,7 +219,10 @@ class PointRules:
             rise = dx * up[0] + dy * up[1] + dz * up[2]
             with np.errstate(invalid="ignore"):
                 near = (dx * dx + dy * dy + dz * dz - rise * rise) < reach * reach
-                out[chunk] = np.where(near, rise, -np.inf).max(axis=1)
+                rise = np.where(near, rise, -np.inf)
+            highest = -np.partition(-rise, OBSTACLE_PIXELS - 1, axis=1)[:, OBSTACLE_PIXELS - 1]
+            # Fewer pixels within reach than that (a point among missing depth): the highest seen.
+            out[chunk] = np.where(np.isfinite(highest), highest, rise.max(axis=1))
         return out
 
     def obstructed(
@@ -252,6 +267,14 @@ class PointRules:
         if self.max_planarity_mm is not None and not out.all():
             out[~out] = self.curved(depth_m, camera, points[~out])
         return out
+
+
+def _median_3x3(depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N,) the median of the known depths in the 3 x 3 pixels around each point (float64)."""
+    padded = np.pad(depth_m.astype(np.float64), 1, constant_values=np.nan)
+    windows = sliding_window_view(padded, (3, 3))[points[:, 1], points[:, 0]].reshape(len(points), 9)
+    with np.errstate(invalid="ignore"):
+        return row_nanpercentile(np.where(windows > 0, windows, np.nan), 50.0)
 
 
 def _known_depth(depth_m: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
