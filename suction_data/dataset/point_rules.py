@@ -204,12 +204,18 @@ class PointRules:
         # what the rule must find.
         half = np.zeros(len(points))
         half[known] = np.clip(np.ceil(2 * reach * focal / at[known]), 2, 2 * PATCH_SIZE)
-        r = int(half[known].max())
-        padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
-        dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
-        for chunk in np.array_split(known, max(1, len(known) // 256)):
+        pad = int(half[known].max())
+        padded = np.pad(depth_m.astype(np.float64), pad, constant_values=np.nan)
+        # Chunks of points of like window size, each cut at its own largest: one reading near the
+        # camera (a flying pixel) would otherwise make every point's window the largest.
+        by_size = known[np.argsort(half[known], kind="stable")]
+        for chunk in np.array_split(by_size, max(1, len(known) // 256)):
+            r = int(half[chunk].max())
+            dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
             u, v, z0 = points[chunk, 0].astype(np.float64), points[chunk, 1].astype(np.float64), at[chunk]
-            z = sliding_window_view(padded, (2 * r + 1, 2 * r + 1))[points[chunk, 1], points[chunk, 0]]
+            h, w = depth_m.shape
+            inner = padded[pad - r : pad + h + r, pad - r : pad + w + r]  # the image padded by r
+            z = sliding_window_view(inner, (2 * r + 1, 2 * r + 1))[points[chunk, 1], points[chunk, 0]]
             z = z.reshape(len(chunk), -1)
             z = np.where(np.maximum(np.abs(du), np.abs(dv)) <= half[chunk, None], z, np.nan)
             # The window's pixels less the point, in the camera frame.
