@@ -204,6 +204,10 @@ def test_the_clearance_rule_stands_depth_noise_and_needs_more_than_a_stray_pixel
     dent = flat.copy()
     dent[240, 320] = Z + 0.03
     assert rules.obstacle_m(dent, CAMERA, None, point)[0] == pytest.approx(0.0, abs=1e-6)
+    # Raw depth's 0 (missing) beside the point is no obstacle: it is not a reading at the camera.
+    holes = flat.copy()
+    holes[236:240, 322:326] = 0.0
+    assert rules.obstacle_m(holes, CAMERA, None, point)[0] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_the_clearance_rule_measures_along_the_bins_vertical_from_a_tilted_camera() -> None:

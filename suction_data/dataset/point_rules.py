@@ -205,7 +205,9 @@ class PointRules:
         half = np.zeros(len(points))
         half[known] = np.clip(np.ceil(2 * reach * focal / at[known]), 2, 2 * PATCH_SIZE)
         pad = int(half[known].max())
-        padded = np.pad(depth_m.astype(np.float64), pad, constant_values=np.nan)
+        # 0 is how a camera's raw depth marks a missing pixel; lifted, it would be the camera itself.
+        clean = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+        padded = np.pad(clean, pad, constant_values=np.nan)
         # Chunks of points of like window size, each cut at its own largest: one reading near the
         # camera (a flying pixel) would otherwise make every point's window the largest.
         by_size = known[np.argsort(half[known], kind="stable")]
