@@ -191,7 +191,9 @@ def test_the_clearance_rule_stands_depth_noise_and_needs_more_than_a_stray_pixel
     grid = np.array([[u, v] for u in range(100, 540, 11) for v in range(80, 400, 11)])
     assert rules.obstructed(face, d435, None, grid).mean() < 0.05
     noisy = (Z + np.random.default_rng(1).normal(0, 0.003, (480, 640))).astype(np.float32)
-    assert rules.obstructed(_wall(0.192, 0.55) + noisy - Z, CAMERA, None, np.array([[500, 240]])).tolist() == [True]
+    assert rules.obstructed(
+        _wall(0.192, 0.55) + noisy - Z, CAMERA, None, np.array([[500, 240]])
+    ).tolist() == [True]
     flat = np.full((480, 640), Z, np.float32)
     stray = flat.copy()
     stray[240, 326] = Z - 0.05
