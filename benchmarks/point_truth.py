@@ -27,9 +27,10 @@ pass (a random candidate), and the share of frames where any candidate passes; a
 take away (passing points they rule out). The lift is not simulated, so the rare ``dropped`` picks
 count as passes. Prints Markdown and writes
 ``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold). ``score``'s defaults,
-60 degrees and the curvature rule off, are the detector's of when the benchmark was written (so
-that the commands in docs/benchmarks.md repeat their figures); pass ``--max-slope 40
---max-planarity 1.5`` for today's detector.
+60 degrees and the curvature and clearance rules off, are the detector's of when the benchmark was
+written (so that the commands in docs/benchmarks.md repeat their figures); pass ``--max-slope 40
+--max-planarity 1.5 --max-obstacle 10`` for today's detector. ``detect``'s defaults are today's
+detector's; its figures from before the sixteenth session repeat with ``--max-obstacle 0``.
 """
 
 from __future__ import annotations
@@ -155,6 +156,7 @@ def score_frames(
     models: dict[str, Path],
     max_slope_deg: float | None = 60.0,
     max_planarity_mm: float | None = None,
+    max_obstacle_mm: float | None = None,
 ) -> dict:
     paths = sorted(folder.glob("frame-*.npz"))
     if not paths:
@@ -162,7 +164,7 @@ def score_frames(
     frames = [_load(p) for p in paths]
     rules = TwoStepDetector.from_runs(
         None, next(iter(models.values())), mode="full-coverage", max_slope_deg=max_slope_deg,
-        precision="fp32", max_planarity_mm=max_planarity_mm,
+        precision="fp32", max_planarity_mm=max_planarity_mm, max_obstacle_mm=max_obstacle_mm,
     )  # fmt: skip
     floor = {"frames": len(frames), "candidates": 0, "passing": 0, "frames_with_pass": 0,
              "passing_anywhere": 0, "passing_ruled_out": 0}  # fmt: skip
@@ -185,7 +187,7 @@ def score_frames(
     for name, run in models.items():
         det = TwoStepDetector.from_runs(
             None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32",
-            max_planarity_mm=max_planarity_mm,
+            max_planarity_mm=max_planarity_mm, max_obstacle_mm=max_obstacle_mm,
         )  # fmt: skip
         rows: dict = {s: [] for s in WHOLE_BIN}
         fails: dict = {s: Counter() for s in WHOLE_BIN}
@@ -254,6 +256,7 @@ def detect_frames(
     exact_labels: tuple[str, ...] = (),
     max_planarity_mm: float | None = None,
     top_regions: tuple[int, ...] = (1,),
+    max_obstacle_mm: float | None = 10.0,
 ) -> list[dict]:
     """The detector itself (``TwoStepDetector.detect``, then its best guess as a policy makes) on
     each frame, scored by the recorded truth. A failed pick leaves the frame as it was (the lift is
@@ -279,6 +282,7 @@ def detect_frames(
             fre if mode == "two-step" or exact else None, sgpa,
             mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
             precision="fp32", selection=selection, max_planarity_mm=max_planarity_mm, top_regions=top,
+            max_obstacle_mm=max_obstacle_mm,
         )  # fmt: skip
         if top > 1:
             mode = f"two-step-top{top}"
@@ -406,7 +410,9 @@ def main() -> None:
     sc.add_argument("--max-slope", type=float, default=60.0,
                     help="the slope rule, degrees (60, the default here; the detector's: 40)")  # fmt: skip
     sc.add_argument("--max-planarity", type=float, default=0.0,
-                    help="the curvature rule, mm (0, the default here: off; the detector's: 1.5)")  # fmt: skip
+                    help="the curvature rule, mm (0, the default here: off; the detector's: 1.5)")
+    sc.add_argument("--max-obstacle", type=float, default=0.0,
+                    help="the clearance rule, mm (0, the default here: off; the detector's: 10)")  # fmt: skip
     dt = sub.add_parser("detect", help="run the detector on the recorded frames, with retries")
     dt.add_argument("folder", type=Path)
     dt.add_argument("--sgpa", type=Path, required=True, help="SGPA-Net run folder")
@@ -418,6 +424,7 @@ def main() -> None:
     dt.add_argument(
         "--max-planarity", type=float, default=1.5, help="the detector's curvature rule, mm (0: off)"
     )
+    dt.add_argument("--max-obstacle", type=float, default=10.0, help="the detector's clearance rule, mm (0: off)")
     dt.add_argument("--name", default="", help="a label for the JSON file")
     dt.add_argument("--top-regions", type=int, nargs="+", default=[1],
                     help="the two-step detector's regions searched, once per value")  # fmt: skip
@@ -429,10 +436,12 @@ def main() -> None:
         print(DETECT_HEADER)
         rows = detect_frames(args.folder, args.sgpa, args.fre, modes, args.selections, args.max_slope,
                              args.tries, tuple(args.exact_labels), args.max_planarity or None,
-                             tuple(args.top_regions))  # fmt: skip
+                             tuple(args.top_regions), args.max_obstacle or None)  # fmt: skip
         doc = {"sgpa": str(args.sgpa), "fre": str(args.fre), "max_slope_deg": args.max_slope,
-               "max_planarity_mm": args.max_planarity or None, "rows": rows}  # fmt: skip
+               "max_planarity_mm": args.max_planarity or None, "max_obstacle_mm": args.max_obstacle or None,
+               "rows": rows}  # fmt: skip
         planar = f"-planar{args.max_planarity:g}" if args.max_planarity else ""
+        planar += f"-obstacle{args.max_obstacle:g}" if args.max_obstacle else ""
         name = f"detect-{args.name + '-' if args.name else ''}slope{args.max_slope:g}{planar}.json"
         (args.folder / name).write_text(json.dumps(doc, indent=2) + "\n")
         return
@@ -441,9 +450,11 @@ def main() -> None:
         return
     models = dict(m.split("=", 1) for m in args.model)
     results = score_frames(args.folder, {k: Path(v) for k, v in models.items()}, args.max_slope,
-                           args.max_planarity or None)  # fmt: skip
+                           args.max_planarity or None, args.max_obstacle or None)  # fmt: skip
     results["max_slope_deg"] = args.max_slope
+    results["max_obstacle_mm"] = args.max_obstacle or None
     planar = f"-planar{args.max_planarity:g}" if args.max_planarity else ""
+    planar += f"-obstacle{args.max_obstacle:g}" if args.max_obstacle else ""
     (args.folder / f"scores-slope{args.max_slope:g}{planar}.json").write_text(
         json.dumps(results, indent=2) + "\n"
     )
