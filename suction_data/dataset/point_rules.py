@@ -192,7 +192,9 @@ class PointRules:
         at, known = _known_depth(depth_m, points)
         if not len(known):
             return out
-        at[known] = _median_3x3(depth_m, points[known])
+        # 0 is how a camera's raw depth marks a missing pixel; lifted, it would be the camera itself.
+        clean = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+        at[known] = _median_3x3(clean, points[known])
         up = np.array([0.0, 0.0, -1.0]) if extrinsics is None else np.asarray(extrinsics, np.float64)[2, :3]
         up = up / np.linalg.norm(up)
         reach = (self.cup_diameter_mm / 2 + self.clearance_mm) / 1000
@@ -204,9 +206,7 @@ class PointRules:
         # what the rule must find.
         half = np.zeros(len(points))
         half[known] = np.clip(np.ceil(2 * reach * focal / at[known]), 2, 2 * PATCH_SIZE)
-        pad = int(half[known].max())
-        # 0 is how a camera's raw depth marks a missing pixel; lifted, it would be the camera itself.
-        clean = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+        pad, (h, w) = int(half[known].max()), depth_m.shape
         padded = np.pad(clean, pad, constant_values=np.nan)
         # Chunks of points of like window size, each cut at its own largest: one reading near the
         # camera (a flying pixel) would otherwise make every point's window the largest.
@@ -215,7 +215,6 @@ class PointRules:
             r = int(half[chunk].max())
             dv, du = (g.ravel() for g in np.mgrid[-r : r + 1, -r : r + 1])
             u, v, z0 = points[chunk, 0].astype(np.float64), points[chunk, 1].astype(np.float64), at[chunk]
-            h, w = depth_m.shape
             inner = padded[pad - r : pad + h + r, pad - r : pad + w + r]  # the image padded by r
             z = sliding_window_view(inner, (2 * r + 1, 2 * r + 1))[points[chunk, 1], points[chunk, 0]]
             z = z.reshape(len(chunk), -1)
@@ -278,11 +277,10 @@ class PointRules:
 
 
 def _median_3x3(depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(N,) the median of the known depths in the 3 x 3 pixels around each point (float64)."""
-    padded = np.pad(depth_m.astype(np.float64), 1, constant_values=np.nan)
+    """(N,) the median of the known (finite) depths in the 3 x 3 pixels around each point."""
+    padded = np.pad(depth_m, 1, constant_values=np.nan)
     windows = sliding_window_view(padded, (3, 3))[points[:, 1], points[:, 0]].reshape(len(points), 9)
-    with np.errstate(invalid="ignore"):
-        return row_nanpercentile(np.where(windows > 0, windows, np.nan), 50.0)
+    return row_nanpercentile(windows, 50.0)
 
 
 def _known_depth(depth_m: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
