@@ -512,12 +512,15 @@ class _SimSetup:
 
 def _sim_worker(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, report: Report) -> None:
     client = connect(setup.config.gui)
+    scene = None
     try:
         scene = BinScene(client, setup.config.scene, setup.catalog, setup.camera)
         run_cell(SimCell(scene, setup.config, base_ns=setup.base_ns), policy, plan, report, worker)
     finally:
         import pybullet as p
 
+        if scene is not None:
+            scene.close()
         p.disconnect(physicsClientId=client)
 
 

@@ -83,9 +83,18 @@ class PickResult:
         return self.outcome == seal.HELD
 
 
-def probe(scene: BinScene, xy: tuple[float, float], radius_m: float, samples: int) -> RingProbe:
-    """Cast rays straight down along the cup's axis and lip from above the bin."""
+def probe(
+    scene: BinScene, xy: tuple[float, float], radius_m: float, samples: int, surface: str = "visual"
+) -> RingProbe:
+    """Cast rays straight down along the cup's axis and lip from above the bin, onto the objects
+    as rendered (``surface="visual"``) or onto their collision shapes (``"collision"``)."""
     import pybullet as p
+
+    if surface == "visual":
+        rendered = scene.rendered_surface()
+        client, label = rendered.client, rendered.label
+    else:
+        client, label = scene.client, scene.label
 
     offsets = seal.ring_offsets(radius_m, samples)
     starts = np.zeros((samples + 1, 3))
@@ -94,8 +103,8 @@ def probe(scene: BinScene, xy: tuple[float, float], radius_m: float, samples: in
     ends = starts.copy()
     starts[:, 2] = scene.rim_z + 0.5
     ends[:, 2] = -0.005
-    hits = p.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=1, physicsClientId=scene.client)
-    labels = np.array([scene.label(h[0]) for h in hits], dtype=np.int64)
+    hits = p.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=1, physicsClientId=client)
+    labels = np.array([label(h[0]) for h in hits], dtype=np.int64)
     points = np.array([h[3] if h[0] >= 0 else (math.nan,) * 3 for h in hits], dtype=np.float64)
     return RingProbe(
         axis_xy=(float(xy[0]), float(xy[1])), radius_m=radius_m, ring_points=points[1:],
@@ -136,7 +145,7 @@ def static_check(scene: BinScene, xy: tuple[float, float], cup: CupConfig) -> St
     import pybullet as p
 
     params = cup.seal
-    sealed = seal.evaluate_seal(probe(scene, xy, cup.radius_m, params.ring_samples), params)
+    sealed = seal.evaluate_seal(probe(scene, xy, cup.radius_m, params.ring_samples, params.surface), params)
     values = dict(sealed.values)
     name = None if sealed.target is None else scene.by_index(sealed.target).kind.name
     if not sealed.sealed:

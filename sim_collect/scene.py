@@ -1,7 +1,8 @@
 """The simulated bin: a 50 x 30 x 15 cm tote on a table, objects dropped into it, the camera above.
 
 Everything goes through one pybullet client whose id is passed in, so several scenes (or
-worker processes) never share state. ``arrange`` rebuilds the world from scratch with
+worker processes) never share state; the lip's rays go to a second client the scene makes for
+itself (``rendered_surface``, see ``surface.py``). ``arrange`` rebuilds the world from scratch with
 ``resetSimulation``: an arrangement depends only on the generator's state, which is what makes
 an episode reproducible from its seed.
 """
@@ -9,14 +10,18 @@ an episode reproducible from its seed.
 from __future__ import annotations
 
 import math
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from sim_collect.bodies import build_bin, primitive_collision_shape
 from sim_collect.camera import CameraPreset, RenderedFrame, render
 from sim_collect.catalog import Catalog, ObjectKind
 from sim_collect.errors import SimulationError
 from sim_collect.seal import NOTHING, SCENERY
+from sim_collect.surface import RenderedSurface
 from suction_data.episode.records import Pose
 from suction_data.errors import ConfigError
 from suction_data.geometry import REGION_SIZE, PixelBox
@@ -71,6 +76,13 @@ class PlacedObject:
     body: int
 
 
+def _disconnect_quietly(client: int) -> None:
+    import pybullet as p
+
+    if p.isConnected(physicsClientId=client):
+        p.disconnect(physicsClientId=client)
+
+
 def connect(gui: bool = False) -> int:
     """A new pybullet client: DIRECT (headless) unless ``gui``."""
     import pybullet as p
@@ -95,6 +107,8 @@ class BinScene:
         self.steps = 0
         self._next_index = 0
         self._shapes: dict[str, tuple[int, int]] = {}
+        self._surface: RenderedSurface | None = None
+        self._close_surface: Callable[[], object] = lambda: None
 
     # -- geometry ---------------------------------------------------------------------------
 
@@ -136,25 +150,8 @@ class BinScene:
 
     # -- building ---------------------------------------------------------------------------
 
-    def _static_box(self, half: tuple[float, float, float], pos: tuple[float, float, float],
-                    rgba: tuple[float, float, float, float]) -> int:  # fmt: skip
-        import pybullet as p
-
-        c = self.client
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
-        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
-        return p.createMultiBody(0, col, vis, basePosition=pos, physicsClientId=c)
-
     def _build_bin(self) -> None:
-        lx, ly, lz = self.config.bin_size_m
-        t = self.config.wall_thickness_m
-        wall = (0.55, 0.55, 0.58, 1.0)
-        self._static_box((1.0, 1.0, 0.01), (0.0, 0.0, -t - 0.01), (0.35, 0.33, 0.30, 1.0))  # table
-        self._static_box((lx / 2 + t, ly / 2 + t, t / 2), (0.0, 0.0, -t / 2), (0.62, 0.60, 0.56, 1.0))
-        for sx in (-1, 1):
-            self._static_box((t / 2, ly / 2 + t, lz / 2), (sx * (lx / 2 + t / 2), 0.0, lz / 2), wall)
-        for sy in (-1, 1):
-            self._static_box((lx / 2, t / 2, lz / 2), (0.0, sy * (ly / 2 + t / 2), lz / 2), wall)
+        build_bin(self.client, self.config.bin_size_m, self.config.wall_thickness_m)
 
     def _shape(self, kind: ObjectKind) -> tuple[int, int]:
         import pybullet as p
@@ -163,20 +160,16 @@ class BinScene:
             return self._shapes[kind.name]
         c = self.client
         if kind.primitive is not None:
+            col = primitive_collision_shape(c, kind.primitive)
             shape, size = kind.primitive.shape, kind.primitive.size
             if shape == "box":
-                half = [s / 2 for s in size]
-                col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
                 vis = p.createVisualShape(
-                    p.GEOM_BOX, halfExtents=half, rgbaColor=kind.rgba, physicsClientId=c
+                    p.GEOM_BOX, halfExtents=[s / 2 for s in size], rgbaColor=kind.rgba, physicsClientId=c
                 )
             elif shape == "cylinder":
-                r, length = size
-                col = p.createCollisionShape(p.GEOM_CYLINDER, radius=r, height=length, physicsClientId=c)
-                vis = p.createVisualShape(p.GEOM_CYLINDER, radius=r, length=length, rgbaColor=kind.rgba,
+                vis = p.createVisualShape(p.GEOM_CYLINDER, radius=size[0], length=size[1], rgbaColor=kind.rgba,
                                           physicsClientId=c)  # fmt: skip
             else:
-                col = p.createCollisionShape(p.GEOM_SPHERE, radius=size[0], physicsClientId=c)
                 vis = p.createVisualShape(
                     p.GEOM_SPHERE, radius=size[0], rgbaColor=kind.rgba, physicsClientId=c
                 )
@@ -327,6 +320,22 @@ class BinScene:
         del self.objects[body]
 
     # -- looking ----------------------------------------------------------------------------
+
+    def rendered_surface(self) -> RenderedSurface:
+        """The objects as the camera renders them, at their poses now, for the lip's rays. Its
+        own pybullet client is made on first use; ``close`` (or the scene's end) disconnects it."""
+        if self._surface is None:
+            client = connect()
+            self._close_surface = weakref.finalize(self, _disconnect_quietly, client)
+            self._surface = RenderedSurface(client, self.config.bin_size_m, self.config.wall_thickness_m)
+        self._surface.sync(self.client, self.objects)
+        return self._surface
+
+    def close(self) -> None:
+        """Disconnect the rendered surface's client (the scene's own client is the caller's)."""
+        if self._surface is not None:
+            self._close_surface()  # a finalizer runs once: not again when the scene is collected
+            self._surface = None
 
     def label(self, body: int) -> int:
         """A body id as the seal model labels it: object index, ``SCENERY`` or ``NOTHING``."""

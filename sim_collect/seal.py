@@ -58,6 +58,11 @@ class SealParams:
 
     #: Rays cast around the lip; the lip is probed every ``pi * diameter / ring_samples``.
     ring_samples: int = 24
+    #: What the rays hit: ``"visual"``, each object as the camera renders it (a mesh object's
+    #: full mesh; ``surface.py``), or ``"collision"``, its collision shapes (a mesh object's convex
+    #: decomposition, whose facets' creases read as non-planarity that no camera sees; the
+    #: simulator's only surface before the eighteenth session).
+    surface: str = "visual"
     #: How far the lip can be pushed in beyond its first contact (bellows stroke). Surfaces of
     #: other bodies within this band touch the lip; anything further below leaves it open.
     compliance_m: float = 0.008
@@ -79,6 +84,8 @@ class SealParams:
     break_steps: int = 3
 
     def __post_init__(self) -> None:
+        if self.surface not in ("visual", "collision"):
+            raise ConfigError(f"seal surface must be 'visual' or 'collision', got {self.surface!r}")
         if self.ring_samples < 8:
             raise ConfigError(f"ring_samples must be at least 8, got {self.ring_samples}")
         positive = ("compliance_m", "planarity_tol_m", "friction")

@@ -12,6 +12,7 @@ from sim_collect import seal
 from sim_collect.camera import d435_overhead
 from sim_collect.catalog import ObjectKind, Primitive, primitives_catalog
 from sim_collect.cup import CupConfig, attempt_pick, probe
+from sim_collect.meshes import write_obj
 from sim_collect.scene import BinScene, SceneConfig, connect
 from sim_collect.seal import RingProbe, SealParams, evaluate_seal
 
@@ -24,6 +25,7 @@ def scene():
     s = BinScene(client, SceneConfig(), primitives_catalog(), d435_overhead())
     s.reset_world()
     yield s
+    s.close()
     p.disconnect(physicsClientId=client)
 
 
@@ -170,3 +172,73 @@ def test_params_name_the_bad_value():
         SealParams(max_tilt_deg=95)
     with pytest.raises(ValueError, match="compliance_m"):
         SealParams(compliance_m=0)
+    with pytest.raises(ValueError, match="surface"):
+        SealParams(surface="convex")
+
+
+# -- the surface the rays land on -------------------------------------------------------------
+
+
+def uv_sphere(path, radius: float, rings: int, segments: int):
+    """A closed sphere mesh: ``rings`` bands of latitude, ``segments`` of longitude."""
+    theta = np.linspace(0, np.pi, rings + 1)[1:-1]
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, f = np.meshgrid(theta, phi, indexing="ij")
+    band = radius * np.column_stack(
+        [(np.sin(t) * np.cos(f)).ravel(), (np.sin(t) * np.sin(f)).ravel(), np.cos(t).ravel()]
+    )
+    verts = [(0, 0, radius), *map(tuple, band), (0, 0, -radius)]
+    at = lambda i, j: 1 + i * segments + j % segments  # noqa: E731
+    faces = [(0, at(0, j), at(0, j + 1)) for j in range(segments)]
+    for i in range(rings - 2):
+        for j in range(segments):
+            faces += [(at(i, j), at(i + 1, j), at(i + 1, j + 1)), (at(i, j), at(i + 1, j + 1), at(i, j + 1))]
+    last = len(verts) - 1
+    faces += [(at(rings - 2, j), last, at(rings - 2, j + 1)) for j in range(segments)]
+    write_obj(path, np.asarray(verts, float), np.asarray(faces))
+    return path
+
+
+def test_the_lip_is_probed_on_the_rendered_mesh_not_its_convex_hull(scene, tmp_path):
+    # A ball whose collision shape is a coarse hull (as V-HACD makes of a fruit) and whose
+    # visual mesh is fine, held still above the floor so that both stay where they are put.
+    r_ball = 0.04
+    kind = ObjectKind("ball", 0.1, collision_mesh=uv_sphere(tmp_path / "hull.obj", r_ball, 6, 8),
+                      visual_mesh=uv_sphere(tmp_path / "mesh.obj", r_ball, 96, 192))  # fmt: skip
+    placed = scene.spawn(kind, np.array([0.0, 0.0, 0.06]), UPRIGHT)
+    xy, r = (0.012, 0.007), 0.01
+    # The rendered ball's ring, from the sphere's equation, and its distance from a plane.
+    ring = np.asarray(xy) + seal.ring_offsets(r, 24)
+    exact = np.column_stack([ring, 0.06 + np.sqrt(r_ball**2 - (ring**2).sum(axis=1))])
+    _, _, exact_planarity = seal.fit_plane(exact)
+
+    visual = probe(scene, xy, r, 24)
+    assert (visual.ring_bodies == placed.index).all() and visual.centre_body == placed.index
+    np.testing.assert_allclose(visual.ring_points[:, 2], exact[:, 2], atol=2e-4)
+    assert seal.fit_plane(visual.ring_points)[2] == pytest.approx(exact_planarity, abs=1e-4)
+    hull = probe(scene, xy, r, 24, surface="collision")
+    assert (hull.ring_bodies == placed.index).all()
+    assert seal.fit_plane(hull.ring_points)[2] > exact_planarity + 5e-4  # the hull's creases
+
+    # The copies follow the scene: a moved object, a removed one, a reset world.
+    p.resetBasePositionAndOrientation(
+        placed.body, (0.1, 0.0, 0.06), UPRIGHT.tolist(), physicsClientId=scene.client
+    )
+    moved = probe(scene, (0.1, 0.0), r, 24)
+    assert moved.centre_point[2] == pytest.approx(0.1, abs=2e-4) and moved.centre_body == placed.index
+    scene.remove(placed.body)
+    gone = probe(scene, (0.1, 0.0), r, 24)
+    assert gone.centre_body == seal.SCENERY and gone.centre_point[2] == pytest.approx(0.0, abs=1e-4)
+    scene.reset_world()
+    again = box(scene, (0.10, 0.08, 0.04), (0.0, 0.0, 0.02))
+    after_reset = probe(scene, (0.0, 0.0), r, 24)
+    assert (after_reset.ring_bodies == again.index).all()
+    np.testing.assert_allclose(after_reset.ring_points[:, 2], 0.04, atol=1e-4)
+
+
+def test_a_scene_closes_its_rendered_surface(scene):
+    rendered = scene.rendered_surface()
+    assert p.isConnected(physicsClientId=rendered.client)
+    scene.close()
+    assert not p.isConnected(physicsClientId=rendered.client)
+    assert scene.rendered_surface().client >= 0  # made again on the next use
