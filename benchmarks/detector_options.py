@@ -84,7 +84,7 @@ def evaluate(
     det = make_eval_policy(mode, rd / "sgpa", rd / "fre", **settings)
     objects = config.objects if side == "seen" else config.unseen_objects
     result = evaluate_policy(det, mode, objects=objects, picks=picks or config.final_picks,
-                             seed=FINAL_SEED, out=folder / "episodes")  # fmt: skip
+                             seed=FINAL_SEED, out=folder / "episodes", seal_surface=config.seal_surface)  # fmt: skip
     (folder / "settings.json").write_text(json.dumps({"mode": mode, **settings}, indent=1, sort_keys=True))
     done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
     return result

@@ -98,7 +98,8 @@ def picks(run: Path, r: int, fre: Path, out: Path, n: int) -> tuple[int, int]:
     config = from_toml(run / "learn.toml")
     sgpa = run / "rounds" / f"r{r:02d}" / "sgpa"
     policy = make_eval_policy("two-step", sgpa, fre, **config.detector_kw())
-    result = evaluate_policy(policy, "two-step", objects=config.objects, picks=n, seed=FINAL_SEED, out=out)
+    result = evaluate_policy(policy, "two-step", objects=config.objects, picks=n, seed=FINAL_SEED, out=out,
+                             seal_surface=config.seal_surface)  # fmt: skip
     return result.successes, result.picks
 
 

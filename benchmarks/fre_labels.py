@@ -69,7 +69,7 @@ def run_variant(
         if side not in results:
             policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", **config.detector_kw())
             r = evaluate_policy(policy, "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
-                                out=out / "final" / side)  # fmt: skip
+                                out=out / "final" / side, seal_surface=config.seal_surface)  # fmt: skip
             results[side] = r.to_json()
             results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
     return results

@@ -93,9 +93,8 @@ def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> 
         return PolicyResult.from_json(saved["result"]), saved["fre_net"]
     model_id = f"ranked-{label}:sgpa:{sgpa_cfg['model_id']}"
     det = LabelRanked(fre, sgpa, label, config.fre_point_rules, model_id=model_id, **config.detector_kw())
-    result = evaluate_policy(
-        AvoidRepeats(det), "two-step", objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
-    )
+    result = evaluate_policy(AvoidRepeats(det), "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
+                             out=folder / "episodes", seal_surface=config.seal_surface)  # fmt: skip
     f = np.array(det.frames) if det.frames else np.zeros((0, 3))
     if len(f) < result.picks:
         print(f"note: {run} {label} {side}: resumed, FRE-Net's ranking is over the last {len(f)} frames")

@@ -49,9 +49,8 @@ def evaluate(
         det = make_eval_policy(
             policy, rd / "sgpa", rd / "fre", **{**config.detector_kw(), "selection": selection}
         )
-        r = evaluate_policy(
-            det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes"
-        )
+        r = evaluate_policy(det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes",
+                            seal_surface=config.seal_surface)  # fmt: skip
         done.write_text(json.dumps(r.to_json(), indent=1, sort_keys=True))
         results[side] = r
     return results

@@ -35,6 +35,9 @@ def collect(
     max_objects: Annotated[int, typer.Option(min=1, help="Most objects per arrangement.")] = 30,
     cup_diameter_mm: Annotated[float, typer.Option(help="Suction cup diameter.")] = 20.0,
     vacuum_kpa: Annotated[float, typer.Option(help="Gauge vacuum when sealed.")] = 60.0,
+    seal_surface: Annotated[str, typer.Option(
+        help="What the lip's rays hit: visual (the objects as rendered) or collision (their collision "
+             "shapes, as collections made before the option were judged).")] = "visual",
     created: Annotated[str | None, typer.Option(
         help="ISO 8601 time recorded as the collection time (default: now); fix it for byte-identical files.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the collection in --out.")] = False,
@@ -49,11 +52,13 @@ def collect(
     from sim_collect.collector import collect as run_collect
     from sim_collect.cup import CupConfig
     from sim_collect.scene import SceneConfig
+    from sim_collect.seal import SealParams
 
     config = CollectConfig(
         out=out_dir, picks=picks, objects=objects, seed=seed, workers=workers, policy=policy, camera=camera,
         rearrange_every=rearrange_every, scene=SceneConfig(objects=(min_objects, max_objects)),
-        cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa), created=created,
+        cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa,
+                    seal=SealParams(surface=seal_surface)), created=created,
         resume=resume, gui=gui, cache_dir=cache_dir,
     )  # fmt: skip
     result = _with_bar("collecting", picks, lambda show: run_collect(config, progress=show))

@@ -99,6 +99,13 @@ def learn(
             "the cup's reach are never picked (default 10; 0 turns it off)."
         ),
     ] = None,
+    seal_surface: Annotated[
+        str | None,
+        typer.Option(
+            help="What the simulated lip is probed on: visual (default; the objects as rendered) or "
+            "collision (their collision shapes, as runs before the option were judged)."
+        ),
+    ] = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report."""
     from suction_loop.config import learn_preset
@@ -111,7 +118,8 @@ def learn(
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
-                     fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None)  # fmt: skip
+                     fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
+                     seal_surface=seal_surface)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)
@@ -215,6 +223,13 @@ def evaluate(
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
     ] = 1,
+    seal_surface: Annotated[
+        str,
+        typer.Option(
+            help="What the simulated lip is probed on: visual (the objects as rendered) or collision "
+            "(their collision shapes, as evaluations before the option were judged)."
+        ),
+    ] = "visual",
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour."""
     from suction_loop.evaluate import (
@@ -245,6 +260,7 @@ def evaluate(
                     picks=picks,
                     seed=seed,
                     out=episodes_folder(out_dir, name, objects, seed),
+                    seal_surface=seal_surface,
                 )
             )
     if not results:

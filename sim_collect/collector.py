@@ -565,6 +565,17 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
         stored = manifest.get("config", {})
         if any(key not in stored for key in _UNRECORDED):
             stored = {**_recorded_in_episodes(out), **stored}
+        stored_seal = stored.get("cup", {}).get("seal")
+        if isinstance(stored_seal, dict) and "surface" not in stored_seal:
+            # Collected before the option: the lip's rays hit the collision shapes then.
+            stored = {**stored, "cup": {**stored["cup"], "seal": {**stored_seal, "surface": "collision"}}}
+        was, now = (c.get("cup", {}).get("seal", {}).get("surface") for c in (stored, identity))
+        if was is not None and was != now:
+            raise ConfigError(
+                f"cannot resume: in {out} the lip was probed on the {was} surface (SealParams.surface), "
+                f"not the {now} one, and the two seal models' outcomes must not mix; continue it with "
+                f"that surface (suction collect --seal-surface {was}), or write to another folder"
+            )
         for key, now in identity.items():
             if key not in stored and key in _UNRECORDED:
                 continue

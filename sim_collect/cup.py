@@ -93,8 +93,10 @@ def probe(
     if surface == "visual":
         rendered = scene.rendered_surface()
         client, label = rendered.client, rendered.label
-    else:
+    elif surface == "collision":
         client, label = scene.client, scene.label
+    else:
+        raise ConfigError(f"seal surface must be 'visual' or 'collision', got {surface!r}")
 
     offsets = seal.ring_offsets(radius_m, samples)
     starts = np.zeros((samples + 1, 3))

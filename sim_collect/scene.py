@@ -76,6 +76,10 @@ class PlacedObject:
     body: int
 
 
+def _nothing() -> None:
+    pass
+
+
 def _disconnect_quietly(client: int) -> None:
     import pybullet as p
 
@@ -108,7 +112,7 @@ class BinScene:
         self._next_index = 0
         self._shapes: dict[str, tuple[int, int]] = {}
         self._surface: RenderedSurface | None = None
-        self._close_surface: Callable[[], object] = lambda: None
+        self._close_surface: Callable[[], object] = _nothing
 
     # -- geometry ---------------------------------------------------------------------------
 

@@ -26,7 +26,8 @@ from suction_train.selection import SELECTIONS
 #: 10 added ``fre_val`` and ``fre_keep``; older files validate FRE-Net on a split by attempt and
 #: keep its epoch of least MSE ("attempt", "best"). 11 added ``fre_frames``; older files label the
 #: newest frames ("recent"). 12 added ``max_obstacle_mm``; older files have no clearance rule.
-CONFIG_VERSION = 12
+#: 13 added ``seal_surface``; older files' runs were judged on the collision shapes ("collision").
+CONFIG_VERSION = 13
 
 
 @dataclass(frozen=True)
@@ -131,6 +132,10 @@ class LearnConfig:
     #: Share of exploration picks drawn anywhere in the bin (floor and walls too) rather than on
     #: object pixels: without them the SGPA-Net never learns that the floor does not hold.
     explore_anywhere: float = 0.1
+    #: What the simulated cup's lip is probed on, in every collection and test of the run
+    #: (``SealParams.surface``): "visual", the objects as the camera renders them, or "collision",
+    #: their collision shapes (a mesh's convex decomposition), as runs before the option were judged.
+    seal_surface: str = "visual"
     #: Equation (1): "intended" (the default) or "printed" (see suction_loop/schedule.py).
     schedule: str = "intended"
     seed: int = 0
@@ -152,6 +157,7 @@ class LearnConfig:
             "fre_max_frames": self.fre_max_frames is None or self.fre_max_frames >= 1,
             "fre_frames": self.fre_frames in ("recent", "spread"),
             "schedule": self.schedule in ("intended", "printed"),
+            "seal_surface": self.seal_surface in ("visual", "collision"),
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
             "seed": 0 <= self.seed < 1000,
@@ -297,6 +303,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("fre_frames", "recent")  # before the option, the newest frames
     if version < 12:
         data.setdefault("max_obstacle_mm", None)  # before the option, no clearance rule
+    if version < 13:
+        data.setdefault("seal_surface", "collision")  # before the option, rays hit collision shapes
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

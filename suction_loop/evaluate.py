@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_collect import CollectConfig, collect
+from sim_collect import CollectConfig, CupConfig, SealParams, collect
 from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.dataset.point_rules import OBSTACLE_PIXELS
@@ -183,17 +183,18 @@ def policy_identity(policy: Policy, name: str) -> str:
 
 
 def evaluate_policy(
-    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path
+    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path, seal_surface: str = "visual"
 ) -> PolicyResult:
     """Run ``picks`` test picks with ``policy`` in the scenes of ``seed`` (offset away from
-    training seeds); the episodes go to ``out``. Rerunning continues a cut evaluation."""
+    training seeds), the lip probed on ``seal_surface`` (``SealParams.surface``); the episodes
+    go to ``out``. Rerunning continues a cut evaluation."""
     resume = (out / "collection.json").exists()
     timed = _Timed(policy, out / "decisions.json", resume)
     # The policy's identity is part of what a resumed evaluation must match, so that episodes of
     # one model are never counted as another's.
     config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,
                            policy=policy_identity(policy, name), created=EVAL_CREATED,
-                           resume=resume)  # fmt: skip
+                           cup=CupConfig(seal=SealParams(surface=seal_surface)), resume=resume)  # fmt: skip
     collect(config, policy=timed)
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
     guesses, guess_successes = 0, 0

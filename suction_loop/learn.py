@@ -17,7 +17,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from sim_collect import CollectConfig, collect
+from sim_collect import CollectConfig, CupConfig, SealParams, collect
 from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
 from suction_data.dataset import BuildConfig, build_dataset
@@ -273,6 +273,7 @@ def _round(
         folder = rd / "collect"
         cfg = CollectConfig(out=folder, picks=picks, objects=config.objects, seed=config.seed * 1000 + r,
                             rearrange_every=config.rearrange_every, created=config.created,
+                            cup=CupConfig(seal=SealParams(surface=config.seal_surface)),
                             resume=(folder / "collection.json").exists())  # fmt: skip
 
         def tick(pr: Any) -> None:
@@ -320,7 +321,8 @@ def _round(
 
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
-                                 picks=config.test_picks, seed=r, out=rd / "test")  # fmt: skip
+                                 picks=config.test_picks, seed=r, out=rd / "test",
+                                 seal_surface=config.seal_surface)  # fmt: skip
         return result.to_json()
 
     test = _stage(state, f"r{r:02d}.test", do_test, progress)
@@ -378,7 +380,8 @@ def _final(
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
             policy = make_eval_policy(name, last / "sgpa", last / "fre", **config.detector_kw())
             return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
-                                   out=run / "final" / side / name).to_json()  # fmt: skip
+                                   out=run / "final" / side / name,
+                                   seal_surface=config.seal_surface).to_json()  # fmt: skip
 
         results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
     write_results([PolicyResult.from_json(r) for r in results], run / "final", "Final test")

@@ -300,7 +300,11 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 11 had no clearance rule.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 11").replace("max_obstacle_mm = 10.0\n", ""))
     assert from_toml(path) == dataclasses.replace(config, max_obstacle_mm=None) and config.max_obstacle_mm == 10.0
-    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0}):
+    # Version 12's runs were judged with the lip probed on the objects' collision shapes.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 12").replace('seal_surface = "visual"\n', ""))
+    assert from_toml(path) == dataclasses.replace(config, seal_surface="collision") and config.seal_surface == "visual"
+    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
+                {"seal_surface": "hull"}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -741,6 +745,8 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert fre[1]["train"]["keep"] == "best-region" and "val_first_label" in summary["rounds"][1]["fre"]["best"]
     policies = {p.parent.relative_to(run).as_posix(): json.loads(p.read_text())["config"]["policy"]
                 for p in run.glob("**/collection.json")}  # fmt: skip
+    surfaces = {json.loads(p.read_text())["config"]["cup"]["seal"]["surface"] for p in run.glob("**/collection.json")}
+    assert surfaces == {"visual"}  # every collection and test of the run probes the rendered surface
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
                               "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
@@ -786,6 +792,10 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
     assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0] and seen[0].max_obstacle_mm == 10.0
+    assert seen[0].seal_surface == "visual"
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--seal-surface", "collision", "--out", str(tmp_path / "hull")])
+    assert e.value.code == 0 and seen[-1].seal_surface == "collision"
     # The clearance rule: a height, or 0 for off (None in learn.toml).
     for value, expected in (("12", 12.0), ("0", None)):
         with pytest.raises(SystemExit) as e:

@@ -12,8 +12,10 @@ import pytest
 from helpers import cube_stl
 from sim_collect import seal
 from sim_collect.collector import COLLECTION_FILE, CollectConfig, collect, episode_finished, worker_budget
+from sim_collect.cup import CupConfig
 from sim_collect.errors import CatalogError, SimulationError
 from sim_collect.scene import SceneConfig
+from sim_collect.seal import SealParams
 from suction_data.episode import read_episode
 from suction_data.errors import ConfigError, SuctionError
 
@@ -112,6 +114,23 @@ def test_resume_refuses_other_options(tmp_path):
         collect(small(out, picks=4))
     manifest = json.loads((out / COLLECTION_FILE).read_text())
     assert manifest["config"]["seed"] == 7 and manifest["created"] == CREATED
+
+
+def test_resume_keeps_one_seal_surface_and_reads_older_collections_as_collision(tmp_path):
+    out = tmp_path / "run"
+    collision = CupConfig(seal=SealParams(surface="collision"))
+    collect(small(out, picks=4))
+    with pytest.raises(ConfigError, match=r"visual surface .* not the collision one"):
+        collect(small(out, picks=4, cup=collision, resume=True))
+    episode = read_episode(sorted(out.glob("*.mcap"))[0])
+    assert json.loads(episode.meta.extra["seal_params"])["surface"] == "visual"
+    # A collection from before the option has no surface: its lip was probed on collision shapes.
+    manifest = json.loads((out / COLLECTION_FILE).read_text())
+    del manifest["config"]["cup"]["seal"]["surface"]
+    (out / COLLECTION_FILE).write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match=r"collision surface .* --seal-surface collision"):
+        collect(small(out, picks=4, resume=True))
+    assert collect(small(out, picks=4, cup=collision, resume=True)).resumed_picks == 4
 
 
 def test_resume_refuses_another_depth_unit_or_changed_catalog_files(tmp_path):
