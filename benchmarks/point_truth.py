@@ -2,7 +2,7 @@
 every point, not against a handful of picks.
 
     .venv/bin/python benchmarks/point_truth.py frames --out DIR [--frames 100] [--objects seen]
-    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.5]
+    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.0]
 
 ``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
@@ -29,7 +29,7 @@ count as passes. Prints Markdown and writes
 ``DIR/scores-slopeN.json`` (N: ``--max-slope``, the slope rule's threshold). ``score``'s defaults,
 60 degrees and the curvature and clearance rules off, are the detector's of when the benchmark was
 written (so that the commands in docs/benchmarks.md repeat their figures); pass ``--max-slope 40
---max-planarity 1.5 --max-obstacle 10`` for today's detector. ``detect``'s defaults are today's
+--max-planarity 1.0 --max-obstacle 10`` for today's detector. ``detect``'s defaults are today's
 detector's; its figures from before the sixteenth session repeat with ``--max-obstacle 0``.
 """
 
@@ -410,7 +410,7 @@ def main() -> None:
     sc.add_argument("--max-slope", type=float, default=60.0,
                     help="the slope rule, degrees (60, the default here; the detector's: 40)")  # fmt: skip
     sc.add_argument("--max-planarity", type=float, default=0.0,
-                    help="the curvature rule, mm (0, the default here: off; the detector's: 1.5)")
+                    help="the curvature rule, mm (0, the default here: off; the detector's: 1.0)")
     sc.add_argument("--max-obstacle", type=float, default=0.0,
                     help="the clearance rule, mm (0, the default here: off; the detector's: 10)")  # fmt: skip
     dt = sub.add_parser("detect", help="run the detector on the recorded frames, with retries")
@@ -422,7 +422,7 @@ def main() -> None:
     dt.add_argument("--max-slope", type=float, default=40.0, help="the detector's slope rule, degrees")
     dt.add_argument("--tries", type=int, default=3)
     dt.add_argument(
-        "--max-planarity", type=float, default=1.5, help="the detector's curvature rule, mm (0: off)"
+        "--max-planarity", type=float, default=1.0, help="the detector's curvature rule, mm (0: off)"
     )
     dt.add_argument("--max-obstacle", type=float, default=10.0, help="the detector's clearance rule, mm (0: off)")
     dt.add_argument("--name", default="", help="a label for the JSON file")

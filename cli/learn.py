@@ -211,7 +211,7 @@ def evaluate(
             help="The curvature rule: points where the cup's lip would stand more than this (mm) from "
             "flat are never picked; 0 turns it off."
         ),
-    ] = 1.5,
+    ] = 1.0,
     max_obstacle: Annotated[
         float,
         typer.Option(
@@ -286,8 +286,12 @@ def detect(
     ] = "surface-centre",
     max_slope: Annotated[float, typer.Option(help="The slope rule, degrees.")] = 40.0,
     max_planarity: Annotated[
-        float, typer.Option(help="The curvature rule: your cup's planarity tolerance, mm; 0 turns it off.")
-    ] = 1.5,
+        float,
+        typer.Option(
+            help="The curvature rule: the lip's largest predicted gap, mm (1.0 for a cup that conforms to 1.5: "
+            "the estimate runs low); 0 turns it off."
+        ),
+    ] = 1.0,
     max_obstacle: Annotated[
         float, typer.Option(help="The clearance rule: the highest obstacle within the cup's reach, mm; 0: off.")
     ] = 10.0,

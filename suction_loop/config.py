@@ -121,8 +121,11 @@ class LearnConfig:
     #: a point steeper than this under the cup is never picked.
     max_slope_deg: float = 40.0
     #: The detector's curvature rule, likewise (``TwoStepDetector.max_planarity_mm``; None: off): a
-    #: point where the cup's lip would stand more than this from flat is never picked.
-    max_planarity_mm: float | None = 1.5
+    #: point where the cup's lip would stand more than this from flat is never picked. 1.0 mm, below
+    #: the simulated cup's 1.5 mm: the rule's estimate runs a fifth to a quarter under the seal's
+    #: own measure, and at 1.0 the eighteenth session's networks held 405 of 450 seen picks
+    #: against 365 at 1.5 (docs/benchmarks.md).
+    max_planarity_mm: float | None = 1.0
     #: The detector's clearance rule, likewise (``TwoStepDetector.max_obstacle_mm``; None: off): a
     #: point with anything more than this higher within the cup's reach is never picked.
     max_obstacle_mm: float | None = 10.0

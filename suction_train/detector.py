@@ -107,7 +107,7 @@ class TwoStepDetector:
         compile: bool = False,
         max_batch: int | None = None,
         selection: str = "surface-centre",
-        max_planarity_mm: float | None = 1.5,
+        max_planarity_mm: float | None = 1.0,
         top_regions: int = 1,
         max_obstacle_mm: float | None = 10.0,
     ) -> None:

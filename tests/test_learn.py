@@ -238,7 +238,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # slopes over 60 degrees: old runs resume as they ran.
     assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
     without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
-    without_keep = without_keep.replace("max_planarity_mm = 1.5\n", "")
+    without_keep = without_keep.replace("max_planarity_mm = 1.0\n", "")
     path.write_text(without_keep.replace(CURRENT, "config_version = 3"))
     assert from_toml(path) == dataclasses.replace(
         config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
@@ -246,7 +246,7 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     )  # fmt: skip
     # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
     # before 6 had no curvature rule.
-    no_curvature = to_toml(config).replace("max_planarity_mm = 1.5\n", "")
+    no_curvature = to_toml(config).replace("max_planarity_mm = 1.0\n", "")
     path.write_text(no_curvature.replace(CURRENT, "config_version = 4"))
     in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
     assert from_toml(path) == in_region
@@ -850,7 +850,7 @@ def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
             main(base + extra)
         assert e.value.code in (0, None)
     assert seen == [
-        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.5, "max_obstacle_mm": 10.0,
+        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.0, "max_obstacle_mm": 10.0,
          "top_regions": 1},
         {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "max_obstacle_mm": None,
          "top_regions": 3},
