@@ -22,6 +22,11 @@ def test_collect_writes_episodes_and_reports(tmp_path):
     assert len(ep.attempts) == 4 and ep.meta.seed == 3
     again = runner.invoke(app, [*args, "--resume"])
     assert again.exit_code == 0 and "4 kept from before" in again.output
+    # The seal surface is part of what a resume must match, and a bad one is a clear error.
+    other = runner.invoke(app, [*args, "--resume", "--seal-surface", "collision"])
+    assert other.exit_code == 1 and "the lip was probed on the visual surface" in str(other.exception)
+    bad = runner.invoke(app, [*args[:2], str(tmp_path / "bad"), *args[3:], "--seal-surface", "hull"])
+    assert bad.exit_code == 1 and "seal surface must be 'visual' or 'collision'" in str(bad.exception)
 
 
 def test_collect_bad_catalog_is_one_line_error(tmp_path):
