@@ -90,13 +90,13 @@ def probe(
     as rendered (``surface="visual"``) or onto their collision shapes (``"collision"``)."""
     import pybullet as p
 
+    if surface not in seal.SURFACES:
+        raise ConfigError(f"seal surface must be 'visual' or 'collision', got {surface!r}")
     if surface == "visual":
         rendered = scene.rendered_surface()
         client, label = rendered.client, rendered.label
-    elif surface == "collision":
-        client, label = scene.client, scene.label
     else:
-        raise ConfigError(f"seal surface must be 'visual' or 'collision', got {surface!r}")
+        client, label = scene.client, scene.label
 
     offsets = seal.ring_offsets(radius_m, samples)
     starts = np.zeros((samples + 1, 3))

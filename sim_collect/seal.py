@@ -52,6 +52,10 @@ OUTCOMES = (HELD, *SEAL_CHECKS, *WRENCH_CHECKS, DROPPED)
 GRAVITY = 9.81
 
 
+#: What the lip's rays may hit (``SealParams.surface``).
+SURFACES = ("visual", "collision")
+
+
 @dataclass(frozen=True)
 class SealParams:
     """Every threshold of the seal and wrench model (SI units; see ``docs/suction-model.md``)."""
@@ -84,7 +88,7 @@ class SealParams:
     break_steps: int = 3
 
     def __post_init__(self) -> None:
-        if self.surface not in ("visual", "collision"):
+        if self.surface not in SURFACES:
             raise ConfigError(f"seal surface must be 'visual' or 'collision', got {self.surface!r}")
         if self.ring_samples < 8:
             raise ConfigError(f"ring_samples must be at least 8, got {self.ring_samples}")

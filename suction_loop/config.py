@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from sim_collect.seal import SURFACES as SEAL_SURFACES
 from suction_data.dataset.fre import FRE_LABELS
 from suction_train.config import PRESETS as TRAIN_PRESETS
 from suction_train.errors import TrainError
@@ -160,7 +161,7 @@ class LearnConfig:
             "fre_max_frames": self.fre_max_frames is None or self.fre_max_frames >= 1,
             "fre_frames": self.fre_frames in ("recent", "spread"),
             "schedule": self.schedule in ("intended", "printed"),
-            "seal_surface": self.seal_surface in ("visual", "collision"),
+            "seal_surface": self.seal_surface in SEAL_SURFACES,
             "rearrange_every": self.rearrange_every >= 1,
             "explore_anywhere": 0 <= self.explore_anywhere <= 1,
             "seed": 0 <= self.seed < 1000,
