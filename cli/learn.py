@@ -99,6 +99,13 @@ def learn(
             "the cup's reach are never picked (default 10; 0 turns it off)."
         ),
     ] = None,
+    max_ring_gap: Annotated[
+        float | None,
+        typer.Option(
+            help="The detector's curvature rule on the depth at the cup's lip: points where the lip would "
+            "stand more than this (mm, past the depth's noise) from flat are never picked (default 1.5; 0: off)."
+        ),
+    ] = None,
     seal_surface: Annotated[
         str | None,
         typer.Option(
@@ -119,15 +126,18 @@ def learn(
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
                      fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
-                     seal_surface=seal_surface)  # fmt: skip
+                     max_ring_gap_mm=max_ring_gap or None, seal_surface=seal_surface)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)
         if max_obstacle == 0:
             config = replace(config, max_obstacle_mm=None)
+        if max_ring_gap == 0:
+            config = replace(config, max_ring_gap_mm=None)
     else:
         given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name is not None else [])
         given += ["max_obstacle_mm"] if max_obstacle == 0 else []
+        given += ["max_ring_gap_mm"] if max_ring_gap == 0 else []
         if given:
             # Silently ignoring them would run something other than what the command line says.
             raise TrainError(
@@ -219,6 +229,14 @@ def evaluate(
             "reach (its radius plus 4 mm) are never picked; 0 turns it off."
         ),
     ] = 10.0,
+    max_ring_gap: Annotated[
+        float,
+        typer.Option(
+            help="The curvature rule on the depth at the lip's circle (grooves the other rule smooths "
+            "away): points where it stands more than this (mm, past the depth's noise) from flat are never "
+            "picked; 0 turns it off."
+        ),
+    ] = 1.5,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -249,7 +267,8 @@ def evaluate(
             pol = make_eval_policy(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
                 selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
-                max_obstacle_mm=max_obstacle or None, top_regions=top_regions,
+                max_obstacle_mm=max_obstacle or None, max_ring_gap_mm=max_ring_gap or None,
+                top_regions=top_regions,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
@@ -295,6 +314,10 @@ def detect(
     max_obstacle: Annotated[
         float, typer.Option(help="The clearance rule: the highest obstacle within the cup's reach, mm; 0: off.")
     ] = 10.0,
+    max_ring_gap: Annotated[
+        float,
+        typer.Option(help="The curvature rule on the depth at the lip's circle, mm past the depth's noise; 0: off."),
+    ] = 1.5,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -305,7 +328,7 @@ def detect(
 
     det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
                       max_planarity_mm=max_planarity or None, max_obstacle_mm=max_obstacle or None,
-                      top_regions=top_regions)  # fmt: skip
+                      max_ring_gap_mm=max_ring_gap or None, top_regions=top_regions)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

@@ -28,7 +28,8 @@ from suction_train.selection import SELECTIONS
 #: keep its epoch of least MSE ("attempt", "best"). 11 added ``fre_frames``; older files label the
 #: newest frames ("recent"). 12 added ``max_obstacle_mm``; older files have no clearance rule.
 #: 13 added ``seal_surface``; older files' runs were judged on the collision shapes ("collision").
-CONFIG_VERSION = 13
+#: 14 added ``max_ring_gap_mm``; older files have no curvature rule on the lip's circle.
+CONFIG_VERSION = 14
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,11 @@ class LearnConfig:
     #: The detector's clearance rule, likewise (``TwoStepDetector.max_obstacle_mm``; None: off): a
     #: point with anything more than this higher within the cup's reach is never picked.
     max_obstacle_mm: float | None = 10.0
+    #: The detector's curvature rule on the depth at the lip's circle, likewise
+    #: (``TwoStepDetector.max_ring_gap_mm``; None: off): the quadric of ``max_planarity_mm`` smooths
+    #: away narrow grooves (a Rubik's cube's), which this reads. 1.5 mm, the simulated cup's own
+    #: tolerance: the measure is the depth's, less its noise.
+    max_ring_gap_mm: float | None = 1.5
     #: The two-step detector's search, likewise (``TwoStepDetector.top_regions``): SGPA-Net scores
     #: FRE-Net's best K regions and picks in the one with the best kernel score. 1 is the paper's.
     top_regions: int = 1
@@ -171,6 +177,7 @@ class LearnConfig:
             "max_slope_deg": 0 < self.max_slope_deg < 90,
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
             "max_obstacle_mm": self.max_obstacle_mm is None or self.max_obstacle_mm > 0,
+            "max_ring_gap_mm": self.max_ring_gap_mm is None or self.max_ring_gap_mm > 0,
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
@@ -207,7 +214,7 @@ class LearnConfig:
         its greedy picks, round tests, final tests, and benchmarks that rebuild them."""
         return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
                 "max_planarity_mm": self.max_planarity_mm, "max_obstacle_mm": self.max_obstacle_mm,
-                "top_regions": self.top_regions}  # fmt: skip
+                "max_ring_gap_mm": self.max_ring_gap_mm, "top_regions": self.top_regions}  # fmt: skip
 
 
 def _demo() -> LearnConfig:
@@ -309,6 +316,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("max_obstacle_mm", None)  # before the option, no clearance rule
     if version < 13:
         data.setdefault("seal_surface", "collision")  # before the option, rays hit collision shapes
+    if version < 14:
+        data.setdefault("max_ring_gap_mm", None)  # before the option, the quadric's rule alone
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

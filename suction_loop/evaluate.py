@@ -20,7 +20,7 @@ import numpy as np
 from sim_collect import CollectConfig, CupConfig, SealParams, collect
 from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
-from suction_data.dataset.point_rules import OBSTACLE_PIXELS
+from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
@@ -175,6 +175,9 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append(f"max_slope={rules.max_slope_deg:g}")
     if rules is not None and rules.max_planarity_mm is not None:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
+    if rules is not None and rules.max_ring_gap_mm is not None:
+        # The noise allowance names the rule's form, as the pixel count does the clearance rule's.
+        parts.append(f"max_ring_gap={rules.max_ring_gap_mm:g}-{RING_NOISE_SIGMAS:g}sd")
     if rules is not None and rules.max_obstacle_mm is not None:
         # The pixel count names the rule's form, so folders picked under the earlier one (the
         # single highest pixel) are not resumed as this one's.

@@ -110,6 +110,7 @@ class TwoStepDetector:
         max_planarity_mm: float | None = 1.0,
         top_regions: int = 1,
         max_obstacle_mm: float | None = 10.0,
+        max_ring_gap_mm: float | None = 1.5,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -159,9 +160,12 @@ class TwoStepDetector:
         #: 93-96 % of 120 frames with 40 against 77-92 % with 60 (docs/benchmarks.md).
         #: ``max_planarity_mm`` (None: off) rules out points where the cup's lip, on a quadric fitted
         #: to the depth under it, would stand further than that from flat (``PointRules.curved``;
-        #: 1.5 mm, the simulator's cup's tolerance): SGPA-Net had not learnt the banana's curve, and
-        #: on 120 static frames the rule lifted the two-step's passes per pick from 88.3 to 95.0 %,
-        #: and 150 real picks from 84.7 to 90.0 % (docs/benchmarks.md).
+        #: 1.0 mm, under the simulator's cup's 1.5 mm tolerance, since the quadric smooths a fifth to
+        #: a quarter of the gap away): SGPA-Net had not learnt the banana's curve, and on the
+        #: eighteenth session's networks the rule at 1.0 mm held 405 of 450 seen picks against 365 at
+        #: 1.5 (docs/benchmarks.md). ``max_ring_gap_mm`` (None: off) does the same on the depth read
+        #: at the lip's circle itself (``PointRules.ring_gap_m``), where grooves a quadric smooths
+        #: away still show: a Rubik's cube's failed 74 of 123 picks on them.
         #: ``max_obstacle_mm`` (None: off) rules out points where anything seen within the cup's
         #: reach (its lip's radius plus ``PointRules.clearance_mm``, 4 mm), across its approach, stands
         #: more than that above the point: the cup would come down on it first, and the lip lands on
@@ -177,6 +181,7 @@ class TwoStepDetector:
                 floor_margin_m,
                 max_planarity_mm=max_planarity_mm,
                 max_obstacle_mm=max_obstacle_mm,
+                max_ring_gap_mm=max_ring_gap_mm,
             )
         except SuctionError as exc:
             raise TrainError(f"detector: {exc}") from None

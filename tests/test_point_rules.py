@@ -247,3 +247,94 @@ def test_fre_labels_use_the_clearance_rule_only_when_the_build_asks() -> None:
         rule_out = point_rules_for(dataclasses.replace(config, floor_z=None), entry)
         assert rule_out is not None
         assert rule_out(_wall(0.192, 0.55), np.array([[500, 240], [480, 240]]), (0, 0)).tolist() == blocked
+
+
+def _grooved(width_px: int = 3, depth_m: float = 0.002) -> np.ndarray:
+    """A flat face at Z with a groove along v through the image's centre (a Rubik's cube's, a
+    box's seam), in the camera's 1 mm steps."""
+    depth = np.full((480, 640), Z, np.float64)
+    half = width_px // 2
+    depth[:, 320 - half : 320 - half + width_px] += depth_m
+    return (np.round(depth * 1000) / 1000).astype(np.float32)
+
+
+def test_the_ring_rule_sees_a_groove_the_quadric_smooths_away() -> None:
+    """A 3 mm wide, 2 mm deep groove under the cup's axis: the lip bridges it twice, 2 mm off its
+    plane. The quadric over the footprint bends a little towards it and predicts well under 1 mm;
+    the depth on the lip's own circle shows nearly all of it."""
+    rules = PointRules(max_ring_gap_mm=1.5)
+    axis = np.array([[320, 240]])
+    depth = _grooved()
+    assert rules.lip_gap_m(depth, CAMERA, axis)[0] < 0.0008
+    assert rules.ring_gap_m(depth, CAMERA, axis)[0] == pytest.approx(0.002, abs=0.0003)
+    assert rules.curved(depth, CAMERA, axis).tolist() == [True]
+    assert not PointRules(max_planarity_mm=1.0).curved(depth, CAMERA, axis).any()
+    # A shallow seam the lip conforms to (1 mm) passes, and so does the face away from the groove.
+    assert not rules.curved(_grooved(depth_m=0.001), CAMERA, axis).any()
+    assert rules.curved(depth, CAMERA, np.array([[360, 240]])).tolist() == [False]
+
+
+def test_the_ring_rule_measures_curvature_as_the_lip_does() -> None:
+    """On smooth cylinders the lip's circle read off the depth is the same geometry as the
+    quadric's: within 10 % of the true gap."""
+    rules = PointRules(max_ring_gap_mm=1.5)
+    axis = np.array([[320, 240]])
+    for radius in (0.012, 0.015, 0.030):
+        gap = rules.ring_gap_m(_cylinder(radius), CAMERA, axis)[0]
+        assert gap == pytest.approx(_true_gap(radius), rel=0.10), (radius, gap)
+
+
+def test_the_ring_rule_takes_the_depth_noise_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A flat face at 1.08 m seen by a D435 (3 mm of noise there, in 1 mm steps): the largest of 48
+    noisy readings stands off any plane by several millimetres, so without its noise term the rule
+    would rule out nearly every point; with it, next to none. A groove under that noise cannot be
+    seen, and the rule does not pretend to."""
+    from suction_data.dataset import point_rules
+
+    camera = Pinhole(615.0, 615.0, 320.0, 240.0)
+    rng = np.random.default_rng(0)
+    depth = np.round((1.08 + rng.normal(0, 0.003, (480, 640))) * 1000) / 1000
+    points = np.array([[u, v] for u in range(60, 600, 30) for v in range(60, 440, 30)])
+    rules = PointRules(max_ring_gap_mm=1.5)
+    assert rules.curved(depth.astype(np.float32), camera, points).mean() < 0.03
+    monkeypatch.setattr(point_rules, "RING_NOISE_SIGMAS", 0.0)
+    assert rules.curved(depth.astype(np.float32), camera, points).mean() > 0.9
+
+
+def test_the_ring_rule_is_off_by_default_judges_each_point_alone_and_joins_the_others() -> None:
+    depth = _grooved()
+    depth[:, 500:] = 0.75  # far floor beside the face
+    axis = np.array([[320, 240]])
+    rules = PointRules(max_ring_gap_mm=1.5)
+    batch = np.concatenate([axis, [[u, 240] for u in range(520, 640, 5)]])
+    assert rules.ring_gap_m(depth, CAMERA, batch)[0] == pytest.approx(
+        rules.ring_gap_m(depth, CAMERA, axis)[0]
+    )
+    assert not PointRules().blocked(depth, CAMERA, None, axis).any()
+    assert rules.blocked(depth, CAMERA, None, np.array([[320, 240], [360, 240], [560, 240]])).tolist() == [
+        True, False, False,
+    ]  # fmt: skip
+    holed = depth.copy()
+    holed[220:260, :] = np.nan  # the lip's circle half unseen: left to the other rules
+    assert np.isnan(rules.ring_gap_m(holed, CAMERA, axis))[0] and not rules.curved(holed, CAMERA, axis).any()
+    with pytest.raises(ConfigError, match="max_ring_gap_mm"):
+        PointRules(max_ring_gap_mm=-1.0)
+
+
+def test_fre_labels_use_the_ring_rule_only_when_the_build_asks() -> None:
+    from suction_data.dataset.build import point_rules_for
+    from suction_data.dataset.config import BuildConfig
+
+    off, on = BuildConfig(), BuildConfig(fre_max_ring_gap_mm=1.5)
+    assert "fre_max_ring_gap_mm" not in off.to_json() and on.to_json()["fre_max_ring_gap_mm"] == 1.5
+    assert BuildConfig.from_json(on.to_json()) == on and off.digest != on.digest
+    assert on.fre_label_rule.endswith("point rules, lip's circle under 1.5 mm (1 sd)")
+    entry = {"calibration": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,
+                             "extrinsics": np.eye(4).tolist()}, "cup_diameter_mm": 20.0}  # fmt: skip
+    for config, blocked in ((off, False), (on, True)):
+        rule_out = point_rules_for(config, entry)
+        assert rule_out is not None and rule_out(_grooved(), np.array([[320, 240]]), (0, 0)).tolist() == [
+            blocked
+        ]
+    with pytest.raises(ConfigError, match="fre_max_ring_gap_mm"):
+        BuildConfig(fre_max_ring_gap_mm=0.0)

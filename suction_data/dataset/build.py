@@ -244,6 +244,7 @@ def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[...,
         percentile=config.gradient_percentile,
         max_planarity_mm=config.fre_max_planarity_mm,
         max_obstacle_mm=config.fre_max_obstacle_mm,
+        max_ring_gap_mm=config.fre_max_ring_gap_mm,
     )
     camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
     extrinsics = np.asarray(cal["extrinsics"], np.float64)

@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Literal
 
 from suction_data.dataset.fre import FRE_LABELS
-from suction_data.dataset.point_rules import OBSTACLE_PIXELS
+from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
 from suction_data.errors import ConfigError
 from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 
@@ -33,6 +33,7 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "val_episodes": (),
     "fre_frame_every": 1,
     "fre_max_obstacle_mm": None,
+    "fre_max_ring_gap_mm": None,
 }
 
 
@@ -92,6 +93,9 @@ class BuildConfig:
     #: a point with something more than this higher within the cup's reach is not good (None: off,
     #: as the build's own default; the loop sets its detector's).
     fre_max_obstacle_mm: float | None = None
+    #: With ``fre_point_rules``, also the detector's curvature rule on the lip's circle
+    #: (``PointRules.max_ring_gap_mm``; None: off, as the build's own default).
+    fre_max_ring_gap_mm: float | None = None
     #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
     #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked
     #: object or two, and labelling a frame costs thousands of SGPA patches: a stride spreads a
@@ -140,6 +144,8 @@ class BuildConfig:
             raise bad("fre_max_planarity_mm", "must be positive (or null: off)")
         if self.fre_max_obstacle_mm is not None and not self.fre_max_obstacle_mm > 0:
             raise bad("fre_max_obstacle_mm", "must be positive (or null: off)")
+        if self.fre_max_ring_gap_mm is not None and not self.fre_max_ring_gap_mm > 0:
+            raise bad("fre_max_ring_gap_mm", "must be positive (or null: off)")
         if not (isinstance(self.fre_frame_every, int) and self.fre_frame_every >= 1):
             raise bad("fre_frame_every", "must be an integer, at least 1")
         if self.row_group_rows < 1:
@@ -154,6 +160,8 @@ class BuildConfig:
             rules = ", point rules"
             if self.fre_max_planarity_mm is not None:
                 rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
+            if self.fre_max_ring_gap_mm is not None:
+                rules += f", lip's circle under {self.fre_max_ring_gap_mm:g} mm ({RING_NOISE_SIGMAS:g} sd)"
             if self.fre_max_obstacle_mm is not None:
                 # The pixel count names the rule's form: frames labelled before it are labelled again.
                 rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"

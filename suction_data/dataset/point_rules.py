@@ -35,6 +35,15 @@ from suction_data.geometry import PATCH_SIZE
 #: than the sensor's noise makes of a flat face and less than a neighbour's edge shows.
 OBSTACLE_PIXELS = 3
 
+#: Where ``ring_gap_m`` reads the lip's circle: 48 points, about a pixel apart at 1 m, so that a
+#: groove two pixels wide crosses at least one.
+RING_SAMPLES = 48
+#: How many of the footprint's noise deviations ``ring_gap_m`` takes off its measure. The largest
+#: of 48 medians of 9 noisy pixels lies about 1.3 pixel deviations off a flat face; one deviation
+#: with the rule's 1.5 mm keeps a D435's noise (2-3 mm at 1 m) from ruling out flat faces, and costs
+#: on a clean camera (1 mm steps, 0.3 mm) a third of a millimetre.
+RING_NOISE_SIGMAS = 1.0
+
 
 @dataclass(frozen=True)
 class Pinhole:
@@ -65,6 +74,9 @@ class PointRules:
     #: The lip's largest predicted distance from a plane, mm (the cup's compliance; the simulator's
     #: cup seals within 1.5 mm, ``SealParams.planarity_tol_m``).
     max_planarity_mm: float | None = None
+    #: The lip's largest distance from a plane read off the depth itself (``ring_gap_m``), mm: the
+    #: quadric's smoothing cannot see narrow grooves, this can. The simulated cup's 1.5 mm.
+    max_ring_gap_mm: float | None = None
     #: The clearance rule: a point is ruled out where anything seen within the lip's radius plus
     #: ``clearance_mm`` of it, across the cup's approach, stands more than this above it (mm). The
     #: cup comes down on that first: the lip lands on two objects (the simulator's ``gap``).
@@ -80,6 +92,8 @@ class PointRules:
             raise ConfigError(f"clearance_mm must be >= 0, got {self.clearance_mm}")
         if self.max_planarity_mm is not None and not self.max_planarity_mm > 0:
             raise ConfigError(f"max_planarity_mm must be positive, got {self.max_planarity_mm}")
+        if self.max_ring_gap_mm is not None and not self.max_ring_gap_mm > 0:
+            raise ConfigError(f"max_ring_gap_mm must be positive, got {self.max_ring_gap_mm}")
         if self.max_slope_deg is not None and not 0 < self.max_slope_deg < 90:
             raise ConfigError(f"max_slope_deg must be in (0, 90), got {self.max_slope_deg}")
         if self.floor_margin_m < 0:
@@ -126,52 +140,36 @@ class PointRules:
         those samples. Each point's verdict depends on its own pixels only, not on which other
         points are checked with it. The window is at most ``PATCH_SIZE`` px: a lip wider than that (a
         camera closer than about 0.4 m at 600 px focal length) is sampled past the fitted pixels."""
-        out = np.full(len(points), np.nan)
-        at, known = _known_depth(depth_m, points)
-        if not len(known):
-            return out
-        pts, z0 = points[known], at[known]
-        metres_per_px = z0 / ((camera.fx + camera.fy) / 2)
-        ring = self.cup_diameter_mm / 2000 / metres_per_px  # each point's lip radius, px
-        # A window that holds every point's footprint: pixels outside a point's own footprint
-        # weigh nothing, so its size changes no verdict (and the window units cancel out).
-        r = int(np.clip(np.ceil(1.15 * ring.max()), 2, PATCH_SIZE // 2))
-        side = 2 * r + 1
-        padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
-        windows = sliding_window_view(padded, (side, side))[pts[:, 1], pts[:, 0]].reshape(len(pts), -1)
-        # Pixel offsets in window units (|x| <= 1) keep the normal equations well conditioned.
-        dv, du = (g.ravel() / r for g in np.mgrid[-r : r + 1, -r : r + 1])
-        design = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)  # (P, 6)
-        rel = windows - z0[:, None]
-        with np.errstate(invalid="ignore"):
-            w = (np.hypot(du, dv)[None] * r <= 1.15 * ring[:, None]) & (np.abs(rel) < 0.01)
-        ok = w.sum(axis=1) >= 30
-        if not ok.any():
-            return out
-        wf, rel_ok = w[ok].astype(np.float64), np.where(w[ok], rel[ok], 0.0)
-        outer = (design[:, :, None] * design[:, None, :]).reshape(len(design), 36)
-        normal = (wf @ outer).reshape(-1, 6, 6) + 1e-9 * np.eye(6)
-        coef = np.linalg.solve(normal, (rel_ok @ design)[..., None])[..., 0]  # (m, 6)
-        t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
-        rho = (ring[ok] / r)[:, None]
-        x, y = rho * np.cos(t), rho * np.sin(t)  # (m, 24), window units
-        lip_z = coef[:, :1] + coef[:, 1:2] * x + coef[:, 2:3] * y + coef[:, 3:4] * x * x
-        lip_z = lip_z + coef[:, 4:5] * x * y + coef[:, 5:6] * y * y
-        scale = (r * metres_per_px[ok])[:, None]
-        lip = np.stack([x * scale, y * scale, lip_z], axis=2)  # (m, 24, 3), metres
-        lip = lip - lip.mean(axis=1, keepdims=True)
-        # The best plane's normal: the covariance's eigenvector of the smallest eigenvalue.
-        plane_normal = np.linalg.eigh(np.einsum("nkc,nkd->ncd", lip, lip))[1][:, :, 0]
-        out[known[ok]] = np.abs(np.einsum("nkc,nc->nk", lip, plane_normal)).max(axis=1)
-        return out
+        return _quadric_gap(len(points), _fit_footprints(depth_m, camera, points, self.cup_diameter_mm))
+
+    def ring_gap_m(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
+        """(N,) the lip's largest distance from a plane read off the depth on the lip's own
+        circle, less the footprint's noise, metres (NaN where too little of the circle or the
+        footprint has depth). ``lip_gap_m``'s quadric is smooth, so it cannot see a groove a few
+        pixels wide that the lip bridges (a Rubik's cube's, a box's seam): here the depth is read at
+        ``RING_SAMPLES`` points of the circle (the median of each one's 3 x 3 pixels, those within
+        1 cm of the point's depth), lifted into 3-D, and a plane fitted to them; the largest
+        distance from it, less ``RING_NOISE_SIGMAS`` times the depth's noise on the footprint (from
+        its pixels' second differences), is the measure. The noise
+        term keeps a noisy camera from reading its own noise as grooves: on a D435's 3 mm at 1 m, no
+        groove the cup cares about can be seen, and the rule then rules out next to nothing."""
+        fit = _fit_footprints(depth_m, camera, points, self.cup_diameter_mm)
+        return _ring_gap(depth_m, camera, points, fit)
 
     def curved(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
-        """(N,) True where the lip's predicted gap (``lip_gap_m``) exceeds ``max_planarity_mm``.
-        A point without enough depth is left to the other rules and the network."""
-        if self.max_planarity_mm is None or not len(points):
-            return np.zeros(len(points), bool)
+        """(N,) True where the lip's predicted gap (``lip_gap_m``) exceeds ``max_planarity_mm``,
+        or its gap on the depth itself (``ring_gap_m``) exceeds ``max_ring_gap_mm``. A point
+        without enough depth is left to the other rules and the network."""
+        out = np.zeros(len(points), bool)
+        if not len(points) or (self.max_planarity_mm is None and self.max_ring_gap_mm is None):
+            return out
+        fit = _fit_footprints(depth_m, camera, points, self.cup_diameter_mm)  # one fit for both
         with np.errstate(invalid="ignore"):
-            return self.lip_gap_m(depth_m, camera, points) > self.max_planarity_mm / 1000
+            if self.max_planarity_mm is not None:
+                out |= _quadric_gap(len(points), fit) > self.max_planarity_mm / 1000
+            if self.max_ring_gap_mm is not None:
+                out |= _ring_gap(depth_m, camera, points, fit) > self.max_ring_gap_mm / 1000
+        return out
 
     def obstacle_m(
         self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
@@ -271,9 +269,131 @@ class PointRules:
         out = self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
         if self.max_obstacle_mm is not None and not out.all():
             out[~out] = self.obstructed(depth_m, camera, extrinsics, points[~out])
-        if self.max_planarity_mm is not None and not out.all():
+        if (self.max_planarity_mm is not None or self.max_ring_gap_mm is not None) and not out.all():
             out[~out] = self.curved(depth_m, camera, points[~out])
         return out
+
+
+@dataclass(frozen=True)
+class _Footprints:
+    """Quadrics fitted to the cup's footprints at the points that have enough depth there."""
+
+    #: Which of the points were fitted.
+    index: np.ndarray
+    #: (m,) each one's depth, its lip's radius in pixels, and metres per pixel at its depth.
+    z0: np.ndarray
+    ring_px: np.ndarray
+    metres_per_px: np.ndarray
+    #: The window's half size, px; ``coef`` is in its units (offsets / half) and relative to z0.
+    half: int
+    coef: np.ndarray
+    #: (m,) the depth's noise over the footprint, metres: the scaled median absolute deviation of
+    #: its pixels' second differences (whose variance is six times a pixel's).
+    noise_m: np.ndarray
+
+
+def _fit_footprints(
+    depth_m: np.ndarray, camera: Pinhole, points: np.ndarray, cup_diameter_mm: float
+) -> _Footprints | None:
+    """The quadric of ``PointRules.lip_gap_m`` at each point (None when no point has enough depth)."""
+    at, known = _known_depth(depth_m, points)
+    if not len(known):
+        return None
+    pts, z0 = points[known], at[known]
+    metres_per_px = z0 / ((camera.fx + camera.fy) / 2)
+    ring = cup_diameter_mm / 2000 / metres_per_px  # each point's lip radius, px
+    # A window that holds every point's footprint: pixels outside a point's own footprint
+    # weigh nothing, so its size changes no verdict (and the window units cancel out).
+    r = int(np.clip(np.ceil(1.15 * ring.max()), 2, PATCH_SIZE // 2))
+    side = 2 * r + 1
+    padded = np.pad(depth_m.astype(np.float64), r, constant_values=np.nan)
+    windows = sliding_window_view(padded, (side, side))[pts[:, 1], pts[:, 0]].reshape(len(pts), -1)
+    # Pixel offsets in window units (|x| <= 1) keep the normal equations well conditioned.
+    dv, du = (g.ravel() / r for g in np.mgrid[-r : r + 1, -r : r + 1])
+    design = np.stack([np.ones_like(du), du, dv, du * du, du * dv, dv * dv], axis=1)  # (P, 6)
+    rel = windows - z0[:, None]
+    with np.errstate(invalid="ignore"):
+        w = (np.hypot(du, dv)[None] * r <= 1.15 * ring[:, None]) & (np.abs(rel) < 0.01)
+    ok = w.sum(axis=1) >= 30
+    if not ok.any():
+        return None
+    wf, rel_ok = w[ok].astype(np.float64), np.where(w[ok], rel[ok], 0.0)
+    outer = (design[:, :, None] * design[:, None, :]).reshape(len(design), 36)
+    normal = (wf @ outer).reshape(-1, 6, 6) + 1e-9 * np.eye(6)
+    coef = np.linalg.solve(normal, (rel_ok @ design)[..., None])[..., 0]  # (m, 6)
+    # The noise from second differences of neighbouring pixels, along rows and columns: a slope
+    # or a curve the size of an object's adds next to nothing to them, a groove's edges a minority.
+    # (The quadric's residuals would count its misfit to a groove as noise.)
+    near = np.where(w[ok], windows[ok], np.nan).reshape(-1, side, side)
+    second = np.concatenate(
+        [
+            (near[:, :, :-2] - 2 * near[:, :, 1:-1] + near[:, :, 2:]).reshape(len(near), -1),
+            (near[:, :-2, :] - 2 * near[:, 1:-1, :] + near[:, 2:, :]).reshape(len(near), -1),
+        ],
+        axis=1,
+    )
+    centre = row_nanpercentile(second, 50.0)
+    noise = 1.4826 * row_nanpercentile(np.abs(second - centre[:, None]), 50.0) / np.sqrt(6.0)
+    return _Footprints(known[ok], z0[ok], ring[ok], metres_per_px[ok], r, coef, noise)
+
+
+def _quadric_gap(n: int, fit: _Footprints | None) -> np.ndarray:
+    """(n,) ``PointRules.lip_gap_m`` from the points' fitted quadrics."""
+    out = np.full(n, np.nan)
+    if fit is None:
+        return out
+    t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    rho = (fit.ring_px / fit.half)[:, None]
+    x, y = rho * np.cos(t), rho * np.sin(t)  # (m, 24), window units
+    coef = fit.coef
+    lip_z = coef[:, :1] + coef[:, 1:2] * x + coef[:, 2:3] * y + coef[:, 3:4] * x * x
+    lip_z = lip_z + coef[:, 4:5] * x * y + coef[:, 5:6] * y * y
+    scale = (fit.half * fit.metres_per_px)[:, None]
+    out[fit.index] = _plane_gap(np.stack([x * scale, y * scale, lip_z], axis=2))
+    return out
+
+
+def _ring_gap(
+    depth_m: np.ndarray, camera: Pinhole, points: np.ndarray, fit: _Footprints | None
+) -> np.ndarray:
+    """(N,) ``PointRules.ring_gap_m`` at the points, given their fitted quadrics."""
+    out = np.full(len(points), np.nan)
+    if fit is None:
+        return out
+    clean = np.where(depth_m > 0, depth_m, np.nan).astype(np.float64)
+    pad = int(np.ceil(fit.ring_px.max())) + 1
+    padded = np.pad(clean, pad, constant_values=np.nan)
+    t = np.linspace(0, 2 * np.pi, RING_SAMPLES, endpoint=False)
+    pts = points[fit.index].astype(np.float64)
+    u = np.rint(pts[:, :1] + fit.ring_px[:, None] * np.cos(t)).astype(np.intp)  # (m, K)
+    v = np.rint(pts[:, 1:2] + fit.ring_px[:, None] * np.sin(t)).astype(np.intp)
+    near = np.stack(
+        [padded[v + pad + dv, u + pad + du] for dv in (-1, 0, 1) for du in (-1, 0, 1)], axis=2
+    )  # (m, K, 9)
+    z0 = fit.z0[:, None, None]
+    with np.errstate(invalid="ignore"):
+        near = np.where(np.abs(near - z0) < 0.01, near, np.nan)
+    z = row_nanpercentile(near.reshape(-1, 9), 50.0).reshape(near.shape[:2])  # (m, K)
+    known = np.isfinite(z)
+    ok = known.mean(axis=1) >= 0.75
+    if not ok.any():
+        return out
+    # Unknown samples (a quarter of the circle at most) take the known ones' centroid, which lies on
+    # their best plane: they change neither the plane nor the largest distance from it.
+    xyz = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=2)[ok]
+    centre = np.nanmean(xyz, axis=1, keepdims=True)
+    xyz = np.where(known[ok][..., None], xyz, centre)
+    gap = _plane_gap(xyz)
+    out[fit.index[ok]] = gap - RING_NOISE_SIGMAS * fit.noise_m[ok]
+    return out
+
+
+def _plane_gap(lip: np.ndarray) -> np.ndarray:
+    """(m,) the largest distance of each row of (m, K, 3) points from their best plane."""
+    lip = lip - lip.mean(axis=1, keepdims=True)
+    # The best plane's normal: the covariance's eigenvector of the smallest eigenvalue.
+    plane_normal = np.linalg.eigh(np.einsum("nkc,nkd->ncd", lip, lip))[1][:, :, 0]
+    return np.abs(np.einsum("nkc,nc->nk", lip, plane_normal)).max(axis=1)
 
 
 def _median_3x3(depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
