@@ -14,8 +14,8 @@ default), so the settings are the only difference. Reruns resume: finished evalu
 back from DIR/RUN/rRR/NAME/OBJECTS.
 
 Prints Markdown: success with its interval and the failures by outcome per variant; then, over
-each variant's picks, the curvature rule's predicted lip gap (``PointRules.lip_gap_m``) at the
-picked pixel against what the simulator measured there (``planarity_m``), for the picks that held
+each variant's picks, the curvature rules' measures of the lip's gap (``PointRules.lip_gap_m``,
+``ring_gap_m``) at the picked pixel against what the simulator measured there (``planarity_m``), for the picks that held
 and for the ``not_planar`` failures (what a stricter rule would catch and what it would cost); and
 the clearance rule's measure (``PointRules.obstacle_m``) at the picked pixel, by outcome.
 """
@@ -91,17 +91,19 @@ def evaluate(
 
 
 def pick_geometry(episodes: Path, cup_diameter_mm: float) -> dict[str, np.ndarray]:
-    """Per pick of the episodes: the curvature rule's predicted lip gap (mm), the simulator's
+    """Per pick of the episodes: the curvature rules' lip gaps (mm; the quadric's and the lip's
+    circle's, ``PointRules.lip_gap_m`` and ``ring_gap_m``), the simulator's
     planarity there (mm, NaN unless measured), the clearance rule's highest pixel in reach above
     the pick (mm, ``PointRules.obstacle_m``), and the outcome."""
     rules = PointRules(None, cup_diameter_mm, None, 0.01, max_planarity_mm=1.5, max_obstacle_mm=10.0)
-    rows: dict[str, list] = {"lip_gap": [], "planarity": [], "obstacle": [], "outcome": []}
+    rows: dict[str, list] = {"lip_gap": [], "ring_gap": [], "planarity": [], "obstacle": [], "outcome": []}
     for path in sorted(episodes.glob("*.mcap")):
         for a in read_episode(path).attempts:
             k, depth, pixel = a.frame.intrinsics, a.frame.depth.metres(), np.array([a.action.pixel])
             camera = Pinhole(k.fx, k.fy, k.cx, k.cy)
             pose = None if a.frame.extrinsics is None else a.frame.extrinsics.matrix
             rows["lip_gap"].append(rules.lip_gap_m(depth, camera, pixel)[0] * 1000)
+            rows["ring_gap"].append(rules.ring_gap_m(depth, camera, pixel)[0] * 1000)
             rows["obstacle"].append(rules.obstacle_m(depth, camera, pose, pixel)[0] * 1000)
             sim = a.sim
             rows["planarity"].append(sim.values.get("planarity_m", np.nan) * 1000 if sim else np.nan)
@@ -146,19 +148,19 @@ def main() -> None:
         for side in args.objects
     }
     med = lambda x: f"{np.nanmedian(x):.2f}" if len(x) else "-"  # noqa: E731
-    print(
-        "\nThe curvature rule's predicted lip gap at the picked pixel: median, and how many exceed each threshold.\n"
-    )
-    print(f"| variant | objects | picks | median predicted, held | median predicted, not_planar | "
-          f"simulator's planarity of not_planar (median) | held: {cols} | not_planar: {cols} |")  # fmt: skip
-    print("|---|---|---|---|---|---|" + "---|" * 2 * len(args.thresholds))
-    for (name, side), g in geometry.items():
-        o, pred = g["outcome"], g["lip_gap"]
-        held, bad = pred[o == "held"], pred[o == "not_planar"]
-        row = " | ".join(_share(held, t) for t in args.thresholds)
-        row2 = " | ".join(_share(bad, t) for t in args.thresholds)
-        print(f"| {name} | {side} | {len(o)} | {med(held)} | {med(bad)} | {med(g['planarity'][o == 'not_planar'])} "
-              f"| {row} | {row2} |")  # fmt: skip
+    for key, what in (("lip_gap", "The curvature rule's predicted lip gap (the quadric's)"),
+                      ("ring_gap", "The lip's gap on the depth at its circle, less the noise (``ring_gap_m``)")):  # fmt: skip
+        print(f"\n{what} at the picked pixel: median, and how many exceed each threshold.\n")
+        print(f"| variant | objects | picks | median, held | median, not_planar | "
+              f"simulator's planarity of not_planar (median) | held: {cols} | not_planar: {cols} |")  # fmt: skip
+        print("|---|---|---|---|---|---|" + "---|" * 2 * len(args.thresholds))
+        for (name, side), g in geometry.items():
+            o, pred = g["outcome"], g[key]
+            held, bad = pred[o == "held"], pred[o == "not_planar"]
+            row = " | ".join(_share(held, t) for t in args.thresholds)
+            row2 = " | ".join(_share(bad, t) for t in args.thresholds)
+            print(f"| {name} | {side} | {len(o)} | {med(held)} | {med(bad)} | {med(g['planarity'][o == 'not_planar'])} "
+                  f"| {row} | {row2} |")  # fmt: skip
     print(
         "\nThe clearance rule's highest pixel within the cup's reach above the picked pixel, by outcome (mm).\n"
     )

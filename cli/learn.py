@@ -71,6 +71,13 @@ def learn(
         str | None,
         typer.Option(help="FRE-Net's training augmentation: none (default, the paper's) or dihedral (flips, quarter turns)."),
     ] = None,
+    sgpa_augment: Annotated[
+        str | None,
+        typer.Option(
+            help="SGPA-Net's training augmentation: none (default, the paper's), colour (a random hue turn, "
+            "saturation and brightness per patch), dihedral, or dihedral+colour."
+        ),
+    ] = None,
     fre_val: Annotated[
         str | None,
         typer.Option(
@@ -124,7 +131,7 @@ def learn(
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
-                     top_regions=top_regions, fre_augment=fre_augment, fre_val=fre_val,
+                     top_regions=top_regions, fre_augment=fre_augment, sgpa_augment=sgpa_augment, fre_val=fre_val,
                      fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
                      max_ring_gap_mm=max_ring_gap or None, seal_surface=seal_surface)  # fmt: skip
     config = None

@@ -50,7 +50,7 @@ InitOpt = Annotated[
 ]
 AugmentOpt = Annotated[
     str | None,
-    typer.Option(help="none, or dihedral: each sample in one of its 8 flips and quarter turns, per epoch."),
+    typer.Option(help="none; dihedral (each sample in one of its 8 flips and quarter turns, per epoch); colour (a random hue turn, saturation and brightness); or dihedral+colour."),
 ]
 PretrainedOpt = Annotated[
     str | None,

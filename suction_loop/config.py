@@ -10,6 +10,7 @@ from typing import Any
 
 from sim_collect.seal import SURFACES as SEAL_SURFACES
 from suction_data.dataset.fre import FRE_LABELS
+from suction_train.config import AUGMENTS
 from suction_train.config import PRESETS as TRAIN_PRESETS
 from suction_train.errors import TrainError
 from suction_train.selection import SELECTIONS
@@ -28,7 +29,8 @@ from suction_train.selection import SELECTIONS
 #: keep its epoch of least MSE ("attempt", "best"). 11 added ``fre_frames``; older files label the
 #: newest frames ("recent"). 12 added ``max_obstacle_mm``; older files have no clearance rule.
 #: 13 added ``seal_surface``; older files' runs were judged on the collision shapes ("collision").
-#: 14 added ``max_ring_gap_mm``; older files have no curvature rule on the lip's circle.
+#: 14 added ``max_ring_gap_mm`` and ``sgpa_augment``; older files have no curvature rule on the lip's
+#: circle and train SGPA-Net on its patches as they are ("none").
 CONFIG_VERSION = 14
 
 
@@ -78,6 +80,10 @@ class LearnConfig:
     #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
     #: arrangements its frames come from; "none" is the paper's.
     fre_augment: str = "none"
+    #: SGPA-Net's, likewise: "colour" turns each patch's hue by a random angle and scales its
+    #: saturation and brightness, so that SGPA-Net cannot learn which colours failed (one colour is
+    #: one object in simulation) and carry that to new objects; "none" is the paper's.
+    sgpa_augment: str = "none"
     #: FRE-Net's validation frames: "attempt", a share of the training episodes' frames, which
     #: show the very bins it trains on; or "episode", a further episode of other arrangements
     #: (``fre_frame_plan``), which is what a new scene asks of it. With "attempt" its validation
@@ -181,7 +187,8 @@ class LearnConfig:
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
-            "fre_augment": self.fre_augment in ("none", "dihedral"),
+            "fre_augment": self.fre_augment in AUGMENTS,
+            "sgpa_augment": self.sgpa_augment in AUGMENTS,
             "fre_val": self.fre_val in ("attempt", "episode"),
             "fre_keep": self.fre_keep in ("best", "best-region", "last"),
         }
@@ -318,6 +325,7 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("seal_surface", "collision")  # before the option, rays hit collision shapes
     if version < 14:
         data.setdefault("max_ring_gap_mm", None)  # before the option, the quadric's rule alone
+        data.setdefault("sgpa_augment", "none")
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

@@ -341,7 +341,8 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
     start from round ``r - 1``'s network."""
     if task == "sgpa":
         name, epochs, warm_epochs = config.sgpa_preset, config.sgpa_epochs, config.sgpa_warm_epochs
-        extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep}
+        extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep,
+                 "augment": config.sgpa_augment}  # fmt: skip
     else:
         name, epochs, warm_epochs = config.fre_preset, config.fre_epochs, config.fre_warm_epochs
         extra = {"augment": config.fre_augment, "keep": config.fre_keep}

@@ -11,6 +11,8 @@ if TYPE_CHECKING:
     from suction_train.models import Task
 
 Precision = Literal["auto", "fp32", "bf16"]
+#: ``TrainConfig.augment``'s values.
+AUGMENTS = ("none", "dihedral", "colour", "dihedral+colour")
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,11 @@ class TrainConfig:
     init_from: str | None = None
     #: Training-time augmentation: "dihedral" shows each sample in one of its 8 flips and quarter
     #: turns, drawn per sample and epoch (a region's pickability does not change when the overhead
-    #: view is turned or mirrored); "none", the paper's. SGPA's dataset already holds 16 rotations.
-    augment: Literal["none", "dihedral"] = "none"
+    #: view is turned or mirrored); "colour" turns each sample's hue by a random angle and scales
+    #: its saturation and brightness (``data.colour_jitter``: a face's colour does not decide whether
+    #: it holds); "dihedral+colour" both; "none", the paper's. SGPA's dataset already holds 16
+    #: rotations.
+    augment: Literal["none", "dihedral", "colour", "dihedral+colour"] = "none"
 
     def __post_init__(self) -> None:
         # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
@@ -65,7 +70,7 @@ class TrainConfig:
             "num_workers": self.num_workers >= 0,
             "balance_classes": not (self.balance_classes and self.task == "fre"),
             "keep": self.keep in ("best", "last") or (self.keep == "best-region" and self.task == "fre"),
-            "augment": self.augment in ("none", "dihedral"),
+            "augment": self.augment in AUGMENTS,
         }
         for name, ok in checks.items():
             if not ok:

@@ -203,8 +203,10 @@ class ShardStream(IterableDataset):
             if self.shuffle:
                 perm = rng.permutation(len(target))
                 rgb, depth, target = rgb[perm], depth[perm], target[perm]
-            if self.augment == "dihedral":
+            if "dihedral" in self.augment.split("+"):
                 rgb, depth = dihedral(rgb, depth, rng)
+            if "colour" in self.augment.split("+"):
+                rgb = colour_jitter(rgb, rng)
             full = len(target) // self.batch_size * self.batch_size
             cut = len(target) if last else full
             for s in range(0, cut, self.batch_size):
@@ -215,6 +217,37 @@ class ShardStream(IterableDataset):
                 )
             buf = [(rgb[cut:], depth[cut:], target[cut:])] if cut < len(target) else []
             held = len(target) - cut
+
+
+#: ``colour_jitter``'s ranges: the saturation and brightness factors.
+SATURATION_RANGE = (0.6, 1.4)
+BRIGHTNESS_RANGE = (0.75, 1.25)
+
+
+def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Each sample of ``rgb`` (N, H, W, 3, uint8) with its hue turned by an angle drawn from the
+    whole circle (a rotation of the colours about the grey axis), its saturation and brightness
+    scaled by factors drawn from ``SATURATION_RANGE`` and ``BRIGHTNESS_RANGE``.
+
+    Why: simulated objects are one colour each, so colour names the object, and a network that
+    learns which colours failed (the banana's yellow, the walls' grey) carries that to new objects:
+    the eighteenth session's SGPA-Net gave the flat top of an unseen wooden block a P(good) of 0.00
+    to 0.07, and 0.4 to 1.0 once the same pixels were repainted blue; the block then failed on
+    shear at the ends of its face. Turning the hue keeps every edge and shading, not the colour."""
+    n = len(rgb)
+    theta = rng.uniform(-np.pi, np.pi, n)
+    sat = rng.uniform(*SATURATION_RANGE, n)
+    gain = rng.uniform(*BRIGHTNESS_RANGE, n)
+    # Rodrigues' rotation about the unit grey axis a: R = cI + s[a]x + (1 - c) a a^T.
+    a = np.full(3, 1 / np.sqrt(3))
+    cross = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    c, s = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+    rot = c * np.eye(3) + s * cross + (1 - c) * np.outer(a, a)  # (N, 3, 3)
+    x = rgb.astype(np.float32)
+    grey = x.mean(axis=-1, keepdims=True)
+    chroma = np.einsum("nij,nhwj->nhwi", rot.astype(np.float32), x - grey)
+    out = gain[:, None, None, None] * (grey + sat[:, None, None, None] * chroma)
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
 def dihedral(rgb: np.ndarray, depth: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

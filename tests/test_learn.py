@@ -304,10 +304,11 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 12").replace('seal_surface = "visual"\n', ""))
     assert from_toml(path) == dataclasses.replace(config, seal_surface="collision") and config.seal_surface == "visual"
     # Version 13 had the quadric's curvature rule alone.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 13").replace("max_ring_gap_mm = 1.5\n", ""))
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 13").replace("max_ring_gap_mm = 1.5\n", "")
+                    .replace('sgpa_augment = "none"\n', ""))  # fmt: skip
     assert from_toml(path) == dataclasses.replace(config, max_ring_gap_mm=None) and config.max_ring_gap_mm == 1.5
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
-                {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}):  # fmt: skip
+                {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -789,7 +790,7 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral",
+              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral", "--sgpa-augment", "colour",
               "--fre-val", "episode", "--fre-keep", "best-region", "--fre-frames", "spread",
               "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
@@ -797,7 +798,7 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
     fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
-    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "none"
+    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "colour"
     assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0] and seen[0].max_obstacle_mm == 10.0
     assert seen[0].seal_surface == "visual"

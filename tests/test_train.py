@@ -117,6 +117,39 @@ def test_dihedral_shows_each_sample_in_one_of_its_eight_views() -> None:
     assert out.shape == (200, 4, 6) and len({d.tobytes() for d in out}) == 4
 
 
+def test_colour_jitter_turns_hues_and_keeps_greys_and_edges() -> None:
+    """A colour goes round the whole hue circle; a grey stays grey (only its brightness changes);
+    an edge between two colours stays an edge."""
+    from suction_train.data import BRIGHTNESS_RANGE, colour_jitter
+
+    tan = np.zeros((400, 2, 2, 3), np.uint8)
+    tan[..., :] = (190, 150, 100)  # the wooden block's colour, about
+    out = colour_jitter(tan, np.random.default_rng(0)).astype(int)[:, 0, 0]
+    assert (out[:, 2] > out[:, 0]).mean() > 0.3 and (out[:, 1] > out[:, 0]).mean() > 0.3  # bluer, greener
+    assert len({tuple(c // 16) for c in out}) > 50
+    grey = np.full((200, 2, 2, 3), 128, np.uint8)
+    g = colour_jitter(grey, np.random.default_rng(1)).astype(int)[:, 0, 0]
+    assert (np.ptp(g, axis=1) <= 1).all()
+    assert 128 * BRIGHTNESS_RANGE[0] - 1 <= g.min() and g.max() <= 128 * BRIGHTNESS_RANGE[1] + 1
+    edge = np.zeros((50, 4, 4, 3), np.uint8)
+    edge[:, :, :2] = (200, 40, 40)
+    edge[:, :, 2:] = (40, 40, 200)
+    e = colour_jitter(edge, np.random.default_rng(2)).astype(int)
+    assert (np.abs(e[:, :, 1] - e[:, :, 2]).sum(axis=(1, 2)) > 100).all()
+    assert (e[:, :, 0] == e[:, :, 1]).all()  # one colour per sample: the same turn everywhere
+
+
+def test_colour_batches_keep_depth_and_targets(dataset: Path) -> None:
+    kw = dict(input_size=32, seed=3, shuffle_buffer=10**6)
+    plain = next(iter(ShardStream(dataset, "sgpa", "train", 64, **kw)))
+    aug = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="colour", **kw)))
+    both = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="dihedral+colour", **kw)))
+    assert torch.equal(plain[2], aug[2]) and torch.equal(plain[1], aug[1]) and torch.equal(plain[2], both[2])
+    assert not torch.equal(plain[0], aug[0]) and not torch.equal(plain[1], both[1])
+    with pytest.raises(TrainError, match="augment"):
+        preset("smoke", "sgpa", augment="hue")
+
+
 def test_augmented_batches_are_views_of_the_same_samples(dataset: Path) -> None:
     kw = dict(input_size=32, seed=3, shuffle_buffer=10**6)
     plain = next(iter(ShardStream(dataset, "sgpa", "train", 64, **kw)))
