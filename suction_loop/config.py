@@ -80,10 +80,12 @@ class LearnConfig:
     #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
     #: arrangements its frames come from; "none" is the paper's.
     fre_augment: str = "none"
-    #: SGPA-Net's, likewise: "colour" turns each patch's hue by a random angle and scales its
-    #: saturation and brightness, so that SGPA-Net cannot learn which colours failed (one colour is
-    #: one object in simulation) and carry that to new objects; "none" is the paper's.
-    sgpa_augment: str = "none"
+    #: SGPA-Net's, likewise: "colour" (the default) turns each patch's hue by a random angle and
+    #: scales its saturation and brightness, so that SGPA-Net cannot learn which colours failed (one
+    #: colour is one object in simulation) and carry that to new objects; "none" is the paper's. On
+    #: the eighteenth session's seed 0, retrained on its own data, unseen picks held 135 of 150
+    #: against 120 (docs/benchmarks.md).
+    sgpa_augment: str = "colour"
     #: FRE-Net's validation frames: "attempt", a share of the training episodes' frames, which
     #: show the very bins it trains on; or "episode", a further episode of other arrangements
     #: (``fre_frame_plan``), which is what a new scene asks of it. With "attempt" its validation

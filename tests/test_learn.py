@@ -303,10 +303,11 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 12's runs were judged with the lip probed on the objects' collision shapes.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 12").replace('seal_surface = "visual"\n', ""))
     assert from_toml(path) == dataclasses.replace(config, seal_surface="collision") and config.seal_surface == "visual"
-    # Version 13 had the quadric's curvature rule alone.
+    # Version 13 had the quadric's curvature rule alone, and trained SGPA-Net on its patches as they are.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 13").replace("max_ring_gap_mm = 1.5\n", "")
-                    .replace('sgpa_augment = "none"\n', ""))  # fmt: skip
-    assert from_toml(path) == dataclasses.replace(config, max_ring_gap_mm=None) and config.max_ring_gap_mm == 1.5
+                    .replace('sgpa_augment = "colour"\n', ""))  # fmt: skip
+    assert from_toml(path) == dataclasses.replace(config, max_ring_gap_mm=None, sgpa_augment="none")
+    assert (config.max_ring_gap_mm, config.sgpa_augment) == (1.5, "colour")
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
                 {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
@@ -790,7 +791,7 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
               "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral", "--sgpa-augment", "colour",
+              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral", "--sgpa-augment", "dihedral+colour",
               "--fre-val", "episode", "--fre-keep", "best-region", "--fre-frames", "spread",
               "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
@@ -798,7 +799,8 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
     assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
     fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
-    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "colour"
+    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "dihedral+colour"
+    assert learn_preset("cpu").sgpa_augment == "colour"
     assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
     assert from_toml(tmp_path / "run" / "learn.toml") == seen[0] and seen[0].max_obstacle_mm == 10.0
     assert seen[0].seal_surface == "visual"
