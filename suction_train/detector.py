@@ -165,7 +165,8 @@ class TwoStepDetector:
         #: eighteenth session's networks the rule at 1.0 mm held 405 of 450 seen picks against 365 at
         #: 1.5 (docs/benchmarks.md). ``max_ring_gap_mm`` (None: off) does the same on the depth read
         #: at the lip's circle itself (``PointRules.ring_gap_m``), where grooves a quadric smooths
-        #: away still show: a Rubik's cube's failed 74 of 123 picks on them.
+        #: away still show: a Rubik's cube's failed 74 of 123 picks on them, and this caught 60 of
+        #: those 74 for 7 of its 43 holds (docs/benchmarks.md).
         #: ``max_obstacle_mm`` (None: off) rules out points where anything seen within the cup's
         #: reach (its lip's radius plus ``PointRules.clearance_mm``, 4 mm), across its approach, stands
         #: more than that above the point: the cup would come down on it first, and the lip lands on
