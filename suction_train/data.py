@@ -232,7 +232,7 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     Why: simulated objects are one colour each, so colour names the object, and a network that
     learns which colours failed (the banana's yellow, the walls' grey) carries that to new objects:
     the eighteenth session's SGPA-Net gave the flat top of an unseen wooden block a P(good) of 0.00
-    to 0.07, and 0.4 to 1.0 once the same pixels were repainted blue; the block then failed on
+    to 0.07, and 0.46 to 1.00 once the same pixels were repainted blue; the block then failed on
     shear at the ends of its face. Turning the hue keeps every edge and shading, not the colour."""
     n = len(rgb)
     theta = rng.uniform(-np.pi, np.pi, n)

@@ -14,6 +14,8 @@ points the detector could take there):
   and the circle's largest distance from its best plane is the lip's predicted gap. A curved face
   (a banana, a can's side) fails the seal on planarity, and SGPA-Net's 32 px patch, relative depth
   and a few hundred labelled picks do not resolve the 1-2 mm this takes (docs/benchmarks.md).
+  A second measure reads the depth on the lip's circle itself, less the depth's noise: it sees
+  grooves a few pixels wide that the quadric smooths away (a Rubik's cube's).
 - **obstructed**: something seen within the cup's reach (the lip's radius and a margin) stands
   higher than a limit above the point, measured in 3-D along the cup's approach. The cup comes
   down on that neighbour first and its lip lands on two objects.
@@ -35,13 +37,13 @@ from suction_data.geometry import PATCH_SIZE
 #: than the sensor's noise makes of a flat face and less than a neighbour's edge shows.
 OBSTACLE_PIXELS = 3
 
-#: Where ``ring_gap_m`` reads the lip's circle: 48 points, about a pixel apart at 1 m, so that a
-#: groove two pixels wide crosses at least one.
+#: Where ``ring_gap_m`` reads the lip's circle: 48 points, under a pixel apart at 1 m (the 20 mm
+#: lip's circle is some 39 px round there), so that no groove a pixel wide falls between two.
 RING_SAMPLES = 48
 #: How many of the footprint's noise deviations ``ring_gap_m`` takes off its measure. The largest
 #: of 48 medians of 9 noisy pixels lies about 1.3 pixel deviations off a flat face; one deviation
-#: with the rule's 1.5 mm keeps a D435's noise (2-3 mm at 1 m) from ruling out flat faces, and costs
-#: on a clean camera (1 mm steps, 0.3 mm) a third of a millimetre.
+#: with the rule's 1.5 mm keeps a D435's noise (2-3 mm at 1 m) from ruling out flat faces (under 1 %
+#: of a flat face's points, 99 % with none). On a clean camera's 1 mm steps the estimate is near 0.
 RING_NOISE_SIGMAS = 1.0
 
 
@@ -150,9 +152,9 @@ class PointRules:
         ``RING_SAMPLES`` points of the circle (the median of each one's 3 x 3 pixels, those within
         1 cm of the point's depth), lifted into 3-D, and a plane fitted to them; the largest
         distance from it, less ``RING_NOISE_SIGMAS`` times the depth's noise on the footprint (from
-        its pixels' second differences), is the measure. The noise
-        term keeps a noisy camera from reading its own noise as grooves: on a D435's 3 mm at 1 m, no
-        groove the cup cares about can be seen, and the rule then rules out next to nothing."""
+        its pixels' second differences), is the measure. The noise term keeps a noisy camera from
+        reading its own noise as grooves: under a D435's 3 mm at 1 m no groove the cup cares about
+        can be seen, and the rule then rules out next to nothing."""
         fit = _fit_footprints(depth_m, camera, points, self.cup_diameter_mm)
         return _ring_gap(depth_m, camera, points, fit)
 
