@@ -30,7 +30,8 @@ DEFAULT_QUADRIC_MM, DEFAULT_RING_MM = 1.0, 1.5
 
 
 def picks(pattern: str, policy: str, cup_mm: float) -> dict[str, np.ndarray]:
-    """The quadric's and the circle's measures and the simulator's planarity, mm, one per pick."""
+    """The quadric's and the circle's measures and the simulator's planarity, mm, one per pick (a
+    measure is NaN where the depth does not allow it: the rule then leaves the point alone)."""
     rules = PointRules(cup_diameter_mm=cup_mm)
     rows: dict[str, list[float]] = {"quadric": [], "ring": [], "seal": []}
     for path in sorted(glob.glob(pattern, recursive=True)):
@@ -43,9 +44,7 @@ def picks(pattern: str, policy: str, cup_mm: float) -> dict[str, np.ndarray]:
             rows["quadric"].append(rules.lip_gap_m(depth, camera, pixel)[0] * 1000)
             rows["ring"].append(rules.ring_gap_m(depth, camera, pixel)[0] * 1000)
             rows["seal"].append(truth.values["planarity_m"] * 1000)
-    out = {key: np.array(values) for key, values in rows.items()}
-    ok = np.isfinite(out["quadric"]) & np.isfinite(out["ring"])
-    return {key: values[ok] for key, values in out.items()}
+    return {key: np.array(values) for key, values in rows.items()}
 
 
 def _catch_table(label: str, ruled: dict[str, np.ndarray], bad: np.ndarray) -> None:
@@ -70,12 +69,14 @@ def main() -> None:
     print(f"{len(meas)} {args.policy} picks")
     for name, label in (("quadric", "the quadric's prediction"), ("ring", "the lip's circle, less noise")):
         pred = got[name]
+        known = np.isfinite(pred)
         print(f"\n**{label}** (`{'lip_gap_m' if name == 'quadric' else 'ring_gap_m'}`): correlation with the "
-              f"simulator's {np.corrcoef(pred, meas)[0, 1]:.2f}\n")  # fmt: skip
+              f"simulator's {np.corrcoef(pred[known], meas[known])[0, 1]:.2f}; no measure at {(~known).sum()} "
+              "picks, which the rule leaves alone\n")  # fmt: skip
         print("| simulator's planarity | picks | measure, median | 10th / 90th percentile |")
         print("|---|---|---|---|")
         for lo, hi in ((0, 0.5), (0.5, 1), (1, 1.5), (1.5, 2), (2, 3), (3, np.inf)):
-            band = (meas >= lo) & (meas < hi)
+            band = (meas >= lo) & (meas < hi) & known
             if band.any():
                 p10, p50, p90 = np.percentile(pred[band], [10, 50, 90])
                 print(f"| {lo:g}-{hi:g} mm | {band.sum()} | {p50:.2f} mm | {p10:.2f} / {p90:.2f} mm |")

@@ -70,9 +70,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run", type=Path)
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument(
-        "--augment", nargs="+", default=["colour"], choices=[a for a in AUGMENTS if a != "none"]
-    )
+    # "none" too: a run whose SGPA-Net trained with colour (the default since learn.toml version 14)
+    # has its baseline in a retraining without it.
+    parser.add_argument("--augment", nargs="+", default=["colour"], choices=AUGMENTS)
     parser.add_argument("--detector", default="", help="KEY=VALUE,... over the run's detector settings")
     parser.add_argument("--objects", nargs="+", default=["seen", "unseen"], choices=["seen", "unseen"])
     parser.add_argument("--picks", type=int)

@@ -69,13 +69,13 @@ def learn(
     ] = None,
     fre_augment: Annotated[
         str | None,
-        typer.Option(help="FRE-Net's training augmentation: none (default, the paper's) or dihedral (flips, quarter turns)."),
+        typer.Option(help="FRE-Net's training augmentation: none (default, the paper's), dihedral (flips, quarter turns), colour or dihedral+colour."),
     ] = None,
     sgpa_augment: Annotated[
         str | None,
         typer.Option(
-            help="SGPA-Net's training augmentation: none (default, the paper's), colour (a random hue turn, "
-            "saturation and brightness per patch), dihedral, or dihedral+colour."
+            help="SGPA-Net's training augmentation: colour (default; a random hue turn, saturation and "
+            "brightness per patch), none (the paper's), dihedral, or dihedral+colour."
         ),
     ] = None,
     fre_val: Annotated[

@@ -296,22 +296,20 @@ def test_the_ring_rule_takes_the_depth_noise_off(monkeypatch: pytest.MonkeyPatch
     depth = np.round((1.08 + rng.normal(0, 0.003, (480, 640))) * 1000) / 1000
     points = np.array([[u, v] for u in range(60, 600, 30) for v in range(60, 440, 30)])
     rules = PointRules(max_ring_gap_mm=1.5)
-    assert rules.curved(depth.astype(np.float32), camera, points).mean() < 0.03
+    assert rules.curved(depth.astype(np.float32), camera, points).mean() < 0.015
     monkeypatch.setattr(point_rules, "RING_NOISE_SIGMAS", 0.0)
     assert rules.curved(depth.astype(np.float32), camera, points).mean() > 0.9
 
 
 def test_the_ring_rule_is_off_by_default_judges_each_point_alone_and_joins_the_others() -> None:
     depth = _grooved()
-    depth[:, 500:] = 0.75  # far floor beside the face
+    depth[:, 500:] = 0.3  # an object close to the camera beside the face: its points' lips are twice as wide
     axis = np.array([[320, 240]])
     rules = PointRules(max_ring_gap_mm=1.5)
     batch = np.concatenate([axis, [[u, 240] for u in range(520, 640, 5)]])
-    assert rules.ring_gap_m(depth, CAMERA, batch)[0] == pytest.approx(
-        rules.ring_gap_m(depth, CAMERA, axis)[0]
-    )
+    assert rules.ring_gap_m(depth, CAMERA, batch)[0] == rules.ring_gap_m(depth, CAMERA, axis)[0]
     assert not PointRules().blocked(depth, CAMERA, None, axis).any()
-    assert rules.blocked(depth, CAMERA, None, np.array([[320, 240], [360, 240], [560, 240]])).tolist() == [
+    assert rules.blocked(depth, CAMERA, None, np.array([[320, 240], [360, 240], [580, 240]])).tolist() == [
         True, False, False,
     ]  # fmt: skip
     holed = depth.copy()

@@ -136,7 +136,16 @@ def test_colour_jitter_turns_hues_and_keeps_greys_and_edges() -> None:
     edge[:, :, 2:] = (40, 40, 200)
     e = colour_jitter(edge, np.random.default_rng(2)).astype(int)
     assert (np.abs(e[:, :, 1] - e[:, :, 2]).sum(axis=(1, 2)) > 100).all()
-    assert (e[:, :, 0] == e[:, :, 1]).all()  # one colour per sample: the same turn everywhere
+    # One turn per sample, the same at every pixel: two colours a sample holds keep their angle on
+    # the hue circle (red and blue, 120 degrees apart; grey axis removed, in the plane it spans).
+    def hue(rgb: np.ndarray) -> np.ndarray:
+        c = rgb - rgb.mean(axis=-1, keepdims=True)
+        return np.degrees(np.arctan2(np.sqrt(3) * (c[..., 1] - c[..., 2]), 2 * c[..., 0] - c[..., 1] - c[..., 2]))
+
+    turn = (hue(e[:, 0, 0].astype(float)) - hue(e[:, 0, 3].astype(float))) % 360
+    before = (hue(edge[0, 0, 0].astype(float)) - hue(edge[0, 0, 3].astype(float))) % 360
+    assert np.abs((turn - before + 180) % 360 - 180).max() < 8  # up to rounding and clipping
+    assert len({round(float(h) / 30) for h in hue(e[:, 0, 0].astype(float))}) > 6  # while both go round
 
 
 def test_colour_batches_keep_depth_and_targets(dataset: Path) -> None:
@@ -146,6 +155,11 @@ def test_colour_batches_keep_depth_and_targets(dataset: Path) -> None:
     both = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="dihedral+colour", **kw)))
     assert torch.equal(plain[2], aug[2]) and torch.equal(plain[1], aug[1]) and torch.equal(plain[2], both[2])
     assert not torch.equal(plain[0], aug[0]) and not torch.equal(plain[1], both[1])
+    # "dihedral+colour" turns the hue too: its images are not mere flips and turns of the plain ones.
+    assert any(
+        not any(np.allclose(v, b) for v in _views(np.moveaxis(a, 0, -1)))
+        for a, b in zip(plain[0].numpy(), np.moveaxis(both[0].numpy(), 1, -1), strict=True)
+    )
     with pytest.raises(TrainError, match="augment"):
         preset("smoke", "sgpa", augment="hue")
 

@@ -38,7 +38,8 @@ from suction_data.geometry import PATCH_SIZE
 OBSTACLE_PIXELS = 3
 
 #: Where ``ring_gap_m`` reads the lip's circle: 48 points, under a pixel apart at 1 m (the 20 mm
-#: lip's circle is some 39 px round there), so that no groove a pixel wide falls between two.
+#: lip's circle is some 39 px round there), so that no groove two pixels wide falls between two. (A
+#: groove one pixel wide is a third of each 3 x 3 median and does not show.)
 RING_SAMPLES = 48
 #: How many of the footprint's noise deviations ``ring_gap_m`` takes off its measure. The largest
 #: of 48 medians of 9 noisy pixels lies about 1.3 pixel deviations off a flat face; one deviation
@@ -154,7 +155,13 @@ class PointRules:
         distance from it, less ``RING_NOISE_SIGMAS`` times the depth's noise on the footprint (from
         its pixels' second differences), is the measure. The noise term keeps a noisy camera from
         reading its own noise as grooves: under a D435's 3 mm at 1 m no groove the cup cares about
-        can be seen, and the rule then rules out next to nothing."""
+        can be seen, and the rule then rules out next to nothing. Limits: the noise estimate is
+        for noise independent from pixel to pixel (the simulator's D435 model); a real stereo
+        camera's noise is correlated over its matching window, which the estimate misses (3 mm
+        blurred over 3 x 3 pixels read as 1.2 mm, and 85 % of a flat face was ruled out), so check
+        the rule on your own frames. A groove one pixel wide does not show; a slot deeper than
+        1 cm drops out of the samples and reads as flat here (the slope rule sees its walls); a
+        footprint with no three known pixels in a row has no noise estimate and gives NaN."""
         fit = _fit_footprints(depth_m, camera, points, self.cup_diameter_mm)
         return _ring_gap(depth_m, camera, points, fit)
 
@@ -289,9 +296,25 @@ class _Footprints:
     #: The window's half size, px; ``coef`` is in its units (offsets / half) and relative to z0.
     half: int
     coef: np.ndarray
-    #: (m,) the depth's noise over the footprint, metres: the scaled median absolute deviation of
-    #: its pixels' second differences (whose variance is six times a pixel's).
-    noise_m: np.ndarray
+    #: (m, side, side) the footprint's depths, NaN outside it.
+    pixels: np.ndarray
+
+    def noise_m(self) -> np.ndarray:
+        """(m,) the depth's noise over each footprint, metres: the scaled median absolute deviation
+        of its pixels' second differences along rows and columns (whose variance is six times a
+        pixel's, for noise independent from pixel to pixel). A slope or an object-sized curve adds
+        next to nothing to them, and a groove's edges only a minority; the quadric's residuals
+        would count its misfit to a groove as noise. NaN where no three pixels in a row are known."""
+        near = self.pixels
+        second = np.concatenate(
+            [
+                (near[:, :, :-2] - 2 * near[:, :, 1:-1] + near[:, :, 2:]).reshape(len(near), -1),
+                (near[:, :-2, :] - 2 * near[:, 1:-1, :] + near[:, 2:, :]).reshape(len(near), -1),
+            ],
+            axis=1,
+        )
+        centre = row_nanpercentile(second, 50.0)
+        return 1.4826 * row_nanpercentile(np.abs(second - centre[:, None]), 50.0) / np.sqrt(6.0)
 
 
 def _fit_footprints(
@@ -323,20 +346,8 @@ def _fit_footprints(
     outer = (design[:, :, None] * design[:, None, :]).reshape(len(design), 36)
     normal = (wf @ outer).reshape(-1, 6, 6) + 1e-9 * np.eye(6)
     coef = np.linalg.solve(normal, (rel_ok @ design)[..., None])[..., 0]  # (m, 6)
-    # The noise from second differences of neighbouring pixels, along rows and columns: a slope
-    # or a curve the size of an object's adds next to nothing to them, a groove's edges a minority.
-    # (The quadric's residuals would count its misfit to a groove as noise.)
-    near = np.where(w[ok], windows[ok], np.nan).reshape(-1, side, side)
-    second = np.concatenate(
-        [
-            (near[:, :, :-2] - 2 * near[:, :, 1:-1] + near[:, :, 2:]).reshape(len(near), -1),
-            (near[:, :-2, :] - 2 * near[:, 1:-1, :] + near[:, 2:, :]).reshape(len(near), -1),
-        ],
-        axis=1,
-    )
-    centre = row_nanpercentile(second, 50.0)
-    noise = 1.4826 * row_nanpercentile(np.abs(second - centre[:, None]), 50.0) / np.sqrt(6.0)
-    return _Footprints(known[ok], z0[ok], ring[ok], metres_per_px[ok], r, coef, noise)
+    pixels = np.where(w[ok], windows[ok], np.nan).reshape(-1, side, side)
+    return _Footprints(known[ok], z0[ok], ring[ok], metres_per_px[ok], r, coef, pixels)
 
 
 def _quadric_gap(n: int, fit: _Footprints | None) -> np.ndarray:
@@ -386,7 +397,7 @@ def _ring_gap(
     centre = np.nanmean(xyz, axis=1, keepdims=True)
     xyz = np.where(known[ok][..., None], xyz, centre)
     gap = _plane_gap(xyz)
-    out[fit.index[ok]] = gap - RING_NOISE_SIGMAS * fit.noise_m[ok]
+    out[fit.index[ok]] = gap - RING_NOISE_SIGMAS * fit.noise_m()[ok]
     return out
 
 
