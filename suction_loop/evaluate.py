@@ -177,7 +177,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
     if rules is not None and rules.max_ring_gap_mm is not None:
         # The noise allowance names the rule's form, as the pixel count does the clearance rule's.
-        parts.append(f"max_ring_gap={rules.max_ring_gap_mm:g}-{RING_NOISE_SIGMAS:g}sd")
+        pits = "+pits" if rules.ring_pits else ""
+        parts.append(f"max_ring_gap={rules.max_ring_gap_mm:g}-{RING_NOISE_SIGMAS:g}sd{pits}")
     if rules is not None and rules.max_obstacle_mm is not None:
         # The pixel count names the rule's form, so folders picked under the earlier one (the
         # single highest pixel) are not resumed as this one's.

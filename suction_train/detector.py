@@ -111,6 +111,7 @@ class TwoStepDetector:
         top_regions: int = 1,
         max_obstacle_mm: float | None = 10.0,
         max_ring_gap_mm: float | None = 1.5,
+        ring_pits: bool = False,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -183,6 +184,7 @@ class TwoStepDetector:
                 max_planarity_mm=max_planarity_mm,
                 max_obstacle_mm=max_obstacle_mm,
                 max_ring_gap_mm=max_ring_gap_mm,
+                ring_pits=bool(ring_pits),
             )
         except SuctionError as exc:
             raise TrainError(f"detector: {exc}") from None

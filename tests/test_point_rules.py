@@ -301,6 +301,47 @@ def test_the_ring_rule_takes_the_depth_noise_off(monkeypatch: pytest.MonkeyPatch
     assert rules.curved(depth.astype(np.float32), camera, points).mean() > 0.9
 
 
+def _pitted(depth_m: float = 0.003, pitch_px: int = 19) -> np.ndarray:
+    """A flat face at Z with pits two pixels across on a square grid (where a Rubik's cube's
+    grooves, finer than a pixel, cross), in the camera's 1 mm steps."""
+    depth = np.full((480, 640), Z, np.float64)
+    for v in range(0, 480, pitch_px):
+        for u in range(0, 640, pitch_px):
+            depth[v : v + 2, u : u + 2] += depth_m
+    return (np.round(depth * 1000) / 1000).astype(np.float32)
+
+
+def test_the_ring_rule_reads_pits_with_the_third_deepest_pixel() -> None:
+    """A pit two pixels across on the lip's circle is four of a sample's nine pixels: the median
+    reads the face, the third-deepest the pit. With ``ring_pits`` the gap is the larger of the
+    two; a face without pits, and a point whose circle misses them, read the same either way."""
+    depth = _pitted()
+    plain, pits = PointRules(max_ring_gap_mm=1.5), PointRules(max_ring_gap_mm=1.5, ring_pits=True)
+    on_pit = np.array([[19 * 10 + 1 + 10, 19 * 10 + 1]])  # a pit 10 px (the lip's radius) to its left
+    assert plain.ring_gap_m(depth, CAMERA, on_pit)[0] < 0.0005
+    assert pits.ring_gap_m(depth, CAMERA, on_pit)[0] == pytest.approx(
+        0.003, rel=0.2
+    )  # the plane leans in a little
+    assert (plain.curved(depth, CAMERA, on_pit), pits.curved(depth, CAMERA, on_pit)) == ([False], [True])
+    flat = np.full((480, 640), Z, np.float32)
+    points = np.array([[u, v] for u in range(100, 540, 37) for v in range(100, 380, 41)])
+    assert (pits.ring_gap_m(flat, CAMERA, points) == plain.ring_gap_m(flat, CAMERA, points)).all()
+    # Only deeper pixels count: a bump two pixels across is the median's to see (it is not, here).
+    bumped = (2 * Z - _pitted()).astype(np.float32)
+    assert pits.ring_gap_m(bumped, CAMERA, on_pit)[0] < 0.0005
+
+
+def test_the_pit_reading_stands_depth_noise() -> None:
+    """The third-deepest of nine noisy pixels lies further off than their median, but by the same
+    on every sample, and no more scattered: under a D435's noise on a flat face the rule with
+    pits rules out about as few points as without."""
+    camera = Pinhole(615.0, 615.0, 320.0, 240.0)
+    rng = np.random.default_rng(0)
+    depth = (np.round((1.08 + rng.normal(0, 0.003, (480, 640))) * 1000) / 1000).astype(np.float32)
+    points = np.array([[u, v] for u in range(60, 600, 30) for v in range(60, 440, 30)])
+    assert PointRules(max_ring_gap_mm=1.5, ring_pits=True).curved(depth, camera, points).mean() < 0.03
+
+
 def test_the_ring_rule_is_off_by_default_judges_each_point_alone_and_joins_the_others() -> None:
     depth = _grooved()
     depth[:, 500:] = 0.3  # an object close to the camera beside the face: its points' lips are twice as wide

@@ -80,6 +80,10 @@ class PointRules:
     #: The lip's largest distance from a plane read off the depth itself (``ring_gap_m``), mm: the
     #: quadric's smoothing cannot see narrow grooves, this can. The simulated cup's 1.5 mm.
     max_ring_gap_mm: float | None = None
+    #: ``ring_gap_m`` also reads each sample's third-deepest pixel, not only its median, and takes
+    #: the larger gap: a pit two pixels across (where a Rubik's cube's grooves cross) holds four of
+    #: a sample's nine pixels, which the median does not show.
+    ring_pits: bool = False
     #: The clearance rule: a point is ruled out where anything seen within the lip's radius plus
     #: ``clearance_mm`` of it, across the cup's approach, stands more than this above it (mm). The
     #: cup comes down on that first: the lip lands on two objects (the simulator's ``gap``).
@@ -163,7 +167,12 @@ class PointRules:
         1 cm drops out of the samples and reads as flat here (the slope rule sees its walls); a
         footprint with no three known pixels in a row has no noise estimate and gives NaN."""
         fit = _fit_footprints(depth_m, camera, points, self.cup_diameter_mm)
-        return _ring_gap(depth_m, camera, points, fit)
+        return _ring_gap(depth_m, camera, points, fit, self._ring_percentiles)
+
+    @property
+    def _ring_percentiles(self) -> tuple[float, ...]:
+        """Which of each sample's pixels ``ring_gap_m`` reads: the median, and the third-deepest."""
+        return (50.0, 75.0) if self.ring_pits else (50.0,)
 
     def curved(self, depth_m: np.ndarray, camera: Pinhole, points: np.ndarray) -> np.ndarray:
         """(N,) True where the lip's predicted gap (``lip_gap_m``) exceeds ``max_planarity_mm``,
@@ -177,7 +186,10 @@ class PointRules:
             if self.max_planarity_mm is not None:
                 out |= _quadric_gap(len(points), fit) > self.max_planarity_mm / 1000
             if self.max_ring_gap_mm is not None:
-                out |= _ring_gap(depth_m, camera, points, fit) > self.max_ring_gap_mm / 1000
+                out |= (
+                    _ring_gap(depth_m, camera, points, fit, self._ring_percentiles)
+                    > self.max_ring_gap_mm / 1000
+                )
         return out
 
     def obstacle_m(
@@ -367,9 +379,15 @@ def _quadric_gap(n: int, fit: _Footprints | None) -> np.ndarray:
 
 
 def _ring_gap(
-    depth_m: np.ndarray, camera: Pinhole, points: np.ndarray, fit: _Footprints | None
+    depth_m: np.ndarray,
+    camera: Pinhole,
+    points: np.ndarray,
+    fit: _Footprints | None,
+    percentiles: tuple[float, ...] = (50.0,),
 ) -> np.ndarray:
-    """(N,) ``PointRules.ring_gap_m`` at the points, given their fitted quadrics."""
+    """(N,) ``PointRules.ring_gap_m`` at the points, given their fitted quadrics: the largest gap
+    over the samples read at each of ``percentiles`` of their 3 x 3 pixels (50: the median; 75: the
+    third-deepest of nine)."""
     out = np.full(len(points), np.nan)
     if fit is None:
         return out
@@ -386,7 +404,21 @@ def _ring_gap(
     z0 = fit.z0[:, None, None]
     with np.errstate(invalid="ignore"):
         near = np.where(np.abs(near - z0) < 0.01, near, np.nan)
-    z = row_nanpercentile(near.reshape(-1, 9), 50.0).reshape(near.shape[:2])  # (m, K)
+    flat = near.reshape(-1, 9)
+    gap = np.fmax.reduce(
+        np.stack(
+            [_circle_gap(camera, u, v, row_nanpercentile(flat, q).reshape(u.shape)) for q in percentiles]
+        )
+    )
+    ok = np.isfinite(gap)
+    out[fit.index[ok]] = gap[ok] - RING_NOISE_SIGMAS * fit.noise_m()[ok]
+    return out
+
+
+def _circle_gap(camera: Pinhole, u: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(m,) the largest distance from their best plane of the (m, K) samples ``z`` at pixels
+    (``u``, ``v``) lifted into 3-D; NaN where under 75 % of a circle is known."""
+    out = np.full(len(z), np.nan)
     known = np.isfinite(z)
     ok = known.mean(axis=1) >= 0.75
     if not ok.any():
@@ -396,8 +428,7 @@ def _ring_gap(
     xyz = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=2)[ok]
     centre = np.nanmean(xyz, axis=1, keepdims=True)
     xyz = np.where(known[ok][..., None], xyz, centre)
-    gap = _plane_gap(xyz)
-    out[fit.index[ok]] = gap - RING_NOISE_SIGMAS * fit.noise_m()[ok]
+    out[ok] = _plane_gap(xyz)
     return out
 
 
