@@ -113,6 +113,13 @@ def learn(
             "stand more than this (mm, past the depth's noise) from flat are never picked (default 1.5; 0: off)."
         ),
     ] = None,
+    ring_pits: Annotated[
+        bool | None,
+        typer.Option(
+            help="That rule also reads each lip sample's third-deepest pixel, for pits two pixels across "
+            "(default on)."
+        ),
+    ] = None,
     seal_surface: Annotated[
         str | None,
         typer.Option(
@@ -133,7 +140,7 @@ def learn(
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, sgpa_augment=sgpa_augment, fre_val=fre_val,
                      fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
-                     max_ring_gap_mm=max_ring_gap or None, seal_surface=seal_surface)  # fmt: skip
+                     max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, seal_surface=seal_surface)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)
@@ -244,6 +251,9 @@ def evaluate(
             "picked; 0 turns it off."
         ),
     ] = 1.5,
+    ring_pits: Annotated[
+        bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
+    ] = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -275,7 +285,7 @@ def evaluate(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
                 selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
                 max_obstacle_mm=max_obstacle or None, max_ring_gap_mm=max_ring_gap or None,
-                top_regions=top_regions,
+                ring_pits=ring_pits, top_regions=top_regions,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
@@ -325,6 +335,9 @@ def detect(
         float,
         typer.Option(help="The curvature rule on the depth at the lip's circle, mm past the depth's noise; 0: off."),
     ] = 1.5,
+    ring_pits: Annotated[
+        bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
+    ] = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -335,7 +348,7 @@ def detect(
 
     det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
                       max_planarity_mm=max_planarity or None, max_obstacle_mm=max_obstacle or None,
-                      max_ring_gap_mm=max_ring_gap or None, top_regions=top_regions)  # fmt: skip
+                      max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, top_regions=top_regions)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

@@ -31,7 +31,8 @@ from suction_train.selection import SELECTIONS
 #: 13 added ``seal_surface``; older files' runs were judged on the collision shapes ("collision").
 #: 14 added ``max_ring_gap_mm`` and ``sgpa_augment``; older files have no curvature rule on the lip's
 #: circle and train SGPA-Net on its patches as they are ("none").
-CONFIG_VERSION = 14
+#: 15 added ``ring_pits``; older files read the lip's circle with medians alone (False).
+CONFIG_VERSION = 15
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,9 @@ class LearnConfig:
     #: away narrow grooves (a Rubik's cube's), which this reads. 1.5 mm, the simulated cup's own
     #: tolerance: the measure is the depth's, less its noise.
     max_ring_gap_mm: float | None = 1.5
+    #: That rule also reads each sample's third-deepest pixel (``TwoStepDetector.ring_pits``): the
+    #: pits where a Rubik's cube's grooves cross are two pixels across, which the median misses.
+    ring_pits: bool = True
     #: The two-step detector's search, likewise (``TwoStepDetector.top_regions``): SGPA-Net scores
     #: FRE-Net's best K regions and picks in the one with the best kernel score. 1 is the paper's.
     top_regions: int = 1
@@ -223,7 +227,8 @@ class LearnConfig:
         its greedy picks, round tests, final tests, and benchmarks that rebuild them."""
         return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
                 "max_planarity_mm": self.max_planarity_mm, "max_obstacle_mm": self.max_obstacle_mm,
-                "max_ring_gap_mm": self.max_ring_gap_mm, "top_regions": self.top_regions}  # fmt: skip
+                "max_ring_gap_mm": self.max_ring_gap_mm, "ring_pits": self.ring_pits,
+                "top_regions": self.top_regions}  # fmt: skip
 
 
 def _demo() -> LearnConfig:
@@ -328,6 +333,8 @@ def from_toml(path: Path) -> LearnConfig:
     if version < 14:
         data.setdefault("max_ring_gap_mm", None)  # before the option, the quadric's rule alone
         data.setdefault("sgpa_augment", "none")
+    if version < 15:
+        data.setdefault("ring_pits", False)  # before the option, the circle's medians alone
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

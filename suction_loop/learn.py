@@ -360,7 +360,8 @@ def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildCon
     return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
                    fre_max_planarity_mm=config.max_planarity_mm,
                    fre_max_obstacle_mm=config.max_obstacle_mm,
-                   fre_max_ring_gap_mm=config.max_ring_gap_mm)  # fmt: skip
+                   fre_max_ring_gap_mm=config.max_ring_gap_mm,
+                   fre_ring_pits=config.ring_pits and config.max_ring_gap_mm is not None)  # fmt: skip
 
 
 def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:

@@ -308,6 +308,9 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
                     .replace('sgpa_augment = "colour"\n', ""))  # fmt: skip
     assert from_toml(path) == dataclasses.replace(config, max_ring_gap_mm=None, sgpa_augment="none")
     assert (config.max_ring_gap_mm, config.sgpa_augment) == (1.5, "colour")
+    # Version 14 read the lip's circle with medians alone.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 14").replace("ring_pits = true\n", ""))
+    assert from_toml(path) == dataclasses.replace(config, ring_pits=False) and config.ring_pits
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
                 {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
@@ -756,7 +759,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
                               "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_ring_gap=1.5-1sd "
+    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_ring_gap=1.5-1sd+pits "
                           "max_obstacle=10x3px")
                for v in detectors.values()), (
         detectors
@@ -766,9 +769,10 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
     assert fre_data["build_config"]["fre_max_planarity_mm"] == 2.5
     assert fre_data["build_config"]["fre_max_obstacle_mm"] == 10.0
-    assert fre_data["build_config"]["fre_max_ring_gap_mm"] == 1.5
+    assert fre_data["build_config"]["fre_max_ring_gap_mm"] == 1.5 and fre_data["build_config"]["fre_ring_pits"]
     assert fre_data["fre_label_model"]["rule"].endswith(
-        "point rules with lip under 2.5 mm, lip's circle under 1.5 mm (1 sd), nothing 10 mm higher in reach (3 px)"
+        "point rules with lip under 2.5 mm, lip's circle under 1.5 mm (1 sd) with pits, nothing 10 mm higher in "
+        "reach (3 px)"
     )
     assert (
         json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
@@ -820,6 +824,10 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
         assert e.value.code == 0 and seen[-1].max_ring_gap_mm == expected
         assert from_toml(tmp_path / f"ring{value}" / "learn.toml") == seen[-1]
     assert seen[0].max_ring_gap_mm == 1.5 and seen[0].detector_kw()["max_ring_gap_mm"] == 1.5
+    assert seen[0].ring_pits and seen[0].detector_kw()["ring_pits"]
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--no-ring-pits", "--out", str(tmp_path / "nopits")])
+    assert e.value.code == 0 and not seen[-1].ring_pits and not seen[-1].detector_kw()["ring_pits"]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--config", str(tmp_path / "obst0" / "learn.toml"), "--max-obstacle", "0",
               "--out", str(tmp_path / "b")])  # fmt: skip
@@ -862,13 +870,13 @@ def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
     base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
             "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
     for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3",
-                       "--max-obstacle", "0", "--max-ring-gap", "0"]):  # fmt: skip
+                       "--max-obstacle", "0", "--max-ring-gap", "0", "--no-ring-pits"]):  # fmt: skip
         with pytest.raises(SystemExit) as e:
             main(base + extra)
         assert e.value.code in (0, None)
     assert seen == [
         {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.0, "max_obstacle_mm": 10.0,
-         "max_ring_gap_mm": 1.5, "top_regions": 1},
+         "max_ring_gap_mm": 1.5, "ring_pits": True, "top_regions": 1},
         {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "max_obstacle_mm": None,
-         "max_ring_gap_mm": None, "top_regions": 3},
+         "max_ring_gap_mm": None, "ring_pits": False, "top_regions": 3},
     ]

@@ -377,3 +377,12 @@ def test_fre_labels_use_the_ring_rule_only_when_the_build_asks() -> None:
         ]
     with pytest.raises(ConfigError, match="fre_max_ring_gap_mm"):
         BuildConfig(fre_max_ring_gap_mm=0.0)
+    # Pits: left out of the config (and its digest) while off; on, they count and are named.
+    pits = BuildConfig(fre_max_ring_gap_mm=1.5, fre_ring_pits=True)
+    assert "fre_ring_pits" not in on.to_json() and pits.to_json()["fre_ring_pits"] is True
+    assert BuildConfig.from_json(pits.to_json()) == pits and pits.digest != on.digest
+    assert pits.fre_label_rule.endswith("lip's circle under 1.5 mm (1 sd) with pits")
+    on_pit = np.array([[19 * 10 + 1 + 10, 19 * 10 + 1]])
+    for config, blocked in ((on, False), (pits, True)):
+        rule_out = point_rules_for(config, entry)
+        assert rule_out is not None and rule_out(_pitted(), on_pit, (0, 0)).tolist() == [blocked]

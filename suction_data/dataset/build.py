@@ -245,6 +245,7 @@ def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[...,
         max_planarity_mm=config.fre_max_planarity_mm,
         max_obstacle_mm=config.fre_max_obstacle_mm,
         max_ring_gap_mm=config.fre_max_ring_gap_mm,
+        ring_pits=config.fre_ring_pits,
     )
     camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
     extrinsics = np.asarray(cal["extrinsics"], np.float64)

@@ -34,6 +34,7 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "fre_frame_every": 1,
     "fre_max_obstacle_mm": None,
     "fre_max_ring_gap_mm": None,
+    "fre_ring_pits": False,
 }
 
 
@@ -96,6 +97,9 @@ class BuildConfig:
     #: With ``fre_point_rules``, also the detector's curvature rule on the lip's circle
     #: (``PointRules.max_ring_gap_mm``; None: off, as the build's own default).
     fre_max_ring_gap_mm: float | None = None
+    #: That rule also reads pits two pixels across (``PointRules.ring_pits``; off, as the build's
+    #: own default).
+    fre_ring_pits: bool = False
     #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
     #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked
     #: object or two, and labelling a frame costs thousands of SGPA patches: a stride spreads a
@@ -162,6 +166,7 @@ class BuildConfig:
                 rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
             if self.fre_max_ring_gap_mm is not None:
                 rules += f", lip's circle under {self.fre_max_ring_gap_mm:g} mm ({RING_NOISE_SIGMAS:g} sd)"
+                rules += " with pits" if self.fre_ring_pits else ""
             if self.fre_max_obstacle_mm is not None:
                 # The pixel count names the rule's form: frames labelled before it are labelled again.
                 rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"
