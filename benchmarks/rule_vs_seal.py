@@ -11,7 +11,9 @@ itself, less the depth's noise (``PointRules.ring_gap_m``). Prints Markdown, for
 its median by band of the simulator's measure, and at each threshold the share of points the seal
 fails on planarity (over 1.5 mm) that it catches and of the others it rules out; then the same for
 the two together: either over its limit (the detector's default: quadric over 1.0 mm or circle
-over 1.5 mm), and the circle with the quadric at each threshold.
+over 1.5 mm), and the circle with the quadric at each threshold. The circle is read twice: with
+each sample's median alone, and with its third-deepest pixel as well (``PointRules.ring_pits``,
+the detector's default since the twentieth session; "circle with pits").
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ def picks(pattern: str, policy: str, cup_mm: float) -> dict[str, np.ndarray]:
     """The quadric's and the circle's measures and the simulator's planarity, mm, one per pick (a
     measure is NaN where the depth does not allow it: the rule then leaves the point alone)."""
     rules = PointRules(cup_diameter_mm=cup_mm)
-    rows: dict[str, list[float]] = {"quadric": [], "ring": [], "seal": []}
+    pits = PointRules(cup_diameter_mm=cup_mm, ring_pits=True)
+    rows: dict[str, list[float]] = {"quadric": [], "ring": [], "pits": [], "seal": []}
     for path in sorted(glob.glob(pattern, recursive=True)):
         for a in read_episode(path).attempts:
             truth = a.sim
@@ -43,6 +46,7 @@ def picks(pattern: str, policy: str, cup_mm: float) -> dict[str, np.ndarray]:
             camera, pixel = Pinhole(k.fx, k.fy, k.cx, k.cy), np.array([a.action.pixel])
             rows["quadric"].append(rules.lip_gap_m(depth, camera, pixel)[0] * 1000)
             rows["ring"].append(rules.ring_gap_m(depth, camera, pixel)[0] * 1000)
+            rows["pits"].append(pits.ring_gap_m(depth, camera, pixel)[0] * 1000)
             rows["seal"].append(truth.values["planarity_m"] * 1000)
     return {key: np.array(values) for key, values in rows.items()}
 
@@ -67,10 +71,12 @@ def main() -> None:
         raise SystemExit(f"no {args.policy} picks with a measured ring in {args.episodes}")
     bad = meas > SEAL_TOLERANCE_MM
     print(f"{len(meas)} {args.policy} picks")
-    for name, label in (("quadric", "the quadric's prediction"), ("ring", "the lip's circle, less noise")):
+    measures = (("quadric", "the quadric's prediction", "lip_gap_m"), ("ring", "the lip's circle, less noise", "ring_gap_m"),
+                ("pits", "the lip's circle with pits, less noise", "ring_gap_m, ring_pits"))  # fmt: skip
+    for name, label, function in measures:
         pred = got[name]
         known = np.isfinite(pred)
-        print(f"\n**{label}** (`{'lip_gap_m' if name == 'quadric' else 'ring_gap_m'}`): correlation with the "
+        print(f"\n**{label}** (`{function}`): correlation with the "
               f"simulator's {np.corrcoef(pred[known], meas[known])[0, 1]:.2f}; no measure at {(~known).sum()} "
               "picks, which the rule leaves alone\n")  # fmt: skip
         print("| simulator's planarity | picks | measure, median | 10th / 90th percentile |")
@@ -86,7 +92,12 @@ def main() -> None:
             f"circle over {DEFAULT_RING_MM:g} mm": ring}  # fmt: skip
     for t in sorted({DEFAULT_QUADRIC_MM, *args.thresholds}):
         both[f"quadric over {t:g} mm or circle over {DEFAULT_RING_MM:g} mm"] = (got["quadric"] > t) | ring
-    _catch_table(f"the two together (the detector's default: quadric {DEFAULT_QUADRIC_MM:g}, circle "
+    pitted = got["pits"] > DEFAULT_RING_MM
+    both[f"circle with pits over {DEFAULT_RING_MM:g} mm"] = pitted
+    for t in sorted({DEFAULT_QUADRIC_MM, *args.thresholds}):
+        with_pits = f"quadric over {t:g} mm or circle with pits over {DEFAULT_RING_MM:g} mm"
+        both[with_pits] = (got["quadric"] > t) | pitted
+    _catch_table(f"the two together (the detector's default: quadric {DEFAULT_QUADRIC_MM:g}, circle with pits "
                  f"{DEFAULT_RING_MM:g} mm)", both, bad)  # fmt: skip
 
 
