@@ -529,12 +529,16 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
-              "--top-regions", "2", "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
+              "--top-regions", "2", "--no-ring-pits", "--objects", "primitives", "--picks", "2",
+              "--out", str(tmp_path / "decline")])  # fmt: skip
     assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
     assert "no-best-guess selection=surface-centre-past-edge top_regions=2 max_slope" in collection["config"]["policy"]
+    assert "max_ring_gap=1.5-1sd max_obstacle" in collection["config"]["policy"]  # the pits reading is off
+    first = json.loads((tmp_path / "eval" / "two-step-primitives-0" / "collection.json").read_text())
+    assert "max_ring_gap=1.5-1sd+pits max_obstacle" in first["config"]["policy"]
     with pytest.raises(SystemExit) as e:
         main(
             [
