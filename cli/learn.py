@@ -198,7 +198,7 @@ def evaluate(
     ] = None,
     policy: Annotated[
         list[str] | None,
-        typer.Option("--policy", help="two-step, random-region, full-coverage, heuristic, random."),
+        typer.Option("--policy", help="two-step, one-random-region, random-region, full-coverage, heuristic, random."),
     ] = None,
     objects: Annotated[str, typer.Option(help="seen, unseen, primitives, or a folder.")] = "seen",
     picks: Annotated[int, typer.Option(min=1, help="Test picks per policy and seed.")] = 50,

@@ -51,7 +51,9 @@ class LearnConfig:
     test_picks: int = 50
     #: The final test on seen and on unseen objects (the paper: 150 each), and the baselines'.
     final_picks: int = 150
-    baselines: tuple[str, ...] = ("random-region", "full-coverage", "heuristic", "random")
+    #: ``one-random-region`` is the paper's random-region baseline; ``random-region`` goes on to
+    #: other random regions as the two-step detector goes down FRE-Net's order (``evaluate.POLICY_NAMES``).
+    baselines: tuple[str, ...] = ("one-random-region", "random-region", "full-coverage", "heuristic", "random")
     sgpa_preset: str = "cpu"
     fre_preset: str = "cpu"
     sgpa_epochs: int | None = None

@@ -34,8 +34,9 @@ TEST_SEED_OFFSET = 1_000_000
 #: A fixed clock for evaluation episodes, so that the same seed gives the same files.
 EVAL_CREATED = "2026-01-01T00:00:00+00:00"
 
-#: Policies ``suction evaluate`` knows: the paper's method, the baselines of Figure 13 and Table II.
-POLICY_NAMES = ("two-step", "random-region", "full-coverage", "heuristic", "random")
+#: Policies ``suction evaluate`` knows: the paper's method, the baselines of Figure 13 and Table II,
+#: and ``random-region``, FRE-Net's ranking replaced by chance (``suction_train.detector.MODES``).
+POLICY_NAMES = ("two-step", "one-random-region", "random-region", "full-coverage", "heuristic", "random")
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -297,7 +298,8 @@ def table_ii(results: list[PolicyResult]) -> str:
     rows = {
         "two-step": "FRE-Net (two-step)",
         "full-coverage": "Fully covered SGPA-Net",
-        "random-region": "Random region",
+        "one-random-region": "One random region",
+        "random-region": "Random regions in turn",
     }
     lines = ["| region detection | time per detection (median) | omission rate |", "|---|---|---|"]
     for key, label in rows.items():

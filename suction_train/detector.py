@@ -49,9 +49,15 @@ from suction_train.selection import (
 )
 from suction_train.train import runtime
 
-#: Detector modes and the policy name each records in episodes: the paper's method, and the two
-#: baselines that use SGPA-Net without FRE-Net (Figure 13 c and Table II).
-MODES = {"two-step": "greedy", "random-region": "random-region", "full-coverage": "full-coverage"}
+#: Detector modes and the policy name each records in episodes: the paper's method, and the
+#: baselines that use SGPA-Net without FRE-Net. ``one-random-region`` is the paper's Figure 13 c:
+#: one region drawn at random per pick, SGPA-Net's point in it, whatever the region holds (a bin
+#: with few objects left draws empty regions, where the paper saw it fail). ``random-region`` is
+#: FRE-Net's ranking replaced by chance: regions in random order, each after one without a good
+#: point, as the two-step detector goes down FRE-Net's order. ``full-coverage`` is Table II's
+#: third column, SGPA-Net over the whole bin.
+MODES = {"two-step": "greedy", "one-random-region": "one-random-region", "random-region": "random-region",
+         "full-coverage": "full-coverage"}  # fmt: skip
 
 
 @dataclass
@@ -83,8 +89,9 @@ class Detection:
 
 
 class TwoStepDetector:
-    """FRE-Net + SGPA-Net + kernel E (``mode="two-step"``), or SGPA-Net on a random region
-    (``"random-region"``) or over the whole bin (``"full-coverage"``). Build with ``from_runs``."""
+    """FRE-Net + SGPA-Net + kernel E (``mode="two-step"``), or SGPA-Net on one random region
+    (``"one-random-region"``), on random regions in turn (``"random-region"``) or over the whole
+    bin (``"full-coverage"``): ``MODES``. Build with ``from_runs``."""
 
     accepts_exclude = True
 
@@ -339,6 +346,8 @@ class TwoStepDetector:
         else:
             fre_scores = np.full(len(regions), np.nan, np.float32)
             order = (rng if rng is not None else np.random.default_rng()).permutation(len(regions))
+            if self.mode == "one-random-region":
+                order = order[:1]
         det = Detection(
             None,
             None,
@@ -472,7 +481,7 @@ class TwoStepDetector:
             if flat[i] >= 0 and (best is None or flat[i] > best[0]):
                 best = (float(flat[i]), index, i)
         if best is None:
-            return False
+            return self.mode == "one-random-region" and self._blind_pick(det, depth_m, k, exclude)
         p, index, i = best
         u, v = (int(x) for x in det.points[index][i])
         point = pick_point(depth_m, k, u, v)
@@ -484,6 +493,30 @@ class TwoStepDetector:
         if index >= 0 and np.isfinite(det.fre_scores[index]):
             det.scores["fre"] = float(det.fre_scores[index])
         return True
+
+    def _blind_pick(self, det: Detection, depth_m: np.ndarray, k: CameraIntrinsics, exclude) -> bool:  # type: ignore[no-untyped-def]
+        """The one-random-region baseline's pick in a region where geometry rules out every point
+        (bare floor, a wall): the point nearest the region's centre that has depth, marked
+        ``blind``, away from spots that failed in this unchanged scene. The baseline has committed to
+        its region, as the paper's did; moving on to another would make it the ``random-region``
+        baseline. Returns whether one was found."""
+        (index,) = det.sgpa_maps
+        region, points = det.regions[index], det.points[index]
+        centre = ((region.u0 + region.u1) / 2, (region.v0 + region.v1) / 2)
+        nearest = np.argsort(np.hypot(points[:, 0] - centre[0], points[:, 1] - centre[1]), kind="stable")
+        for i in nearest[~_excluded(points[nearest], exclude)]:
+            u, v = (int(x) for x in points[i])
+            point = pick_point(depth_m, k, u, v)
+            if point is not None:
+                det.pixel, det.point, det.normal = (u, v), point, surface_normal(depth_m, k, u, v)
+                det.region_index = index
+                det.scores = {
+                    "sgpa": float(det.sgpa_maps[index].reshape(-1)[i]),
+                    "best_guess": 1.0,
+                    "blind": 1.0,
+                }
+                return True
+        return False
 
     def __call__(
         self, frame: Frame, roi: PixelBox, rng: np.random.Generator, exclude: tuple[tuple[int, int], ...] = ()

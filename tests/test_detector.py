@@ -250,6 +250,73 @@ def test_baseline_modes() -> None:
         TwoStepDetector(None, sgpa, precision="fp32")  # type: ignore[arg-type]
 
 
+def test_one_random_region_stays_in_its_region_where_random_regions_move_on() -> None:
+    """The paper's baseline commits to the region it draws: no good point there gives its best
+    guess there, and a region geometry rules out entirely gives a blind pick at its centre; the
+    random-order baseline goes on to another region instead."""
+    from suction_data.episode import DepthImage, Frame
+    from suction_data.synthetic import EXTRINSICS
+
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    regions = region_candidates(roi)
+    frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
+    # Good (0.9) only in the region at index 5: SGPA-Net says so by the patch's place in the bin.
+    target = regions[5]
+    seen: list[int] = []  # which region each SGPA-Net call scores: 5, or -1 for any other
+
+    def only_in_five(r, d):
+        return torch.full((len(r),), 0.9 if seen[-1] == 5 else 0.2)
+
+    def score_points(det):
+        inner = det.score_points
+
+        def wrapped(rgb_, depth_, points):
+            seen.append(5 if all(target.contains(*q) for q in points) else -1)
+            return inner(rgb_, depth_, points)
+
+        det.score_points = wrapped
+        return det
+
+    kw = dict(precision="fp32", max_slope_deg=None, max_obstacle_mm=None, max_planarity_mm=None,
+              max_ring_gap_mm=None, floor_z=None)  # fmt: skip
+    one = score_points(TwoStepDetector(None, _Fixed("sgpa", only_in_five), mode="one-random-region", **kw))  # type: ignore[arg-type]
+    turn = score_points(TwoStepDetector(None, _Fixed("sgpa", only_in_five), mode="random-region", **kw))  # type: ignore[arg-type]
+    for s in range(6):
+        seen.clear()
+        det = one.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s))
+        assert len(det.sgpa_maps) == 1  # one region scored, whatever it held
+        drawn = next(iter(det.sgpa_maps))
+        assert det.empty == (drawn != 5)
+        action = one(frame, roi, np.random.default_rng(s))
+        assert action is not None and action.policy == "one-random-region" and action.region_index == drawn
+        assert ("best_guess" in action.scores) == (drawn != 5)
+        seen.clear()
+        assert turn.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index == 5
+
+    # Every point ruled out (a slope of about 80 degrees everywhere): the random-order baseline
+    # sees nothing pickable; the one-region baseline picks blind at its region's centre.
+    steep_depth = (0.6 + 0.01 * np.arange(depth.shape[0], dtype=np.float32))[:, None] * np.ones_like(depth)
+    steep = Frame(rgb, DepthImage.from_metres(steep_depth), INTRINSICS, EXTRINSICS, 0)
+    kw["max_slope_deg"] = 40.0
+    blind_one = TwoStepDetector(
+        None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="one-random-region", **kw
+    )  # type: ignore[arg-type]
+    blind_turn = TwoStepDetector(
+        None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="random-region", **kw
+    )  # type: ignore[arg-type]
+    assert blind_turn(steep, roi, np.random.default_rng(0)) is None
+    action = blind_one(steep, roi, np.random.default_rng(0))
+    assert action is not None and action.scores["blind"] == 1.0 and action.scores["best_guess"] == 1.0
+    box = regions[action.region_index]
+    assert (
+        abs(action.pixel[0] - (box.u0 + box.u1) / 2) < 6 and abs(action.pixel[1] - (box.v0 + box.v1) / 2) < 6
+    )
+    # A blind spot that failed in this unchanged scene is not taken again.
+    again = blind_one(steep, roi, np.random.default_rng(0), exclude=(action.pixel,))
+    assert again is not None and again.region_index == action.region_index and again.pixel != action.pixel
+
+
 def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     """A point whose slope under the cup exceeds the relabelling threshold is not chosen, however
     probable SGPA-Net thinks it is."""

@@ -508,15 +508,17 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     last = smoke_run / "rounds" / "r02"
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--policy", "two-step",
-              "--policy", "random-region", "--policy", "heuristic", "--objects", "primitives", "--picks", "2",
+              "--policy", "random-region", "--policy", "one-random-region", "--policy", "heuristic",
+              "--objects", "primitives", "--picks", "2",
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.3")
     results = doc["results"]
-    assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic"]
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic"]
     assert all(r["picks"] == 2 for r in results)
     assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
+    assert "| One random region (primitives) |" in (tmp_path / "eval" / "results.md").read_text()
     assert (tmp_path / "eval" / "success.png").exists()
     # One more policy into the same folder keeps the others' summaries; a rerun replaces its own.
     for _ in range(2):
@@ -525,7 +527,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
                   "--out", str(tmp_path / "eval")])  # fmt: skip
         assert e.value.code in (0, None)
     results = json.loads((tmp_path / "eval" / "results.json").read_text())["results"]
-    assert [r["policy"] for r in results] == ["two-step", "random-region", "heuristic", "random"]
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic", "random"]
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
