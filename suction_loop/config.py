@@ -32,7 +32,8 @@ from suction_train.selection import SELECTIONS
 #: 14 added ``max_ring_gap_mm`` and ``sgpa_augment``; older files have no curvature rule on the lip's
 #: circle and train SGPA-Net on its patches as they are ("none").
 #: 15 added ``ring_pits``; older files read the lip's circle with medians alone (False).
-CONFIG_VERSION = 15
+#: 16 added ``max_covered_edge``; older files have no rule on faces that run on under neighbours.
+CONFIG_VERSION = 16
 
 
 @dataclass(frozen=True)
@@ -150,6 +151,10 @@ class LearnConfig:
     #: That rule also reads each sample's third-deepest pixel (``TwoStepDetector.ring_pits``): the
     #: pits where a Rubik's cube's grooves cross are two pixels across, which the median misses.
     ring_pits: bool = True
+    #: The detector's rule on covered faces, likewise (``TwoStepDetector.max_covered_edge``; None:
+    #: off): a point whose smooth surface is bordered for more than this share of its outline by
+    #: something above it is not chosen. Such faces run on under their neighbours.
+    max_covered_edge: float | None = 0.4
     #: The two-step detector's search, likewise (``TwoStepDetector.top_regions``): SGPA-Net scores
     #: FRE-Net's best K regions and picks in the one with the best kernel score. 1 is the paper's.
     top_regions: int = 1
@@ -192,6 +197,7 @@ class LearnConfig:
             "max_planarity_mm": self.max_planarity_mm is None or self.max_planarity_mm > 0,
             "max_obstacle_mm": self.max_obstacle_mm is None or self.max_obstacle_mm > 0,
             "max_ring_gap_mm": self.max_ring_gap_mm is None or self.max_ring_gap_mm > 0,
+            "max_covered_edge": self.max_covered_edge is None or 0 < self.max_covered_edge <= 1,
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
@@ -230,7 +236,7 @@ class LearnConfig:
         return {"selection": self.selection, "max_slope_deg": self.max_slope_deg,
                 "max_planarity_mm": self.max_planarity_mm, "max_obstacle_mm": self.max_obstacle_mm,
                 "max_ring_gap_mm": self.max_ring_gap_mm, "ring_pits": self.ring_pits,
-                "top_regions": self.top_regions}  # fmt: skip
+                "max_covered_edge": self.max_covered_edge, "top_regions": self.top_regions}  # fmt: skip
 
 
 def _demo() -> LearnConfig:
@@ -337,6 +343,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("sgpa_augment", "none")
     if version < 15:
         data.setdefault("ring_pits", False)  # before the option, the circle's medians alone
+    if version < 16:
+        data.setdefault("max_covered_edge", None)  # before the option, covered faces were taken
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

@@ -170,6 +170,11 @@ def policy_identity(policy: Policy, name: str) -> str:
     top_regions = getattr(inner, "top_regions", 1)
     if name == "two-step" and top_regions != 1:
         parts.append(f"top_regions={top_regions}")
+    if name == "two-step" and getattr(inner, "region_fallback", True) is False:
+        parts.append("no-fallback")
+    covered = getattr(inner, "max_covered_edge", None)
+    if covered is not None:
+        parts.append(f"max_covered_edge={covered:g}")
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.

@@ -41,10 +41,11 @@ from suction_train.models import TwoStreamNet
 from suction_train.selection import (
     CENTRING,
     SELECTIONS,
+    covered_edge,
     kernel,
+    nearest_on_surface,
     select_point,
     selection_map,
-    surface_centre,
     surface_extent,
 )
 from suction_train.train import runtime
@@ -119,6 +120,8 @@ class TwoStepDetector:
         max_obstacle_mm: float | None = 10.0,
         max_ring_gap_mm: float | None = 1.5,
         ring_pits: bool = True,
+        region_fallback: bool = True,
+        max_covered_edge: float | None = 0.4,
     ) -> None:
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
@@ -134,6 +137,20 @@ class TwoStepDetector:
         #: run's networks, K = 6 and 12 held 92-96 % of real picks where K = 1 held 89-90 %
         #: (docs/benchmarks.md).
         self.top_regions = top_regions
+        #: A region without a good point hands over to the next (FRE-Net's order, or chance's), as
+        #: here since the first sessions; without fallback the detector commits to its first region
+        #: as the paper describes it: its best guess there, or a blind pick at its centre where
+        #: geometry rules out all of it (``_blind_pick``). ``one-random-region`` never falls back.
+        self.region_fallback = bool(region_fallback) and mode != "one-random-region"
+        if max_covered_edge is not None and not 0 < max_covered_edge <= 1:
+            raise TrainError(f"max_covered_edge must be a share in (0, 1] or None, got {max_covered_edge!r}")
+        #: A good point whose smooth surface is bordered for more than this share of its outline by
+        #: something standing above it (``selection.covered_edge``) is not chosen; the next best point
+        #: off that surface is (None: off). Such a face runs on under its neighbours: the centre of
+        #: what is seen is not the object's, and the neighbours ride on it. On the twentieth session's
+        #: seen final picks, the picks that held had a median share of 0.00 (7 % above 0.4), the
+        #: ``torque`` failures 0.31 (26 % above 0.4) and the ``dropped`` ones 0.43 (54 %).
+        self.max_covered_edge = max_covered_edge
         #: How the point is chosen among the good ones: the kernel's choice moved to the good point
         #: nearest the centre of its smooth surface (``selection.surface_centre``), looking past the
         #: region's edge (``"surface-centre"``, the default: ``_past_edge``) or not
@@ -275,17 +292,31 @@ class TwoStepDetector:
         blocked: np.ndarray | None = None,
         depth_m: np.ndarray | None = None,
     ):  # type: ignore[no-untyped-def]
-        """(good map, chosen (row, col) or None) for a probability map over ``points``."""
+        """(good map, chosen (row, col) or None, the chosen surface's ``covered_edge`` share or
+        None) for a probability map over ``points``. A choice on a covered surface
+        (``max_covered_edge``) takes that surface's points out of the good map, and the choice is
+        made again without them."""
         good = self._good_map(prob, points, exclude, blocked)
-        flat = good.reshape(-1)
-        choice = select_point(good, prob, self.kernel)
-        if choice is not None and self.selection in CENTRING and depth_m is not None:
-            cols = good.shape[1]
-            idx = np.flatnonzero(flat)
-            j = surface_centre(depth_m, tuple(points[choice[0] * cols + choice[1]]), points[idx])
-            if j is not None:
-                choice = divmod(int(idx[j]), cols)
-        return good, choice
+        flat, cols = good.reshape(-1), good.shape[1]
+        centring = self.selection in CENTRING
+        while True:
+            choice = select_point(good, prob, self.kernel)
+            if choice is None or depth_m is None or not (centring or self.max_covered_edge is not None):
+                return good, choice, None
+            found = surface_extent(depth_m, tuple(points[choice[0] * cols + choice[1]]))
+            share = None
+            if found is not None and self.max_covered_edge is not None:
+                share = covered_edge(depth_m, found[0])
+                if share > self.max_covered_edge:
+                    flat[found[0][points[:, 1], points[:, 0]]] = 0
+                    flat[choice[0] * cols + choice[1]] = 0
+                    continue
+            if found is not None and centring:
+                idx = np.flatnonzero(flat)
+                j = nearest_on_surface(*found, points[idx])
+                if j is not None:
+                    choice = divmod(int(idx[j]), cols)
+            return good, choice, share
 
     def _good_map(
         self,
@@ -346,8 +377,6 @@ class TwoStepDetector:
         else:
             fre_scores = np.full(len(regions), np.nan, np.float32)
             order = (rng if rng is not None else np.random.default_rng()).permutation(len(regions))
-            if self.mode == "one-random-region":
-                order = order[:1]
         det = Detection(
             None,
             None,
@@ -378,11 +407,13 @@ class TwoStepDetector:
             head = [head[j] for j in sorted(range(len(head)), key=lambda j: (-best[j][0], -best[j][1]))]
             order = np.array(head + [int(i) for i in order[self.top_regions :]])
             sgpa_time += time.perf_counter() - ts
+        if not self.region_fallback:
+            order = order[:1]
         for index in order:
             ts = time.perf_counter()
             points, blocked, prob = scored_region(int(index))
             tm = time.perf_counter()
-            good, choice = self._choose(prob, points, exclude, blocked, depth_m)
+            good, choice, covered = self._choose(prob, points, exclude, blocked, depth_m)
             det.sgpa_maps[int(index)], det.good_maps[int(index)] = prob, good
             det.blocked_maps[int(index)] = blocked.reshape(prob.shape)
             det.points[int(index)] = points
@@ -405,6 +436,8 @@ class TwoStepDetector:
             det.pixel, det.point, det.region_index = (u, v), point, int(index)
             det.normal = surface_normal(depth_m, k, u, v)
             det.scores = {"sgpa": score, **scores}
+            if covered is not None:
+                det.scores["covered_edge"] = covered
             if self.mode == "two-step":
                 det.scores["fre"] = float(fre_scores[index])
             break
@@ -452,7 +485,7 @@ class TwoStepDetector:
         blocked = self.blocked(depth_m, k, extrinsics, points, None)
         prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(shape)
         t1 = time.perf_counter()
-        good, choice = self._choose(prob, points, exclude, blocked, depth_m)
+        good, choice, covered = self._choose(prob, points, exclude, blocked, depth_m)
         det = Detection(None, None, None, None, regions, np.full(len(regions), np.nan, np.float32))
         det.sgpa_maps[-1], det.good_maps[-1], det.points[-1] = prob, good, points
         det.blocked_maps[-1] = blocked.reshape(prob.shape)
@@ -462,6 +495,8 @@ class TwoStepDetector:
             if point is not None:
                 det.pixel, det.point, det.normal = (u, v), point, surface_normal(depth_m, k, u, v)
                 det.scores = {"sgpa": float(prob[choice])}
+                if covered is not None:
+                    det.scores["covered_edge"] = covered
         t2 = time.perf_counter()
         det.timings = {"fre": 0.0, "sgpa": t1 - t0, "select": t2 - t1, "total": t2 - t0}
         return det
@@ -481,7 +516,7 @@ class TwoStepDetector:
             if flat[i] >= 0 and (best is None or flat[i] > best[0]):
                 best = (float(flat[i]), index, i)
         if best is None:
-            return self.mode == "one-random-region" and self._blind_pick(det, depth_m, k, exclude)
+            return not self.region_fallback and self._blind_pick(det, depth_m, k, exclude)
         p, index, i = best
         u, v = (int(x) for x in det.points[index][i])
         point = pick_point(depth_m, k, u, v)
@@ -495,11 +530,12 @@ class TwoStepDetector:
         return True
 
     def _blind_pick(self, det: Detection, depth_m: np.ndarray, k: CameraIntrinsics, exclude) -> bool:  # type: ignore[no-untyped-def]
-        """The one-random-region baseline's pick in a region where geometry rules out every point
-        (bare floor, a wall): the point nearest the region's centre that has depth, marked
-        ``blind``, away from spots that failed in this unchanged scene. The baseline has committed to
-        its region, as the paper's did; moving on to another would make it the ``random-region``
-        baseline. Returns whether one was found."""
+        """The pick of a detector without fallback (the one-random-region baseline, or
+        ``region_fallback=False``) in a region where geometry rules out every point (bare floor, a
+        wall): the point nearest the region's centre that has depth, marked ``blind``, away from
+        spots that failed in this unchanged scene. It has committed to its region, as the paper's
+        detector and baseline do; moving on to another is the fallback it does without. Returns
+        whether one was found."""
         (index,) = det.sgpa_maps
         region, points = det.regions[index], det.points[index]
         centre = ((region.u0 + region.u1) / 2, (region.v0 + region.v1) / 2)

@@ -105,3 +105,32 @@ def surface_centre(
     guess for the point above it that depth alone gives."""
     found = surface_extent(depth_m, chosen_uv, step_m=step_m, max_area_px=max_area_px)
     return None if found is None else nearest_on_surface(*found, candidates_uv)
+
+
+def covered_edge(
+    depth_m: np.ndarray, surface: np.ndarray, *, ring_px: int = 3, rise_m: float = 0.005
+) -> float:
+    """Share of the outline of ``surface`` (the pixels within ``ring_px`` outside it that have
+    depth) where something stands more than ``rise_m`` above the surface next to it; 0 for an
+    outline without depth.
+
+    Why: a face that ends where the depth drops away is the top of its object; one that ends under
+    a neighbour runs on beneath it. There the centre of what is seen is not the object's (a sugar
+    box under a block failed on ``torque`` with a lever arm of 50-70 mm, picked at its seen face's
+    centre), and what lies on it rides along or is dragged off (``dropped``)."""
+    mask = surface.astype(np.uint8)
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring_px + 1, 2 * ring_px + 1))
+    ring = (cv2.dilate(mask, disc) > 0) & ~surface.astype(bool)
+    ring &= np.isfinite(depth_m)
+    if not ring.any():
+        return 0.0
+    # The surface's depth next to each outline pixel: its mean over a window a little wider than
+    # the ring, counting surface pixels only.
+    side = 2 * ring_px + 3
+    on = np.where(surface, np.nan_to_num(depth_m), 0).astype(np.float32)
+    total = cv2.boxFilter(on, -1, (side, side), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    count = cv2.boxFilter(
+        mask.astype(np.float32), -1, (side, side), normalize=False, borderType=cv2.BORDER_CONSTANT
+    )
+    beside = total[ring] / np.maximum(count[ring], 1)
+    return float(np.mean(depth_m[ring] < beside - rise_m))

@@ -497,6 +497,31 @@ def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: s
     assert "|---|" in done.stdout and "%" in done.stdout
 
 
+def test_a_finished_run_takes_a_new_baseline_without_redoing_anything(smoke_run: Path, tmp_path: Path) -> None:
+    """docs/learn.md: add a name to ``baselines`` in the run's learn.toml and rerun with --config;
+    only the new final stage runs, and the summary lists it."""
+    import shutil
+
+    from cli.main import main
+
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run, run)
+    toml = run / "learn.toml"
+    toml.write_text(toml.read_text().replace('baselines = ["random"]', 'baselines = ["random", "one-random-region"]'))
+    before = json.loads((run / "state.json").read_text())["done"]
+    kept = {p: p.stat().st_mtime_ns for p in (run / "final").rglob("*.mcap")}
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--config", str(toml), "--out", str(run)])
+    assert e.value.code in (0, None)
+    after = json.loads((run / "state.json").read_text())["done"]
+    assert set(after) - set(before) == {"final.seen.one-random-region"}
+    assert all(after[k] == v for k, v in before.items())
+    assert all(p.stat().st_mtime_ns == t for p, t in kept.items())
+    final = json.loads((run / "summary.json").read_text())["final"]
+    assert [f["policy"] for f in final][-1] == "one-random-region" and final[-1]["picks"] == 3
+    assert "one-random-region" in (run / "report" / "report.md").read_text()
+
+
 def test_a_rerun_with_other_settings_is_refused(smoke_run: Path) -> None:
     with pytest.raises(TrainError, match="other settings"):
         prepare_run(smoke_run, learn_preset("smoke", budget=24), None)
