@@ -120,6 +120,13 @@ def learn(
             "(default on)."
         ),
     ] = None,
+    max_covered_edge: Annotated[
+        float | None,
+        typer.Option(
+            help="The detector's rule on covered faces: points on a face bordered by something above it for "
+            "more than this share of its outline are never picked (default 0.4; 0 turns it off)."
+        ),
+    ] = None,
     seal_surface: Annotated[
         str | None,
         typer.Option(
@@ -140,7 +147,8 @@ def learn(
                      sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
                      top_regions=top_regions, fre_augment=fre_augment, sgpa_augment=sgpa_augment, fre_val=fre_val,
                      fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
-                     max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, seal_surface=seal_surface)  # fmt: skip
+                     max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, seal_surface=seal_surface,
+                     max_covered_edge=max_covered_edge or None)  # fmt: skip
     config = None
     if config_file is None:
         config = learn_preset(preset_name or "cpu", **overrides)
@@ -148,10 +156,13 @@ def learn(
             config = replace(config, max_obstacle_mm=None)
         if max_ring_gap == 0:
             config = replace(config, max_ring_gap_mm=None)
+        if max_covered_edge == 0:
+            config = replace(config, max_covered_edge=None)
     else:
         given = [k for k, v in overrides.items() if v is not None] + (["preset"] if preset_name is not None else [])
         given += ["max_obstacle_mm"] if max_obstacle == 0 else []
         given += ["max_ring_gap_mm"] if max_ring_gap == 0 else []
+        given += ["max_covered_edge"] if max_covered_edge == 0 else []
         if given:
             # Silently ignoring them would run something other than what the command line says.
             raise TrainError(
@@ -254,6 +265,20 @@ def evaluate(
     ring_pits: Annotated[
         bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
     ] = True,
+    max_covered_edge: Annotated[
+        float,
+        typer.Option(
+            help="Points on a face bordered by something above it for more than this share of its outline "
+            "are never picked (it runs on under its neighbours); 0 turns it off."
+        ),
+    ] = 0.4,
+    region_fallback: Annotated[
+        bool,
+        typer.Option(
+            help="A region without a good point hands over to the next; --no-region-fallback commits to the "
+            "first region, as the paper's detector (its best guess there, or a blind pick at its centre)."
+        ),
+    ] = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -285,7 +310,8 @@ def evaluate(
                 name, runs.get("sgpa"), runs.get("fre"), compile=compile, best_guess=best_guess,
                 selection=selection, max_slope_deg=max_slope, max_planarity_mm=max_planarity or None,
                 max_obstacle_mm=max_obstacle or None, max_ring_gap_mm=max_ring_gap or None,
-                ring_pits=ring_pits, top_regions=top_regions,
+                ring_pits=ring_pits, top_regions=top_regions, max_covered_edge=max_covered_edge or None,
+                region_fallback=region_fallback,
             )  # fmt: skip
             err.print(f"evaluating {name} on {objects}, seed {seed}", markup=False)
             results.append(
@@ -338,6 +364,20 @@ def detect(
     ring_pits: Annotated[
         bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
     ] = True,
+    max_covered_edge: Annotated[
+        float,
+        typer.Option(
+            help="Points on a face bordered by something above it for more than this share of its outline "
+            "are never picked (it runs on under its neighbours); 0 turns it off."
+        ),
+    ] = 0.4,
+    region_fallback: Annotated[
+        bool,
+        typer.Option(
+            help="A region without a good point hands over to the next; --no-region-fallback commits to the "
+            "first region, as the paper's detector (its best guess there, or a blind pick at its centre)."
+        ),
+    ] = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -348,7 +388,8 @@ def detect(
 
     det = detect_file(rgb, depth, calib, models, out_file, selection=selection, max_slope_deg=max_slope,
                       max_planarity_mm=max_planarity or None, max_obstacle_mm=max_obstacle or None,
-                      max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, top_regions=top_regions)  # fmt: skip
+                      max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, top_regions=top_regions,
+                      max_covered_edge=max_covered_edge or None, region_fallback=region_fallback)  # fmt: skip
     info = {"pixel": det.pixel, "point": det.point, "normal": det.normal, "region_index": det.region_index,
             "fre_scores": [round(float(x), 4) for x in det.fre_scores], "timings_ms": {k: round(v * 1e3, 1) for k, v in det.timings.items()},
             "overlay": str(out_file)}  # fmt: skip

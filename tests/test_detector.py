@@ -663,3 +663,67 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
     assert run("tied", 1) == (0, 1) and run("tied", 2) == (1, 2)
     with pytest.raises(Exception, match="top_regions"):
         TwoStepDetector(fre, fre, precision="fp32", top_regions=0)  # type: ignore[arg-type]
+
+
+def test_covered_edge_reads_how_much_of_a_face_runs_on_under_something_above_it() -> None:
+    from suction_train.selection import covered_edge, surface_extent
+
+    _, depth, (cu, cv) = _box_scene()
+    face, _ = surface_extent(depth, (int(cu), int(cv)))
+    assert covered_edge(depth, face) == 0.0  # a box top on the floor: every side drops away
+    # A slab 2 cm above the box lies across its right third, which it hides: the seen face now ends
+    # under it along one short side of four.
+    covered = depth.copy()
+    covered[140:240, 275:330] = 0.58
+    seen, _ = surface_extent(covered, (int(cu) - 20, int(cv)))
+    share = covered_edge(covered, seen)
+    assert 0.15 < share < 0.35
+    # A rise under the 5 mm step is the same face's texture, not a neighbour; missing depth counts for nothing.
+    low = depth.copy()
+    low[140:240, 275:330] = 0.598
+    assert covered_edge(low, surface_extent(low, (int(cu) - 20, int(cv)))[0]) < 0.05
+    holed = covered.copy()
+    holed[140:240, 275:330] = np.nan
+    assert covered_edge(holed, surface_extent(holed, (int(cu) - 20, int(cv)))[0]) == 0.0
+    # Buried on three sides of four: most of the outline.
+    deep = depth.copy()
+    deep[140:240, 190:320] = 0.55
+    deep[150:230, 200:310] = 0.60
+    deep[150:230, 200:205] = 0.70  # the left side drops away to the floor
+    assert covered_edge(deep, surface_extent(deep, (int(cu), int(cv)))[0]) > 0.6
+
+
+def test_detector_passes_over_a_covered_face_for_an_open_one() -> None:
+    """SGPA-Net calls both box tops good; the kernel E prefers the larger, which slabs above it
+    cover on three sides. With the rule the open one is taken; without it the covered one."""
+    rgb = np.full((480, 640, 3), 60, np.uint8)
+    depth = np.full((480, 640), 0.70, np.float32)
+    roi = PixelBox(*BIN_BOX)
+    first = region_candidates(roi)[0]
+    u0, v0 = first.u0, first.v0
+    depth[v0 + 15 : v0 + 85, u0 + 5 : u0 + 50] = 0.55  # the slabs...
+    depth[v0 + 30 : v0 + 75, u0 + 5 : u0 + 40] = 0.60  # ...around the larger box top
+    depth[v0 + 30 : v0 + 75, u0 + 5 : u0 + 8] = 0.70  # whose left side drops to the floor
+    depth[v0 + 30 : v0 + 60, u0 + 60 : u0 + 85] = 0.60  # the smaller, open box top
+
+    def on_box_tops(det: TwoStepDetector) -> TwoStepDetector:
+        det.score_points = lambda rgb_, depth_, points: np.where(  # type: ignore[method-assign]
+            np.isclose(depth_[points[:, 1], points[:, 0]], 0.60), 0.9, 0.1
+        ).astype(np.float32)
+        return det
+
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    sgpa = _Fixed("sgpa", lambda r, d: torch.zeros(len(r)))
+    kw = dict(precision="fp32", floor_z=None, max_obstacle_mm=None, max_planarity_mm=None, max_ring_gap_mm=None,
+              selection="kernel")  # fmt: skip
+    plain = on_box_tops(TwoStepDetector(fre, sgpa, max_covered_edge=None, **kw))  # type: ignore[arg-type]
+    ruled = on_box_tops(TwoStepDetector(fre, sgpa, **kw))  # type: ignore[arg-type]
+    a = plain.detect(rgb, depth, INTRINSICS, roi)
+    b = ruled.detect(rgb, depth, INTRINSICS, roi)
+    assert a.region_index == b.region_index == 0 and "covered_edge" not in a.scores
+    assert u0 + 8 <= a.pixel[0] < u0 + 40  # the larger, covered top
+    assert u0 + 60 <= b.pixel[0] < u0 + 85 and b.scores["covered_edge"] <= 0.4  # the open one
+    covered = b.good_maps[0].reshape(-1)[(grid_points(first)[:, 0] < u0 + 40)]
+    assert not covered.any()  # the covered face's points are out of the good map
+    with pytest.raises(Exception, match="max_covered_edge"):
+        TwoStepDetector(fre, sgpa, max_covered_edge=1.5, precision="fp32")  # type: ignore[arg-type]

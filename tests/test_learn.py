@@ -311,8 +311,12 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 14 read the lip's circle with medians alone.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 14").replace("ring_pits = true\n", ""))
     assert from_toml(path) == dataclasses.replace(config, ring_pits=False) and config.ring_pits
+    # Version 15 took covered faces.
+    path.write_text(to_toml(config).replace(CURRENT, "config_version = 15").replace("max_covered_edge = 0.4\n", ""))
+    assert from_toml(path) == dataclasses.replace(config, max_covered_edge=None) and config.max_covered_edge == 0.4
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
-                {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"}):  # fmt: skip
+                {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"},
+                {"max_covered_edge": 1.5}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -556,16 +560,18 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
-              "--top-regions", "2", "--no-ring-pits", "--objects", "primitives", "--picks", "2",
-              "--out", str(tmp_path / "decline")])  # fmt: skip
+              "--top-regions", "2", "--no-ring-pits", "--max-covered-edge", "0", "--no-region-fallback",
+              "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
     assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
-    assert "no-best-guess selection=surface-centre-past-edge top_regions=2 max_slope" in collection["config"]["policy"]
+    assert "no-best-guess selection=surface-centre-past-edge top_regions=2 no-fallback max_slope" in collection["config"]["policy"]
     assert "max_ring_gap=1.5-1sd max_obstacle" in collection["config"]["policy"]  # the pits reading is off
+    assert "max_covered_edge" not in collection["config"]["policy"]
     first = json.loads((tmp_path / "eval" / "two-step-primitives-0" / "collection.json").read_text())
     assert "max_ring_gap=1.5-1sd+pits max_obstacle" in first["config"]["policy"]
+    assert "max_covered_edge=0.4 max_slope" in first["config"]["policy"]
     with pytest.raises(SystemExit) as e:
         main(
             [
@@ -790,8 +796,8 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     detectors = {k: v for k, v in policies.items() if "collect" not in k}
     assert set(detectors) == {"rounds/r01/test", "rounds/r02/test", "final/seen/two-step",
                               "final/unseen/two-step", "final/seen/random-region"}  # fmt: skip
-    assert all(v.endswith("selection=surface-centre-past-edge max_slope=35 max_planarity=2.5 max_ring_gap=1.5-1sd+pits "
-                          "max_obstacle=10x3px")
+    assert all(v.endswith("selection=surface-centre-past-edge max_covered_edge=0.4 max_slope=35 max_planarity=2.5 "
+                          "max_ring_gap=1.5-1sd+pits max_obstacle=10x3px")
                for v in detectors.values()), (
         detectors
     )
@@ -859,6 +865,13 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--no-ring-pits", "--out", str(tmp_path / "nopits")])
     assert e.value.code == 0 and not seen[-1].ring_pits and not seen[-1].detector_kw()["ring_pits"]
+    # The covered-face rule: a share, or 0 for off (None in learn.toml).
+    assert seen[0].max_covered_edge == 0.4 and seen[0].detector_kw()["max_covered_edge"] == 0.4
+    for value, expected in (("0.3", 0.3), ("0", None)):
+        with pytest.raises(SystemExit) as e:
+            main(["learn", "--preset", "smoke", "--max-covered-edge", value, "--out", str(tmp_path / f"cov{value}")])
+        assert e.value.code == 0 and seen[-1].max_covered_edge == expected
+        assert from_toml(tmp_path / f"cov{value}" / "learn.toml") == seen[-1]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--config", str(tmp_path / "obst0" / "learn.toml"), "--max-obstacle", "0",
               "--out", str(tmp_path / "b")])  # fmt: skip
@@ -901,13 +914,15 @@ def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
     base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
             "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
     for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3",
-                       "--max-obstacle", "0", "--max-ring-gap", "0", "--no-ring-pits"]):  # fmt: skip
+                       "--max-obstacle", "0", "--max-ring-gap", "0", "--no-ring-pits", "--max-covered-edge", "0",
+                       "--no-region-fallback"]):  # fmt: skip
         with pytest.raises(SystemExit) as e:
             main(base + extra)
         assert e.value.code in (0, None)
     assert seen == [
         {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.0, "max_obstacle_mm": 10.0,
-         "max_ring_gap_mm": 1.5, "ring_pits": True, "top_regions": 1},
+         "max_ring_gap_mm": 1.5, "ring_pits": True, "top_regions": 1, "max_covered_edge": 0.4, "region_fallback": True},
         {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "max_obstacle_mm": None,
-         "max_ring_gap_mm": None, "ring_pits": False, "top_regions": 3},
+         "max_ring_gap_mm": None, "ring_pits": False, "top_regions": 3, "max_covered_edge": None,
+         "region_fallback": False},
     ]
