@@ -432,7 +432,10 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
     # An estimate of the time left once a round has finished, none before.
     assert left["r01.collect"] is None
     if kill_at == "final.seen.two-step":
-        assert left["r02.collect"] is not None and left["r02.collect"] > left["final.seen.two-step"] > 0
+        # Which of the two is larger depends on how long each round took on a loaded machine (it
+        # failed once so); the formula is tested on fixed times in test_time_left_follows_the_recorded_stages.
+        assert left["r02.collect"] is not None and left["r02.collect"] > 0
+        assert left["final.seen.two-step"] is not None and left["final.seen.two-step"] > 0
     learn(prepare_run(run, learn_preset("smoke"), None), run)
     before = json.loads((smoke_run / "summary.json").read_text())
     after = json.loads((run / "summary.json").read_text())
