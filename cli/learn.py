@@ -13,6 +13,22 @@ from rich.progress import TextColumn
 
 from cli.console import TimeLeftColumn, err, out, progress
 
+#: Detector options that ``suction evaluate`` and ``suction detect`` share.
+MaxCoveredEdge = Annotated[
+    float,
+    typer.Option(
+        help="Points on a face bordered by something above it for more than this share of its outline "
+        "are never picked (it runs on under its neighbours); 0 turns it off."
+    ),
+]
+RegionFallback = Annotated[
+    bool,
+    typer.Option(
+        help="A region without a good point hands over to the next; --no-region-fallback commits to the "
+        "first region, as the paper's detector (its best guess there, or a blind pick at its centre)."
+    ),
+]
+
 
 def learn(
     out_dir: Annotated[
@@ -265,20 +281,8 @@ def evaluate(
     ring_pits: Annotated[
         bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
     ] = True,
-    max_covered_edge: Annotated[
-        float,
-        typer.Option(
-            help="Points on a face bordered by something above it for more than this share of its outline "
-            "are never picked (it runs on under its neighbours); 0 turns it off."
-        ),
-    ] = 0.4,
-    region_fallback: Annotated[
-        bool,
-        typer.Option(
-            help="A region without a good point hands over to the next; --no-region-fallback commits to the "
-            "first region, as the paper's detector (its best guess there, or a blind pick at its centre)."
-        ),
-    ] = True,
+    max_covered_edge: MaxCoveredEdge = 0.4,
+    region_fallback: RegionFallback = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
@@ -364,20 +368,8 @@ def detect(
     ring_pits: Annotated[
         bool, typer.Option(help="That rule also reads each lip sample's third-deepest pixel (pits two pixels across).")
     ] = True,
-    max_covered_edge: Annotated[
-        float,
-        typer.Option(
-            help="Points on a face bordered by something above it for more than this share of its outline "
-            "are never picked (it runs on under its neighbours); 0 turns it off."
-        ),
-    ] = 0.4,
-    region_fallback: Annotated[
-        bool,
-        typer.Option(
-            help="A region without a good point hands over to the next; --no-region-fallback commits to the "
-            "first region, as the paper's detector (its best guess there, or a blind pick at its centre)."
-        ),
-    ] = True,
+    max_covered_edge: MaxCoveredEdge = 0.4,
+    region_fallback: RegionFallback = True,
     top_regions: Annotated[
         int,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions, 1-12 (1: the paper's)."),
