@@ -5,7 +5,8 @@ held, against the picks the detector took from a later region (its fallback).
 
 Each recorded frame of ``RUN/final/OBJECTS/two-step`` is scored again by round R's FRE-Net (the
 last trained round by default, the networks the final test used); a pick whose region is not
-FRE-Net's highest-scoring one came from the fallback. Prints Markdown, one row per run and side.
+FRE-Net's highest-scoring one came from the fallback (between exactly tied regions, which the
+detector orders at random, the first counts as FRE-Net's). Prints Markdown, one row per run and side.
 """
 
 from __future__ import annotations

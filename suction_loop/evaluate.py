@@ -170,8 +170,8 @@ def policy_identity(policy: Policy, name: str) -> str:
     top_regions = getattr(inner, "top_regions", 1)
     if name == "two-step" and top_regions != 1:
         parts.append(f"top_regions={top_regions}")
-    if name == "two-step" and getattr(inner, "region_fallback", True) is False:
-        parts.append("no-fallback")
+    if name != "one-random-region" and getattr(inner, "region_fallback", True) is False:
+        parts.append("no-fallback")  # the one-region baseline's name says so already
     covered = getattr(inner, "max_covered_edge", None)
     if covered is not None:
         parts.append(f"max_covered_edge={covered:g}")

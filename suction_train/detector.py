@@ -140,8 +140,11 @@ class TwoStepDetector:
         #: A region without a good point hands over to the next (FRE-Net's order, or chance's), as
         #: here since the first sessions; without fallback the detector commits to its first region
         #: as the paper describes it: its best guess there, or a blind pick at its centre where
-        #: geometry rules out all of it (``_blind_pick``). ``one-random-region`` never falls back.
-        self.region_fallback = bool(region_fallback) and mode != "one-random-region"
+        #: geometry rules out all of it (``_blind_pick``). ``one-random-region`` never falls back;
+        #: ``full-coverage`` has no regions to fall back between, so the setting does not apply.
+        self.region_fallback = mode == "full-coverage" or (
+            bool(region_fallback) and mode != "one-random-region"
+        )
         if max_covered_edge is not None and not 0 < max_covered_edge <= 1:
             raise TrainError(f"max_covered_edge must be a share in (0, 1] or None, got {max_covered_edge!r}")
         #: A good point whose smooth surface is bordered for more than this share of its outline by

@@ -118,6 +118,15 @@ def covered_edge(
     a neighbour runs on beneath it. There the centre of what is seen is not the object's (a sugar
     box under a block failed on ``torque`` with a lever arm of 50-70 mm, picked at its seen face's
     centre), and what lies on it rides along or is dragged off (``dropped``)."""
+    # Everything below reads pixels within 2 * ring_px + 1 of the surface: work on that box, not
+    # the frame (the detector reads this once or more per pick).
+    vs, us = np.nonzero(surface)
+    if not len(vs):
+        return 0.0
+    pad = 2 * ring_px + 1
+    v0, u0 = max(int(vs.min()) - pad, 0), max(int(us.min()) - pad, 0)
+    box = np.s_[v0 : int(vs.max()) + pad + 1, u0 : int(us.max()) + pad + 1]
+    surface, depth_m = surface[box], depth_m[box]
     mask = surface.astype(np.uint8)
     disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * ring_px + 1, 2 * ring_px + 1))
     ring = (cv2.dilate(mask, disc) > 0) & ~surface.astype(bool)

@@ -315,6 +315,17 @@ def test_one_random_region_stays_in_its_region_where_random_regions_move_on() ->
     # A blind spot that failed in this unchanged scene is not taken again.
     again = blind_one(steep, roi, np.random.default_rng(0), exclude=(action.pixel,))
     assert again is not None and again.region_index == action.region_index and again.pixel != action.pixel
+    # The whole bin has no regions to fall back between: no blind pick, and the setting reads as on.
+    whole = TwoStepDetector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="full-coverage",
+                            region_fallback=False, **kw)  # type: ignore[arg-type]  # fmt: skip
+    assert whole.region_fallback and whole(steep, roi, np.random.default_rng(0)) is None
+    # Random regions in turn without fallback are the one-region baseline, recorded as such.
+    from suction_loop.evaluate import policy_identity
+
+    no_turn = TwoStepDetector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="random-region",
+                              region_fallback=False, **kw)  # type: ignore[arg-type]  # fmt: skip
+    assert "no-fallback" in policy_identity(no_turn, "random-region").split()
+    assert "no-fallback" not in policy_identity(blind_one, "one-random-region")
 
 
 def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
