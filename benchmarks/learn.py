@@ -76,7 +76,13 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|")
     for (policy, objects), (g, gs, c, cs) in guesses.items():
-        if g + c and policy in ("two-step", "one-random-region", "random-region", "full-coverage"):
+        if g + c and policy in (
+            "two-step",
+            "first-region",
+            "one-random-region",
+            "random-region",
+            "full-coverage",
+        ):
             print(
                 f"| {policy} | {objects} | {g / (g + c):.0%} ({g}) | {gs / max(g, 1):.0%} | {c} | {cs / max(c, 1):.0%} |"
             )

@@ -79,6 +79,13 @@ def learn(
     fre_warm_epochs: Annotated[
         int | None, typer.Option(help="The same warm start for FRE-Net (default: from scratch every round).")
     ] = None,
+    fre_init: Annotated[
+        str | None,
+        typer.Option(
+            help="Where each round's FRE-Net starts: scratch (default; random weights) or sgpa (the round's "
+            "SGPA-Net: all but its output layer, whose two logits become their difference)."
+        ),
+    ] = None,
     top_regions: Annotated[
         int | None,
         typer.Option(help="Two-step: SGPA-Net searches FRE-Net's best K regions (1-12; default 1, the paper's)."),
@@ -160,7 +167,7 @@ def learn(
     overrides = dict(budget=budget, round_picks=round_picks, test_picks=test_picks, final_picks=final_picks,
                      target_success=target, objects=objects, unseen_objects=unseen_objects, seed=seed,
                      schedule=schedule, fre_label=fre_label, selection=selection,
-                     sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs,
+                     sgpa_warm_epochs=sgpa_warm_epochs, fre_warm_epochs=fre_warm_epochs, fre_init=fre_init,
                      top_regions=top_regions, fre_augment=fre_augment, sgpa_augment=sgpa_augment, fre_val=fre_val,
                      fre_keep=fre_keep, fre_frames=fre_frames, max_obstacle_mm=max_obstacle or None,
                      max_ring_gap_mm=max_ring_gap or None, ring_pits=ring_pits, seal_surface=seal_surface,
@@ -221,11 +228,15 @@ def report(
 def evaluate(
     models: Annotated[
         list[Path] | None,
-        typer.Option("--model", help="Run folders (an SGPA run, and an FRE run for two-step)."),
+        typer.Option("--model", help="Run folders (an SGPA run, and an FRE run for two-step and first-region)."),
     ] = None,
     policy: Annotated[
         list[str] | None,
-        typer.Option("--policy", help="two-step, one-random-region, random-region, full-coverage, heuristic, random."),
+        typer.Option(
+            "--policy",
+            help="two-step, first-region (two-step without fallback), one-random-region, random-region, "
+            "full-coverage, heuristic, random.",
+        ),
     ] = None,
     objects: Annotated[str, typer.Option(help="seen, unseen, primitives, or a folder.")] = "seen",
     picks: Annotated[int, typer.Option(min=1, help="Test picks per policy and seed.")] = 50,

@@ -33,7 +33,11 @@ from suction_train.selection import SELECTIONS
 #: circle and train SGPA-Net on its patches as they are ("none").
 #: 15 added ``ring_pits``; older files read the lip's circle with medians alone (False).
 #: 16 added ``max_covered_edge``; older files have no rule on faces that run on under neighbours.
-CONFIG_VERSION = 16
+#: 17 added ``fre_init``; older files train each round's FRE-Net from random weights ("scratch").
+CONFIG_VERSION = 17
+
+#: Where a round's FRE-Net starts (``LearnConfig.fre_init``).
+FRE_INITS = ("sgpa", "scratch")
 
 
 @dataclass(frozen=True)
@@ -52,9 +56,12 @@ class LearnConfig:
     test_picks: int = 50
     #: The final test on seen and on unseen objects (the paper: 150 each), and the baselines'.
     final_picks: int = 150
-    #: ``one-random-region`` is the paper's random-region baseline; ``random-region`` goes on to
-    #: other random regions as the two-step detector goes down FRE-Net's order (``evaluate.POLICY_NAMES``).
-    baselines: tuple[str, ...] = ("one-random-region", "random-region", "full-coverage", "heuristic", "random")
+    #: ``first-region`` is the two-step committed to FRE-Net's first region (the paper's, no
+    #: fallback) and ``one-random-region`` the paper's random-region baseline: the pair measures
+    #: FRE-Net's ranking in picks. ``random-region`` goes on to other random regions as the
+    #: two-step detector goes down FRE-Net's order (``evaluate.POLICY_NAMES``).
+    baselines: tuple[str, ...] = ("first-region", "one-random-region", "random-region", "full-coverage", "heuristic",
+                                  "random")  # fmt: skip
     sgpa_preset: str = "cpu"
     fre_preset: str = "cpu"
     sgpa_epochs: int | None = None
@@ -80,6 +87,15 @@ class LearnConfig:
     #: The same for FRE-Net, whose rounds train on up to ``fre_max_frames`` frames each: not a
     #: growing cost, but on that CPU the largest stage per round after the first few.
     fre_warm_epochs: int | None = None
+    #: Where each round's FRE-Net starts (unless warm-started from the previous round's): "scratch",
+    #: random weights (the default), or "sgpa", the round's own SGPA-Net (``checkpoint.sgpa_to_fre``:
+    #: its streams, fusion and hidden layers, and its logit of "holds" as the output). The paper
+    #: starts both networks from ImageNet's VGG-16, which a user here may not have; FRE-Net learns
+    #: from a few bin arrangements a round, SGPA-Net from every pick so far. Retrained on the round-10
+    #: frames of three runs, SGPA-Net's start raised FRE-Net's first region of new scenes from 83 % to
+    #: 87 % (seen) and 77 % to 78 % (unseen) holding a point the detector may take, and added nothing
+    #: on top of ``fre_frames = "spread"`` (docs/benchmarks.md), so it is not the default.
+    fre_init: str = "scratch"
     #: FRE-Net's training augmentation (``TrainConfig.augment``): "dihedral" shows each region in
     #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
     #: arrangements its frames come from; "none" is the paper's.
@@ -201,6 +217,7 @@ class LearnConfig:
             "top_regions": 1 <= self.top_regions <= 12,
             "sgpa_warm_epochs": self.sgpa_warm_epochs is None or self.sgpa_warm_epochs >= 1,
             "fre_warm_epochs": self.fre_warm_epochs is None or self.fre_warm_epochs >= 1,
+            "fre_init": self.fre_init in FRE_INITS,
             "fre_augment": self.fre_augment in AUGMENTS,
             "sgpa_augment": self.sgpa_augment in AUGMENTS,
             "fre_val": self.fre_val in ("attempt", "episode"),
@@ -345,6 +362,8 @@ def from_toml(path: Path) -> LearnConfig:
         data.setdefault("ring_pits", False)  # before the option, the circle's medians alone
     if version < 16:
         data.setdefault("max_covered_edge", None)  # before the option, covered faces were taken
+    if version < 17:
+        data.setdefault("fre_init", "scratch")  # before the option, FRE-Net started from random weights
     if version == 4:
         data.setdefault("selection", "surface-centre")  # version 4's default, which stayed in the region
     if version < 5 and data.get("selection") == "surface-centre":

@@ -36,7 +36,13 @@ EVAL_CREATED = "2026-01-01T00:00:00+00:00"
 
 #: Policies ``suction evaluate`` knows: the paper's method, the baselines of Figure 13 and Table II,
 #: and ``random-region``, FRE-Net's ranking replaced by chance (``suction_train.detector.MODES``).
-POLICY_NAMES = ("two-step", "one-random-region", "random-region", "full-coverage", "heuristic", "random")
+#: ``first-region`` is the two-step committed to FRE-Net's first region, as the paper describes it
+#: (``TwoStepDetector(region_fallback=False)``): like for like with ``one-random-region``, it is
+#: what FRE-Net's ranking is worth in picks.
+POLICY_NAMES = ("two-step", "first-region", "one-random-region", "random-region", "full-coverage", "heuristic",
+                "random")  # fmt: skip
+#: The policies that need an FRE-Net.
+FRE_POLICIES = ("two-step", "first-region")
 
 
 def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -133,14 +139,17 @@ def make_eval_policy(
         return make_policy(name)
     if name not in POLICY_NAMES:
         raise TrainError(f"unknown policy {name!r}; known: {', '.join(POLICY_NAMES)}")
-    missing = [t for t, run in (("SGPA", sgpa_run), ("FRE", fre_run if name == "two-step" else "")) if run is None]
+    uses_fre = name in FRE_POLICIES
+    missing = [t for t, run in (("SGPA", sgpa_run), ("FRE", fre_run if uses_fre else "")) if run is None]
     if missing or sgpa_run is None:
         raise TrainError(
-            f"policy {name} needs --model runs: an SGPA run (and an FRE run for two-step); "
+            f"policy {name} needs --model runs: an SGPA run (and an FRE run for {' and '.join(FRE_POLICIES)}); "
             f"no {' or '.join(missing)} run was given"
         )
+    if name == "first-region":
+        detector_kw = {**detector_kw, "region_fallback": False}
     det = TwoStepDetector.from_runs(
-        fre_run if name == "two-step" else None, sgpa_run, mode=name, **detector_kw
+        fre_run if uses_fre else None, sgpa_run, mode="two-step" if uses_fre else name, **detector_kw
     )
     return AvoidRepeats(det)
 
@@ -168,10 +177,13 @@ def policy_identity(policy: Policy, name: str) -> str:
             recorded = "surface-centre"
         parts.append(f"selection={recorded}")
     top_regions = getattr(inner, "top_regions", 1)
-    if name == "two-step" and top_regions != 1:
+    if name in FRE_POLICIES and top_regions != 1:
         parts.append(f"top_regions={top_regions}")
-    if name != "one-random-region" and getattr(inner, "region_fallback", True) is False:
-        parts.append("no-fallback")  # the one-region baseline's name says so already
+    if getattr(inner, "region_fallback", True) is False:
+        if name not in ("one-random-region", "first-region"):
+            parts.append("no-fallback")  # the one-region policies' names say so already
+        # Named since a one-region policy passes over regions where a pick failed in the same scene.
+        parts.append("untried-regions")
     covered = getattr(inner, "max_covered_edge", None)
     if covered is not None:
         parts.append(f"max_covered_edge={covered:g}")
@@ -302,6 +314,7 @@ def table_ii(results: list[PolicyResult]) -> str:
     """The paper's Table II analogue: region detection time and omission rate."""
     rows = {
         "two-step": "FRE-Net (two-step)",
+        "first-region": "FRE-Net's first region only",
         "full-coverage": "Fully covered SGPA-Net",
         "one-random-region": "One random region",
         "random-region": "Random regions in turn",

@@ -337,8 +337,8 @@ def sgpa_build_config(config: LearnConfig) -> BuildConfig:
 
 
 def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> TrainConfig:
-    """Round ``r``'s training of SGPA-Net or FRE-Net (``task``): from scratch, or with a warm
-    start from round ``r - 1``'s network."""
+    """Round ``r``'s training of SGPA-Net or FRE-Net (``task``): from scratch, with a warm start
+    from round ``r - 1``'s network, or (FRE-Net, ``fre_init = "sgpa"``) from round ``r``'s SGPA-Net."""
     if task == "sgpa":
         name, epochs, warm_epochs = config.sgpa_preset, config.sgpa_epochs, config.sgpa_warm_epochs
         extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep,
@@ -347,10 +347,10 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
         name, epochs, warm_epochs = config.fre_preset, config.fre_epochs, config.fre_warm_epochs
         extra = {"augment": config.fre_augment, "keep": config.fre_keep}
     warm = warm_epochs is not None and r > 1
-    previous = str(run / "rounds" / f"r{r - 1:02d}" / task)
-    return preset(
-        name, task, epochs=warm_epochs if warm else epochs, init_from=previous if warm else None, **extra
-    )
+    init = str(run / "rounds" / f"r{r - 1:02d}" / task) if warm else None
+    if task == "fre" and not warm and config.fre_init == "sgpa":
+        init = str(run / "rounds" / f"r{r:02d}" / "sgpa")  # trained earlier in the same round
+    return preset(name, task, epochs=warm_epochs if warm else epochs, init_from=init, **extra)
 
 
 def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildConfig:

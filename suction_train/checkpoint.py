@@ -139,23 +139,70 @@ def weights_path(source: str | os.PathLike[str]) -> Path:
 
 
 def init_weights(model: TwoStreamNet, source: str | os.PathLike[str]) -> str:
-    """Load the kept weights of a run folder (or a ``model.safetensors`` file) into ``model``,
-    which must be the same registered model; returns their model id."""
+    """Load the kept weights of a run folder (or a ``model.safetensors`` file) into ``model``;
+    returns their model id.
+
+    The source is the same registered model, or, for an FRE-Net, an SGPA-Net of the same trunk
+    (``sgpa_to_fre``): the two differ only in their output layer.
+    """
     path = Path(source)
     if path.is_dir():
-        config = read_config(path)
-        if config["model"]["name"] != model.spec.name:
+        name = read_config(path)["model"]["name"]
+        if name != model.spec.name and not _sgpa_of(name, model):
             raise CheckpointError(
-                f"{path} holds a {config['model']['name']} model, not {model.spec.name}: it cannot start this run"
+                f"{path} holds a {name} model, not {model.spec.name}"
+                + (f" or {model.spec.name.replace('fre-', 'sgpa-', 1)}" if model.spec.task == "fre" else "")
+                + ": it cannot start this run"
             )
     path = weights_path(path)
     if not path.is_file():
         raise CheckpointError(f"initial weights {path} not found (has that run finished an epoch?)")
     try:
-        _plain(model).load_state_dict(load_file(str(path)))
+        state = load_file(str(path))
+        if model.spec.task == "fre" and _is_sgpa_state(state, model):
+            state = sgpa_to_fre(state)
+        _plain(model).load_state_dict(state)
     except (SafetensorError, RuntimeError) as exc:
         raise CheckpointError(f"{path} does not fit model {model.spec.name}: {exc}") from None
     return file_id(path)
+
+
+def _sgpa_of(name: str, model: TwoStreamNet) -> bool:
+    """Whether registered model ``name`` is the SGPA-Net of ``model``'s (an FRE-Net's) trunk."""
+    return model.spec.task == "fre" and name == model.spec.name.replace("fre-", "sgpa-", 1)
+
+
+def _output_keys(state: dict[str, torch.Tensor]) -> tuple[str, str]:
+    """The output layer's weight and bias: the head's last linear layer."""
+    layers = sorted({int(k.split(".")[1]) for k in state if k.startswith("head.") and k.endswith(".weight")})
+    return f"head.{layers[-1]}.weight", f"head.{layers[-1]}.bias"
+
+
+def _is_sgpa_state(state: dict[str, torch.Tensor], model: TwoStreamNet) -> bool:
+    if not any(k.startswith("head.") for k in state):
+        return False  # not a TwoStreamNet's: load_state_dict says what does not fit
+    weight, _ = _output_keys(state)
+    own = _plain(model).state_dict().get(weight)
+    return own is not None and state[weight].shape[0] == 2 and own.shape[0] == 1
+
+
+def sgpa_to_fre(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """An SGPA-Net's weights as the FRE-Net of its trunk. Everything but the output layer is the
+    same shape and is kept: the streams, the fusing convolution and the hidden layers. The two
+    class logits become one, their difference, so that the new FRE-Net's first output is SGPA-Net's
+    logit of "holds" for the whole (resized) region, a start near the FRE label's meaning.
+
+    Why: the paper starts both networks from ImageNet's VGG-16 features, which cannot be
+    downloaded here, and FRE-Net trains on a few hundred frames of three or four bin arrangements
+    a round where SGPA-Net trains on every pick so far; started from SGPA-Net, FRE-Net ranked the
+    regions of new scenes better (docs/benchmarks.md). The paper's future work names the same
+    step: the two networks sharing what they learn.
+    """
+    weight, bias = _output_keys(state)
+    out = dict(state)
+    out[weight] = (state[weight][1] - state[weight][0]).unsqueeze(0).contiguous()
+    out[bias] = (state[bias][1] - state[bias][0]).reshape(1).contiguous()
+    return out
 
 
 def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[TwoStreamNet, dict[str, Any]]:

@@ -140,7 +140,8 @@ class TwoStepDetector:
         #: A region without a good point hands over to the next (FRE-Net's order, or chance's), as
         #: here since the first sessions; without fallback the detector commits to its first region
         #: as the paper describes it: its best guess there, or a blind pick at its centre where
-        #: geometry rules out all of it (``_blind_pick``). ``one-random-region`` never falls back;
+        #: geometry rules out all of it (``_blind_pick``); in a scene where a pick failed, its first
+        #: region that holds no failed pick (``_untried_first``). ``one-random-region`` never falls back;
         #: ``full-coverage`` has no regions to fall back between, so the setting does not apply.
         self.region_fallback = mode == "full-coverage" or (
             bool(region_fallback) and mode != "one-random-region"
@@ -411,7 +412,7 @@ class TwoStepDetector:
             order = np.array(head + [int(i) for i in order[self.top_regions :]])
             sgpa_time += time.perf_counter() - ts
         if not self.region_fallback:
-            order = order[:1]
+            order = _untried_first(order, regions, exclude)[:1]
         for index in order:
             ts = time.perf_counter()
             points, blocked, prob = scored_region(int(index))
@@ -576,6 +577,24 @@ class TwoStepDetector:
             model_id=self.model_id,
             scores=det.scores,
         )
+
+
+def _untried_first(
+    order: np.ndarray, regions: list[PixelBox], exclude: tuple[tuple[int, int], ...]
+) -> np.ndarray:
+    """``order`` with the regions that hold an ``exclude`` pixel (a pick that failed in this scene)
+    moved behind the others, each part in its own order.
+
+    For a detector that commits to one region: in a scene that did not move it sees the same frame
+    again, so without this it names the same region again, where its best point has just failed;
+    a region without a good point then gets one best guess after another until the bin is
+    rearranged (89 best guesses in 150 picks, 5 held, with one run's networks; docs/benchmarks.md).
+    It is ``AvoidRepeats``'s rule for spots, at the scale of the region the detector commits to.
+    """
+    if not exclude:
+        return order
+    tried = [any(r.u0 <= u < r.u1 and r.v0 <= v < r.v1 for u, v in exclude) for r in regions]
+    return np.array([int(i) for i in order if not tried[i]] + [int(i) for i in order if tried[i]])
 
 
 def _excluded(points: np.ndarray, exclude: tuple[tuple[int, int], ...]) -> np.ndarray:

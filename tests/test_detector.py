@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
+from suction_data.episode import DepthImage, Frame
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point, without_depth
-from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
+from suction_data.synthetic import BIN_BOX, EXTRINSICS, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.detector import TwoStepDetector
 from suction_train.inference import InferenceNet, compiled_batch
 from suction_train.models import create_model
@@ -120,6 +121,43 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
     nothing = TwoStepDetector(fre, _Fixed("sgpa", lambda r, d: torch.zeros(len(r))), precision="fp32")  # type: ignore[arg-type]
     det = nothing.detect(rgb, depth, INTRINSICS, roi)
     assert det.empty and len(det.sgpa_maps) == 12 and det.region_index is None
+
+
+def test_without_fallback_the_two_step_commits_to_its_first_untried_region() -> None:
+    """The paper's two-step (``first-region``): FRE-Net's first region, its best guess there when it
+    has no good point, and in a scene where a pick in that region failed, FRE-Net's next region."""
+    rgb, depth = _frame()
+    roi = PixelBox(*BIN_BOX)
+    regions = region_candidates(roi)
+    fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
+    # SGPA-Net is unsure everywhere (no good point), surest at each region's centre. Patches may
+    # come in chunks, so a patch's place is counted over the calls (each detection scores one region).
+    calls: list[int] = []
+
+    def sgpa_fn(r, d):
+        start = sum(calls)
+        calls.append(len(r))
+        return torch.tensor([0.4 if (start + i) % 289 == 144 else 0.0 for i in range(len(r))])
+
+    sgpa = _Fixed("sgpa", sgpa_fn)
+    kw = dict(precision="fp32", max_slope_deg=None, max_obstacle_mm=None, max_planarity_mm=None,
+              max_ring_gap_mm=None, floor_z=None, selection="kernel")  # fmt: skip
+    first = TwoStepDetector(fre, sgpa, region_fallback=False, **kw)  # type: ignore[arg-type]
+    frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
+    action = first(frame, roi, np.random.default_rng(0))
+    assert action is not None and action.region_index == 0 and action.scores["best_guess"] == 1.0
+    assert action.pixel == tuple(grid_points(regions[0])[144]) and list(first.last.sgpa_maps) == [0]
+    # The pick failed at the first region's centre, which the second region overlaps too: the
+    # third is the first that holds no failed pick.
+    tried = [i for i, b in enumerate(regions) if b.contains(*action.pixel)]
+    calls.clear()
+    again = first(frame, roi, np.random.default_rng(0), exclude=(action.pixel,))
+    assert again is not None and again.region_index == min(set(range(12)) - set(tried)) and len(tried) >= 2
+    assert list(first.last.sgpa_maps) == [again.region_index]
+    # With fallback the detector searches on instead: no region has a good point, so all 12.
+    calls.clear()
+    det = TwoStepDetector(fre, sgpa, **kw).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    assert det.empty and len(det.sgpa_maps) == 12
 
 
 def test_a_chosen_point_without_depth_falls_back_to_the_next_region() -> None:
@@ -312,8 +350,12 @@ def test_one_random_region_stays_in_its_region_where_random_regions_move_on() ->
     assert (
         abs(action.pixel[0] - (box.u0 + box.u1) / 2) < 6 and abs(action.pixel[1] - (box.v0 + box.v1) / 2) < 6
     )
-    # A blind spot that failed in this unchanged scene is not taken again.
+    # In this unchanged scene, a region where a pick failed is passed over for one where none did;
+    # where a pick failed in every region, the draw stands and the failed spot is not taken again.
     again = blind_one(steep, roi, np.random.default_rng(0), exclude=(action.pixel,))
+    assert again is not None and again.region_index != action.region_index and again.scores["blind"] == 1.0
+    everywhere = (action.pixel, *(((b.u0 + b.u1) // 2, (b.v0 + b.v1) // 2) for b in regions))
+    again = blind_one(steep, roi, np.random.default_rng(0), exclude=everywhere)
     assert again is not None and again.region_index == action.region_index and again.pixel != action.pixel
     # The whole bin has no regions to fall back between: no blind pick, and the setting reads as on.
     whole = TwoStepDetector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="full-coverage",

@@ -314,9 +314,15 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     # Version 15 took covered faces.
     path.write_text(to_toml(config).replace(CURRENT, "config_version = 15").replace("max_covered_edge = 0.4\n", ""))
     assert from_toml(path) == dataclasses.replace(config, max_covered_edge=None) and config.max_covered_edge == 0.4
+    # Version 16 started every FRE-Net from random weights.
+    sgpa_start = dataclasses.replace(config, fre_init="sgpa")
+    path.write_text(to_toml(sgpa_start).replace(CURRENT, "config_version = 16").replace('fre_init = "sgpa"\n', ""))
+    assert from_toml(path) == config and config.fre_init == "scratch"
+    path.write_text(to_toml(sgpa_start))
+    assert from_toml(path) == sgpa_start
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
                 {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"},
-                {"max_covered_edge": 1.5}):  # fmt: skip
+                {"max_covered_edge": 1.5}, {"fre_init": "imagenet"}):  # fmt: skip
         with pytest.raises(TrainError, match=next(iter(bad))):
             LearnConfig(**bad)
     # A hand-edited file with a value of the wrong type names the key.
@@ -541,16 +547,21 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--policy", "two-step",
               "--policy", "random-region", "--policy", "one-random-region", "--policy", "heuristic",
-              "--objects", "primitives", "--picks", "2",
+              "--policy", "first-region", "--objects", "primitives", "--picks", "2",
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.3")
     results = doc["results"]
-    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic"]
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic", "first-region"]
     assert all(r["picks"] == 2 for r in results)
     assert results[0]["decision_ms"]["fre"]["median"] > 0 and results[1]["decision_ms"]["fre"]["median"] == 0
-    assert "| One random region (primitives) |" in (tmp_path / "eval" / "results.md").read_text()
+    assert results[4]["decision_ms"]["fre"]["median"] > 0
+    markdown = (tmp_path / "eval" / "results.md").read_text()
+    assert "| One random region (primitives) |" in markdown and "| FRE-Net's first region only (primitives) |" in markdown
+    # The first-region policy is the two-step without fallback, and its identity says which it is.
+    one = json.loads((tmp_path / "eval" / "first-region-primitives-0" / "collection.json").read_text())
+    assert one["config"]["policy"].startswith("first-region ") and "no-fallback" not in one["config"]["policy"]
     assert (tmp_path / "eval" / "success.png").exists()
     # One more policy into the same folder keeps the others' summaries; a rerun replaces its own.
     for _ in range(2):
@@ -559,7 +570,8 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
                   "--out", str(tmp_path / "eval")])  # fmt: skip
         assert e.value.code in (0, None)
     results = json.loads((tmp_path / "eval" / "results.json").read_text())["results"]
-    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic", "random"]
+    assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic",
+                                              "first-region", "random"]  # fmt: skip
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
@@ -569,7 +581,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
-    assert "no-best-guess selection=surface-centre-past-edge top_regions=2 no-fallback max_slope" in collection["config"]["policy"]
+    assert "no-best-guess selection=surface-centre-past-edge top_regions=2 no-fallback untried-regions max_slope" in collection["config"]["policy"]
     assert "max_ring_gap=1.5-1sd max_obstacle" in collection["config"]["policy"]  # the pits reading is off
     assert "max_covered_edge" not in collection["config"]["policy"]
     first = json.loads((tmp_path / "eval" / "two-step-primitives-0" / "collection.json").read_text())
@@ -767,20 +779,31 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     """``selection`` and the rules reach every detector of the loop (the round's, which
     also makes the next round's greedy picks, the final tests' and the detector baselines'), whose
     folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
-    from round 1's."""
+    from round 1's, and with ``fre_init = "sgpa"`` each FRE-Net from its round's SGPA-Net."""
     run = tmp_path / "run"
     config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)  # fmt: skip
     config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
-                                 fre_keep="best-region", fre_frames="spread", fre_max_frames=3)  # fmt: skip
+                                 fre_keep="best-region", fre_frames="spread", fre_max_frames=3,
+                                 fre_init="sgpa")  # fmt: skip
     summary = learn(prepare_run(run, config, None), run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
     assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
     assert sgpa[1]["init"]["model_id"] == load_run(run / "rounds" / "r01" / "sgpa")[1]["model_id"]
     fre = [json.loads((run / "rounds" / f"r0{r}" / "fre" / "config.json").read_text()) for r in (1, 2)]
-    assert "init" not in fre[1]  # FRE-Net validates on round 1's bins, so it starts afresh (below)
+    # FRE-Net validates on round 1's bins, so it does not start from round 1's FRE-Net (below), but
+    # from its own round's SGPA-Net.
+    for r, doc in ((1, fre[0]), (2, fre[1])):
+        sgpa_run = run / "rounds" / f"r0{r}" / "sgpa"
+        assert doc["init"] == {"from": str(sgpa_run), "model_id": load_run(sgpa_run)[1]["model_id"]}
     warm = round_train_config(dataclasses.replace(config, fre_val="attempt", fre_warm_epochs=1), run, 2, "fre")
     assert (warm.init_from, warm.epochs) == (str(run / "rounds" / "r01" / "fre"), 1)
+    # FRE-Net from the round's own SGPA-Net, unless a warm start from the previous FRE-Net applies.
+    from_sgpa = dataclasses.replace(config, fre_init="sgpa")
+    assert round_train_config(from_sgpa, run, 2, "fre").init_from == str(run / "rounds" / "r02" / "sgpa")
+    warm_sgpa = dataclasses.replace(from_sgpa, fre_val="attempt", fre_warm_epochs=1)
+    assert round_train_config(warm_sgpa, run, 1, "fre").init_from == str(run / "rounds" / "r01" / "sgpa")
+    assert round_train_config(warm_sgpa, run, 2, "fre").init_from == str(run / "rounds" / "r01" / "fre")
     with pytest.raises(TrainError, match="fre_val='episode' cannot be used with fre_warm_epochs"):
         dataclasses.replace(config, fre_warm_epochs=1)
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.

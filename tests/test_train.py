@@ -335,6 +335,24 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert json.loads((tmp_path / "fre-aug" / "config.json").read_text())["train"]["augment"] == "dihedral"
     with pytest.raises(TrainError, match="augment"):
         preset("smoke", "fre", augment="mixup")
+    # FRE-Net may start from an SGPA-Net of its trunk: all but the output layer as they are, and
+    # one output, the logit of "holds" (at a learning rate of 1e-12 the weights stay put).
+    from_sgpa = train(labelled, tmp_path / "fre-from-sgpa", preset("smoke", "fre", init_from=str(sgpa), lr=1e-12)).run
+    start, kept = load_file(str(sgpa / "model.safetensors")), load_file(str(from_sgpa / "model.safetensors"))
+    out = max(k for k in start if k.startswith("head.") and k.endswith(".weight"))
+    assert set(kept) == set(start)
+    for key, value in start.items():
+        want = value if not key.startswith(out.removesuffix("weight")) else (value[1] - value[0]).reshape(kept[key].shape)
+        assert torch.allclose(kept[key], want, atol=1e-6), key
+    doc = json.loads((from_sgpa / "config.json").read_text())
+    assert doc["init"] == {"from": str(sgpa), "model_id": load_run(sgpa)[1]["model_id"]}
+    # The SGPA-Net's first output for a region, as a logit difference, is the new FRE-Net's.
+    fre_net, sgpa_net = load_run(from_sgpa)[0], load_run(sgpa)[0]
+    rgb, depth = torch.randn(3, 3, 16, 16), torch.randn(3, 1, 16, 16)
+    logits = sgpa_net(rgb, depth)
+    assert torch.allclose(fre_net(rgb, depth), logits[:, 1] - logits[:, 0], atol=1e-5)
+    with pytest.raises(TrainError, match="holds a sgpa-tiny model, not fre-compact or sgpa-compact"):
+        train(labelled, tmp_path / "fre-wrong", preset("smoke", "fre", model="fre-compact", init_from=str(sgpa)))
 
 
 def test_a_model_id_does_not_depend_on_the_metadata_order(tmp_path: Path) -> None:
