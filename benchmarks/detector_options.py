@@ -13,8 +13,9 @@ is Python's None). Every variant plays the scenes of the run's final test (seed 
 default), so the settings are the only difference. Reruns resume: finished evaluations are read
 back from DIR/RUN/rRR/NAME/OBJECTS.
 
-Prints Markdown: success with its interval and the failures by outcome per variant; then, over
-each variant's picks, the curvature rules' measures of the lip's gap (``PointRules.lip_gap_m``,
+Prints Markdown: success with its interval and the failures by outcome per variant, and the picks
+held from a fresh view (an episode's first pick, or after one that held) and after a failed pick;
+then, over each variant's picks, the curvature rules' measures of the lip's gap (``PointRules.lip_gap_m``,
 ``ring_gap_m``) at the picked pixel against what the simulator measured there (``planarity_m``), for the picks that held
 and for the ``not_planar`` failures (what a stricter rule would catch and what it would cost); and
 the clearance rule's measure (``PointRules.obstacle_m``) at the picked pixel, by outcome.
@@ -111,6 +112,20 @@ def pick_geometry(episodes: Path, cup_diameter_mm: float) -> dict[str, np.ndarra
     return {key: np.array(values) for key, values in rows.items()}
 
 
+def after_outcome(episodes: Path) -> dict[str, list[int]]:
+    """[held, picks] of the picks that start from a fresh view (an episode's first, or after a
+    pick that held) and of those after a failed pick, in which the scene may not have moved."""
+    counts = {"fresh": [0, 0], "after a failure": [0, 0]}
+    for path in sorted(episodes.glob("*.mcap")):
+        before = True
+        for a in read_episode(path).attempts:
+            cell = counts["fresh" if before else "after a failure"]
+            cell[0] += int(a.vacuum.held)
+            cell[1] += 1
+            before = a.vacuum.held
+    return counts
+
+
 def _share(values: np.ndarray, above: float) -> str:
     return f"{(values > above).sum()}/{len(values)}" if len(values) else "-"
 
@@ -129,16 +144,19 @@ def main() -> None:
     variants = [parse_variant(v) for v in args.variant]
     rd = round_folder(args.run, args.round)
     print(f"{args.run} round {rd.name}\n")
-    print("| variant | objects | success | 95 % CI | failures | decision ms (median) |")
-    print("|---|---|---|---|---|---|")
+    print("| variant | objects | success | 95 % CI | failures | decision ms (median) | held, fresh view "
+          "| held, after a failure |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for name, kw in variants:
         for side in args.objects:
             r = evaluate(args.run, rd, args.out / args.run.name / rd.name / name / side, kw, side, args.picks)
             lo, hi = r.ci95
             fails = ", ".join(f"{o} {n}" for o, n in sorted(r.outcomes.items()) if o != "held")
             ms = r.decision_ms.get("total", {}).get("median", float("nan"))
+            split = after_outcome(args.out / args.run.name / rd.name / name / side / "episodes")
+            fresh, after = (f"{k}/{n}" for k, n in split.values())
             print(f"| {name} | {side} | {r.success_rate:.1%} ({r.successes}/{r.picks}) | "
-                  f"{lo:.1%} - {hi:.1%} | {fails} | {ms:.0f} |", flush=True)  # fmt: skip
+                  f"{lo:.1%} - {hi:.1%} | {fails} | {ms:.0f} | {fresh} | {after} |", flush=True)  # fmt: skip
     cols = " | ".join(f"> {t:g} mm" for t in args.thresholds)
     geometry = {
         (name, side): pick_geometry(
