@@ -94,15 +94,15 @@ def main() -> None:
                         empty += int((labels[rows, first][miss] <= 1e-6).sum())
                     mean = float(np.mean(per_seed))
                     pooled.setdefault((side, choice, init), []).append(mean)
-                    seeds = ", ".join(f"{v:.3f}" for v in per_seed)
+                    seeds = ", ".join(f"{v:.1%}" for v in per_seed)
                     print(f"| {run.name if run.name.startswith('seed') else run} | {side} | {len(frames)} | "
-                          f"{choice}, {init} | {mean:.3f} ({seeds}) | {holds.mean():.3f} | "
-                          f"{holds.any(axis=1).mean():.3f} | {empty}/{misses} |", flush=True)  # fmt: skip
+                          f"{choice}, {init} | {mean:.1%} ({seeds}) | {holds.mean():.1%} | "
+                          f"{holds.any(axis=1).mean():.1%} | {empty}/{misses} |", flush=True)  # fmt: skip
     print(
         "\n| objects | FRE-Net's frames, start | first region holds a point, mean over runs |\n|---|---|---|"
     )
     for (side, choice, init), values in pooled.items():
-        print(f"| {side} | {choice}, {init} | {np.mean(values):.3f} ({len(values)} runs) |")
+        print(f"| {side} | {choice}, {init} | {np.mean(values):.1%} ({len(values)} runs) |")
 
 
 if __name__ == "__main__":

@@ -496,6 +496,7 @@ def _hard_kill(state: _State) -> dict:
         ("fre_validation.py", ["--rounds", "2", "--seeds", "0", "--frames", "4"]),
         ("fre_frames.py", ["--rounds", "2", "--seeds", "0", "1", "--frames", "4", "--picks", "2"]),
         ("detector_options.py", ["--variant", "paper", "--variant", "region:mode=random-region", "--picks", "2"]),
+        ("fre_start.py", ["--frames", "recent", "spread", "--init", "scratch", "sgpa", "--seeds", "0"]),
     ],
 )
 def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: str, args: list[str]) -> None:
