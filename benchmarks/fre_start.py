@@ -5,8 +5,8 @@ the region it ranks first holds a point the detector may take.
         [--frames recent spread] [--init scratch sgpa] [--seeds 0 1 2] [--objects seen unseen]
 
 For each run, FRE-Net is trained again on round R's frames (the last trained round by default),
-chosen as the loop's ``fre_frames`` would choose them (``recent`` is the run's own FRE data,
-``spread`` is labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
+chosen as the loop's ``fre_frames`` would choose them (the run's own FRE data for its own
+``fre_frames``, the other labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
 weights or from the round's SGPA-Net (``fre_init``; ``suction_train.checkpoint.sgpa_to_fre``),
 with each training seed and the run's other settings. Each FRE-Net then ranks the 12 regions of
 every frame of the run's final two-step test (seed ``FINAL_SEED``'s scenes, never trained on),

@@ -82,8 +82,9 @@ def learn(
     fre_init: Annotated[
         str | None,
         typer.Option(
-            help="Where each round's FRE-Net starts: scratch (default; random weights) or sgpa (the round's "
-            "SGPA-Net: all but its output layer, whose two logits become their difference)."
+            help="Where each round's FRE-Net starts: scratch (default; the preset's own start, random weights "
+            "for cpu) or sgpa (the round's SGPA-Net: all but its output layer, whose two logits become their "
+            "difference; with --fre-warm-epochs, round 1 only)."
         ),
     ] = None,
     top_regions: Annotated[

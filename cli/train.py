@@ -44,7 +44,8 @@ InitOpt = Annotated[
     Path | None,
     typer.Option(
         "--init-from",
-        help="Start from this run's kept weights (same model), e.g. to fine-tune a sim-trained network on real picks.",
+        help="Start from this run's kept weights (same model, or for FRE-Net an SGPA-Net of its trunk), e.g. to "
+        "fine-tune a sim-trained network on real picks.",
         exists=True,
     ),
 ]

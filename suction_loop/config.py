@@ -94,7 +94,12 @@ class LearnConfig:
     #: from a few bin arrangements a round, SGPA-Net from every pick so far. Retrained on the round-10
     #: frames of three runs, SGPA-Net's start raised FRE-Net's first region of new scenes from 83 % to
     #: 87 % (seen) and 77 % to 78 % (unseen) holding a point the detector may take, and added nothing
-    #: on top of ``fre_frames = "spread"`` (docs/benchmarks.md), so it is not the default.
+    #: on top of ``fre_frames = "spread"`` (docs/benchmarks.md), so it is not the default. With
+    #: ``fre_warm_epochs`` only round 1 starts from SGPA-Net, the later rounds from the previous
+    #: FRE-Net. With ``fre_val = "episode"`` SGPA-Net has trained on the validation episode's picks,
+    #: as the SGPA-Net that labels its frames has: FRE-Net itself has not seen its frames, which is
+    #: what a warm start would break. "scratch" is the FRE preset's own start: random weights, or
+    #: ImageNet's where the ``paper`` preset finds them (``TrainConfig.pretrained``).
     fre_init: str = "scratch"
     #: FRE-Net's training augmentation (``TrainConfig.augment``): "dihedral" shows each region in
     #: one of its 8 flips and quarter turns per epoch, against FRE-Net fitting the few bin
@@ -226,6 +231,17 @@ class LearnConfig:
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"learn config {name}={getattr(self, name)!r} is not valid")
+        if self.fre_init == "sgpa":
+            from suction_train.config import preset as train_preset
+
+            # Registered models are named TASK-TRUNK; the SGPA-Net's trunk must be the FRE-Net's.
+            trunks = [train_preset(name, task).model.split("-", 1)[1]  # type: ignore[arg-type]
+                      for name, task in ((self.sgpa_preset, "sgpa"), (self.fre_preset, "fre"))]  # fmt: skip
+            if trunks[0] != trunks[1]:
+                raise TrainError(
+                    f"learn config fre_init='sgpa' starts FRE-Net from SGPA-Net, which needs one trunk: "
+                    f"sgpa_preset {self.sgpa_preset!r} trains {trunks[0]}, fre_preset {self.fre_preset!r} {trunks[1]}"
+                )
         if self.fre_val == "episode" and self.fre_warm_epochs is not None:
             raise TrainError(
                 "learn config fre_val='episode' cannot be used with fre_warm_epochs: a warm-started FRE-Net "

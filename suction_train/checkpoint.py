@@ -172,16 +172,18 @@ def _sgpa_of(name: str, model: TwoStreamNet) -> bool:
     return model.spec.task == "fre" and name == model.spec.name.replace("fre-", "sgpa-", 1)
 
 
-def _output_keys(state: dict[str, torch.Tensor]) -> tuple[str, str]:
-    """The output layer's weight and bias: the head's last linear layer."""
-    layers = sorted({int(k.split(".")[1]) for k in state if k.startswith("head.") and k.endswith(".weight")})
-    return f"head.{layers[-1]}.weight", f"head.{layers[-1]}.bias"
+def _output_keys(state: dict[str, torch.Tensor]) -> tuple[str, str] | None:
+    """The output layer's weight and bias, the head's last linear layer (None: no such head)."""
+    parts = [k.split(".") for k in state if k.startswith("head.") and k.endswith(".weight")]
+    layers = sorted(int(p[1]) for p in parts if len(p) == 3 and p[1].isdigit())
+    return (f"head.{layers[-1]}.weight", f"head.{layers[-1]}.bias") if layers else None
 
 
 def _is_sgpa_state(state: dict[str, torch.Tensor], model: TwoStreamNet) -> bool:
-    if not any(k.startswith("head.") for k in state):
+    keys = _output_keys(state)
+    if keys is None or keys[1] not in state:
         return False  # not a TwoStreamNet's: load_state_dict says what does not fit
-    weight, _ = _output_keys(state)
+    weight, _ = keys
     own = _plain(model).state_dict().get(weight)
     return own is not None and state[weight].shape[0] == 2 and own.shape[0] == 1
 
@@ -198,7 +200,10 @@ def sgpa_to_fre(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     regions of new scenes better (docs/benchmarks.md). The paper's future work names the same
     step: the two networks sharing what they learn.
     """
-    weight, bias = _output_keys(state)
+    keys = _output_keys(state)
+    if keys is None:
+        raise CheckpointError("these weights have no output layer (head.N.weight): not an SGPA-Net's")
+    weight, bias = keys
     out = dict(state)
     out[weight] = (state[weight][1] - state[weight][0]).unsqueeze(0).contiguous()
     out[bias] = (state[bias][1] - state[bias][0]).reshape(1).contiguous()

@@ -42,7 +42,8 @@ class TrainConfig:
     keep: Literal["best", "best-region", "last"] = "best"
     #: A run folder (or its ``model.safetensors``) of the same model whose kept weights start this
     #: training instead of ImageNet's or random ones: fine-tuning a network on new picks (a
-    #: sim-trained SGPA-Net on real ones), or the loop's warm start. None: train from scratch.
+    #: sim-trained SGPA-Net on real ones), or the loop's warm start. For an FRE-Net, also an
+    #: SGPA-Net of its trunk (``checkpoint.sgpa_to_fre``). None: train from scratch.
     init_from: str | None = None
     #: Training-time augmentation: "dihedral" shows each sample in one of its 8 flips and quarter
     #: turns, drawn per sample and epoch (a region's pickability does not change when the overhead

@@ -56,7 +56,9 @@ from suction_train.train import runtime
 #: with few objects left draws empty regions, where the paper saw it fail). ``random-region`` is
 #: FRE-Net's ranking replaced by chance: regions in random order, each after one without a good
 #: point, as the two-step detector goes down FRE-Net's order. ``full-coverage`` is Table II's
-#: third column, SGPA-Net over the whole bin.
+#: third column, SGPA-Net over the whole bin. Like the two-step without fallback, the one-region
+#: baseline passes over regions that hold a pick that failed in the unchanged scene
+#: (``_untried_first``), which the paper does not describe: the two commit alike.
 MODES = {"two-step": "greedy", "one-random-region": "one-random-region", "random-region": "random-region",
          "full-coverage": "full-coverage"}  # fmt: skip
 

@@ -19,7 +19,7 @@ from helpers import write_tiny_episode
 from suction_data.dataset import BuildConfig
 from suction_data.dataset.manifest import sha256_file
 from suction_loop.config import CONFIG_VERSION, LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
-from suction_loop.evaluate import wilson
+from suction_loop.evaluate import make_eval_policy, wilson
 from suction_loop.learn import (
     _stage,
     _State,
@@ -320,6 +320,8 @@ def test_config_round_trips_through_toml(tmp_path: Path) -> None:
     assert from_toml(path) == config and config.fre_init == "scratch"
     path.write_text(to_toml(sgpa_start))
     assert from_toml(path) == sgpa_start
+    with pytest.raises(TrainError, match="sgpa_preset 'smoke' trains tiny, fre_preset 'cpu' compact"):
+        dataclasses.replace(sgpa_start, sgpa_preset="smoke")
     for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
                 {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"},
                 {"max_covered_edge": 1.5}, {"fre_init": "imagenet"}):  # fmt: skip
@@ -563,6 +565,10 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
     # The first-region policy is the two-step without fallback, and its identity says which it is.
     one = json.loads((tmp_path / "eval" / "first-region-primitives-0" / "collection.json").read_text())
     assert one["config"]["policy"].startswith("first-region ") and "no-fallback" not in one["config"]["policy"]
+    assert "untried-regions" in one["config"]["policy"].split()
+    assert make_eval_policy("first-region", last / "sgpa", last / "fre").policy.region_fallback is False
+    with pytest.raises(TrainError, match="no FRE run was given"):
+        make_eval_policy("first-region", last / "sgpa", None)
     assert (tmp_path / "eval" / "success.png").exists()
     # One more policy into the same folder keeps the others' summaries; a rerun replaces its own.
     for _ in range(2):

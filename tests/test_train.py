@@ -353,6 +353,13 @@ def test_fre_trains_on_labels_from_an_sgpa_run(tmp_path: Path, dataset: Path) ->
     assert torch.allclose(fre_net(rgb, depth), logits[:, 1] - logits[:, 0], atol=1e-5)
     with pytest.raises(TrainError, match="holds a sgpa-tiny model, not fre-compact or sgpa-compact"):
         train(labelled, tmp_path / "fre-wrong", preset("smoke", "fre", model="fre-compact", init_from=str(sgpa)))
+    # Weights that are not a two-stream network's are refused with the toolkit's error, not a traceback.
+    from safetensors.torch import save_file
+
+    for name, tensors in (("flat", {"head.weight": torch.ones(1, 4)}), ("bias", {"head.0.bias": torch.ones(2)})):
+        save_file(tensors, str(tmp_path / f"{name}.safetensors"))
+        with pytest.raises(TrainError, match="does not fit model fre-tiny"):
+            train(labelled, tmp_path / f"fre-{name}", preset("smoke", "fre", init_from=str(tmp_path / f"{name}.safetensors")))
 
 
 def test_a_model_id_does_not_depend_on_the_metadata_order(tmp_path: Path) -> None:
