@@ -592,10 +592,12 @@ def _untried_first(
     a region without a good point then gets one best guess after another until the bin is
     rearranged (89 best guesses in 150 picks, 5 held, with one run's networks; docs/benchmarks.md).
     It is ``AvoidRepeats``'s rule for spots, at the scale of the region the detector commits to.
+    Regions overlap, so a failed pick marks up to four and a few failures most of them; from then on
+    the order stands (a count of the pixels instead sent more picks to bare floor; docs/benchmarks.md).
     """
     if not exclude:
         return order
-    tried = [any(r.u0 <= u < r.u1 and r.v0 <= v < r.v1 for u, v in exclude) for r in regions]
+    tried = [any(r.contains(u, v) for u, v in exclude) for r in regions]
     return np.array([int(i) for i in order if not tried[i]] + [int(i) for i in order if tried[i]])
 
 
