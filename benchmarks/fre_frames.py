@@ -79,13 +79,16 @@ def _counts(folder: Path) -> tuple[int, int]:
     return sum(s["fre_frames"] for s in counts["per_split"].values()), counts["episodes"]
 
 
-def trained(run: Path, r: int, variant: str, data: Path, out: Path, seed: int) -> Path:
-    """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes)."""
-    config = from_toml(run / "learn.toml")
-    own = run / "rounds" / f"r{r:02d}" / "fre"
-    if variant == config.fre_frames and seed == 0:
-        return own
-    folder = out / f"r{r:02d}" / variant / f"seed-{seed}"
+def trained(
+    run: Path, r: int, variant: str, data: Path, out: Path, seed: int, init: str | None = None
+) -> Path:
+    """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes); with
+    ``init``, started as ``LearnConfig.fre_init`` says instead of as the run's were."""
+    ran = from_toml(run / "learn.toml")
+    config = ran if init is None else replace(ran, fre_init=init)
+    if variant == ran.fre_frames and seed == 0 and config.fre_init == ran.fre_init:
+        return run / "rounds" / f"r{r:02d}" / "fre"
+    folder = out / f"r{r:02d}" / (variant if init is None else f"{variant}-{init}") / f"seed-{seed}"
     train(
         data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre_preset
     )

@@ -8,7 +8,8 @@ For each run, FRE-Net is trained again on round R's frames (the last trained rou
 chosen as the loop's ``fre_frames`` would choose them (the run's own FRE data for its own
 ``fre_frames``, the other labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
 weights or from the round's SGPA-Net (``fre_init``; ``suction_train.checkpoint.sgpa_to_fre``),
-with each training seed and the run's other settings. Each FRE-Net then ranks the 12 regions of
+with each training seed and the run's other settings (training seed 0 in the run's own frames and
+start is the run's own FRE-Net). Each FRE-Net then ranks the 12 regions of
 every frame of the run's final two-step test (seed ``FINAL_SEED``'s scenes, never trained on),
 whose exact labels (the run's label and the detector's point rules, by the round's SGPA-Net) are
 computed once and cached in DIR as ``fre_transfer.py`` does. A region *holds a point* when its
@@ -22,27 +23,15 @@ variants pooled over runs. Reruns resume: trained FRE-Nets are read back from DI
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from fre_frames import variant_data
+from fre_frames import trained, variant_data
 from fre_transfer import exact_labels, test_frames
 
 from suction_loop.config import from_toml
-from suction_loop.learn import fre_build_config, last_trained_round, round_train_config, sgpa_build_config
+from suction_loop.learn import fre_build_config, last_trained_round, sgpa_build_config
 from suction_train.detector import TwoStepDetector
-from suction_train.train import train
-
-
-def trained(run: Path, r: int, data: Path, out: Path, init: str, seed: int) -> Path:
-    """FRE-Net trained on ``data`` with the run's settings, ``init`` and training ``seed`` (resumes)."""
-    config = replace(from_toml(run / "learn.toml"), fre_init=init)
-    folder = out / f"seed-{seed}"
-    train(
-        data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre_preset
-    )
-    return folder
 
 
 def first_regions(fre: Path, sgpa: Path, run: Path, frames: list) -> np.ndarray:
@@ -81,7 +70,7 @@ def main() -> None:
         for choice in args.frames:
             data = variant_data(run, r, choice, cache)[0]
             for init in args.init:
-                nets = [trained(run, r, data, cache / f"{choice}-{init}", init, s) for s in args.seeds]
+                nets = [trained(run, r, choice, data, cache, s, init) for s in args.seeds]
                 for side, (frames, labels) in sides.items():
                     holds = labels > good_threshold
                     rows = np.arange(len(frames))
