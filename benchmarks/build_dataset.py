@@ -20,7 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from suction_data.dataset import BuildConfig, build_dataset, label_fre_shards, read_manifest
+from suction_data.dataset.point_rules import PointRules
 from suction_data.synthetic import write_synthetic_episode
+
+#: The build as measured before the point rules were one ``PointRules``: FRE labels under the
+#: relabelling's 60-degree slope rule and the floor rule, the other rules off.
+BUILD = BuildConfig(fre_rules=PointRules.off(max_slope_deg=60.0, floor_z=0.0))
 
 
 class FlatnessScorer:
@@ -52,7 +57,7 @@ def main() -> None:
             for r in range(args.repeats):
                 out = tmp_path / f"ds-{workers}-{r}"
                 t0 = time.perf_counter()
-                build_dataset(eps, out, BuildConfig(), workers=workers)
+                build_dataset(eps, out, BUILD, workers=workers)
                 times.append(time.perf_counter() - t0)
             rows = read_manifest(out)["counts"]
             sgpa = sum(s["sgpa_rows"] for s in rows["per_split"].values())
@@ -65,7 +70,7 @@ def main() -> None:
             for shard in (s for e in manifest["episodes"] for s in e["shards"]):
                 shard.pop("label_model", None)
             t0 = time.perf_counter()
-            frames = label_fre_shards(out, manifest, FlatnessScorer(), BuildConfig())
+            frames = label_fre_shards(out, manifest, FlatnessScorer(), BUILD)
             fre_times.append(time.perf_counter() - t0)
         t = statistics.median(fre_times)
         print(f"| FRE labelling, numpy scorer | 1 | {t:.1f} | {frames / t:.1f} frames/s ({frames * 3468 / t:.0f} patches/s) |")

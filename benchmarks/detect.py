@@ -25,6 +25,7 @@ import torch
 from suction_data.geometry import PixelBox
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
 from suction_train.detector import TwoStepDetector, full_coverage_points
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.inference import InferenceNet
 from suction_train.models import create_model
 from suction_train.selection import select_point
@@ -81,10 +82,14 @@ def main() -> None:
             for precision in args.precisions:
                 if device == "cuda" and precision == "fp32":
                     continue
-                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"), good_threshold=-1.0,
-                                      selection="kernel", precision=precision.split()[0], device=device,
-                                      compile=precision.endswith("compiled"),
-                                      max_batch=1 << 30 if precision == "bf16 one batch" else None)  # fmt: skip
+                runtime = RuntimeConfig(device=device, precision=precision.split()[0],
+                                        compile=precision.endswith("compiled"),
+                                        max_batch=1 << 30 if precision == "bf16 one batch" else None)  # fmt: skip
+                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"),
+                                      DetectorConfig(selection="kernel"), runtime=runtime)  # fmt: skip
+                # Every point good (``DetectorConfig`` checks that a threshold is in (0, 1); the
+                # detector reads its own attribute).
+                det.good_threshold = -1.0
                 if precision == "bf16 autocast":
                     det.fre, det.sgpa = AutocastNet(det.fre), AutocastNet(det.sgpa)
                 for rgb, depth in frames[:2]:  # warm-up: oneDNN and cuDNN pick their kernels

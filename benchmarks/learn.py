@@ -39,17 +39,11 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for seed in args.seeds:
         run = args.out / f"seed-{seed}"
-        config = prepare_run(
-            run,
-            learn_preset(
-                args.preset,
-                seed=seed,
-                budget=args.budget,
-                final_picks=args.final_picks,
-                fre_label=args.fre_label,
-            ),
-            None,
-        )
+        sets = [f"loop.seed={seed}"]
+        sets += [f"loop.budget={args.budget}"] if args.budget is not None else []
+        sets += [f"loop.final_picks={args.final_picks}"] if args.final_picks is not None else []
+        sets += [f'fre.label="{args.fre_label}"'] if args.fre_label is not None else []
+        config = prepare_run(run, learn_preset(args.preset, sets))
         t0 = time.perf_counter()
         summary = learn(config, run)
         walls.append(time.perf_counter() - t0)
@@ -59,7 +53,7 @@ def main() -> None:
         for f in summary["final"]:
             pooled[(f["policy"], f["objects"])][0] += f["successes"]
             pooled[(f["policy"], f["objects"])][1] += f["picks"]
-            if f.get("best_guesses") is not None:  # recorded by suction_loop.evaluate since this session
+            if f.get("best_guesses") is not None:  # None in results written before the field
                 g, gs = f["best_guesses"], f["best_guess_successes"]
                 for key, n in enumerate((g, gs, f["picks"] - g, f["successes"] - gs)):
                     guesses[(f["policy"], f["objects"])][key] += n

@@ -20,11 +20,16 @@ import numpy as np
 import torch
 
 from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset.point_rules import PointRules
 from suction_data.synthetic import write_synthetic_episode
 from suction_train.config import preset
 from suction_train.data import ShardStream
 from suction_train.models import create_model
 from suction_train.train import train
+
+#: The build as measured before the point rules were one ``PointRules``: FRE labels under the
+#: relabelling's 60-degree slope rule and the floor rule, the other rules off.
+BUILD = BuildConfig(fre_rules=PointRules.off(max_slope_deg=60.0, floor_z=0.0))
 
 
 class FlatnessScorer:
@@ -38,7 +43,7 @@ class FlatnessScorer:
 def make_dataset(tmp: Path) -> Path:
     eps = [write_synthetic_episode(tmp / "eps" / f"ep-{i:03d}.mcap", 50, seed=i) for i in range(20)]
     root = tmp / "ds"
-    build_dataset(eps, root, BuildConfig(), scorer=FlatnessScorer())
+    build_dataset(eps, root, BUILD, scorer=FlatnessScorer())
     return root
 
 

@@ -11,6 +11,7 @@ from rich.progress import (
     Progress,
     ProgressColumn,
     Task,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
 )
@@ -43,8 +44,55 @@ class TimeLeftColumn(ProgressColumn):
         return Text(format_left(left_s), style="progress.remaining")
 
 
-def progress(*extra: ProgressColumn) -> Progress:
-    """A progress bar on stderr, so that stdout stays clean for ``--json``."""
+class PlainProgress(Progress):
+    """The same progress for a stderr that is not a terminal (CI logs, ``nohup``): a bar cannot be
+    redrawn there, so every ``every`` seconds a task that moved prints one plain line (stage,
+    done/total, rate, time left) instead of staying silent until the end."""
+
+    def __init__(self, *columns: ProgressColumn | str, every: float = 30.0, **kw: object) -> None:
+        super().__init__(*columns, **kw)  # type: ignore[arg-type]
+        self.every = every
+        self._last = time.monotonic()
+
+    def update(self, task_id: TaskID, **kw: object) -> None:  # type: ignore[override]
+        super().update(task_id, **kw)  # type: ignore[arg-type]
+        self._report(task_id)
+
+    def advance(self, task_id: TaskID, advance: float = 1) -> None:
+        super().advance(task_id, advance)
+        self._report(task_id)
+
+    def _report(self, task_id: TaskID) -> None:
+        now = time.monotonic()
+        if now - self._last < self.every:
+            return
+        self._last = now
+        self.console.print(plain_line(self._tasks[task_id]), markup=False, highlight=False)
+
+
+def plain_line(task: Task) -> str:
+    """``r02.sgpa: 130/200 (65 %), 1.3/s, about 1 min left, success 52%``."""
+    parts = [f"{task.description}: {task.completed:g}" + (f"/{task.total:g}" if task.total else "")]
+    if task.total:
+        parts[0] += f" ({task.completed / task.total:.0%})"
+    if task.speed:
+        parts.append(f"{task.speed:.3g}/s")
+    left = task.fields.get("left_s")
+    if left is None and task.time_remaining is not None:
+        left = task.time_remaining
+    if left is not None:
+        parts.append(format_left(left))
+    parts += [str(v) for k, v in task.fields.items() if isinstance(v, str) and v and k != "left_s"]
+    return ", ".join(parts)
+
+
+def progress(*extra: ProgressColumn, every: float = 30.0) -> Progress:
+    """A progress bar on stderr, so that stdout stays clean for ``--json``; plain lines every
+    ``every`` seconds where stderr is not a terminal (``PlainProgress``)."""
+    if not err.is_terminal:
+        return PlainProgress(
+            TextColumn("[bold]{task.description}"), MofNCompleteColumn(), *extra, console=err, every=every
+        )
     return Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),

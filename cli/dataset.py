@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from cli.console import err, out, progress
+from cli.settings import SetOpt
 from suction_data.dataset.format import DatasetError
 
 app = typer.Typer(
@@ -83,13 +84,7 @@ def build(
         bool | None,
         typer.Option(
             "--point-rules/--no-point-rules",
-            help="FRE labels ignore floor and steep points, as the detector does (default: on).",
-        ),
-    ] = None,
-    floor_z: Annotated[
-        float | None,
-        typer.Option(
-            help="Bin floor height in the episodes' world frame, metres (default 0): the FRE labels' floor rule."
+            help="FRE labels count only the points the detector's rules allow (default: on).",
         ),
     ] = None,
     fre_every: Annotated[
@@ -101,23 +96,27 @@ def build(
         ),
     ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
+    sets: SetOpt = None,
 ) -> None:
-    """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally."""
+    """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally.
+    ``--set`` takes the build config's keys (``rotations=8``, ``fre_rules.max_obstacle_mm=none``)."""
     from suction_data.dataset import BuildConfig, build_dataset
 
     given: dict[str, Any] = {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
-        "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label, "fre_point_rules": point_rules,
-        "floor_z": floor_z, "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every,
+        "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label,
+        "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every,
     }  # fmt: skip
     # No build option: an existing dataset keeps its own config (a new one gets the defaults).
     # Options given apply over the existing dataset's config, so that only one that differs
     # from it is refused.
     config = None
-    if any(v is not None for v in given.values()):
+    if any(v is not None for v in given.values()) or point_rules is not None or sets:
         from dataclasses import replace
 
         from suction_data.dataset import read_manifest
+        from suction_data.dataset.point_rules import PointRules
+        from suction_data.settings import apply_sets
 
         base = (
             BuildConfig.from_json(read_manifest(out_dir)["build_config"])
@@ -125,6 +124,9 @@ def build(
             else BuildConfig()
         )
         config = replace(base, **{k: v for k, v in given.items() if v is not None})
+        if point_rules is not None and (config.fre_rules is None) == point_rules:
+            config = replace(config, fre_rules=PointRules() if point_rules else None)
+        config = apply_sets(config, sets or [])
     files = episode_files(episodes or [])
     # A held-out episode is built whether or not it is also among the episodes given.
     listed = {f.resolve() for f in files}

@@ -65,7 +65,7 @@ class SealParams:
     #: What the rays hit: ``"visual"``, each object as the camera renders it (a mesh object's
     #: full mesh; ``surface.py``), or ``"collision"``, its collision shapes (a mesh object's convex
     #: decomposition, whose facets' creases read as non-planarity that no camera sees; the
-    #: simulator's only surface before the eighteenth session).
+    #: simulator's only surface before the option).
     surface: str = "visual"
     #: How far the lip can be pushed in beyond its first contact (bellows stroke). Surfaces of
     #: other bodies within this band touch the lip; anything further below leaves it open.

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
@@ -14,13 +14,24 @@ from suction_data.errors import ConfigError
 from suction_data.geometry import PixelBox, grid_points
 from suction_train.checkpoint import model_runs
 from suction_train.detector import Detection, TwoStepDetector
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What ``--calib`` says beside the intrinsics: the bin's region of interest, and where given
+    the camera's pose in the bin frame, the floor's height in that frame, and the cup's diameter."""
+
+    roi: PixelBox
+    extrinsics: Pose | None = None
+    floor_z: float = 0.0
+    cup_diameter_mm: float | None = None
 
 
 def read_frame(
     rgb_path: Path, depth_path: Path, calib_path: Path
-) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics, PixelBox, Pose | None, float]:
-    """Colour, depth (metres, NaN unknown), intrinsics, the bin's ROI, and, when the calibration
-    has them, the camera's pose in the bin frame and the floor's height in that frame (0.0)."""
+) -> tuple[np.ndarray, np.ndarray, CameraIntrinsics, Calibration]:
+    """Colour, depth (metres, NaN unknown), intrinsics, and the rest of the calibration."""
     bgr = cv2.imread(str(rgb_path), cv2.IMREAD_COLOR)
     if bgr is None:
         raise ConfigError(f"{rgb_path} is not an image OpenCV can read")
@@ -51,14 +62,19 @@ def read_frame(
             extrinsics = Pose(tuple(float(x) for x in pose["translation"]),  # type: ignore[arg-type]
                               tuple(float(x) for x in pose["rotation"]))  # type: ignore[arg-type]  # fmt: skip
         floor_z = float(c.get("floor_z", 0.0))
+        cup = c.get("cup_diameter_mm")
+        cup = None if cup is None else float(cup)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError, ConfigError) as exc:
         raise ConfigError(
             f"{calib_path}: needs JSON with fx, fy, cx, cy and roi [u0, v0, u1, v1], optionally "
-            f'"extrinsics": {{"translation": [x, y, z], "rotation": [qx, qy, qz, qw]}} and "floor_z" ({exc})'
+            f'"extrinsics": {{"translation": [x, y, z], "rotation": [qx, qy, qz, qw]}}, "floor_z" and '
+            f'"cup_diameter_mm" ({exc})'
         ) from None
     if not roi.inside(k.width, k.height):
         raise ConfigError(f"roi {roi} lies outside the {k.width}x{k.height} image")
-    return rgb, depth, k, roi, extrinsics, floor_z
+    if cup is not None and not 0 < cup <= 200:
+        raise ConfigError(f"{calib_path}: cup_diameter_mm {cup:g} is not a suction cup's diameter (0-200 mm)")
+    return rgb, depth, k, Calibration(roi, extrinsics, floor_z, cup)
 
 
 def _npy_metres(path: Path) -> np.ndarray:
@@ -118,9 +134,17 @@ OVERLAY_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", "
 
 
 def detect_file(
-    rgb_path: Path, depth_path: Path, calib_path: Path, models: list[Path], out: Path, **detector_kw: Any
-) -> Detection:
-    """Detect on one frame from disk; ``detector_kw`` go to ``TwoStepDetector`` (selection, rules)."""
+    rgb_path: Path,
+    depth_path: Path,
+    calib_path: Path,
+    models: list[Path],
+    out: Path,
+    config: DetectorConfig = DetectorConfig(),
+    runtime: RuntimeConfig = RuntimeConfig(),
+) -> tuple[Detection, TwoStepDetector]:
+    """Detect on one frame from disk with the detector settings ``config``; the calibration's
+    floor and cup replace the rules' own where it gives them. Returns the detection and the
+    detector that made it."""
     runs = model_runs(models)
     if set(runs) != {"sgpa", "fre"}:
         raise ConfigError("--model needs an FRE run and an SGPA run")
@@ -129,13 +153,15 @@ def detect_file(
         raise ConfigError(f"--out {out}: the overlay is an image, name it {', '.join(OVERLAY_SUFFIXES)}")
     if out.is_dir() or (out.parent.exists() and not out.parent.is_dir()):
         raise ConfigError(f"--out {out}: not a file path that can be written")
-    rgb, depth, k, roi, extrinsics, floor_z = read_frame(rgb_path, depth_path, calib_path)
-    detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], floor_z=floor_z, **detector_kw)
-    det = detector.detect(rgb, depth, k, roi, extrinsics=extrinsics)
+    rgb, depth, k, cal = read_frame(rgb_path, depth_path, calib_path)
+    config = replace(config, rules=replace(config.rules, floor_z=cal.floor_z))
+    detector = TwoStepDetector.from_runs(runs["fre"], runs["sgpa"], config, runtime=runtime,
+                                         cup_diameter_mm=cal.cup_diameter_mm)  # fmt: skip
+    det = detector.detect(rgb, depth, k, cal.roi, extrinsics=cal.extrinsics)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), overlay(rgb, det)):
         raise ConfigError(f"--out {out}: OpenCV could not write the overlay there")
-    return det
+    return det, detector
 
 
-__all__ = ["detect_file", "overlay", "read_frame"]
+__all__ = ["Calibration", "detect_file", "overlay", "read_frame"]

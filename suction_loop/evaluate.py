@@ -11,7 +11,8 @@ import hashlib
 import math
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +25,12 @@ from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
+from suction_loop.config import POLICY_NAMES
 from suction_loop.files import DECISIONS, RESULTS, read_json, write_json
+from suction_loop.settings_file import DetectorSettings
+from suction_train.checkpoint import model_runs
 from suction_train.detector import TwoStepDetector
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.selection import CENTRING
 
@@ -34,13 +39,6 @@ TEST_SEED_OFFSET = 1_000_000
 #: A fixed clock for evaluation episodes, so that the same seed gives the same files.
 EVAL_CREATED = "2026-01-01T00:00:00+00:00"
 
-#: Policies ``suction evaluate`` knows: the paper's method, the baselines of Figure 13 and Table II,
-#: and ``random-region``, FRE-Net's ranking replaced by chance (``suction_train.detector.MODES``).
-#: ``first-region`` is the two-step committed to FRE-Net's first region, as the paper describes it
-#: (``TwoStepDetector(region_fallback=False)``): like for like with ``one-random-region``, it is
-#: what FRE-Net's ranking is worth in picks.
-POLICY_NAMES = ("two-step", "first-region", "one-random-region", "random-region", "full-coverage", "heuristic",
-                "random")  # fmt: skip
 #: The policies that need an FRE-Net.
 FRE_POLICIES = ("two-step", "first-region")
 
@@ -131,10 +129,17 @@ def _quantiles(values: list[float]) -> dict[str, float]:
 
 
 def make_eval_policy(
-    name: str, sgpa_run: Path | None = None, fre_run: Path | None = None, **detector_kw: Any
+    name: str,
+    sgpa_run: Path | None = None,
+    fre_run: Path | None = None,
+    config: DetectorConfig = DetectorConfig(),
+    *,
+    runtime: RuntimeConfig = RuntimeConfig(),
+    cup_diameter_mm: float | None = None,
 ) -> Policy:
-    """A policy by name; learned ones are built from run folders and never repeat a failed spot in
-    a scene that did not move."""
+    """A policy by name (``POLICY_NAMES``); learned ones are built from run folders with the
+    detector settings ``config``, judging for the cup that picks, and never repeat a failed spot
+    in a scene that did not move."""
     if name in ("random", "heuristic"):
         return make_policy(name)
     if name not in POLICY_NAMES:
@@ -147,10 +152,10 @@ def make_eval_policy(
             f"no {' or '.join(missing)} run was given"
         )
     if name == "first-region":
-        detector_kw = {**detector_kw, "region_fallback": False}
-    det = TwoStepDetector.from_runs(
-        fre_run if uses_fre else None, sgpa_run, mode="two-step" if uses_fre else name, **detector_kw
-    )
+        config = replace(config, region_fallback=False)
+    det = TwoStepDetector.from_runs(fre_run if uses_fre else None, sgpa_run, config,
+                                    mode="two-step" if uses_fre else name, runtime=runtime,
+                                    cup_diameter_mm=cup_diameter_mm)  # fmt: skip
     return AvoidRepeats(det)
 
 
@@ -205,18 +210,18 @@ def policy_identity(policy: Policy, name: str) -> str:
 
 
 def evaluate_policy(
-    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path, seal_surface: str = "visual"
+    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path, cup: CupConfig | None = None
 ) -> PolicyResult:
     """Run ``picks`` test picks with ``policy`` in the scenes of ``seed`` (offset away from
-    training seeds), the lip probed on ``seal_surface`` (``SealParams.surface``); the episodes
-    go to ``out``. Rerunning continues a cut evaluation."""
+    training seeds) with the simulated ``cup`` (the default cup when None); the episodes go to
+    ``out``. Rerunning continues a cut evaluation."""
     resume = (out / "collection.json").exists()
     timed = _Timed(policy, out / "decisions.json", resume)
     # The policy's identity is part of what a resumed evaluation must match, so that episodes of
     # one model are never counted as another's.
     config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,
                            policy=policy_identity(policy, name), created=EVAL_CREATED,
-                           cup=CupConfig(seal=SealParams(surface=seal_surface)), resume=resume)  # fmt: skip
+                           cup=cup or CupConfig(), resume=resume)  # fmt: skip
     collect(config, policy=timed)
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
     guesses, guess_successes = 0, 0
@@ -369,6 +374,38 @@ def with_saved_results(results: list[PolicyResult], out: Path) -> list[PolicyRes
     new = {Path(r.episodes).name for r in results}
     kept = [r for r in saved if Path(r.episodes).name not in new and (out / Path(r.episodes).name).is_dir()]
     return kept + results
+
+
+def evaluate_policies(
+    models: list[Path],
+    policies: list[str],
+    *,
+    objects: str,
+    picks: int,
+    seeds: list[int],
+    out: Path,
+    settings: DetectorSettings = DetectorSettings(),
+    announce: Callable[[str], None] | None = None,
+) -> list[PolicyResult]:
+    """``suction evaluate``: each policy in the scenes of each seed, with the detector, runtime and
+    seal settings of ``settings``; the results of earlier evaluations into ``out`` are kept beside
+    these (``with_saved_results``), and all are written to ``out``'s results files."""
+    runs = model_runs(models)
+    cup = CupConfig(seal=SealParams(surface=settings.collect.seal_surface))
+    results = []
+    for name in policies:
+        for seed in seeds:
+            policy = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"), settings.detector,
+                                      runtime=settings.runtime, cup_diameter_mm=cup.diameter_mm)  # fmt: skip
+            if announce:
+                announce(f"evaluating {name} on {objects}, seed {seed}")
+            out_dir = episodes_folder(out, name, objects, seed)
+            results.append(evaluate_policy(policy, name, objects=objects, picks=picks, seed=seed, out=out_dir, cup=cup))
+    if not results:
+        raise TrainError("nothing to evaluate")
+    results = with_saved_results(results, out)
+    write_results(results, out, f"Evaluation on {', '.join(sorted({r.objects for r in results}))}")
+    return results
 
 
 def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluation") -> None:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import shutil
 import time
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -24,10 +24,12 @@ from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import sha256_file, write_atomic
 from suction_data.episode import read_episode
 from suction_data.episode.summary import attempt_count
-from suction_loop.config import LearnConfig, from_toml, to_toml
+from suction_data.settings import to_table
+from suction_loop.config import LearnConfig, differences, from_toml, to_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
 from suction_loop.files import STATE, SUMMARY, read_json, write_json
 from suction_loop.policies import MixedPolicy
+from suction_loop.report import write_report
 from suction_loop.schedule import greedy_probability
 from suction_loop.time_left import time_left
 from suction_train.config import TrainConfig, preset
@@ -41,9 +43,6 @@ from suction_train.train import train
 #: left, or None before a round has finished) or a pick is made ("pick").
 Progress = Callable[[str, dict[str, Any]], None]
 
-#: The loop's dataset splits by attempt: a round of 100 picks is only two episodes, and every
-#: training needs a validation side (the real test is the greedy test in unseen scenes).
-DATASET_CONFIG = BuildConfig(split_by="attempt")
 FINAL_SEED = 10_000
 
 
@@ -143,21 +142,21 @@ def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
     ones: the newest one older than those, or where there is none, the oldest of them (when
     there are two or more); with "spread", the oldest episode. None: the validation split is
     then cut by attempt."""
-    if config.fre_frames == "recent":
-        train, every = recent_episodes(run, r, config.fre_max_frames), 1
+    if config.fre.frames == "recent":
+        train, every = recent_episodes(run, r, config.fre.max_frames), 1
     else:
         counts = {p: attempt_count(p) for p in recent_episodes(run, r, None)}
         train = [p for p, n in counts.items() if n > 0] or list(counts)[:1]
     held: list[Path] = []
-    if config.fre_val == "episode":
+    if config.fre.val == "episode":
         older = [p for rr in range(r, 0, -1) for p in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect"))
                  if p not in train and attempt_count(p) > 0]  # fmt: skip
         if older:
             held = older[:1]
         elif len(train) > 1:
             train, held = train[:-1], train[-1:]
-    if config.fre_frames == "spread":
-        every = _stride([counts[p] for p in train], config.fre_max_frames)
+    if config.fre.frames == "spread":
+        every = _stride([counts[p] for p in train], config.fre.max_frames)
     return train, held, every
 
 
@@ -175,7 +174,7 @@ def _stride(counts: list[int], limit: int | None) -> int:
 def fre_round_data(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], BuildConfig, list[Path]]:
     """What round ``r``'s FRE-data build takes: (episodes, build config, the validation episodes)."""
     train, held, every = fre_frame_plan(run, r, config)
-    cfg = fre_build_config(config, sgpa_build_config(config))
+    cfg = build_config(config)
     return train + held, fre_val_config(replace(cfg, fre_frame_every=every), held), held
 
 
@@ -194,16 +193,13 @@ def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
     return eps
 
 
-def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None) -> LearnConfig:
-    """The run's config: from ``--config``, or the given one; a rerun must match ``learn.toml``."""
-    if config_file is not None:
-        config = from_toml(config_file)
-    assert config is not None
+def prepare_run(out: Path, config: LearnConfig) -> LearnConfig:
+    """Write the run's ``learn.toml``, or check that a rerun's config is the stored one."""
     stored = out / "learn.toml"
     if stored.exists():
         old = from_toml(stored)
         if old != config:
-            diff = [k for k, v in asdict(config).items() if asdict(old)[k] != v]
+            diff = differences(old, config)
             raise TrainError(
                 f"{out} holds a run with other settings ({', '.join(diff)}); resume with the same options "
                 f"(or --config {stored}) or use a new --out"
@@ -211,20 +207,22 @@ def prepare_run(out: Path, config: LearnConfig | None, config_file: Path | None)
     else:
         # A misspelt object set fails here, before the folder holds a learn.toml that would refuse
         # the corrected command as "other settings".
-        check_catalog_name(config.objects)
-        check_catalog_name(config.unseen_objects)
-        if config.unseen_objects == config.objects:
+        check_catalog_name(config.collect.objects)
+        check_catalog_name(config.collect.unseen_objects)
+        if config.collect.unseen_objects == config.collect.objects:
             # The final test's unseen half would be the seen half again, reported twice. (Checked
             # for new runs only: a folder made before the check still resumes.)
-            raise TrainError(f"unseen_objects must differ from objects ({config.objects!r})")
+            raise TrainError(f"collect.unseen_objects must differ from collect.objects ({config.collect.objects!r})")
         out.mkdir(parents=True, exist_ok=True)
         write_atomic(stored, to_toml(config).encode())
     return config
 
 
 def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = None) -> dict[str, Any]:
-    """Run (or resume) the loop into ``out``; returns the summary that the report is made from."""
+    """Run (or resume) the loop into ``out`` and write its report; returns the summary that the
+    report is made from."""
     run = Path(out)
+    prepare_run(run, config)
     state = _State(run / "state.json", config)
     detector: TwoStepDetector | None = None
     picks_done = 0
@@ -233,17 +231,13 @@ def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = N
         entry, detector = _round(config, run, state, r, picks_done, detector, progress)
         picks_done = entry["picks"]
         rounds.append(entry)
-        if (
-            config.target_success is not None
-            and (entry["test"]["success_rate"] or 0) >= config.target_success
-        ):
+        target = config.loop.target_success
+        if target is not None and (entry["test"]["success_rate"] or 0) >= target:
             break
     last = run / "rounds" / f"r{len(rounds):02d}"
     final = _final(config, run, state, last, progress)
-    summary = {"config": asdict(config), "rounds": rounds, "final": final}
+    summary = {"config": to_table(config), "rounds": rounds, "final": final}
     write_json(run / "summary.json", SUMMARY, summary)
-    from suction_loop.report import write_report
-
     write_report(run)
     return summary
 
@@ -261,20 +255,20 @@ def _round(
     round's detector."""
     rd = run / "rounds" / f"r{r:02d}"
     dataset = run / "dataset"
-    build_config = sgpa_build_config(config)
-    picks = min(config.round_picks, config.budget - picks_done)
+    build = build_config(config)
+    picks = min(config.loop.round_picks, config.loop.budget - picks_done)
+    collect_cfg = config.collect
 
     def p(n: int) -> float:
-        return greedy_probability(n, form=config.schedule)
+        return greedy_probability(n, form=config.loop.schedule)
 
     def do_collect() -> dict[str, Any]:
         greedy = AvoidRepeats(detector) if detector is not None else None
-        policy = MixedPolicy(greedy, RandomPolicy(anywhere=config.explore_anywhere), p, start=picks_done)
+        policy = MixedPolicy(greedy, RandomPolicy(anywhere=collect_cfg.explore_anywhere), p, start=picks_done)
         folder = rd / "collect"
-        cfg = CollectConfig(out=folder, picks=picks, objects=config.objects, seed=config.seed * 1000 + r,
-                            rearrange_every=config.rearrange_every, created=config.created,
-                            cup=CupConfig(seal=SealParams(surface=config.seal_surface)),
-                            resume=(folder / "collection.json").exists())  # fmt: skip
+        cfg = CollectConfig(out=folder, picks=picks, objects=collect_cfg.objects, seed=config.loop.seed * 1000 + r,
+                            rearrange_every=collect_cfg.rearrange_every, created=collect_cfg.created,
+                            cup=loop_cup(config), resume=(folder / "collection.json").exists())  # fmt: skip
 
         def tick(pr: Any) -> None:
             if progress:
@@ -284,13 +278,13 @@ def _round(
         return {**_picks_summary(folder), "greedy_probability_at_start": p(picks_done)}
 
     def do_build() -> dict[str, Any]:
-        report = build_dataset(_episodes(rd / "collect"), dataset, build_config)
+        report = build_dataset(_episodes(rd / "collect"), dataset, build)
         return {"problems": report.problems, "counts": report.manifest["counts"],
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
         result = train(
-            dataset, rd / "sgpa", round_train_config(config, run, r, "sgpa"), preset=config.sgpa_preset
+            dataset, rd / "sgpa", round_train_config(config, run, r, "sgpa"), preset=config.sgpa.preset
         )
         return {"best": result.best}
 
@@ -308,7 +302,7 @@ def _round(
 
     def do_fre() -> dict[str, Any]:
         result = train(
-            rd / "fre-data", rd / "fre", round_train_config(config, run, r, "fre"), preset=config.fre_preset
+            rd / "fre-data", rd / "fre", round_train_config(config, run, r, "fre"), preset=config.fre.preset
         )
         return {"best": result.best}
 
@@ -317,12 +311,12 @@ def _round(
     sgpa = _stage(state, f"r{r:02d}.sgpa", do_sgpa, progress)
     fre_data = _stage(state, f"r{r:02d}.fre-data", do_fre_data, progress)
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
-    new_detector = TwoStepDetector.from_runs(rd / "fre", rd / "sgpa", **config.detector_kw())
+    new_detector = loop_detector(config, rd)
 
     def do_test() -> dict[str, Any]:
-        result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=config.objects,
-                                 picks=config.test_picks, seed=r, out=rd / "test",
-                                 seal_surface=config.seal_surface)  # fmt: skip
+        result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=collect_cfg.objects,
+                                 picks=config.loop.test_picks, seed=r, out=rd / "test",
+                                 cup=loop_cup(config))  # fmt: skip
         return result.to_json()
 
     test = _stage(state, f"r{r:02d}.test", do_test, progress)
@@ -331,37 +325,41 @@ def _round(
     return entry, new_detector
 
 
-def sgpa_build_config(config: LearnConfig) -> BuildConfig:
-    """The build that adds each round's episodes to the run's dataset."""
-    return replace(DATASET_CONFIG, fre_label=config.fre_label, fre_point_rules=config.fre_point_rules)
+def build_config(config: LearnConfig) -> BuildConfig:
+    """The build of the run's dataset and of each round's FRE frames. It splits by attempt: a
+    round of 100 picks is only two episodes, and every training needs a validation side (the real
+    test is the greedy test in unseen scenes). FRE labels count the points the run's detector may
+    take (``fre.point_rules``)."""
+    rules = config.detector.rules if config.fre.point_rules else None
+    return BuildConfig(split_by="attempt", fre_label=config.fre.label, fre_rules=rules)
+
+
+def loop_cup(config: LearnConfig) -> CupConfig:
+    """The simulated cup of every collection and test of the run."""
+    return CupConfig(seal=SealParams(surface=config.collect.seal_surface))
+
+
+def loop_detector(config: LearnConfig, rd: Path) -> TwoStepDetector:
+    """Round ``rd``'s detector, judging for the run's cup."""
+    return TwoStepDetector.from_runs(rd / "fre", rd / "sgpa", config.detector,
+                                     cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
 
 
 def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> TrainConfig:
     """Round ``r``'s training of SGPA-Net or FRE-Net (``task``): from scratch, with a warm start
     from round ``r - 1``'s network, or (FRE-Net, ``fre_init = "sgpa"``) from round ``r``'s SGPA-Net."""
     if task == "sgpa":
-        name, epochs, warm_epochs = config.sgpa_preset, config.sgpa_epochs, config.sgpa_warm_epochs
-        extra = {"balance_classes": config.sgpa_balance_classes or None, "keep": config.sgpa_keep,
-                 "augment": config.sgpa_augment}  # fmt: skip
+        t = config.sgpa
+        extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment}
     else:
-        name, epochs, warm_epochs = config.fre_preset, config.fre_epochs, config.fre_warm_epochs
-        extra = {"augment": config.fre_augment, "keep": config.fre_keep}
+        t = config.fre  # type: ignore[assignment]
+        extra = {"augment": t.augment, "keep": t.keep}
+    name, epochs, warm_epochs = t.preset, t.epochs, t.warm_epochs
     warm = warm_epochs is not None and r > 1
     init = str(run / "rounds" / f"r{r - 1:02d}" / task) if warm else None
-    if task == "fre" and not warm and config.fre_init == "sgpa":
+    if task == "fre" and not warm and config.fre.init == "sgpa":
         init = str(run / "rounds" / f"r{r:02d}" / "sgpa")  # trained earlier in the same round
     return preset(name, task, epochs=warm_epochs if warm else epochs, init_from=init, **extra)
-
-
-def fre_build_config(config: LearnConfig, build_config: BuildConfig) -> BuildConfig:
-    """The build that labels a round's FRE frames. The labels count the points the run's detector
-    may take: its slope rule (not the SGPA relabelling's; the two are one setting of a build) and
-    its curvature and clearance rules."""
-    return replace(build_config, gradient_threshold_deg=config.max_slope_deg,
-                   fre_max_planarity_mm=config.max_planarity_mm,
-                   fre_max_obstacle_mm=config.max_obstacle_mm,
-                   fre_max_ring_gap_mm=config.max_ring_gap_mm,
-                   fre_ring_pits=config.ring_pits and config.max_ring_gap_mm is not None)  # fmt: skip
 
 
 def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:
@@ -381,36 +379,25 @@ def _final(
     for side, name, objects in config.final_tests():
 
         def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
-            policy = make_eval_policy(name, last / "sgpa", last / "fre", **config.detector_kw())
-            return evaluate_policy(policy, name, objects=objects, picks=config.final_picks, seed=FINAL_SEED,
-                                   out=run / "final" / side / name,
-                                   seal_surface=config.seal_surface).to_json()  # fmt: skip
+            policy = make_eval_policy(name, last / "sgpa", last / "fre", config.detector,
+                                      cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
+            return evaluate_policy(policy, name, objects=objects, picks=config.loop.final_picks, seed=FINAL_SEED,
+                                   out=run / "final" / side / name, cup=loop_cup(config)).to_json()  # fmt: skip
 
         results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
     write_results([PolicyResult.from_json(r) for r in results], run / "final", "Final test")
     return results
 
 
-def load_summary(run: Path) -> dict[str, Any]:
-    path = run / "summary.json"
-    if not path.exists():
-        raise TrainError(f"{run} has no summary.json: is it a finished `suction learn` run?")
-    summary = read_json(path, SUMMARY)
-    if not {"rounds", "final"} <= set(summary):
-        raise TrainError(f"{path} is not a `suction learn` summary (no rounds and final results)")
-    return summary
-
-
 __all__ = [
-    "DATASET_CONFIG",
     "FINAL_SEED",
-    "fre_build_config",
+    "build_config",
     "fre_frame_plan",
     "fre_round_data",
     "learn",
-    "load_summary",
+    "loop_cup",
+    "loop_detector",
     "prepare_run",
     "recent_episodes",
     "round_train_config",
-    "sgpa_build_config",
 ]

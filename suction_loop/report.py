@@ -18,16 +18,37 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from suction_loop.evaluate import PolicyResult, bar_chart, failures_markdown, results_markdown, table_ii
+from suction_loop.files import SUMMARY, read_json
+from suction_train.errors import TrainError
 
 
 def _metrics(path: Path) -> list[dict[str, Any]]:
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.exists() else []
 
 
+def load_summary(run: Path) -> dict[str, Any]:
+    path = run / "summary.json"
+    if not path.exists():
+        raise TrainError(f"{run} has no summary.json: is it a finished `suction learn` run?")
+    summary = read_json(path, SUMMARY)
+    if not {"rounds", "final"} <= set(summary):
+        raise TrainError(f"{path} is not a `suction learn` summary (no rounds and final results)")
+    return summary
+
+
+
+def _described(cfg: dict[str, Any]) -> dict[str, Any]:
+    """What the report's heading names, from a summary's config: one table per concern, or the
+    flat keys of a summary written before learn.toml version 18."""
+    if "loop" in cfg:
+        return {"preset": cfg["loop"]["preset"], "objects": cfg["collect"]["objects"], "seed": cfg["loop"]["seed"],
+                "sgpa": cfg["sgpa"]["preset"], "fre": cfg["fre"]["preset"]}  # fmt: skip
+    return {"preset": cfg["preset"], "objects": cfg["objects"], "seed": cfg["seed"], "sgpa": cfg["sgpa_preset"],
+            "fre": cfg["fre_preset"]}  # fmt: skip
+
+
 def write_report(run: str | Path) -> Path:
     """Write ``report/`` into a run folder; returns the Markdown page."""
-    from suction_loop.learn import load_summary
-
     run = Path(run)
     summary = load_summary(run)
     out = run / "report"
@@ -116,12 +137,12 @@ def write_report(run: str | Path) -> Path:
     fig.savefig(out / "training.png")
     plt.close(fig)
 
-    cfg = summary["config"]
+    cfg = _described(summary["config"])
     lines = [
         f"# Self-supervised suction learning: `{cfg['preset']}` run",
         "",
         f"{len(rounds)} rounds, {xs[-1] if xs else 0} training picks on `{cfg['objects']}` objects; "
-        f"networks: SGPA `{cfg['sgpa_preset']}` preset, FRE `{cfg['fre_preset']}` preset; seed {cfg['seed']}. "
+        f"networks: SGPA `{cfg['sgpa']}` preset, FRE `{cfg['fre']}` preset; seed {cfg['seed']}. "
         "Everything below is computed from the run folder (`summary.json`, the episodes, `metrics.jsonl`).",
         "",
         "## Learning (Figure 10)",

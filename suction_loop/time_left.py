@@ -24,7 +24,7 @@ def time_left(config: LearnConfig, done: dict[str, Any], starting: str = "") -> 
     take the round test's time per pick. A run that reaches ``target_success`` skips the rounds
     left, which the estimate counts until the final tests start."""
     latest = _latest_round(config, done)
-    warm = config.sgpa_warm_epochs is not None or config.fre_warm_epochs is not None
+    warm = config.sgpa.warm_epochs is not None or config.fre.warm_epochs is not None
     if latest is None or (warm and latest < 2):
         return None
     seconds = {s: float(done[f"r{latest:02d}.{s}"].get("seconds", 0.0)) for s in ROUND_STAGES}
@@ -35,7 +35,7 @@ def time_left(config: LearnConfig, done: dict[str, Any], starting: str = "") -> 
                 left += seconds[s] * (r / latest if s == "sgpa" else 1.0)
     per_test_pick = seconds["test"] / max(int(done[f"r{latest:02d}.test"].get("picks", 0)), 1)
     finals = [f"final.{side}.{policy}" for side, policy, _ in config.final_tests()]
-    left += sum(config.final_picks * per_test_pick for name in finals if name not in done)
+    left += sum(config.loop.final_picks * per_test_pick for name in finals if name not in done)
     return left
 
 

@@ -217,7 +217,7 @@ def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") ->
     path = run / WEIGHTS
     if not path.is_file():
         raise CheckpointError(f"{run} has no {WEIGHTS} yet (has an epoch finished?)")
-    model = create_model(config["model"]["name"])
+    model = create_model(config["model"]["name"], input_size=config["model"].get("input_size"))
     try:
         model.load_state_dict(load_file(str(path)))
     except (SafetensorError, RuntimeError) as exc:

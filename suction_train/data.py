@@ -231,7 +231,7 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
     Why: simulated objects are one colour each, so colour names the object, and a network that
     learns which colours failed (the banana's yellow) carries that to new objects:
-    the eighteenth session's SGPA-Net gave the flat top of an unseen wooden block a P(good) of 0.00
+    a ``cpu`` run's SGPA-Net (docs/experiments/sgpa-training.md) gave the flat top of an unseen wooden block a P(good) of 0.00
     to 0.07, and 0.46 to 1.00 once the same pixels were repainted blue; the block then failed on
     shear at the ends of its face. Turning the hue keeps edges and shading (but for the clipping of
     saturated colours at 0 and 255), not the colour. A grey has no hue to turn: only its brightness

@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from suction_data.dataset.fre import cut_frame, patches_at
 from suction_data.dataset.normalize import depth_input, region_input, rgb_input
-from suction_data.dataset.point_rules import Pinhole, PointRules
+from suction_data.dataset.point_rules import Pinhole
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction, Pose
 from suction_data.errors import SuctionError
 from suction_data.geometry import (
     EXCLUDE_RADIUS_PX,
     GRID_SIZE,
-    PATCH_SIZE,
     REGION_SIZE,
     PixelBox,
     grid_points,
@@ -35,12 +34,12 @@ from suction_data.geometry import (
 )
 from suction_data.surface import pick_point, surface_normal, without_depth
 from suction_train.checkpoint import load_run
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
 from suction_train.models import TwoStreamNet
 from suction_train.selection import (
     CENTRING,
-    SELECTIONS,
     covered_edge,
     kernel,
     nearest_on_surface,
@@ -48,7 +47,7 @@ from suction_train.selection import (
     selection_map,
     surface_extent,
 )
-from suction_train.train import runtime
+from suction_train.train import runtime as runtime_for
 
 #: Detector modes and the policy name each records in episodes: the paper's method, and the
 #: baselines that use SGPA-Net without FRE-Net. ``one-random-region`` is the paper's Figure 13 c:
@@ -102,137 +101,65 @@ class TwoStepDetector:
         self,
         fre: TwoStreamNet | None,
         sgpa: TwoStreamNet,
+        config: DetectorConfig = DetectorConfig(),
         *,
         mode: str = "two-step",
-        kernel_name: str = "symmetric",
-        good_threshold: float = 0.5,
-        precision: str = "auto",
-        device: str | None = None,
+        runtime: RuntimeConfig = RuntimeConfig(),
         model_id: str | None = None,
-        best_guess: bool = True,
-        max_slope_deg: float | None = 40.0,
-        cup_diameter_mm: float = 20.0,
-        floor_z: float | None = 0.0,
-        floor_margin_m: float = 0.01,
-        compile: bool = False,
-        max_batch: int | None = None,
-        selection: str = "surface-centre",
-        max_planarity_mm: float | None = 1.0,
-        top_regions: int = 1,
-        max_obstacle_mm: float | None = 10.0,
-        max_ring_gap_mm: float | None = 1.5,
-        ring_pits: bool = True,
-        region_fallback: bool = True,
-        max_covered_edge: float | None = 0.4,
+        cup_diameter_mm: float | None = None,
     ) -> None:
+        """``cup_diameter_mm``: the cup that picks (an episode's, a calibration's), which the rules
+        judge for; None: ``config.rules.cup_diameter_mm``."""
         if mode not in MODES:
             raise TrainError(f"unknown detector mode {mode!r}; known: {', '.join(MODES)}")
-        if selection not in SELECTIONS:
-            raise TrainError(f"unknown point selection {selection!r}; known: {', '.join(SELECTIONS)}")
-        if not (isinstance(top_regions, int) and 1 <= top_regions <= 12):
-            raise TrainError(f"top_regions must be an integer from 1 to 12, got {top_regions!r}")
-        #: Two-step: SGPA-Net scores the ``top_regions`` regions FRE-Net rates highest, and the
-        #: point is chosen in the one ``select_point`` would choose from over all their maps (best
-        #: kernel score, then probability; ``_area_score``); the rest follow in FRE-Net's order as
-        #: fallbacks. 1 is the paper's (FRE-Net's first region alone); 12 is the whole bin, region
-        #: by region. FRE-Net then narrows the search instead of deciding it: with a 1,000-pick
-        #: run's networks, K = 6 and 12 held 92-96 % of real picks where K = 1 held 89-90 %
-        #: (docs/benchmarks.md).
-        self.top_regions = top_regions
-        #: A region without a good point hands over to the next (FRE-Net's order, or chance's), as
-        #: here since the first sessions; without fallback the detector commits to its first region
-        #: as the paper describes it: its best guess there, or a blind pick at its centre where
-        #: geometry rules out all of it (``_blind_pick``); in a scene where a pick failed, its first
-        #: region that holds no failed pick (``_untried_first``). ``one-random-region`` never falls back;
-        #: ``full-coverage`` has no regions to fall back between, so the setting does not apply.
-        self.region_fallback = mode == "full-coverage" or (
-            bool(region_fallback) and mode != "one-random-region"
-        )
-        if max_covered_edge is not None and not 0 < max_covered_edge <= 1:
-            raise TrainError(f"max_covered_edge must be a share in (0, 1] or None, got {max_covered_edge!r}")
-        #: A good point whose smooth surface is bordered for more than this share of its outline by
-        #: something standing above it (``selection.covered_edge``) is not chosen; the next best point
-        #: off that surface is (None: off). Such a face runs on under its neighbours: the centre of
-        #: what is seen is not the object's, and the neighbours ride on it. On the twentieth session's
-        #: seen final picks, the picks that held had a median share of 0.00 (7 % above 0.4), the
-        #: ``torque`` failures 0.31 (26 % above 0.4) and the ``dropped`` ones 0.43 (54 %).
-        self.max_covered_edge = max_covered_edge
-        #: How the point is chosen among the good ones: the kernel's choice moved to the good point
-        #: nearest the centre of its smooth surface (``selection.surface_centre``), looking past the
-        #: region's edge (``"surface-centre"``, the default: ``_past_edge``) or not
-        #: (``"surface-centre-in-region"``); or the kernel E alone (``"kernel"``, the paper).
-        self.selection = selection
         if sgpa.spec.task != "sgpa" or (mode == "two-step" and (fre is None or fre.spec.task != "fre")):
             raise TrainError("the detector needs an FRE model and an SGPA model, in that order")
-        rt = runtime(precision, device)
+        self.config = config
         self.mode, self.policy_name = mode, MODES[mode]
-        self.fre = InferenceNet(fre, rt, compile=compile, max_batch=max_batch) if fre is not None else None
-        self.sgpa = InferenceNet(sgpa, rt, compile=compile, max_batch=max_batch)
+        self.top_regions = config.top_regions
+        #: ``one-random-region`` never falls back; ``full-coverage`` has no regions to fall back
+        #: between, so the setting does not apply to it.
+        self.region_fallback = mode == "full-coverage" or (config.region_fallback and mode != "one-random-region")
+        self.max_covered_edge = config.max_covered_edge
+        self.selection = config.selection
+        self.best_guess = config.best_guess
+        self.good_threshold = config.good_threshold
+        self.kernel = kernel(config.kernel)
+        rt = runtime_for(runtime.precision, runtime.device)
+        self.fre = (
+            InferenceNet(fre, rt, compile=runtime.compile, max_batch=runtime.max_batch) if fre is not None else None
+        )
+        self.sgpa = InferenceNet(sgpa, rt, compile=runtime.compile, max_batch=runtime.max_batch)
         self.fre_size = fre.spec.input_size if fre is not None else 0
-        self.kernel = kernel(kernel_name)
-        self.good_threshold = good_threshold
+        #: SGPA-Net sees the patches it was trained on (the dataset's ``patch_size``, in its run).
+        self.patch_size = sgpa.spec.input_size
         self.model_id = model_id
         self.last: Detection | None = None
-        #: As a policy: with no good point anywhere, still pick the most probable one (True), or
-        #: report the bin as empty (False).
-        self.best_guess = best_guess
-        #: The geometric rules (``suction_data.dataset.point_rules``): a point whose slope measure
-        #: under the cup exceeds ``max_slope_deg`` (None: off) is too steep, and a point less than
-        #: ``floor_margin_m`` above the bin floor (``floor_z`` in the bin frame, z = 0 in
-        #: simulation; None: off; it needs the camera's pose, ``detect(extrinsics=...)``) is bare
-        #: floor, so neither is ever chosen. The paper leaves the floor to SGPA-Net, but depth
-        #: relative to the patch cannot tell a bare floor from a flat top, and a young network with
-        #: balanced classes calls both good; the random baseline and the heuristic know the floor
-        #: the same way. The slope limit is 40 degrees, stricter than the relabelling's 60
-        #: (``BuildConfig.gradient_threshold_deg``, also the FRE labels' rule in a build; the loop
-        #: builds its FRE labels with its detector's limit): a bellows cup seals up to about 40
-        #: degrees of tilt (the simulator's ``max_tilt_deg``), SGPA-Net calls 44-86 % of the tilted
-        #: points good, and against the simulator's checks at every point the chosen point passed
-        #: 93-96 % of 120 frames with 40 against 77-92 % with 60 (docs/benchmarks.md).
-        #: ``max_planarity_mm`` (None: off) rules out points where the cup's lip, on a quadric fitted
-        #: to the depth under it, would stand further than that from flat (``PointRules.curved``;
-        #: 1.0 mm, under the simulator's cup's 1.5 mm tolerance, since the quadric smooths a fifth to
-        #: a quarter of the gap away): SGPA-Net had not learnt the banana's curve, and on the
-        #: eighteenth session's networks the rule at 1.0 mm held 405 of 450 seen picks against 365 at
-        #: 1.5 (docs/benchmarks.md). ``max_ring_gap_mm`` (None: off) does the same on the depth read
-        #: at the lip's circle itself (``PointRules.ring_gap_m``), where grooves a quadric smooths
-        #: away still show: a Rubik's cube's failed 74 of 123 picks on them, and this caught 60 of
-        #: those 74 for 7 of its 43 holds (docs/benchmarks.md). With ``ring_pits`` it also reads
-        #: each sample's third-deepest pixel (``PointRules.ring_pits``): where the cube's grooves
-        #: cross they leave pits two pixels across that the median misses. On the nineteenth
-        #: session's networks it lifted unseen picks from 381 to 412 of 450 and seen from 421 to 432.
-        #: ``max_obstacle_mm`` (None: off) rules out points where anything seen within the cup's
-        #: reach (its lip's radius plus ``PointRules.clearance_mm``, 4 mm), across its approach, stands
-        #: more than that above the point: the cup would come down on it first, and the lip lands on
-        #: two objects (the simulator's ``gap``). SGPA-Net's 32 px patch sees the neighbour, but in a
-        #: few hundred picks it has not learnt that a few pixels of it decide. On a ``cpu`` run's
-        #: networks of rounds 2-5, in the final test's seen scenes, the rule lifted 600 picks from
-        #: 84.5 to 87.2 % (``gap`` failures 19 to 3; docs/benchmarks.md).
-        try:
-            self.rules = PointRules(
-                max_slope_deg,
-                cup_diameter_mm,
-                floor_z,
-                floor_margin_m,
-                max_planarity_mm=max_planarity_mm,
-                max_obstacle_mm=max_obstacle_mm,
-                max_ring_gap_mm=max_ring_gap_mm,
-                ring_pits=bool(ring_pits),
-            )
-        except SuctionError as exc:
-            raise TrainError(f"detector: {exc}") from None
+        rules = config.rules
+        if cup_diameter_mm is not None and cup_diameter_mm != rules.cup_diameter_mm:
+            try:
+                rules = replace(rules, cup_diameter_mm=float(cup_diameter_mm))
+            except SuctionError as exc:
+                raise TrainError(f"detector: {exc}") from None
+        self.rules = rules
 
     @classmethod
     def from_runs(
-        cls, fre_run: str | os.PathLike[str] | None, sgpa_run: str | os.PathLike[str], **kw: object
+        cls,
+        fre_run: str | os.PathLike[str] | None,
+        sgpa_run: str | os.PathLike[str],
+        config: DetectorConfig = DetectorConfig(),
+        **kw: object,
     ) -> TwoStepDetector:
+        """The detector of two run folders (``fre_run`` None for the modes without FRE-Net);
+        ``kw``: ``mode``, ``runtime``, ``cup_diameter_mm``."""
         sgpa, sgpa_cfg = load_run(sgpa_run)
         model_id = f"sgpa:{sgpa_cfg['model_id']}"
         fre = None
         if fre_run is not None:
             fre, fre_cfg = load_run(fre_run)
             model_id = f"fre:{fre_cfg['model_id']}+{model_id}"
-        return cls(fre, sgpa, model_id=model_id, **kw)  # type: ignore[arg-type]
+        return cls(fre, sgpa, config, model_id=model_id, **kw)  # type: ignore[arg-type]
 
     # -- stages -----------------------------------------------------------------------------------
 
@@ -246,11 +173,11 @@ class TwoStepDetector:
         return self.fre(x_rgb, x_depth)
 
     def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """SGPA-Net on 32 x 32 patches around points (N, 2) of (u, v), one call."""
-        m = PATCH_SIZE // 2
+        """SGPA-Net on its patches (``patch_size``, 32 px by default) around points (N, 2) of (u, v), one call."""
+        m = self.patch_size // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
-        p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, PATCH_SIZE)
+        p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, self.patch_size)
         return self.sgpa(rgb_input(p_rgb), depth_input(p_depth))
 
     def score_allowed(

@@ -16,8 +16,10 @@ What the paper leaves open, and what we chose (also in ``docs/training.md``):
 
 from __future__ import annotations
 
+import hashlib
+import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -63,10 +65,13 @@ class ModelSpec:
     hidden: tuple[int, ...] = (256, 128)
     dropout: float = 0.5
     version: int = MODEL_VERSION
+    #: Side of the network's input; None: ``input_size(task, trunk)``. An SGPA-Net's is the patch
+    #: size of the dataset it trains on, recorded in its run, so the detector cuts the same patches.
+    size: int | None = None
 
     @property
     def input_size(self) -> int:
-        return input_size(self.task, self.trunk)
+        return self.size if self.size is not None else input_size(self.task, self.trunk)
 
 
 def _width(cfg: list[int | str]) -> int:
@@ -162,16 +167,49 @@ def model_spec(name: str) -> ModelSpec:
         raise TrainError(f"unknown model {name!r}; known: {', '.join(list_models())}") from None
 
 
-def create_model(name: str, *, pretrained: str | Path | None = None) -> TwoStreamNet:
-    """Build a registered model. ``pretrained``: ImageNet weights for both streams' trunks, as a
-    local file (torchvision ``.pth`` or ``.safetensors``), or ``"auto"`` to use torchvision's
-    weights if they are already in torch's hub cache. Nothing is ever downloaded."""
-    model = TwoStreamNet(model_spec(name))
-    if pretrained is not None:
-        path = find_imagenet_weights(model.spec.trunk) if pretrained == "auto" else Path(pretrained)
-        if path is not None:
-            load_imagenet_trunks(model, path)
-    return model
+def create_model(name: str, *, input_size: int | None = None) -> TwoStreamNet:
+    """Build a registered model with random weights (``load_pretrained`` loads ImageNet's);
+    ``input_size``: the side of its input where it is not the registry's (``ModelSpec.size``)."""
+    spec = model_spec(name)
+    if input_size is not None:
+        if not (isinstance(input_size, int) and 8 <= input_size <= 1024):
+            raise TrainError(f"model {name}: input size {input_size!r} is not a side in pixels (8-1024)")
+        spec = replace(spec, size=input_size)
+    return TwoStreamNet(spec)
+
+
+class NoPretrainedWeightsWarning(UserWarning):
+    """A trunk that has ImageNet weights starts from random ones: none were found."""
+
+
+def load_pretrained(model: TwoStreamNet, pretrained: str | Path | None) -> str | None:
+    """Load ImageNet weights into both streams' trunks from a local file (torchvision ``.pth`` or
+    ``.safetensors``), or with ``"auto"`` from torch's hub cache if torchvision's file is already
+    there; nothing is ever downloaded. Returns the weights' sha256, or None when the model starts
+    from random weights, which, for a trunk ImageNet weights exist for, it says in one warning."""
+    if pretrained is None:
+        return None
+    path = find_imagenet_weights(model.spec.trunk) if pretrained == "auto" else Path(pretrained)
+    if path is None:
+        if model.spec.trunk in IMAGENET_FILES:
+            warnings.warn(
+                f"{model.spec.name} starts from random weights: no ImageNet weights "
+                f"({IMAGENET_FILES[model.spec.trunk]}) in {Path(torch.hub.get_dir()) / 'checkpoints'}; "
+                "give --pretrained PATH to use a local copy",
+                NoPretrainedWeightsWarning,
+                stacklevel=2,
+            )
+        return None
+    load_imagenet_trunks(model, path)
+    return _sha256(path)
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def find_imagenet_weights(trunk: str) -> Path | None:

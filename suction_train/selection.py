@@ -56,7 +56,7 @@ def select_point(
 
 #: ``select_point`` alone (the paper); then moved to the centre of the chosen point's smooth surface,
 #: looking past the region's edge for it (the default); or the same kept inside the region (the
-#: sixth and seventh sessions' rule; learn.toml version 4's "surface-centre"). Over the whole bin
+#: learn.toml version 4's "surface-centre"). Over the whole bin
 #: (full coverage) the last two are the same.
 SELECTIONS = ("kernel", "surface-centre", "surface-centre-in-region")
 

@@ -25,7 +25,7 @@ from suction_train.config import TrainConfig
 from suction_train.data import ShardStream
 from suction_train.errors import TrainError
 from suction_train.metrics import classification, region_ranking, regression
-from suction_train.models import TwoStreamNet, create_model
+from suction_train.models import TwoStreamNet, create_model, load_pretrained
 
 #: progress(epoch, step, steps, stats): stats holds "loss" and, once an epoch ends, validation.
 Progress = Callable[[int, int, int, dict[str, Any]], None]
@@ -223,8 +223,11 @@ def train(
     rt = runtime(config.precision)
     _init_distributed(rt)
     torch.manual_seed(config.seed)
-    model = create_model(config.model, pretrained=config.pretrained)
+    size = read_manifest(dataset)["build_config"]["patch_size"] if config.task == "sgpa" else None
+    model = create_model(config.model, input_size=size)
+    weights = load_pretrained(model, config.pretrained)
     doc = _config_doc(config, preset, dataset, model, rt)
+    doc["pretrained"] = {"loaded": weights is not None, "sha256": weights}
     if config.init_from is not None:
         doc["init"] = _init(model, config.init_from, run)
     model = model.to(rt.device)

@@ -106,3 +106,24 @@ def cube_stl(path: Path, size: float) -> None:
     for f in faces:
         data += struct.pack("<3f", 0, 0, 0) + b"".join(struct.pack("<3f", *v[i]) for i in f) + b"\0\0"
     path.write_bytes(bytes(data))
+
+
+def make_detector(fre, sgpa, *, mode: str = "two-step", cup_diameter_mm: float | None = None, **settings):  # type: ignore[no-untyped-def]
+    """A ``TwoStepDetector`` from settings named by their field, wherever each is declared: the
+    point rules' (``max_slope_deg``), the detector's (``selection``) or the runtime's (``precision``)."""
+    from dataclasses import fields, replace
+
+    from suction_data.dataset.point_rules import PointRules
+    from suction_train.detector import TwoStepDetector
+    from suction_train.detector_config import DetectorConfig, RuntimeConfig
+
+    def part(cls):  # type: ignore[no-untyped-def]
+        return {k: settings.pop(k) for k in [f.name for f in fields(cls)] if k in settings}
+
+    rules, runtime = part(PointRules), part(RuntimeConfig)
+    config = DetectorConfig(**part(DetectorConfig))
+    if settings:
+        raise TypeError(f"not a detector setting: {', '.join(settings)}")
+    config = replace(config, rules=replace(config.rules, **rules))
+    return TwoStepDetector(fre, sgpa, config, mode=mode, runtime=RuntimeConfig(**runtime),
+                           cup_diameter_mm=cup_diameter_mm)  # fmt: skip

@@ -155,3 +155,24 @@ def test_bad_build_option_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
     code, _, err = run(args, capsys)
     config = json.loads((tmp_path / "ds" / "manifest.json").read_text())["build_config"]
     assert code == 0 and config["fre_label"] == "good-fraction" and config["fre_point_rules"] is False
+
+
+def test_long_commands_print_plain_progress_lines_where_stderr_is_not_a_terminal() -> None:
+    import io
+
+    from rich.console import Console
+
+    from cli.console import PlainProgress
+
+    sink = io.StringIO()
+    with PlainProgress(console=Console(file=sink, force_terminal=False), every=0.0) as bar:
+        task = bar.add_task("r01.collect", total=4, info="success 50%", left_s=None)
+        for i in range(4):
+            bar.update(task, completed=i + 1)
+    lines = [x for x in sink.getvalue().splitlines() if x.startswith("r01.collect:")]
+    assert lines[0] == "r01.collect: 1/4 (25%), success 50%" and lines[-1].startswith("r01.collect: 4/4 (100%)")
+    quiet = io.StringIO()
+    with PlainProgress(console=Console(file=quiet, force_terminal=False), every=3600.0) as bar:
+        task = bar.add_task("r01.collect", total=4)
+        bar.update(task, completed=1)
+    assert "r01.collect:" not in quiet.getvalue()  # one line per interval at most

@@ -347,7 +347,10 @@ def test_fre_labels_come_from_the_scorer_and_follow_a_new_model(tmp_path: Path, 
     assert report.fre_relabelled_frames == 12
     m = report.manifest
     assert m["fre_label_model"]["id"] == "test-flat-top" and m["fre_unlabelled_frames"] == 0
-    assert m["fre_label_model"]["rule"] == "good-fraction, good above 0.5, point rules"
+    assert m["fre_label_model"]["rule"] == (  # a new build counts the detector's default rules
+        "good-fraction, good above 0.5, point rules, slope under 40 deg with lip under 1 mm, lip's circle under "
+        "1.5 mm (1 sd) with pits, nothing 10 mm higher in reach (3 px)"
+    )
     assert "the fraction of the points it calls good" in (root / "README.md").read_text()  # the card
     fre = pq.read_table(root / "fre").to_pandas()
     assert len(fre) == 12
@@ -375,7 +378,7 @@ def test_fre_labels_count_only_points_the_detector_could_take(tmp_path: Path, ep
     from suction_data.dataset.normalize import depth_to_metres
     from suction_data.geometry import grid_points
 
-    off = build_dataset(episodes[:1], tmp_path / "off", BuildConfig(fre_point_rules=False), scorer=EverythingScorer())
+    off = build_dataset(episodes[:1], tmp_path / "off", BuildConfig(fre_rules=None), scorer=EverythingScorer())
     assert off.manifest["episodes"][0]["calibration"]["extrinsics"][2][3] == pytest.approx(0.8)
     fre = pq.read_table(tmp_path / "off" / "fre").to_pandas()
     assert (np.stack(fre.labels.to_numpy()) == 1).all()

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from helpers import make_detector
 from suction_data.episode import DepthImage, Frame
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point, without_depth
@@ -63,7 +64,7 @@ def test_detector_regions_are_the_dataset_regions(tmp_path) -> None:
     frame = episode.attempts[0].frame
     fre = _Fixed("fre", lambda r, d: torch.zeros(len(r)))
     sgpa = _Fixed("sgpa", lambda r, d: torch.zeros(len(r)))
-    det = TwoStepDetector(fre, sgpa, precision="fp32").detect(  # type: ignore[arg-type]
+    det = make_detector(fre, sgpa, precision="fp32").detect(  # type: ignore[arg-type]
         frame.rgb, frame.depth.metres(), frame.intrinsics, episode.meta.bin_roi
     )
     assert [list(r.as_tuple()) for r in det.regions] == stored and len(stored) == 12
@@ -106,7 +107,7 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
 
     # The slope and clearance rules off: every point is scored, so a patch's place in the calls is
     # its point's.
-    det = TwoStepDetector(
+    det = make_detector(
         fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None, max_obstacle_mm=None
     ).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
     assert sum(calls) == 3 * 289
@@ -118,7 +119,7 @@ def test_no_good_point_falls_back_to_the_next_region_and_none_is_empty() -> None
         float(depth[det.pixel[1], det.pixel[0]]), abs=0.002
     )
     assert set(det.timings) == {"fre", "sgpa", "select", "total"}
-    nothing = TwoStepDetector(fre, _Fixed("sgpa", lambda r, d: torch.zeros(len(r))), precision="fp32")  # type: ignore[arg-type]
+    nothing = make_detector(fre, _Fixed("sgpa", lambda r, d: torch.zeros(len(r))), precision="fp32")  # type: ignore[arg-type]
     det = nothing.detect(rgb, depth, INTRINSICS, roi)
     assert det.empty and len(det.sgpa_maps) == 12 and det.region_index is None
 
@@ -142,7 +143,7 @@ def test_without_fallback_the_two_step_commits_to_its_first_untried_region() -> 
     sgpa = _Fixed("sgpa", sgpa_fn)
     kw = dict(precision="fp32", max_slope_deg=None, max_obstacle_mm=None, max_planarity_mm=None,
               max_ring_gap_mm=None, floor_z=None, selection="kernel")  # fmt: skip
-    first = TwoStepDetector(fre, sgpa, region_fallback=False, **kw)  # type: ignore[arg-type]
+    first = make_detector(fre, sgpa, region_fallback=False, **kw)  # type: ignore[arg-type]
     frame = Frame(rgb, DepthImage.from_metres(depth), INTRINSICS, EXTRINSICS, 0)
     action = first(frame, roi, np.random.default_rng(0))
     assert action is not None and action.region_index == 0 and action.scores["best_guess"] == 1.0
@@ -156,7 +157,7 @@ def test_without_fallback_the_two_step_commits_to_its_first_untried_region() -> 
     assert list(first.last.sgpa_maps) == [again.region_index]
     # With fallback the detector searches on instead: no region has a good point, so all 12.
     calls.clear()
-    det = TwoStepDetector(fre, sgpa, **kw).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    det = make_detector(fre, sgpa, **kw).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
     assert det.empty and len(det.sgpa_maps) == 12
 
 
@@ -171,7 +172,7 @@ def test_a_chosen_point_without_depth_falls_back_to_the_next_region() -> None:
     depth[first.v0 : first.v1, first.u0 : first.u1] = np.nan
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
     sgpa = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9))
-    det = TwoStepDetector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    det = make_detector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
     assert det.region_index is not None and det.region_index > 0 and not det.empty
     assert not first.contains(*det.pixel)
     assert det.point is not None and np.isfinite(det.point).all()
@@ -203,7 +204,7 @@ def test_a_hole_inside_the_best_region_keeps_the_pick_in_that_region() -> None:
     rgb[cv - 20 : cv + 20, cu - 20 : cu + 20] = 255
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
     sgpa = _Fixed("sgpa", lambda r, d: 0.6 + 0.39 * (r.mean(dim=(1, 2, 3)) > 1.5).float())
-    det = TwoStepDetector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
+    det = make_detector(fre, sgpa, precision="fp32", max_slope_deg=None).detect(rgb, depth, INTRINSICS, roi)  # type: ignore[arg-type]
     assert det.region_index == 0 and det.point is not None and np.isfinite(det.point).all()
     u, v = det.pixel
     assert not (abs(u - cu) < 18 and abs(v - cv) < 18)
@@ -215,7 +216,7 @@ def test_detector_end_to_end_on_an_episode_frame(tmp_path) -> None:
 
     path = write_synthetic_episode(tmp_path / "ep.mcap", 2, seed=5)
     frame = read_episode(path).attempts[0].frame
-    det = TwoStepDetector(
+    det = make_detector(
         create_model("fre-tiny"), create_model("sgpa-tiny"), good_threshold=0.0, precision="fp32"
     )
     action = det(frame, PixelBox(*BIN_BOX), np.random.default_rng(0))
@@ -247,7 +248,7 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
     # floor_z=None: the point chosen here is bare floor, which the floor rule (tested below) rules
     # out; no slope or clearance rule either, so that every point is scored and found by its place
     # in the calls.
-    guess = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None, max_slope_deg=None,  # type: ignore[arg-type]
+    guess = make_detector(fre, _Fixed("sgpa", low), precision="fp32", floor_z=None, max_slope_deg=None,  # type: ignore[arg-type]
                             max_obstacle_mm=None)  # fmt: skip
     action = guess(frame, roi, np.random.default_rng(0))
     assert (
@@ -261,7 +262,7 @@ def test_as_a_policy_it_still_picks_its_best_guess_unless_told_to_report_empty()
     again = guess(frame, roi, np.random.default_rng(0), exclude=(action.pixel,))
     assert again is not None and again.pixel != action.pixel
     calls.clear()
-    strict = TwoStepDetector(fre, _Fixed("sgpa", low), precision="fp32", best_guess=False)  # type: ignore[arg-type]
+    strict = make_detector(fre, _Fixed("sgpa", low), precision="fp32", best_guess=False)  # type: ignore[arg-type]
     assert strict(frame, roi, np.random.default_rng(0)) is None
 
 
@@ -274,18 +275,18 @@ def test_baseline_modes() -> None:
     assert shape[0] * shape[1] == len(pts) and all(roi.contains(u, v) for u, v in pts)
     assert abs(pts[1, 0] - pts[0, 0] - 100 / 17) <= 1
     sgpa = _Fixed("sgpa", lambda r, d: torch.linspace(0, 1, len(r)))
-    full = TwoStepDetector(None, sgpa, mode="full-coverage", precision="fp32").detect(
+    full = make_detector(None, sgpa, mode="full-coverage", precision="fp32").detect(
         rgb, depth, INTRINSICS, roi
     )  # type: ignore[arg-type]
     assert full.pixel is not None and full.region_index is None and full.sgpa_maps[-1].shape == shape
     assert full.timings["fre"] == 0.0
-    rand = TwoStepDetector(None, sgpa, mode="random-region", precision="fp32")  # type: ignore[arg-type]
+    rand = make_detector(None, sgpa, mode="random-region", precision="fp32")  # type: ignore[arg-type]
     picked = {
         rand.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)
     }
     assert len(picked) > 1
     with pytest.raises(Exception, match="FRE model"):
-        TwoStepDetector(None, sgpa, precision="fp32")  # type: ignore[arg-type]
+        make_detector(None, sgpa, precision="fp32")  # type: ignore[arg-type]
 
 
 def test_one_random_region_stays_in_its_region_where_random_regions_move_on() -> None:
@@ -318,8 +319,8 @@ def test_one_random_region_stays_in_its_region_where_random_regions_move_on() ->
 
     kw = dict(precision="fp32", max_slope_deg=None, max_obstacle_mm=None, max_planarity_mm=None,
               max_ring_gap_mm=None, floor_z=None)  # fmt: skip
-    one = score_points(TwoStepDetector(None, _Fixed("sgpa", only_in_five), mode="one-random-region", **kw))  # type: ignore[arg-type]
-    turn = score_points(TwoStepDetector(None, _Fixed("sgpa", only_in_five), mode="random-region", **kw))  # type: ignore[arg-type]
+    one = score_points(make_detector(None, _Fixed("sgpa", only_in_five), mode="one-random-region", **kw))  # type: ignore[arg-type]
+    turn = score_points(make_detector(None, _Fixed("sgpa", only_in_five), mode="random-region", **kw))  # type: ignore[arg-type]
     for s in range(6):
         seen.clear()
         det = one.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s))
@@ -337,10 +338,10 @@ def test_one_random_region_stays_in_its_region_where_random_regions_move_on() ->
     steep_depth = (0.6 + 0.01 * np.arange(depth.shape[0], dtype=np.float32))[:, None] * np.ones_like(depth)
     steep = Frame(rgb, DepthImage.from_metres(steep_depth), INTRINSICS, EXTRINSICS, 0)
     kw["max_slope_deg"] = 40.0
-    blind_one = TwoStepDetector(
+    blind_one = make_detector(
         None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="one-random-region", **kw
     )  # type: ignore[arg-type]
-    blind_turn = TwoStepDetector(
+    blind_turn = make_detector(
         None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="random-region", **kw
     )  # type: ignore[arg-type]
     assert blind_turn(steep, roi, np.random.default_rng(0)) is None
@@ -358,13 +359,13 @@ def test_one_random_region_stays_in_its_region_where_random_regions_move_on() ->
     again = blind_one(steep, roi, np.random.default_rng(0), exclude=everywhere)
     assert again is not None and again.region_index == action.region_index and again.pixel != action.pixel
     # The whole bin has no regions to fall back between: no blind pick, and the setting reads as on.
-    whole = TwoStepDetector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="full-coverage",
+    whole = make_detector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="full-coverage",
                             region_fallback=False, **kw)  # type: ignore[arg-type]  # fmt: skip
     assert whole.region_fallback and whole(steep, roi, np.random.default_rng(0)) is None
     # Random regions in turn without fallback are the one-region baseline, recorded as such.
     from suction_loop.evaluate import policy_identity
 
-    no_turn = TwoStepDetector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="random-region",
+    no_turn = make_detector(None, _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9)), mode="random-region",
                               region_fallback=False, **kw)  # type: ignore[arg-type]  # fmt: skip
     assert "no-fallback" in policy_identity(no_turn, "random-region").split()
     assert "no-fallback" not in policy_identity(blind_one, "one-random-region")
@@ -388,12 +389,12 @@ def test_detector_never_chooses_what_relabelling_calls_negative() -> None:
     favour_first_row = _Fixed(
         "sgpa", lambda r, d: torch.cat([torch.full((17,), 0.99), torch.full((len(r) - 17,), 0.6)])
     )
-    det = TwoStepDetector(fre, favour_first_row, precision="fp32")  # type: ignore[arg-type]
+    det = make_detector(fre, favour_first_row, precision="fp32")  # type: ignore[arg-type]
     steep = det.steep(tilted, INTRINSICS, pts)
     assert steep[:17].all() and not steep[17 * 8 : 17 * 9].all()
     chosen = det.detect(rgb, tilted, INTRINSICS, roi)
     assert chosen.pixel is not None and chosen.pixel[1] > pts[16, 1]
-    off = TwoStepDetector(fre, favour_first_row, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    off = make_detector(fre, favour_first_row, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
     assert not off.steep(tilted, INTRINSICS, pts).any()
 
 
@@ -403,14 +404,14 @@ def test_tied_regions_are_tried_in_random_order() -> None:
     roi = PixelBox(*BIN_BOX)
     flat = _Fixed("fre", lambda r, d: torch.ones(len(r)))
     sgpa = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.9))
-    det = TwoStepDetector(flat, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    det = make_detector(flat, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
     assert det.detect(rgb, depth, INTRINSICS, roi).region_index == 0  # no rng: stable order
     picked = {
         det.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(8)
     }
     assert len(picked) > 2
     ranked = _Fixed("fre", lambda r, d: torch.linspace(0.1, 0.9, 12)[: len(r)])
-    det = TwoStepDetector(ranked, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
+    det = make_detector(ranked, sgpa, precision="fp32", max_slope_deg=None)  # type: ignore[arg-type]
     assert {
         det.detect(rgb, depth, INTRINSICS, roi, rng=np.random.default_rng(s)).region_index for s in range(4)
     } == {11}
@@ -430,14 +431,14 @@ def test_points_ruled_out_by_geometry_are_not_scored() -> None:
         seen.append(len(r))
         return torch.full((len(r),), 0.7)
 
-    det = TwoStepDetector(fre, _Fixed("sgpa", count), precision="fp32")  # type: ignore[arg-type]
+    det = make_detector(fre, _Fixed("sgpa", count), precision="fp32")  # type: ignore[arg-type]
     found = det.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
     blocked = found.blocked_maps[0]
     assert found.region_index == 0 and 0 < blocked.sum() < blocked.size
     assert sum(seen) == (~blocked).sum()
     assert (found.sgpa_maps[0][blocked] == 0).all() and (found.sgpa_maps[0][~blocked] == pytest.approx(0.7))
     seen.clear()
-    full = TwoStepDetector(None, _Fixed("sgpa", count), mode="full-coverage", precision="fp32")  # type: ignore[arg-type]
+    full = make_detector(None, _Fixed("sgpa", count), mode="full-coverage", precision="fp32")  # type: ignore[arg-type]
     whole = full.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
     assert sum(seen) == (~whole.blocked_maps[-1]).sum() < whole.blocked_maps[-1].size
 
@@ -544,12 +545,12 @@ def test_detector_never_chooses_the_bare_floor_when_it_knows_the_camera_pose() -
     roi = PixelBox(*BIN_BOX)
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
     everything_good = _Fixed("sgpa", lambda r, d: torch.full((len(r),), 0.99))
-    det = TwoStepDetector(fre, everything_good, precision="fp32")  # type: ignore[arg-type]
+    det = make_detector(fre, everything_good, precision="fp32")  # type: ignore[arg-type]
     pts = np.concatenate([grid_points(r) for r in region_candidates(roi)])
     floor = det.on_floor(depth, INTRINSICS, EXTRINSICS, pts)
     assert np.array_equal(floor, ids[pts[:, 1], pts[:, 0]] == 0) and floor.any() and not floor.all()
     assert not det.on_floor(depth, INTRINSICS, None, pts).any()
-    unaware = TwoStepDetector(fre, everything_good, precision="fp32", floor_z=None)  # type: ignore[arg-type]
+    unaware = make_detector(fre, everything_good, precision="fp32", floor_z=None)  # type: ignore[arg-type]
     assert not unaware.on_floor(depth, INTRINSICS, EXTRINSICS, pts).any()
     blind = unaware.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS).pixel
     chosen = det.detect(rgb, depth, INTRINSICS, roi, extrinsics=EXTRINSICS)
@@ -627,17 +628,17 @@ def test_detector_with_surface_centre_selection_picks_nearer_the_box_centre() ->
     fre = _Fixed("fre", lambda r, d: torch.linspace(0.9, 0.1, 12)[: len(r)])
     red = _Fixed("sgpa", lambda r, d: torch.where(r[:, 0, 16, 16] > 1.0, 0.9, 0.1))
     picks = {}
-    default = TwoStepDetector(fre, red, precision="fp32")  # type: ignore[arg-type]
+    default = make_detector(fre, red, precision="fp32")  # type: ignore[arg-type]
     assert (default.selection, default.rules.max_slope_deg) == ("surface-centre", 40.0)
     for selection in ("kernel", "surface-centre"):
-        det = TwoStepDetector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
+        det = make_detector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
         d = det.detect(rgb, depth, INTRINSICS, roi)
         assert d.region_index == 0 and d.pixel is not None
         assert 200 <= d.pixel[0] < 310 and 150 <= d.pixel[1] < 230  # on the box either way
         picks[selection] = np.hypot(d.pixel[0] - cu, d.pixel[1] - cv)
     assert picks["surface-centre"] < picks["kernel"]
-    with pytest.raises(Exception, match="unknown point selection"):
-        TwoStepDetector(fre, red, precision="fp32", selection="centre")  # type: ignore[arg-type]
+    with pytest.raises(Exception, match="detector selection"):
+        make_detector(fre, red, precision="fp32", selection="centre")  # type: ignore[arg-type]
 
 
 def test_surface_centre_looks_past_the_region_edge_for_the_face_centre() -> None:
@@ -658,7 +659,7 @@ def test_surface_centre_looks_past_the_region_edge_for_the_face_centre() -> None
     red = _Fixed("sgpa", lambda r, d: torch.where(r[:, 0, 16, 16] > 1.0, 0.9, 0.1))
 
     def pick(selection: str, image: np.ndarray = rgb, exclude=()):  # type: ignore[no-untyped-def]
-        det = TwoStepDetector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
+        det = make_detector(fre, red, precision="fp32", floor_z=None, selection=selection)  # type: ignore[arg-type]
         d = det.detect(image, depth, INTRINSICS, roi, exclude)
         assert d.region_index == 0 and d.pixel is not None
         return d
@@ -704,7 +705,7 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
                     p[j] = sure.get((layout, region), 0.9)
             return p
 
-        det = TwoStepDetector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None,  # type: ignore[arg-type]
+        det = make_detector(fre, _Fixed("sgpa", sgpa_fn), precision="fp32", max_slope_deg=None,  # type: ignore[arg-type]
                               max_obstacle_mm=None, selection="kernel",
                               top_regions=k).detect(rgb, depth, INTRINSICS, roi)  # fmt: skip
         return det.region_index, sum(calls) // 289
@@ -715,7 +716,7 @@ def test_top_regions_picks_in_the_best_of_fres_first_k_regions() -> None:
     assert run("fallback", 2) == (3, 4)
     assert run("tied", 1) == (0, 1) and run("tied", 2) == (1, 2)
     with pytest.raises(Exception, match="top_regions"):
-        TwoStepDetector(fre, fre, precision="fp32", top_regions=0)  # type: ignore[arg-type]
+        make_detector(fre, fre, precision="fp32", top_regions=0)  # type: ignore[arg-type]
 
 
 def test_covered_edge_reads_how_much_of_a_face_runs_on_under_something_above_it() -> None:
@@ -769,8 +770,8 @@ def test_detector_passes_over_a_covered_face_for_an_open_one() -> None:
     sgpa = _Fixed("sgpa", lambda r, d: torch.zeros(len(r)))
     kw = dict(precision="fp32", floor_z=None, max_obstacle_mm=None, max_planarity_mm=None, max_ring_gap_mm=None,
               selection="kernel")  # fmt: skip
-    plain = on_box_tops(TwoStepDetector(fre, sgpa, max_covered_edge=None, **kw))  # type: ignore[arg-type]
-    ruled = on_box_tops(TwoStepDetector(fre, sgpa, **kw))  # type: ignore[arg-type]
+    plain = on_box_tops(make_detector(fre, sgpa, max_covered_edge=None, **kw))  # type: ignore[arg-type]
+    ruled = on_box_tops(make_detector(fre, sgpa, **kw))  # type: ignore[arg-type]
     a = plain.detect(rgb, depth, INTRINSICS, roi)
     b = ruled.detect(rgb, depth, INTRINSICS, roi)
     assert a.region_index == b.region_index == 0 and "covered_edge" not in a.scores
@@ -779,4 +780,14 @@ def test_detector_passes_over_a_covered_face_for_an_open_one() -> None:
     covered = b.good_maps[0].reshape(-1)[(grid_points(first)[:, 0] < u0 + 40)]
     assert not covered.any()  # the covered face's points are out of the good map
     with pytest.raises(Exception, match="max_covered_edge"):
-        TwoStepDetector(fre, sgpa, max_covered_edge=1.5, precision="fp32")  # type: ignore[arg-type]
+        make_detector(fre, sgpa, max_covered_edge=1.5, precision="fp32")  # type: ignore[arg-type]
+
+
+def test_the_rules_judge_the_cup_that_picks() -> None:
+    # The detector judges for the cup it is given (an episode's, a calibration's), not 20 mm always.
+    fre, sgpa = create_model("fre-tiny"), create_model("sgpa-tiny")
+    assert make_detector(fre, sgpa).rules.cup_diameter_mm == 20.0
+    wide = make_detector(fre, sgpa, cup_diameter_mm=30.0)
+    assert wide.rules.cup_diameter_mm == 30.0 and wide.config.rules.cup_diameter_mm == 20.0
+    with pytest.raises(Exception, match="cup_diameter_mm must be positive"):
+        make_detector(fre, sgpa, cup_diameter_mm=-1.0)

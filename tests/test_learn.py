@@ -3,7 +3,6 @@ a kill at each stage, the report, and evaluation."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
@@ -18,7 +17,8 @@ import pytest
 from helpers import write_tiny_episode
 from suction_data.dataset import BuildConfig
 from suction_data.dataset.manifest import sha256_file
-from suction_loop.config import CONFIG_VERSION, LEARN_PRESETS, LearnConfig, from_toml, learn_preset, to_toml
+from suction_data.settings import apply_sets
+from suction_loop.config import LearnConfig, from_toml, learn_preset
 from suction_loop.evaluate import make_eval_policy, wilson
 from suction_loop.learn import (
     _stage,
@@ -113,7 +113,7 @@ def test_time_left_follows_the_recorded_stages() -> None:
     # Stopped early at the target: the final tests are all that is left.
     assert time_left(config, done, starting="final.seen.two-step") == pytest.approx(6 * 2)
     # With warm starts round 1 trains longer than the rest: no estimate from it alone.
-    assert time_left(learn_preset("smoke", sgpa_warm_epochs=2), done) is None
+    assert time_left(learn_preset("smoke", ["sgpa.warm_epochs=2"]), done) is None
     assert [format_left(s) for s in (None, 10, 600, 3900)] == [
         "", "about 1 min left", "about 10 min left", "about 1 h 05 min left"
     ]  # fmt: skip
@@ -177,176 +177,39 @@ def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> No
     assert names(recent_episodes(tmp_path, 3, 7)) == ["r03/ep-1", "r03/ep-0"]
     assert names(recent_episodes(tmp_path, 3, 1)) == ["r03/ep-1"]  # at least one episode
     # Validating on other arrangements: the newest episode older than the training ones...
-    by_episode = LearnConfig(fre_val="episode", fre_max_frames=7)
+    by_episode = learn_preset("cpu", ["fre.val=episode", "fre.max_frames=7"])
     train_eps, held, _ = fre_frame_plan(tmp_path, 3, by_episode)
     assert names(train_eps) == ["r03/ep-1", "r03/ep-0"] and names(held) == ["r02/ep-0"]
     # ...or, where all of them are trained on, the oldest of those; none where there is one.
-    train_eps, held, _ = fre_frame_plan(tmp_path, 3, dataclasses.replace(by_episode, fre_max_frames=None))
+    train_eps, held, _ = fre_frame_plan(tmp_path, 3, apply_sets(by_episode, ["fre.max_frames=none"]))
     assert names(train_eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0"] and names(held) == ["r01/ep-0"]
     assert [names(x) for x in fre_frame_plan(tmp_path, 1, by_episode)[:2]] == [["r01/ep-0"], []]
-    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7))[1] == []  # "attempt": as before
+    assert fre_frame_plan(tmp_path, 3, learn_preset("cpu", ["fre.max_frames=7"]))[1] == []  # "attempt": as before
     cfg = fre_val_config(BuildConfig(split_by="attempt"), held)
     assert cfg.val_fraction == 0 and cfg.val_episodes == (sha256_file(held[0]),)
     # Spread: every episode so far, with the smallest stride that keeps 9 frames within the budget.
-    spread = LearnConfig(fre_frames="spread", fre_max_frames=7)
+    spread = learn_preset("cpu", ["fre.frames=spread", "fre.max_frames=7"])
     eps, held, every = fre_frame_plan(tmp_path, 3, spread)
     assert names(eps) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"] and every == 2  # 2 + 1 + 2 + 1 frames
-    assert held == [] and fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=4))[2] == 3
+    assert held == [] and fre_frame_plan(tmp_path, 3, apply_sets(spread, ["fre.max_frames=4"]))[2] == 3
     # Fewer frames than episodes: one frame of each (the first attempt), not a stride past them all.
-    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=2))[2] == 3
-    assert fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_max_frames=None))[2] == 1
-    assert fre_frame_plan(tmp_path, 3, LearnConfig(fre_max_frames=7)) == (recent_episodes(tmp_path, 3, 7), [], 1)
+    assert fre_frame_plan(tmp_path, 3, apply_sets(spread, ["fre.max_frames=2"]))[2] == 3
+    assert fre_frame_plan(tmp_path, 3, apply_sets(spread, ["fre.max_frames=none"]))[2] == 1
+    assert fre_frame_plan(tmp_path, 3, learn_preset("cpu", ["fre.max_frames=7"])) == (recent_episodes(tmp_path, 3, 7), [], 1)
     # Validated on an episode: the oldest, whole; the stride fits the training episodes' 8 frames.
-    eps, held, every = fre_frame_plan(tmp_path, 3, dataclasses.replace(spread, fre_val="episode", fre_max_frames=4))
+    eps, held, every = fre_frame_plan(tmp_path, 3, apply_sets(spread, ["fre.val=episode", "fre.max_frames=4"]))
     assert names(held) == ["r01/ep-0"] and len(eps) == 3 and every == 3
-    episodes, cfg, held = fre_round_data(tmp_path, 3, dataclasses.replace(spread, fre_val="episode", fre_max_frames=4))
+    episodes, cfg, held = fre_round_data(tmp_path, 3, apply_sets(spread, ["fre.val=episode", "fre.max_frames=4"]))
     assert episodes == [*eps, *held] and cfg.fre_frame_every == 3 and cfg.val_episodes == (sha256_file(held[0]),)
     # An episode without attempts gives no frames and takes no part in the stride.
     write_tiny_episode(tmp_path / "rounds" / "r03" / "collect" / "ep-2.mcap", 0)
     assert names(fre_frame_plan(tmp_path, 3, spread)[0]) == ["r03/ep-1", "r03/ep-0", "r02/ep-0", "r01/ep-0"]
 
 
-def test_config_round_trips_through_toml(tmp_path: Path) -> None:
-    config = learn_preset("demo", seed=3, target_success=0.9)
-    path = tmp_path / "learn.toml"
-    path.write_text(to_toml(config))
-    assert from_toml(path) == config
-    # Every preset, the paper's ``fre_max_frames = None`` (all frames) included: TOML has no null.
-    for name in LEARN_PRESETS:
-        path.write_text(to_toml(learn_preset(name)))
-        assert from_toml(path) == learn_preset(name), name
-    assert learn_preset("paper").fre_max_frames is None
-    path.write_text(to_toml(config))
-    for bad in ({"seed": 1000}, {"seed": -1}):
-        with pytest.raises(TrainError, match="seed"):
-            LearnConfig(**bad)
-    with pytest.raises(TrainError, match="budget"):
-        LearnConfig(budget=0)
-    with pytest.raises(TrainError, match="unknown learn preset"):
-        learn_preset("turbo")
-    with pytest.raises(TrainError, match="fre_label"):
-        LearnConfig(fre_label="mean")
-    # A run folder from before the FRE label options (learn.toml version 1) labelled FRE regions
-    # as the paper does, and resumes so.
-    drop = ("fre_label", "fre_point_rules", "config_version")
-    path.write_text("\n".join(line for line in to_toml(config).splitlines() if not line.startswith(drop)))
-    old = from_toml(path)
-    assert (config.fre_label, config.fre_point_rules) == ("best-point", True)
-    assert (old.fre_label, old.fre_point_rules) == ("good-fraction", False)
-    # Version 2 (before ``selection``) picked with the kernel E alone, and version 3 (before
-    # ``sgpa_keep`` and ``max_slope_deg``) kept SGPA-Net's best validation epoch and ruled out
-    # slopes over 60 degrees: old runs resume as they ran.
-    assert (config.selection, config.sgpa_keep, config.max_slope_deg) == ("surface-centre", "last", 40.0)
-    without_keep = to_toml(config).replace('sgpa_keep = "last"\n', "").replace("max_slope_deg = 40.0\n", "")
-    without_keep = without_keep.replace("max_planarity_mm = 1.0\n", "")
-    path.write_text(without_keep.replace(CURRENT, "config_version = 3"))
-    assert from_toml(path) == dataclasses.replace(
-        config, sgpa_keep="best", max_slope_deg=60.0, selection="surface-centre-in-region",
-        max_planarity_mm=None,
-    )  # fmt: skip
-    # Version 4's "surface-centre" sought the centre inside the FRE region only, and versions
-    # before 6 had no curvature rule.
-    no_curvature = to_toml(config).replace("max_planarity_mm = 1.0\n", "")
-    path.write_text(no_curvature.replace(CURRENT, "config_version = 4"))
-    in_region = dataclasses.replace(config, selection="surface-centre-in-region", max_planarity_mm=None)
-    assert from_toml(path) == in_region
-    path.write_text(no_curvature.replace(CURRENT, "config_version = 4").replace(
-        'selection = "surface-centre"\n', ""))  # fmt: skip
-    assert from_toml(path) == in_region  # version 4's default selection stayed in the region too
-    path.write_text(no_curvature.replace(CURRENT, "config_version = 5"))
-    assert from_toml(path) == dataclasses.replace(config, max_planarity_mm=None)
-    # Version 6 had no warm start: every round trained from scratch, as None says.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 6").replace(
-        "# sgpa_warm_epochs = (none)\n", ""))  # fmt: skip
-    assert from_toml(path) == config and config.sgpa_warm_epochs is None
-    path.write_text(
-        without_keep.replace(CURRENT, "config_version = 2").replace(
-            'selection = "surface-centre"\n', ""
-        )
-    )
-    assert from_toml(path) == dataclasses.replace(
-        config, selection="kernel", sgpa_keep="best", max_slope_deg=60.0, max_planarity_mm=None
-    )
-    with pytest.raises(TrainError, match="selection"):
-        LearnConfig(selection="nearest")
-    with pytest.raises(TrainError, match="sgpa_keep"):
-        LearnConfig(sgpa_keep="median")
-    with pytest.raises(TrainError, match="max_slope_deg"):
-        LearnConfig(max_slope_deg=90.0)
-    with pytest.raises(TrainError, match="max_planarity_mm"):
-        LearnConfig(max_planarity_mm=0.0)
-    with pytest.raises(TrainError, match="sgpa_warm_epochs"):
-        LearnConfig(sgpa_warm_epochs=0)
-    # Version 7 searched FRE-Net's first region only, as top_regions = 1 does.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 7").replace(
-        "top_regions = 1\n", ""))  # fmt: skip
-    assert from_toml(path) == config and config.top_regions == 1
-    with pytest.raises(TrainError, match="top_regions"):
-        LearnConfig(top_regions=13)
-    # Version 8 trained FRE-Net unaugmented, as fre_augment = "none" does.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 8").replace('fre_augment = "none"\n', ""))
-    assert from_toml(path) == config and config.fre_augment == "none"
-    with pytest.raises(TrainError, match="fre_augment"):
-        LearnConfig(fre_augment="mixup")
-    # Version 9 validated FRE-Net on a split by attempt and kept its least-MSE epoch.
-    path.write_text(
-        to_toml(config).replace(CURRENT, "config_version = 9").replace('fre_val = "attempt"\n', "")
-        .replace('fre_keep = "best"\n', "")
-    )  # fmt: skip
-    assert from_toml(path) == config and (config.fre_val, config.fre_keep) == ("attempt", "best")
-    # Version 10 labelled the newest frames, as fre_frames = "recent" does.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 10").replace('fre_frames = "recent"\n', ""))
-    assert from_toml(path) == config and config.fre_frames == "recent"
-    # Version 11 had no clearance rule.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 11").replace("max_obstacle_mm = 10.0\n", ""))
-    assert from_toml(path) == dataclasses.replace(config, max_obstacle_mm=None) and config.max_obstacle_mm == 10.0
-    # Version 12's runs were judged with the lip probed on the objects' collision shapes.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 12").replace('seal_surface = "visual"\n', ""))
-    assert from_toml(path) == dataclasses.replace(config, seal_surface="collision") and config.seal_surface == "visual"
-    # Version 13 had the quadric's curvature rule alone, and trained SGPA-Net on its patches as they are.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 13").replace("max_ring_gap_mm = 1.5\n", "")
-                    .replace('sgpa_augment = "colour"\n', ""))  # fmt: skip
-    assert from_toml(path) == dataclasses.replace(config, max_ring_gap_mm=None, sgpa_augment="none")
-    assert (config.max_ring_gap_mm, config.sgpa_augment) == (1.5, "colour")
-    # Version 14 read the lip's circle with medians alone.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 14").replace("ring_pits = true\n", ""))
-    assert from_toml(path) == dataclasses.replace(config, ring_pits=False) and config.ring_pits
-    # Version 15 took covered faces.
-    path.write_text(to_toml(config).replace(CURRENT, "config_version = 15").replace("max_covered_edge = 0.4\n", ""))
-    assert from_toml(path) == dataclasses.replace(config, max_covered_edge=None) and config.max_covered_edge == 0.4
-    # Version 16 started every FRE-Net from random weights.
-    sgpa_start = dataclasses.replace(config, fre_init="sgpa")
-    path.write_text(to_toml(sgpa_start).replace(CURRENT, "config_version = 16").replace('fre_init = "sgpa"\n', ""))
-    assert from_toml(path) == config and config.fre_init == "scratch"
-    path.write_text(to_toml(sgpa_start))
-    assert from_toml(path) == sgpa_start
-    with pytest.raises(TrainError, match="sgpa_preset 'smoke' trains tiny, fre_preset 'cpu' compact"):
-        dataclasses.replace(sgpa_start, sgpa_preset="smoke")
-    for bad in ({"fre_val": "frame"}, {"fre_keep": "first"}, {"fre_frames": "oldest"}, {"max_obstacle_mm": 0.0},
-                {"seal_surface": "hull"}, {"max_ring_gap_mm": -1.0}, {"sgpa_augment": "hue"},
-                {"max_covered_edge": 1.5}, {"fre_init": "imagenet"}):  # fmt: skip
-        with pytest.raises(TrainError, match=next(iter(bad))):
-            LearnConfig(**bad)
-    # A hand-edited file with a value of the wrong type names the key.
-    for line, message in (('budget = "ten"', "budget = 'ten' is not int"),
-                          ('baselines = "random"', "baselines = 'random' is not a list of names")):  # fmt: skip
-        key = line.split(" ")[0]
-        kept = [x for x in to_toml(config).splitlines() if not x.startswith(f"{key} = ")]
-        path.write_text("\n".join([*kept, line]) + "\n")
-        with pytest.raises(TrainError, match=message):
-            from_toml(path)
-    off = dataclasses.replace(config, max_planarity_mm=None)
-    path.write_text(to_toml(off))
-    assert from_toml(path) == off  # None is written as a comment and reads back as off
-    path.write_text(to_toml(config).replace(CURRENT, f"config_version = {CONFIG_VERSION + 1}"))
-    with pytest.raises(TrainError, match="newer than this toolkit"):
-        from_toml(path)
-
-
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp_path_factory.mktemp("learn") / "run"
-    config = prepare_run(run, learn_preset("smoke"), None)
+    config = learn_preset("smoke")
     learn(config, run)
     return run
 
@@ -398,7 +261,6 @@ def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     assert train_seeds and test_seeds and not train_seeds & test_seeds
 
 
-CURRENT = f"config_version = {CONFIG_VERSION}"
 
 
 class Killed(Exception):
@@ -420,7 +282,7 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
     """Kill the loop as a stage starts (or at the n-th pick), rerun the same command, and end
     with the same results as the run that was never killed."""
     run = tmp_path / "run"
-    config = prepare_run(run, learn_preset("smoke"), None)
+    config = learn_preset("smoke")
     picks = {"n": 0}
     left: dict[str, float | None] = {}
 
@@ -444,7 +306,7 @@ def test_resume_after_a_kill_at_each_stage(tmp_path: Path, smoke_run: Path, kill
         # failed once so); the formula is tested on fixed times in test_time_left_follows_the_recorded_stages.
         assert left["r02.collect"] is not None and left["r02.collect"] > 0
         assert left["final.seen.two-step"] is not None and left["final.seen.two-step"] > 0
-    learn(prepare_run(run, learn_preset("smoke"), None), run)
+    learn(learn_preset("smoke"), run)
     before = json.loads((smoke_run / "summary.json").read_text())
     after = json.loads((run / "summary.json").read_text())
     assert _outcome(after) == _outcome(before)
@@ -506,7 +368,7 @@ def test_benchmarks_on_a_finished_run(smoke_run: Path, tmp_path: Path, script: s
     # given twice): run each on the smoke run, two picks, as a user would.
     root = Path(__file__).resolve().parent.parent
     done = subprocess.run(
-        [sys.executable, str(root / "benchmarks" / script), str(smoke_run), "--out", str(tmp_path), *args],
+        [sys.executable, str(root / "benchmarks" / "experiments" / script), str(smoke_run), "--out", str(tmp_path), *args],
         cwd=root, env={**os.environ, "PYTHONPATH": str(root)}, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
@@ -540,7 +402,7 @@ def test_a_finished_run_takes_a_new_baseline_without_redoing_anything(smoke_run:
 
 def test_a_rerun_with_other_settings_is_refused(smoke_run: Path) -> None:
     with pytest.raises(TrainError, match="other settings"):
-        prepare_run(smoke_run, learn_preset("smoke", budget=24), None)
+        prepare_run(smoke_run, learn_preset("smoke", ["loop.budget=24"]))
 
 
 def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -581,8 +443,9 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
                                               "first-region", "random"]  # fmt: skip
     assert "| heuristic |" in (tmp_path / "eval" / "results.md").read_text()
     with pytest.raises(SystemExit) as e:
-        main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--no-best-guess",
-              "--top-regions", "2", "--no-ring-pits", "--max-covered-edge", "0", "--no-region-fallback",
+        main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--set",
+              "detector.best_guess=false", "--set", "detector.top_regions=2", "--set", "detector.rules.ring_pits=false",
+              "--set", "detector.max_covered_edge=none", "--set", "detector.region_fallback=false",
               "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
     assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
@@ -645,9 +508,15 @@ def test_detect_on_a_frame_from_disk(
     with pytest.raises(SystemExit) as e:
         main(args)
     info = json.loads(capsys.readouterr().out)
+    assert info["cup_diameter_mm"] == 20.0  # the rules' own cup, where the calibration names none
     if info["point"] is not None:
         world = frame.extrinsics.matrix @ np.array([*info["point"], 1.0])
         assert world[2] >= 0.01
+    # A real 30 mm cup is judged as 30 mm.
+    (tmp_path / "calib.json").write_text(json.dumps({**calib, "cup_diameter_mm": 30}))
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert json.loads(capsys.readouterr().out)["cup_diameter_mm"] == 30.0
     (tmp_path / "calib.json").write_text(
         json.dumps({**calib, "extrinsics": {"translation": [0, 0, 1], "rotation": [0, 0, 0, 2]}})
     )
@@ -788,11 +657,11 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     folders record them in the policy's identity; with a warm start, round 2's SGPA-Net starts
     from round 1's, and with ``fre_init = "sgpa"`` each FRE-Net from its round's SGPA-Net."""
     run = tmp_path / "run"
-    config = learn_preset("smoke", selection="surface-centre", baselines=("random-region",), sgpa_warm_epochs=1)  # fmt: skip
-    config = dataclasses.replace(config, max_slope_deg=35.0, max_planarity_mm=2.5, fre_val="episode",
-                                 fre_keep="best-region", fre_frames="spread", fre_max_frames=3,
-                                 fre_init="sgpa")  # fmt: skip
-    summary = learn(prepare_run(run, config, None), run)
+    config = learn_preset("smoke", ["detector.selection=surface-centre", 'loop.baselines=["random-region"]',
+                                    "sgpa.warm_epochs=1", "detector.rules.max_slope_deg=35",
+                                    "detector.rules.max_planarity_mm=2.5", "fre.val=episode", "fre.keep=best-region",
+                                    "fre.frames=spread", "fre.max_frames=3", "fre.init=sgpa"])  # fmt: skip
+    summary = learn(config, run)
     sgpa = [json.loads((run / "rounds" / f"r0{r}" / "sgpa" / "config.json").read_text()) for r in (1, 2)]
     assert "init" not in sgpa[0] and sgpa[0]["train"]["epochs"] == 2  # the smoke preset's
     assert sgpa[1]["init"]["from"] == str(run / "rounds" / "r01" / "sgpa") and sgpa[1]["train"]["epochs"] == 1
@@ -803,16 +672,16 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     for r, doc in ((1, fre[0]), (2, fre[1])):
         sgpa_run = run / "rounds" / f"r0{r}" / "sgpa"
         assert doc["init"] == {"from": str(sgpa_run), "model_id": load_run(sgpa_run)[1]["model_id"]}
-    warm = round_train_config(dataclasses.replace(config, fre_val="attempt", fre_warm_epochs=1), run, 2, "fre")
+    warm = round_train_config(apply_sets(config, ["fre.val=attempt", "fre.warm_epochs=1"]), run, 2, "fre")
     assert (warm.init_from, warm.epochs) == (str(run / "rounds" / "r01" / "fre"), 1)
     # FRE-Net from the round's own SGPA-Net, unless a warm start from the previous FRE-Net applies.
-    from_sgpa = dataclasses.replace(config, fre_init="sgpa")
+    from_sgpa = apply_sets(config, ["fre.init=sgpa"])
     assert round_train_config(from_sgpa, run, 2, "fre").init_from == str(run / "rounds" / "r02" / "sgpa")
-    warm_sgpa = dataclasses.replace(from_sgpa, fre_val="attempt", fre_warm_epochs=1)
+    warm_sgpa = apply_sets(from_sgpa, ["fre.val=attempt", "fre.warm_epochs=1"])
     assert round_train_config(warm_sgpa, run, 1, "fre").init_from == str(run / "rounds" / "r01" / "sgpa")
     assert round_train_config(warm_sgpa, run, 2, "fre").init_from == str(run / "rounds" / "r01" / "fre")
-    with pytest.raises(TrainError, match="fre_val='episode' cannot be used with fre_warm_epochs"):
-        dataclasses.replace(config, fre_warm_epochs=1)
+    with pytest.raises(TrainError, match=r"fre.val = 'episode' cannot be used with fre.warm_epochs"):
+        apply_sets(config, ["fre.warm_epochs=1"])
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
     assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).relative_to(run).as_posix()]]
@@ -836,20 +705,20 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     )
     # The FRE labels count the points that rule allows; the round keeps SGPA-Net's last epoch.
     fre_data = json.loads((run / "rounds" / "r01" / "fre-data" / "manifest.json").read_text())
-    assert fre_data["build_config"]["gradient_threshold_deg"] == 35.0
+    assert fre_data["build_config"]["fre_max_slope_deg"] == 35.0
     assert fre_data["build_config"]["fre_max_planarity_mm"] == 2.5
     assert fre_data["build_config"]["fre_max_obstacle_mm"] == 10.0
     assert fre_data["build_config"]["fre_max_ring_gap_mm"] == 1.5 and fre_data["build_config"]["fre_ring_pits"]
     assert fre_data["fre_label_model"]["rule"].endswith(
-        "point rules with lip under 2.5 mm, lip's circle under 1.5 mm (1 sd) with pits, nothing 10 mm higher in "
-        "reach (3 px)"
+        "point rules, slope under 35 deg with lip under 2.5 mm, lip's circle under 1.5 mm (1 sd) with pits, "
+        "nothing 10 mm higher in reach (3 px)"
     )
     assert (
         json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["keep"] == "last"
     )
 
 
-def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
+def test_cli_learn_passes_its_settings_and_refuses_a_bad_seed(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import suction_loop.learn as loop
@@ -858,104 +727,88 @@ def test_cli_learn_passes_its_options_and_refuses_a_bad_seed(
     seen: list[LearnConfig] = []
 
     def fake_learn(config: LearnConfig, out: Path, progress=None) -> dict:  # type: ignore[no-untyped-def]
+        loop.prepare_run(Path(out), config)
         seen.append(config)
         return {"final": []}
 
     monkeypatch.setattr(loop, "learn", fake_learn)
+    sets = ["collect.objects=primitives", "fre.label=good-fraction", "detector.selection=surface-centre",
+            "sgpa.warm_epochs=3", "detector.top_regions=2", "fre.augment=dihedral", "sgpa.augment=dihedral+colour",
+            "fre.val=episode", "fre.keep=best-region", "fre.frames=spread", "detector.rules.max_obstacle_mm=none"]
     with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--objects", "primitives", "--unseen-objects", "primitives-unseen",
-              "--seed", "7", "--fre-label", "good-fraction", "--selection", "surface-centre",
-              "--sgpa-warm-epochs", "3", "--top-regions", "2", "--fre-augment", "dihedral", "--sgpa-augment", "dihedral+colour",
-              "--fre-val", "episode", "--fre-keep", "best-region", "--fre-frames", "spread",
+        main(["learn", "--preset", "smoke", "--seed", "7", *(x for s in sets for x in ("--set", s)),
               "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
-    assert (seen[0].objects, seen[0].unseen_objects, seen[0].seed) == ("primitives", "primitives-unseen", 7)
-    assert (seen[0].fre_label, seen[0].selection, seen[0].sgpa_warm_epochs) == ("good-fraction", "surface-centre", 3)
-    assert seen[0].top_regions == 2 and seen[0].detector_kw()["top_regions"] == 2
-    fre_train = round_train_config(seen[0], tmp_path / "run", 2, "fre")
-    assert fre_train.augment == "dihedral" and round_train_config(seen[0], tmp_path, 2, "sgpa").augment == "dihedral+colour"
-    assert learn_preset("cpu").sgpa_augment == "colour"
-    assert seen[0].fre_val == "episode" and fre_train.keep == "best-region" and seen[0].fre_frames == "spread"
-    assert from_toml(tmp_path / "run" / "learn.toml") == seen[0] and seen[0].max_obstacle_mm == 10.0
-    assert seen[0].seal_surface == "visual"
-    with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--seal-surface", "collision", "--out", str(tmp_path / "hull")])
-    assert e.value.code == 0 and seen[-1].seal_surface == "collision"
-    # The clearance rule: a height, or 0 for off (None in learn.toml).
-    for value, expected in (("12", 12.0), ("0", None)):
-        with pytest.raises(SystemExit) as e:
-            main(["learn", "--preset", "smoke", "--max-obstacle", value, "--out", str(tmp_path / f"obst{value}")])
-        assert e.value.code == 0 and seen[-1].max_obstacle_mm == expected
-        assert from_toml(tmp_path / f"obst{value}" / "learn.toml") == seen[-1]
-    # The ring rule likewise.
-    for value, expected in (("2", 2.0), ("0", None)):
-        with pytest.raises(SystemExit) as e:
-            main(["learn", "--preset", "smoke", "--max-ring-gap", value, "--out", str(tmp_path / f"ring{value}")])
-        assert e.value.code == 0 and seen[-1].max_ring_gap_mm == expected
-        assert from_toml(tmp_path / f"ring{value}" / "learn.toml") == seen[-1]
-    assert seen[0].max_ring_gap_mm == 1.5 and seen[0].detector_kw()["max_ring_gap_mm"] == 1.5
-    assert seen[0].ring_pits and seen[0].detector_kw()["ring_pits"]
-    with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--no-ring-pits", "--out", str(tmp_path / "nopits")])
-    assert e.value.code == 0 and not seen[-1].ring_pits and not seen[-1].detector_kw()["ring_pits"]
-    # The covered-face rule: a share, or 0 for off (None in learn.toml).
-    assert seen[0].max_covered_edge == 0.4 and seen[0].detector_kw()["max_covered_edge"] == 0.4
-    for value, expected in (("0.3", 0.3), ("0", None)):
-        with pytest.raises(SystemExit) as e:
-            main(["learn", "--preset", "smoke", "--max-covered-edge", value, "--out", str(tmp_path / f"cov{value}")])
-        assert e.value.code == 0 and seen[-1].max_covered_edge == expected
-        assert from_toml(tmp_path / f"cov{value}" / "learn.toml") == seen[-1]
-    with pytest.raises(SystemExit) as e:
-        main(["learn", "--config", str(tmp_path / "obst0" / "learn.toml"), "--max-obstacle", "0",
-              "--out", str(tmp_path / "b")])  # fmt: skip
-    assert e.value.code == 1 and "(given: max_obstacle_mm)" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
-    assert e.value.code == 1 and "seed=1000" in capsys.readouterr().err
-    assert not (tmp_path / "bad").exists()
+    c = seen[0]
+    assert (c.collect.objects, c.collect.unseen_objects, c.loop.seed) == ("primitives", "primitives-unseen", 7)
+    assert (c.fre.label, c.detector.selection, c.sgpa.warm_epochs) == ("good-fraction", "surface-centre", 3)
+    assert c.detector.top_regions == 2 and c.detector.rules.max_obstacle_mm is None
+    fre_train = round_train_config(c, tmp_path / "run", 2, "fre")
+    assert fre_train.augment == "dihedral" and round_train_config(c, tmp_path, 2, "sgpa").augment == "dihedral+colour"
+    assert c.fre.val == "episode" and fre_train.keep == "best-region" and c.fre.frames == "spread"
+    assert from_toml(tmp_path / "run" / "learn.toml") == c == learn_preset("smoke", ["loop.seed=7", *sets])
+    # --config reproduces the run; --set changes a copy of it; --budget is loop.budget.
     with pytest.raises(SystemExit) as e:
         main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--budget", "6", "--out", str(tmp_path / "b")])
-    assert e.value.code == 1 and "takes no other settings (given: budget)" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as e:  # even the preset that is the default
-        main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--preset", "cpu", "--out", str(tmp_path / "b")])
-    assert e.value.code == 1 and "(given: preset)" in capsys.readouterr().err
+    assert e.value.code == 0 and seen[-1] == apply_sets(c, ["loop.budget=6"])
     with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--unseen-objects", "primitives", "--out", str(tmp_path / "same")])
-    assert e.value.code == 1 and "unseen_objects must differ from objects" in capsys.readouterr().err
+        main(["learn", "--config", str(tmp_path / "run" / "learn.toml"), "--preset", "cpu", "--out", str(tmp_path / "c")])
+    assert e.value.code == 1 and "--preset and --config" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # a rerun with other settings names them
+        main(["learn", "--preset", "smoke", "--seed", "8", "--out", str(tmp_path / "run")])
+    assert e.value.code == 1 and "other settings (" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
-        main(["learn", "--preset", "smoke", "--objects", "primitivs", "--out", str(tmp_path / "typo")])
+        main(["learn", "--preset", "smoke", "--seed", "1000", "--out", str(tmp_path / "bad")])
+    assert e.value.code == 1 and "loop.seed = 1000" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--set", "detector.rules.max_obstacl=3", "--out", str(tmp_path / "bad")])
+    assert e.value.code == 1 and "valid keys: max_slope_deg, cup_diameter_mm" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--set", "collect.unseen_objects=primitives", "--out", str(tmp_path / "same")])
+    assert e.value.code == 1 and "collect.unseen_objects must differ from collect.objects" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["learn", "--preset", "smoke", "--set", "collect.objects=primitivs", "--out", str(tmp_path / "typo")])
     assert e.value.code == 1 and "unknown object catalog 'primitivs'" in capsys.readouterr().err
     assert not (tmp_path / "typo").exists()
 
 
-def test_cli_detect_passes_its_rules_and_zero_turns_the_curvature_rule_off(
+def test_cli_detect_passes_its_settings(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     import suction_loop.detect_file as detect_file
     from cli.main import main
     from suction_train.detector import Detection
+    from suction_train.detector_config import DetectorConfig, RuntimeConfig
 
-    seen: list[dict] = []
+    seen: list[tuple[DetectorConfig, RuntimeConfig]] = []
 
-    def fake(rgb, depth, calib, models, out, **kw):  # type: ignore[no-untyped-def]
-        seen.append(kw)
-        return Detection(None, None, None, None, [], np.zeros(12, np.float32))
+    class _Rules:
+        cup_diameter_mm = 20.0
+
+    class _Detector:
+        rules = _Rules()
+
+    def fake(rgb, depth, calib, models, out, config, runtime):  # type: ignore[no-untyped-def]
+        seen.append((config, runtime))
+        return Detection(None, None, None, None, [], np.zeros(12, np.float32)), _Detector()
 
     monkeypatch.setattr(detect_file, "detect_file", fake)
     for path in ("rgb.png", "depth.png", "calib.json"):
         (tmp_path / path).write_text("")
     base = ["detect", "--rgb", str(tmp_path / "rgb.png"), "--depth", str(tmp_path / "depth.png"),
             "--calib", str(tmp_path / "calib.json"), "--model", "a", "--model", "b"]  # fmt: skip
-    for extra in ([], ["--max-planarity", "0", "--selection", "kernel", "--max-slope", "35", "--top-regions", "3",
-                       "--max-obstacle", "0", "--max-ring-gap", "0", "--no-ring-pits", "--max-covered-edge", "0",
-                       "--no-region-fallback"]):  # fmt: skip
+    sets = ["detector.rules.max_planarity_mm=none", "detector.selection=kernel", "detector.rules.max_slope_deg=35",
+            "detector.top_regions=3", "detector.rules.max_obstacle_mm=none", "detector.rules.max_ring_gap_mm=off",
+            "detector.rules.ring_pits=false", "detector.max_covered_edge=null", "detector.region_fallback=false",
+            "runtime.precision=fp32"]
+    for extra in ([], [x for s in sets for x in ("--set", s)]):
         with pytest.raises(SystemExit) as e:
             main(base + extra)
         assert e.value.code in (0, None)
-    assert seen == [
-        {"selection": "surface-centre", "max_slope_deg": 40.0, "max_planarity_mm": 1.0, "max_obstacle_mm": 10.0,
-         "max_ring_gap_mm": 1.5, "ring_pits": True, "top_regions": 1, "max_covered_edge": 0.4, "region_fallback": True},
-        {"selection": "kernel", "max_slope_deg": 35.0, "max_planarity_mm": None, "max_obstacle_mm": None,
-         "max_ring_gap_mm": None, "ring_pits": False, "top_regions": 3, "max_covered_edge": None,
-         "region_fallback": False},
-    ]
+    assert seen[0] == (DetectorConfig(), RuntimeConfig())
+    config, runtime = seen[1]
+    rules = config.rules
+    assert (config.selection, config.top_regions, config.max_covered_edge, config.region_fallback) == ("kernel", 3, None, False)
+    assert (rules.max_slope_deg, rules.max_planarity_mm, rules.max_obstacle_mm, rules.max_ring_gap_mm) == (35.0, None, None, None)
+    assert not rules.ring_pits and runtime.precision == "fp32"

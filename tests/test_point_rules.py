@@ -14,6 +14,14 @@ from suction_data.errors import ConfigError
 
 # 1 mm a pixel at 0.6 m: the 20 mm cup's lip is a 10 px circle.
 CAMERA = Pinhole(600.0, 600.0, 320.0, 240.0)
+
+
+def old_rules(max_slope_deg: float | None = 60.0, cup_diameter_mm: float = 20.0, floor_z: float | None = 0.0,
+              floor_margin_m: float = 0.01, **on: object) -> PointRules:
+    """The rules these tests state: the slope (at the relabelling's 60 degrees) and floor rules on
+    unless turned off, the others only where named."""
+    return PointRules.off(max_slope_deg=max_slope_deg, cup_diameter_mm=cup_diameter_mm, floor_z=floor_z,
+                          floor_margin_m=floor_margin_m, **on)  # fmt: skip
 Z = 0.6
 
 
@@ -36,7 +44,7 @@ def _true_gap(radius_m: float, lip_m: float = 0.010) -> float:
 def test_lip_gap_is_the_curvature_a_cup_feels() -> None:
     """On cylinders of radius 12, 15 and 30 mm the 20 mm cup's lip stands 2.9, 2.0 and 0.9 mm
     from flat; the quadric over the footprint finds that within 10 %."""
-    rules = PointRules(max_planarity_mm=1.5)
+    rules = old_rules(max_planarity_mm=1.5)
     axis = np.array([[320, 240]])
     for radius in (0.012, 0.015, 0.030):
         gap = rules.lip_gap_m(_cylinder(radius), CAMERA, axis)[0]
@@ -46,7 +54,7 @@ def test_lip_gap_is_the_curvature_a_cup_feels() -> None:
 
 
 def test_flat_faces_pass_tilted_or_noisy_and_missing_depth_is_left_alone() -> None:
-    rules = PointRules(max_planarity_mm=1.5)
+    rules = old_rules(max_planarity_mm=1.5)
     _, uu = np.mgrid[0:480, 0:640]
     tilted = (Z + np.tan(np.radians(30)) * (uu - 320) * Z / CAMERA.fx).astype(np.float32)
     noisy = (Z + np.random.default_rng(0).normal(0, 0.001, (480, 640))).astype(np.float32)
@@ -63,16 +71,16 @@ def test_flat_faces_pass_tilted_or_noisy_and_missing_depth_is_left_alone() -> No
 def test_the_rule_is_off_by_default_and_joins_the_others() -> None:
     depth = _cylinder(0.012)
     axis = np.array([[320, 240], [100, 240]])  # the cylinder's top, and the floor beside it
-    assert not PointRules().blocked(depth, CAMERA, None, axis).any()
-    assert PointRules(max_planarity_mm=1.5).blocked(depth, CAMERA, None, axis).tolist() == [True, False]
+    assert not old_rules().blocked(depth, CAMERA, None, axis).any()
+    assert old_rules(max_planarity_mm=1.5).blocked(depth, CAMERA, None, axis).tolist() == [True, False]
     with pytest.raises(ConfigError, match="max_planarity_mm"):
-        PointRules(max_planarity_mm=0.0)
+        old_rules(max_planarity_mm=0.0)
 
 
 def test_a_verdict_depends_on_the_point_alone() -> None:
     """The scale is each point's own depth: checking a cylinder's top together with floor points
     15 cm further away (as a region's batch would) gives the same gap as checking it alone."""
-    rules = PointRules(max_planarity_mm=1.5)
+    rules = old_rules(max_planarity_mm=1.5)
     depth = _cylinder(0.018)
     depth[:, 500:] = 0.75
     alone = rules.lip_gap_m(depth, CAMERA, np.array([[320, 240]]))
@@ -90,7 +98,7 @@ def test_fre_labels_use_the_rule_only_when_the_build_asks() -> None:
     from suction_data.dataset.build import point_rules_for
     from suction_data.dataset.config import BuildConfig
 
-    off, on = BuildConfig(), BuildConfig(fre_max_planarity_mm=1.5)
+    off, on = BuildConfig(fre_rules=old_rules()), BuildConfig(fre_rules=old_rules(max_planarity_mm=1.5))
     assert "fre_max_planarity_mm" not in off.to_json() and on.to_json()["fre_max_planarity_mm"] == 1.5
     assert BuildConfig.from_json(off.to_json()) == off and BuildConfig.from_json(on.to_json()) == on
     assert off.digest != on.digest and on.fre_label_rule.endswith("point rules with lip under 1.5 mm")
@@ -110,7 +118,7 @@ def test_the_slope_rule_also_judges_each_point_alone() -> None:
     strip 8-12 px from a point at 0.6 m lies under the 10 px footprint there, and stays under it
     when the same point is checked beside far floor points (whose depth would shrink a shared
     footprint to 7 px)."""
-    rules = PointRules(max_slope_deg=40.0)
+    rules = old_rules(max_slope_deg=40.0)
     _, uu = np.mgrid[0:480, 0:640]
     depth = np.full((480, 640), Z, np.float32)
     depth[:, 500:] = 0.9
@@ -144,7 +152,7 @@ def test_the_clearance_rule_measures_in_3d() -> None:
     would land on it. Near the image's border its face is seen displaced: the pixels where it
     stands 10 mm above the floor are 15 px from the point, outside a 14 px disc, yet the rule,
     in 3-D, rules the point out; 32 mm away it does not."""
-    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    rules = old_rules(None, floor_z=None, max_obstacle_mm=10.0)
     depth = _wall(0.192, 0.55)
     near, far = [500, 240], [480, 240]  # x = 180 and 160 mm: 12 and 32 mm from the block
     assert np.flatnonzero(depth[240] < Z - 0.010)[0] - near[0] > 14
@@ -166,18 +174,18 @@ def test_the_clearance_rule_passes_tilted_faces_and_joins_the_others() -> None:
     # The plane z = Z - tan(30 deg) x in the camera frame, x = (u - cx) z / fx.
     tilted = (Z / (1 + np.tan(np.radians(30)) * (uu - 320) / CAMERA.fx)).astype(np.float32)
     points = np.array([[320, 240], [200, 100], [500, 400]])
-    on = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    on = old_rules(None, floor_z=None, max_obstacle_mm=10.0)
     assert on.obstacle_m(tilted, CAMERA, None, points).max() < 0.009
     assert not on.obstructed(tilted, CAMERA, None, points).any()
     depth = _wall(0.192, 0.55)
     depth[230:250, 470:490] = np.nan
     point = np.array([[500, 240], [480, 240]])
-    assert not PointRules(None, floor_z=None).blocked(depth, CAMERA, None, point).any()
+    assert not old_rules(None, floor_z=None).blocked(depth, CAMERA, None, point).any()
     assert on.blocked(depth, CAMERA, None, point).tolist() == [True, False]
     assert np.isnan(on.obstacle_m(depth, CAMERA, None, point)[1])
     for bad in ({"max_obstacle_mm": 0.0}, {"clearance_mm": -1.0}):
         with pytest.raises(ConfigError, match=next(iter(bad))):
-            PointRules(**bad)  # type: ignore[arg-type]
+            old_rules(**bad)  # type: ignore[arg-type]
 
 
 def test_the_clearance_rule_stands_depth_noise_and_needs_more_than_a_stray_pixel() -> None:
@@ -185,7 +193,7 @@ def test_the_clearance_rule_stands_depth_noise_and_needs_more_than_a_stray_pixel
     pixels in reach, over the point's own noisy reading, stood above 10 mm at a third of the points;
     now almost none. One stray pixel 5 cm up within reach does not rule a point out; a 2 x 2 patch
     of them, a few square millimetres of an obstacle, does."""
-    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    rules = old_rules(None, floor_z=None, max_obstacle_mm=10.0)
     d435 = Pinhole(615.0, 615.0, 320.0, 240.0)  # a face 1.08 m away: the reach is 8 px
     face = (1.08 + np.random.default_rng(1).normal(0, 0.003, (480, 640))).astype(np.float32)
     grid = np.array([[u, v] for u in range(100, 540, 11) for v in range(80, 400, 11)])
@@ -223,7 +231,7 @@ def test_the_clearance_rule_measures_along_the_bins_vertical_from_a_tilted_camer
     vv, uu = np.mgrid[0:480, 0:640]
     rays = np.stack([(uu - CAMERA.cx) / CAMERA.fx, (vv - CAMERA.cy) / CAMERA.fy, np.ones_like(uu, float)], -1)
     floor = (-Z / (rays @ pose[2, :3])).astype(np.float32)  # depth where each ray meets z = 0
-    rules = PointRules(None, floor_z=None, max_obstacle_mm=10.0)
+    rules = old_rules(None, floor_z=None, max_obstacle_mm=10.0)
     points = np.array([[320, 240], [200, 150], [450, 330]])
     assert np.abs(rules.obstacle_m(floor, CAMERA, pose, points)).max() < 0.0005
     tilt = rules.obstacle_m(floor, CAMERA, None, points)
@@ -234,17 +242,17 @@ def test_fre_labels_use_the_clearance_rule_only_when_the_build_asks() -> None:
     from suction_data.dataset.build import point_rules_for
     from suction_data.dataset.config import BuildConfig
 
-    off, on = BuildConfig(), BuildConfig(fre_max_obstacle_mm=10.0)
+    off, on = BuildConfig(fre_rules=old_rules()), BuildConfig(fre_rules=old_rules(max_obstacle_mm=10.0))
     assert "fre_max_obstacle_mm" not in off.to_json() and on.to_json()["fre_max_obstacle_mm"] == 10.0
     assert BuildConfig.from_json(on.to_json()) == on and off.digest != on.digest
     assert on.fre_label_rule.endswith("point rules, nothing 10 mm higher in reach (3 px)")
-    with pytest.raises(ConfigError, match="fre_max_obstacle_mm"):
-        BuildConfig(fre_max_obstacle_mm=-1.0)
+    with pytest.raises(ConfigError, match="max_obstacle_mm"):
+        BuildConfig.from_json({**on.to_json(), "fre_max_obstacle_mm": -1.0})
     entry = {"calibration": {"fx": CAMERA.fx, "fy": CAMERA.fy, "cx": CAMERA.cx, "cy": CAMERA.cy,
                              "extrinsics": LOOKING_DOWN.tolist()}, "cup_diameter_mm": 20.0}  # fmt: skip
     # Floor points beside the block (floor_z=None: the floor rule would rule out both).
     for config, blocked in ((off, [False, False]), (on, [True, False])):
-        rule_out = point_rules_for(dataclasses.replace(config, floor_z=None), entry)
+        rule_out = point_rules_for(dataclasses.replace(config, fre_rules=dataclasses.replace(config.fre_rules, floor_z=None)), entry)
         assert rule_out is not None
         assert rule_out(_wall(0.192, 0.55), np.array([[500, 240], [480, 240]]), (0, 0)).tolist() == blocked
 
@@ -262,13 +270,13 @@ def test_the_ring_rule_sees_a_groove_the_quadric_smooths_away() -> None:
     """A 3 mm wide, 2 mm deep groove under the cup's axis: the lip bridges it twice, 2 mm off its
     plane. The quadric over the footprint bends a little towards it and predicts well under 1 mm;
     the depth on the lip's own circle shows nearly all of it."""
-    rules = PointRules(max_ring_gap_mm=1.5)
+    rules = old_rules(max_ring_gap_mm=1.5)
     axis = np.array([[320, 240]])
     depth = _grooved()
     assert rules.lip_gap_m(depth, CAMERA, axis)[0] < 0.0008
     assert rules.ring_gap_m(depth, CAMERA, axis)[0] == pytest.approx(0.002, abs=0.0003)
     assert rules.curved(depth, CAMERA, axis).tolist() == [True]
-    assert not PointRules(max_planarity_mm=1.0).curved(depth, CAMERA, axis).any()
+    assert not old_rules(max_planarity_mm=1.0).curved(depth, CAMERA, axis).any()
     # A shallow seam the lip conforms to (1 mm) passes, and so does the face away from the groove.
     assert not rules.curved(_grooved(depth_m=0.001), CAMERA, axis).any()
     assert rules.curved(depth, CAMERA, np.array([[360, 240]])).tolist() == [False]
@@ -277,7 +285,7 @@ def test_the_ring_rule_sees_a_groove_the_quadric_smooths_away() -> None:
 def test_the_ring_rule_measures_curvature_as_the_lip_does() -> None:
     """On smooth cylinders the lip's circle read off the depth is the same geometry as the
     quadric's: within 10 % of the true gap."""
-    rules = PointRules(max_ring_gap_mm=1.5)
+    rules = old_rules(max_ring_gap_mm=1.5)
     axis = np.array([[320, 240]])
     for radius in (0.012, 0.015, 0.030):
         gap = rules.ring_gap_m(_cylinder(radius), CAMERA, axis)[0]
@@ -295,7 +303,7 @@ def test_the_ring_rule_takes_the_depth_noise_off(monkeypatch: pytest.MonkeyPatch
     rng = np.random.default_rng(0)
     depth = np.round((1.08 + rng.normal(0, 0.003, (480, 640))) * 1000) / 1000
     points = np.array([[u, v] for u in range(60, 600, 30) for v in range(60, 440, 30)])
-    rules = PointRules(max_ring_gap_mm=1.5)
+    rules = old_rules(max_ring_gap_mm=1.5)
     assert rules.curved(depth.astype(np.float32), camera, points).mean() < 0.015
     monkeypatch.setattr(point_rules, "RING_NOISE_SIGMAS", 0.0)
     assert rules.curved(depth.astype(np.float32), camera, points).mean() > 0.9
@@ -316,7 +324,7 @@ def test_the_ring_rule_reads_pits_with_the_third_deepest_pixel() -> None:
     reads the face, the third-deepest the pit. With ``ring_pits`` the gap is the larger of the
     two; a face without pits, and a point whose circle misses them, read the same either way."""
     depth = _pitted()
-    plain, pits = PointRules(max_ring_gap_mm=1.5), PointRules(max_ring_gap_mm=1.5, ring_pits=True)
+    plain, pits = old_rules(max_ring_gap_mm=1.5), old_rules(max_ring_gap_mm=1.5, ring_pits=True)
     on_pit = np.array([[19 * 10 + 1 + 10, 19 * 10 + 1]])  # a pit 10 px (the lip's radius) to its left
     assert plain.ring_gap_m(depth, CAMERA, on_pit)[0] < 0.0005
     assert pits.ring_gap_m(depth, CAMERA, on_pit)[0] == pytest.approx(
@@ -339,17 +347,17 @@ def test_the_pit_reading_stands_depth_noise() -> None:
     rng = np.random.default_rng(0)
     depth = (np.round((1.08 + rng.normal(0, 0.003, (480, 640))) * 1000) / 1000).astype(np.float32)
     points = np.array([[u, v] for u in range(60, 600, 30) for v in range(60, 440, 30)])
-    assert PointRules(max_ring_gap_mm=1.5, ring_pits=True).curved(depth, camera, points).mean() < 0.03
+    assert old_rules(max_ring_gap_mm=1.5, ring_pits=True).curved(depth, camera, points).mean() < 0.03
 
 
 def test_the_ring_rule_is_off_by_default_judges_each_point_alone_and_joins_the_others() -> None:
     depth = _grooved()
     depth[:, 500:] = 0.3  # an object close to the camera beside the face: its points' lips are twice as wide
     axis = np.array([[320, 240]])
-    rules = PointRules(max_ring_gap_mm=1.5)
+    rules = old_rules(max_ring_gap_mm=1.5)
     batch = np.concatenate([axis, [[u, 240] for u in range(520, 640, 5)]])
     assert rules.ring_gap_m(depth, CAMERA, batch)[0] == rules.ring_gap_m(depth, CAMERA, axis)[0]
-    assert not PointRules().blocked(depth, CAMERA, None, axis).any()
+    assert not old_rules().blocked(depth, CAMERA, None, axis).any()
     assert rules.blocked(depth, CAMERA, None, np.array([[320, 240], [360, 240], [580, 240]])).tolist() == [
         True, False, False,
     ]  # fmt: skip
@@ -357,14 +365,14 @@ def test_the_ring_rule_is_off_by_default_judges_each_point_alone_and_joins_the_o
     holed[220:260, :] = np.nan  # the lip's circle half unseen: left to the other rules
     assert np.isnan(rules.ring_gap_m(holed, CAMERA, axis))[0] and not rules.curved(holed, CAMERA, axis).any()
     with pytest.raises(ConfigError, match="max_ring_gap_mm"):
-        PointRules(max_ring_gap_mm=-1.0)
+        old_rules(max_ring_gap_mm=-1.0)
 
 
 def test_fre_labels_use_the_ring_rule_only_when_the_build_asks() -> None:
     from suction_data.dataset.build import point_rules_for
     from suction_data.dataset.config import BuildConfig
 
-    off, on = BuildConfig(), BuildConfig(fre_max_ring_gap_mm=1.5)
+    off, on = BuildConfig(fre_rules=old_rules()), BuildConfig(fre_rules=old_rules(max_ring_gap_mm=1.5))
     assert "fre_max_ring_gap_mm" not in off.to_json() and on.to_json()["fre_max_ring_gap_mm"] == 1.5
     assert BuildConfig.from_json(on.to_json()) == on and off.digest != on.digest
     assert on.fre_label_rule.endswith("point rules, lip's circle under 1.5 mm (1 sd)")
@@ -375,10 +383,10 @@ def test_fre_labels_use_the_ring_rule_only_when_the_build_asks() -> None:
         assert rule_out is not None and rule_out(_grooved(), np.array([[320, 240]]), (0, 0)).tolist() == [
             blocked
         ]
-    with pytest.raises(ConfigError, match="fre_max_ring_gap_mm"):
-        BuildConfig(fre_max_ring_gap_mm=0.0)
+    with pytest.raises(ConfigError, match="max_ring_gap_mm"):
+        BuildConfig.from_json({**on.to_json(), "fre_max_ring_gap_mm": 0.0})
     # Pits: left out of the config (and its digest) while off; on, they count and are named.
-    pits = BuildConfig(fre_max_ring_gap_mm=1.5, fre_ring_pits=True)
+    pits = BuildConfig(fre_rules=old_rules(max_ring_gap_mm=1.5, ring_pits=True))
     assert "fre_ring_pits" not in on.to_json() and pits.to_json()["fre_ring_pits"] is True
     assert BuildConfig.from_json(pits.to_json()) == pits and pits.digest != on.digest
     assert pits.fre_label_rule.endswith("lip's circle under 1.5 mm (1 sd) with pits")

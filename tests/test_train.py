@@ -211,6 +211,38 @@ def test_a_network_fits_a_tiny_dataset(tmp_path: Path, dataset: Path) -> None:
     assert len(config_doc["dataset"]["manifest_digest"]) == 64 and "class_balance" in config_doc["dataset"]
     model, _ = load_run(tmp_path / "run")
     assert set(model.state_dict()) == set(load_file(str(tmp_path / "run" / "model.safetensors")))
+    assert config_doc["pretrained"] == {"loaded": False, "sha256": None}
+
+
+def test_sgpa_net_sees_its_datasets_patches_and_the_detector_cuts_them(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from suction_train.detector import TwoStepDetector
+
+    eps = [write_synthetic_episode(tmp_path / "eps" / f"ep-{i}.mcap", 6, seed=200 + i) for i in range(3)]
+    build_dataset(eps, tmp_path / "ds48", replace(BuildConfig(), patch_size=48, rotations=2))
+    train(tmp_path / "ds48", tmp_path / "run", preset("smoke", "sgpa", epochs=1), preset="smoke")
+    model, config = load_run(tmp_path / "run")
+    assert model.spec.input_size == config["model"]["input_size"] == 48
+    assert TwoStepDetector(None, model, mode="full-coverage").patch_size == 48
+
+
+def test_imagenet_weights_are_loaded_or_their_absence_said(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import hashlib
+
+    from torchvision.models import vgg16
+
+    from suction_train.models import NoPretrainedWeightsWarning, load_pretrained
+
+    monkeypatch.setattr(torch.hub, "get_dir", lambda: str(tmp_path / "hub"))  # an empty cache
+    with pytest.warns(NoPretrainedWeightsWarning, match="sgpa-vgg16 starts from random weights"):
+        assert load_pretrained(create_model("sgpa-vgg16"), "auto") is None
+    assert load_pretrained(create_model("sgpa-compact"), "auto") is None  # no ImageNet trunk: nothing to say
+    path = tmp_path / "vgg16.pth"
+    torch.save(vgg16(weights=None).state_dict(), path)
+    assert load_pretrained(create_model("sgpa-vgg16"), path) == hashlib.sha256(path.read_bytes()).hexdigest()
+    with pytest.raises(TrainError, match="not found"):
+        load_pretrained(create_model("sgpa-vgg16"), tmp_path / "missing.pth")
 
 
 def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path, dataset: Path) -> None:

@@ -17,7 +17,7 @@ import warnings
 from collections import Counter
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -40,7 +40,7 @@ from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_re
 from suction_data.dataset.manifest import read_manifest, sha256_file, write_atomic, write_manifest
 from suction_data.dataset.normalize import depth_to_metres
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
-from suction_data.dataset.point_rules import Pinhole, PointRules
+from suction_data.dataset.point_rules import Pinhole
 from suction_data.dataset.relabel import gradient_measure, relabel
 from suction_data.dataset.stats import complete, empty_counts
 from suction_data.dataset.versions import check_writable
@@ -234,19 +234,10 @@ def point_rules_for(config: BuildConfig, entry: dict[str, Any]) -> Callable[...,
     ``score_regions``'s ``rule_out``; None when the config turns them off or the episode's entry
     has no calibration (built by format 1.1, or a moving camera)."""
     cal = entry.get("calibration")
-    if not config.fre_point_rules or cal is None:
+    if config.fre_rules is None or cal is None:
         return None
-    rules = PointRules(
-        max_slope_deg=config.gradient_threshold_deg,
-        cup_diameter_mm=float(entry.get("cup_diameter_mm") or 20.0),
-        floor_z=config.floor_z,
-        floor_margin_m=config.floor_margin_m,
-        percentile=config.gradient_percentile,
-        max_planarity_mm=config.fre_max_planarity_mm,
-        max_obstacle_mm=config.fre_max_obstacle_mm,
-        max_ring_gap_mm=config.fre_max_ring_gap_mm,
-        ring_pits=config.fre_ring_pits,
-    )
+    cup = entry.get("cup_diameter_mm")
+    rules = replace(config.fre_rules, cup_diameter_mm=float(cup)) if cup else config.fre_rules
     camera = Pinhole(cal["fx"], cal["fy"], cal["cx"], cal["cy"])
     extrinsics = np.asarray(cal["extrinsics"], np.float64)
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import hashlib
 import json
 import re
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
 from suction_data.dataset.fre import FRE_LABELS
-from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
+from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS, PointRules
 from suction_data.errors import ConfigError
 from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 
@@ -35,6 +35,21 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "fre_max_obstacle_mm": None,
     "fre_max_ring_gap_mm": None,
     "fre_ring_pits": False,
+    "fre_clearance_mm": PointRules.clearance_mm,
+}
+
+#: How ``fre_rules`` is stored: one key per rule, named as the point rules were before they were
+#: one ``PointRules`` (so that the configs, and the digests, of existing datasets stay theirs).
+#: The slope rule and its percentile are the relabelling's unless ``fre_max_slope_deg`` and
+#: ``fre_percentile`` say otherwise, as they were before those keys.
+_RULE_KEYS = {
+    "floor_z": "floor_z",
+    "floor_margin_m": "floor_margin_m",
+    "fre_max_planarity_mm": "max_planarity_mm",
+    "fre_max_obstacle_mm": "max_obstacle_mm",
+    "fre_max_ring_gap_mm": "max_ring_gap_mm",
+    "fre_ring_pits": "ring_pits",
+    "fre_clearance_mm": "clearance_mm",
 }
 
 
@@ -73,33 +88,15 @@ class BuildConfig:
     #: Probability above which the SGPA scorer calls a point good when labelling FRE regions.
     fre_good_threshold: float = 0.5
     #: FRE labels count a point as good only where the detector could take it: not ruled out by
-    #: ``suction_data.dataset.point_rules`` (steeper than ``gradient_threshold_deg`` under the cup, or
-    #: within ``floor_margin_m`` of the bin floor at ``floor_z``, which needs the episode's camera
-    #: pose). Without them a young SGPA-Net's love of bare floor and steep faces teaches FRE-Net
-    #: to prefer regions where the detector then finds nothing to take.
-    fre_point_rules: bool = True
+    #: these rules (``suction_data.dataset.point_rules``; the floor rule needs the episode's camera
+    #: pose, and the cup is each episode's own); None: every point counts. Without them a young
+    #: SGPA-Net's love of bare floor and steep faces teaches FRE-Net to prefer regions where the
+    #: detector then finds nothing to take.
+    fre_rules: PointRules | None = field(default_factory=PointRules)
     #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the probability
     #: at the region's best point, which is what the detector picks there; the kernel-weighted
-    #: probability of its best area; or the paper's share of good points, which favours big faces
-    #: the network half likes (docs/benchmarks.md).
+    #: probability of its best area; or the paper's share of good points.
     fre_label: str = "best-point"
-    #: The bin floor's height in the episodes' world (bin) frame; None: no floor rule.
-    floor_z: float | None = 0.0
-    floor_margin_m: float = 0.01
-    #: With ``fre_point_rules``, also the detector's curvature rule (``PointRules.max_planarity_mm``):
-    #: a point where the cup's lip would stand more than this from flat is not good (None: off, as
-    #: the build's own default; the loop sets its detector's).
-    fre_max_planarity_mm: float | None = None
-    #: With ``fre_point_rules``, also the detector's clearance rule (``PointRules.max_obstacle_mm``):
-    #: a point with something more than this higher within the cup's reach is not good (None: off,
-    #: as the build's own default; the loop sets its detector's).
-    fre_max_obstacle_mm: float | None = None
-    #: With ``fre_point_rules``, also the detector's curvature rule on the lip's circle
-    #: (``PointRules.max_ring_gap_mm``; None: off, as the build's own default).
-    fre_max_ring_gap_mm: float | None = None
-    #: That rule also reads pits two pixels across (``PointRules.ring_pits``; off, as the build's
-    #: own default).
-    fre_ring_pits: bool = False
     #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
     #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked
     #: object or two, and labelling a frame costs thousands of SGPA patches: a stride spreads a
@@ -142,14 +139,8 @@ class BuildConfig:
             raise bad("fre_good_threshold", "must be in (0, 1)")
         if self.fre_label not in FRE_LABELS:
             raise bad("fre_label", f"must be one of {', '.join(FRE_LABELS)}")
-        if self.floor_margin_m < 0:
-            raise bad("floor_margin_m", "must be >= 0")
-        if self.fre_max_planarity_mm is not None and not self.fre_max_planarity_mm > 0:
-            raise bad("fre_max_planarity_mm", "must be positive (or null: off)")
-        if self.fre_max_obstacle_mm is not None and not self.fre_max_obstacle_mm > 0:
-            raise bad("fre_max_obstacle_mm", "must be positive (or null: off)")
-        if self.fre_max_ring_gap_mm is not None and not self.fre_max_ring_gap_mm > 0:
-            raise bad("fre_max_ring_gap_mm", "must be positive (or null: off)")
+        if self.fre_rules is not None and not isinstance(self.fre_rules, PointRules):
+            raise bad("fre_rules", "must be point rules, or none")
         if not (isinstance(self.fre_frame_every, int) and self.fre_frame_every >= 1):
             raise bad("fre_frame_every", "must be an integer, at least 1")
         if self.row_group_rows < 1:
@@ -159,17 +150,19 @@ class BuildConfig:
     def fre_label_rule(self) -> str:
         """What an FRE label means under this config, as recorded with each labelled shard:
         frames labelled by one model under another rule are labelled again."""
-        rules = ""
-        if self.fre_point_rules:
+        rules, r = "", self.fre_rules
+        if r is not None:
             rules = ", point rules"
-            if self.fre_max_planarity_mm is not None:
-                rules += f" with lip under {self.fre_max_planarity_mm:g} mm"
-            if self.fre_max_ring_gap_mm is not None:
-                rules += f", lip's circle under {self.fre_max_ring_gap_mm:g} mm ({RING_NOISE_SIGMAS:g} sd)"
-                rules += " with pits" if self.fre_ring_pits else ""
-            if self.fre_max_obstacle_mm is not None:
+            if r.max_slope_deg != self.gradient_threshold_deg:
+                rules += ", no slope rule" if r.max_slope_deg is None else f", slope under {r.max_slope_deg:g} deg"
+            if r.max_planarity_mm is not None:
+                rules += f" with lip under {r.max_planarity_mm:g} mm"
+            if r.max_ring_gap_mm is not None:
+                rules += f", lip's circle under {r.max_ring_gap_mm:g} mm ({RING_NOISE_SIGMAS:g} sd)"
+                rules += " with pits" if r.ring_pits else ""
+            if r.max_obstacle_mm is not None:
                 # The pixel count names the rule's form: frames labelled before it are labelled again.
-                rules += f", nothing {self.fre_max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"
+                rules += f", nothing {r.max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"
         return f"{self.fre_label}, good above {self.fre_good_threshold:g}{rules}"
 
     @property
@@ -179,15 +172,39 @@ class BuildConfig:
         return side + side % 2
 
     def to_json(self) -> dict[str, Any]:
-        return {k: v for k, v in asdict(self).items() if not (k in ADDED_OPTIONAL and v == ADDED_OPTIONAL[k])}
+        doc = asdict(self)
+        rules = self.fre_rules or PointRules()
+        del doc["fre_rules"]
+        doc["fre_point_rules"] = self.fre_rules is not None
+        for key, name in _RULE_KEYS.items():
+            doc[key] = getattr(rules, name) if self.fre_rules is not None else ADDED_OPTIONAL.get(key, getattr(rules, name))
+        if self.fre_rules is not None:
+            if rules.max_slope_deg != self.gradient_threshold_deg:
+                doc["fre_max_slope_deg"] = rules.max_slope_deg
+            if rules.percentile != self.gradient_percentile:
+                doc["fre_percentile"] = rules.percentile
+        return {k: v for k, v in doc.items() if not (k in ADDED_OPTIONAL and v == ADDED_OPTIONAL[k])}
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> BuildConfig:
-        known = {f.name for f in fields(cls)}
+        data = dict(data)
+        rule_keys = {*_RULE_KEYS, "fre_point_rules", "fre_max_slope_deg", "fre_percentile"}
+        stored = {k: data.pop(k) for k in list(data) if k in rule_keys}
+        known = {f.name for f in fields(cls)} - {"fre_rules"}
         unknown = set(data) - known
         if unknown:
             raise ConfigError(f"unknown build config keys: {', '.join(sorted(unknown))}")
-        return cls(**data)
+        base = cls(**data)  # checks the other settings
+        if not stored.get("fre_point_rules", True):
+            return replace(base, fre_rules=None)
+        settings = {name: stored.get(key, ADDED_OPTIONAL.get(key, ADDED_SINCE_1_1.get(key))) for key, name in _RULE_KEYS.items()}
+        settings["max_slope_deg"] = stored.get("fre_max_slope_deg", base.gradient_threshold_deg)
+        settings["percentile"] = stored.get("fre_percentile", base.gradient_percentile)
+        try:
+            rules = PointRules(**settings)
+        except (TypeError, ConfigError) as exc:
+            raise ConfigError(f"build config point rules: {exc}") from None
+        return replace(base, fre_rules=rules)
 
     @property
     def digest(self) -> str:

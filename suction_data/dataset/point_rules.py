@@ -23,12 +23,13 @@ points the detector could take there):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from suction_data.dataset.relabel import disc_mask, slope_degrees
+from suction_data.episode.records import SuctionCup
 from suction_data.errors import ConfigError
 from suction_data.geometry import PATCH_SIZE
 
@@ -65,32 +66,46 @@ class Pinhole:
 
 @dataclass(frozen=True)
 class PointRules:
-    """The rules' settings; None turns a rule off."""
+    """The rules' settings, one declaration for the detector and FRE labelling; None turns a rule
+    off. The defaults are the detector's (``docs/experiments/point-rules.md`` has the measurements
+    behind each); ``PointRules.off()`` has every rule off."""
 
-    #: The relabelling threshold (``BuildConfig.gradient_threshold_deg``).
-    max_slope_deg: float | None = 60.0
-    cup_diameter_mm: float = 20.0
+    #: Steep: the slope measure under the cup above this (degrees) rules a point out. A bellows cup
+    #: seals up to about 40 degrees of tilt (the simulator's ``max_tilt_deg``).
+    max_slope_deg: float | None = 40.0
+    #: The cup the rules judge for. The detector replaces it with the cup that picks (an
+    #: episode's header, ``suction detect --calib``'s ``cup_diameter_mm``) where that is known.
+    cup_diameter_mm: float = SuctionCup.diameter_mm
     #: The floor's height in the bin frame (the episode format puts it at z = 0 in simulation).
     floor_z: float | None = 0.0
     floor_margin_m: float = 0.01
+    #: The slope measure is this percentile of the slopes within the cup's footprint.
     percentile: float = 95.0
-    #: The lip's largest predicted distance from a plane, mm (the cup's compliance; the simulator's
-    #: cup seals within 1.5 mm, ``SealParams.planarity_tol_m``).
-    max_planarity_mm: float | None = None
-    #: The lip's largest distance from a plane read off the depth itself (``ring_gap_m``), mm: the
-    #: quadric's smoothing cannot see narrow grooves, this can. The simulated cup's 1.5 mm.
-    max_ring_gap_mm: float | None = None
+    #: Curved: the lip's largest predicted distance from a plane on a quadric fitted to the depth
+    #: under the cup, mm. Under the simulated cup's 1.5 mm compliance (``SealParams.planarity_tol_m``),
+    #: since the quadric smooths a fifth to a quarter of the gap away.
+    max_planarity_mm: float | None = 1.0
+    #: Curved, read off the depth at the lip's circle itself (``ring_gap_m``), mm past the depth's
+    #: noise: the quadric's smoothing cannot see narrow grooves, this can. The cup's own 1.5 mm.
+    max_ring_gap_mm: float | None = 1.5
     #: ``ring_gap_m`` also reads each sample's third-deepest pixel, not only its median, and takes
     #: the larger gap: a pit two pixels across (where a Rubik's cube's grooves cross) holds four of
     #: a sample's nine pixels, which the median does not show.
-    ring_pits: bool = False
-    #: The clearance rule: a point is ruled out where anything seen within the lip's radius plus
+    ring_pits: bool = True
+    #: Obstructed: a point is ruled out where anything seen within the lip's radius plus
     #: ``clearance_mm`` of it, across the cup's approach, stands more than this above it (mm). The
     #: cup comes down on that first: the lip lands on two objects (the simulator's ``gap``).
-    max_obstacle_mm: float | None = None
+    max_obstacle_mm: float | None = 10.0
     #: Beyond the lip's radius: a neighbour's edge pixels go missing in depth (a stereo camera's
     #: edge dropouts, the simulator's too), so its edge is nearer than its first seen pixel.
     clearance_mm: float = 4.0
+
+    @classmethod
+    def off(cls, **settings: object) -> PointRules:
+        """Every rule off, then ``settings`` (``PointRules.off(max_slope_deg=60.0)``)."""
+        base = cls(max_slope_deg=None, floor_z=None, max_planarity_mm=None, max_ring_gap_mm=None,
+                   ring_pits=False, max_obstacle_mm=None)  # fmt: skip
+        return replace(base, **settings)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         if self.max_obstacle_mm is not None and not self.max_obstacle_mm > 0:

@@ -3,7 +3,7 @@ camera renders them (``SealParams.surface = "visual"``, the default) against the
 shapes (``"collision"``: a mesh object's convex decomposition), at the same points of the same
 settled bins.
 
-    .venv/bin/python benchmarks/seal_surface.py [--objects seen unseen] [--scenes 4] [--step 4] [--seed 0]
+    .venv/bin/python benchmarks/experiments/seal_surface.py [--objects seen unseen] [--scenes 4] [--step 4] [--seed 0]
 
 Each scene is a collector's arrangement (``BinScene.arrange``, seed ``seed + scene``), rendered
 once; every ``step``-th pixel of the bin's region that shows an object is checked both ways

@@ -1,7 +1,7 @@
 """How much FRE-Net's labels tell the regions of a frame apart: per frame, how many of the 12
 regions lie within ``--within`` of the frame's best label, from a `suction learn` run's FRE data.
 
-    .venv/bin/python benchmarks/fre_label_spread.py RUN [RUN ...] [--round N] [--within 0.05]
+    .venv/bin/python benchmarks/experiments/fre_label_spread.py RUN [RUN ...] [--round N] [--within 0.05]
 
 A label that marks half the regions as about as good as the best leaves FRE-Net nothing to rank
 by among them, and the two-step detector then picks a random good region. Reads round N's

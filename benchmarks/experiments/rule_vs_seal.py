@@ -1,6 +1,6 @@
 """The curvature rules' measures of the lip's gap against the simulator's own, at recorded picks.
 
-    .venv/bin/python benchmarks/rule_vs_seal.py "RUN/**/*.mcap" [--policy random] [--thresholds 0.8 1.0 1.2 1.5]
+    .venv/bin/python benchmarks/experiments/rule_vs_seal.py "RUN/**/*.mcap" [--policy random] [--thresholds 0.8 1.0 1.2 1.5]
 
 For every simulated pick of the episodes the glob finds (recursively) whose seal got as far as
 measuring the ring (``planarity_m`` in its ground truth), and whose policy is ``--policy`` (the
@@ -13,7 +13,7 @@ fails on planarity (over 1.5 mm) that it catches and of the others it rules out;
 the two together: either over its limit (the detector's default: quadric over 1.0 mm or circle
 over 1.5 mm), and the circle with the quadric at each threshold. The circle is read twice: with
 each sample's median alone, and with its third-deepest pixel as well (``PointRules.ring_pits``,
-the detector's default since the twentieth session; "circle with pits").
+the detector's default; "circle with pits").
 """
 
 from __future__ import annotations
@@ -27,15 +27,15 @@ from suction_data.dataset.point_rules import Pinhole, PointRules
 from suction_data.episode import read_episode
 
 SEAL_TOLERANCE_MM = 1.5  # SealParams.planarity_tol_m, the simulated cup's
-#: The detector's defaults (``TwoStepDetector``): the quadric's limit and the circle's.
+#: The detector's defaults (``DetectorConfig().rules``): the quadric's limit and the circle's.
 DEFAULT_QUADRIC_MM, DEFAULT_RING_MM = 1.0, 1.5
 
 
 def picks(pattern: str, policy: str, cup_mm: float) -> dict[str, np.ndarray]:
     """The quadric's and the circle's measures and the simulator's planarity, mm, one per pick (a
     measure is NaN where the depth does not allow it: the rule then leaves the point alone)."""
-    rules = PointRules(cup_diameter_mm=cup_mm)
-    pits = PointRules(cup_diameter_mm=cup_mm, ring_pits=True)
+    rules = PointRules.off(max_slope_deg=60.0, floor_z=0.0, cup_diameter_mm=cup_mm)
+    pits = PointRules.off(max_slope_deg=60.0, floor_z=0.0, cup_diameter_mm=cup_mm, ring_pits=True)
     rows: dict[str, list[float]] = {"quadric": [], "ring": [], "pits": [], "seal": []}
     for path in sorted(glob.glob(pattern, recursive=True)):
         for a in read_episode(path).attempts:

@@ -1,7 +1,7 @@
 """The histogram behind the gradient relabelling threshold: the slope under the cup of held and
 failed picks, from a dataset's SGPA shards (rotation 0, so each attempt counts once).
 
-    .venv/bin/python benchmarks/gradient_histogram.py DATASET [--out docs/figures/gradient_histogram.png]
+    .venv/bin/python benchmarks/experiments/gradient_histogram.py DATASET [--out docs/figures/gradient_histogram.png]
 """
 
 from __future__ import annotations

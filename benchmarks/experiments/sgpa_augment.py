@@ -1,6 +1,6 @@
 """SGPA-Net retrained on a finished run's data with another training augmentation, in real picks.
 
-    .venv/bin/python benchmarks/sgpa_augment.py RUN --out DIR [--augment colour ...]
+    .venv/bin/python benchmarks/experiments/sgpa_augment.py RUN --out DIR [--augment colour ...]
         [--detector KEY=VALUE,...] [--objects seen unseen] [--picks N]
 
 For each augmentation (``TrainConfig.augment``) SGPA-Net is trained as the run's last round
@@ -8,9 +8,9 @@ trained it (``round_train_config``: its preset, epochs, class weights and kept e
 whole dataset, which is what that round trained on), with only the augmentation changed, into
 ``DIR/RUN/sgpa-AUG``. Then the two-step detector with the round's FRE-Net and each SGPA-Net,
 the round's own (``run``) first, plays the scenes of the run's final test (seed ``FINAL_SEED``,
-``final_picks`` picks unless ``--picks``). The detector's settings are the run's
-(``LearnConfig.detector_kw``), changed by ``--detector`` (``detector_options.py``'s variant
-syntax, without a name): every row is scored under the same rules. FRE-Net is the round's, whose
+``loop.final_picks`` picks unless ``--picks``). The detector's settings are the run's
+(``LearnConfig.detector``), changed by ``--detector`` (``detector_options.py``'s variant
+syntax, without a name or a mode): every row is scored under the same rules. FRE-Net is the round's, whose
 labels the round's SGPA-Net made: this measures SGPA-Net's part alone. Reruns resume: finished
 trainings and evaluations are read back. Prints Markdown.
 """
@@ -24,11 +24,12 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, cast
 
-from detector_options import parse_variant, round_folder
+from detector_options import apply_variant, parse_variant, round_folder
 
+from suction_data.settings import to_table
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
-from suction_loop.learn import FINAL_SEED, round_train_config
+from suction_loop.learn import FINAL_SEED, loop_cup, round_train_config
 from suction_train.config import AUGMENTS
 from suction_train.train import train
 
@@ -41,7 +42,7 @@ def retrain(run: Path, r: int, augment: str, out: Path) -> float:
     config = from_toml(run / "learn.toml")
     cfg = replace(round_train_config(config, run, r, "sgpa"), augment=cast(Any, augment))
     t0 = time.perf_counter()
-    train(run / "dataset", out, cfg, preset=config.sgpa_preset)
+    train(run / "dataset", out, cfg, preset=config.sgpa.preset)
     (out / "result.json").write_text(json.dumps({"augment": augment, "seconds": time.perf_counter() - t0}))
     return time.perf_counter() - t0
 
@@ -54,13 +55,14 @@ def play(
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
     config = from_toml(run / "learn.toml")
-    settings = {**config.detector_kw(), **kw}
-    det = make_eval_policy("two-step", sgpa, rd / "fre", **settings)
-    objects = config.objects if side == "seen" else config.unseen_objects
-    result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.final_picks,
-                             seed=FINAL_SEED, out=folder / "episodes", seal_surface=config.seal_surface)  # fmt: skip
+    _, settings = apply_variant(config.detector, kw)
+    cup = loop_cup(config)
+    det = make_eval_policy("two-step", sgpa, rd / "fre", settings, cup_diameter_mm=cup.diameter_mm)
+    objects = config.collect.objects if side == "seen" else config.collect.unseen_objects
+    result = evaluate_policy(det, "two-step", objects=objects, picks=picks or config.loop.final_picks,
+                             seed=FINAL_SEED, out=folder / "episodes", cup=cup)  # fmt: skip
     (folder / "settings.json").write_text(
-        json.dumps({"sgpa": str(sgpa), **settings}, indent=1, sort_keys=True)
+        json.dumps({"sgpa": str(sgpa), **to_table(settings)}, indent=1, sort_keys=True)
     )
     done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
     return result
@@ -78,6 +80,9 @@ def main() -> None:
     parser.add_argument("--picks", type=int)
     args = parser.parse_args()
     _, kw = parse_variant(f"detector:{args.detector}")
+    if "mode" in kw:
+        parser.error("--detector: the mode is the two-step's here")
+    apply_variant(from_toml(args.run / "learn.toml").detector, kw)  # a bad key fails before any training
     rd = round_folder(args.run, None)
     r = int(rd.name[1:])
     base = args.out / args.run.name

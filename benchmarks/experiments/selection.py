@@ -1,8 +1,8 @@
 """How the detector chooses its point: the kernel E alone (the paper) against the kernel's choice
-moved to the centre of its smooth surface (``TwoStepDetector(selection="surface-centre")``), with a
+moved to the centre of its smooth surface (``DetectorConfig(selection="surface-centre")``), with a
 finished run's final networks, on the run's own final scenes.
 
-    .venv/bin/python benchmarks/selection.py RUN [RUN ...] --out DIR [--picks 150]
+    .venv/bin/python benchmarks/experiments/selection.py RUN [RUN ...] --out DIR [--picks 150]
         [--policies two-step full-coverage] [--selections kernel surface-centre]
 
 Each RUN is a finished `suction learn` run; every (policy, selection) pair is tested on seen and
@@ -20,12 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 from collections import Counter, defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, wilson
 from suction_loop.files import STATE, read_json
-from suction_loop.learn import FINAL_SEED, last_trained_round
+from suction_loop.learn import FINAL_SEED, last_trained_round, loop_cup
 from suction_train.selection import SELECTIONS
 
 
@@ -40,17 +41,17 @@ def evaluate(
             return {side: PolicyResult.from_json(r) for side, r in own.items()}
     rd = last_trained_round(run)
     results = {}
-    for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
+    cup = loop_cup(config)
+    for side, objects in (("seen", config.collect.objects), ("unseen", config.collect.unseen_objects)):
         folder = out / run.name / f"{policy}-{selection}" / side
         done = folder / "result.json"
         if done.exists():
             results[side] = PolicyResult.from_json(json.loads(done.read_text()))
             continue
-        det = make_eval_policy(
-            policy, rd / "sgpa", rd / "fre", **{**config.detector_kw(), "selection": selection}
-        )
+        det = make_eval_policy(policy, rd / "sgpa", rd / "fre", replace(config.detector, selection=selection),
+                               cup_diameter_mm=cup.diameter_mm)  # fmt: skip
         r = evaluate_policy(det, policy, objects=objects, picks=picks, seed=FINAL_SEED, out=folder / "episodes",
-                            seal_surface=config.seal_surface)  # fmt: skip
+                            cup=cup)  # fmt: skip
         done.write_text(json.dumps(r.to_json(), indent=1, sort_keys=True))
         results[side] = r
     return results

@@ -2,14 +2,14 @@
 every region of every frame of a finished run's final tests, against the region each FRE-Net
 ranks first. No picks: the same frames for every FRE-Net, so the ranking is the only difference.
 
-    .venv/bin/python benchmarks/fre_transfer.py RUN --out DIR [--fre FRE_RUN ...]
+    .venv/bin/python benchmarks/experiments/fre_transfer.py RUN --out DIR [--fre FRE_RUN ...]
         [--objects seen unseen] [--frames N] [--round R --frames-from tests]
 
-FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/fre_labels.py`'s variants),
+FRE_RUN: FRE-Net run folders (`suction train fre`, or `benchmarks/experiments/fre_labels.py`'s variants),
 or several joined by `+` to average their scores (an ensemble); the run's own last FRE-Net
 without ``--fre``.
 
-The exact labels are those FRE-Net is trained to predict (the run's `fre_label` and point rules),
+The exact labels are those FRE-Net is trained to predict (the run's `fre.label` and point rules),
 computed by the run's last SGPA-Net (round R's with --round) on all 12 regions with the
 detector's rules, once per frame and cached in DIR. The frames are the run's final two-step test
 episodes (scenes of seed FINAL_SEED, never trained on), or with `--frames-from tests` the round
@@ -34,7 +34,7 @@ from suction_data.dataset.manifest import write_atomic
 from suction_data.episode import read_episode
 from suction_data.geometry import region_candidates
 from suction_loop.config import from_toml
-from suction_loop.learn import last_trained_round
+from suction_loop.learn import last_trained_round, loop_cup
 from suction_train.checkpoint import load_run
 from suction_train.detector import TwoStepDetector
 
@@ -66,7 +66,8 @@ def exact_labels(run: Path, rd: Path, out: Path, name: str, frames: list) -> np.
         return np.asarray(json.loads(cache.read_text())["labels"], np.float32)
     config = from_toml(run / "learn.toml")
     (fre, _), (sgpa, _) = load_run(rd / "fre"), load_run(rd / "sgpa")
-    labeller = LabelRanked(fre, sgpa, config.fre_label, config.fre_point_rules, **config.detector_kw())
+    labeller = LabelRanked(fre, sgpa, config.fre.label, config.fre.point_rules, config.detector,
+                           cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
     labels = []
     for rgb, depth, k, extrinsics, regions in frames:
         labeller._camera = (k, extrinsics)
@@ -90,8 +91,10 @@ def ranking(fre_run: Path, sgpa_run: Path, run: Path, frames: list, labels: np.n
     """``fre_run``: one FRE-Net run folder, or several joined by ``+``, whose scores are averaged
     (an ensemble)."""
     config = from_toml(run / "learn.toml")
+    cup_mm = loop_cup(config).diameter_mm
     dets = [
-        TwoStepDetector.from_runs(Path(f), sgpa_run, **config.detector_kw()) for f in str(fre_run).split("+")
+        TwoStepDetector.from_runs(Path(f), sgpa_run, config.detector, cup_diameter_mm=cup_mm)
+        for f in str(fre_run).split("+")
     ]
     first, top3 = [], []
     for (rgb, depth, _k, _e, regions), lab in zip(frames, labels, strict=True):

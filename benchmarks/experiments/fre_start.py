@@ -1,13 +1,13 @@
 """Where FRE-Net starts and which frames it learns from, scored on scenes it never saw: how often
 the region it ranks first holds a point the detector may take.
 
-    .venv/bin/python benchmarks/fre_start.py RUN [RUN ...] --out DIR [--round R]
+    .venv/bin/python benchmarks/experiments/fre_start.py RUN [RUN ...] --out DIR [--round R]
         [--frames recent spread] [--init scratch sgpa] [--seeds 0 1 2] [--objects seen unseen]
 
 For each run, FRE-Net is trained again on round R's frames (the last trained round by default),
-chosen as the loop's ``fre_frames`` would choose them (the run's own FRE data for its own
-``fre_frames``, the other labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
-weights or from the round's SGPA-Net (``fre_init``; ``suction_train.checkpoint.sgpa_to_fre``),
+chosen as the loop's ``fre.frames`` would choose them (the run's own FRE data for its own
+``fre.frames``, the other labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
+weights or from the round's SGPA-Net (``fre.init``; ``suction_train.checkpoint.sgpa_to_fre``),
 with each training seed and the run's other settings (training seed 0 in the run's own frames and
 start is the run's own FRE-Net). Each FRE-Net then ranks the 12 regions of
 every frame of the run's final two-step test (seed ``FINAL_SEED``'s scenes, never trained on),
@@ -30,13 +30,14 @@ from fre_frames import trained, variant_data
 from fre_transfer import exact_labels, test_frames
 
 from suction_loop.config import from_toml
-from suction_loop.learn import fre_build_config, last_trained_round, sgpa_build_config
+from suction_loop.learn import build_config, last_trained_round, loop_cup
 from suction_train.detector import TwoStepDetector
 
 
 def first_regions(fre: Path, sgpa: Path, run: Path, frames: list) -> np.ndarray:
     """(frames,) index of the region ``fre`` ranks first in each frame."""
-    det = TwoStepDetector.from_runs(fre, sgpa, **from_toml(run / "learn.toml").detector_kw())
+    config = from_toml(run / "learn.toml")
+    det = TwoStepDetector.from_runs(fre, sgpa, config.detector, cup_diameter_mm=loop_cup(config).diameter_mm)
     return np.array(
         [int(np.argmax(det.score_regions(rgb, depth, regions))) for rgb, depth, _k, _e, regions in frames]
     )
@@ -60,7 +61,7 @@ def main() -> None:
         rd = last_trained_round(run) if args.round is None else run / "rounds" / f"r{args.round:02d}"
         r = int(rd.name[1:])
         config = from_toml(run / "learn.toml")
-        good_threshold = fre_build_config(config, sgpa_build_config(config)).fre_good_threshold
+        good_threshold = build_config(config).fre_good_threshold
         cache = args.out / run.name
         cache.mkdir(parents=True, exist_ok=True)
         sides = {}

@@ -1,12 +1,13 @@
 """Detector settings compared in real picks: a run's networks of one round, the run's own final
 scenes, one or more variants of its detector settings.
 
-    .venv/bin/python benchmarks/detector_options.py RUN --out DIR [--round R]
+    .venv/bin/python benchmarks/experiments/detector_options.py RUN --out DIR [--round R]
         --variant NAME[:KEY=VALUE,...] [--variant ...] [--objects seen unseen] [--picks N]
 
-A variant overrides the run's ``LearnConfig.detector_kw()`` (the settings its greedy picks and
-tests used) with ``TwoStepDetector`` keywords: ``--variant paper`` is the run's own detector,
-``--variant strict:max_planarity_mm=1.0`` its curvature rule at 1 mm, ``--variant
+A variant overrides the run's ``LearnConfig.detector`` (the ``DetectorConfig`` its greedy picks
+and tests used) by key: a ``PointRules`` field (``max_planarity_mm``) changes its ``rules``, any other
+key a ``DetectorConfig`` field (``selection``, ``top_regions``): ``--variant paper`` is the run's own
+detector, ``--variant strict:max_planarity_mm=1.0`` its curvature rule at 1 mm, ``--variant
 whole:mode=full-coverage`` SGPA-Net over the whole bin (``mode`` picks the detector mode; ``none``
 is Python's None). Every variant plays the scenes of the run's final test (seed ``FINAL_SEED``,
 ``final_picks`` picks unless ``--picks``) with round R's networks (the last trained round by
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -32,14 +34,23 @@ import numpy as np
 
 from suction_data.dataset.point_rules import Pinhole, PointRules
 from suction_data.episode import read_episode
+from suction_data.errors import SuctionError
+from suction_data.settings import override, to_table
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy
-from suction_loop.learn import FINAL_SEED, last_trained_round
+from suction_loop.learn import FINAL_SEED, last_trained_round, loop_cup
+from suction_train.detector_config import DetectorConfig
 from suction_train.errors import TrainError
+
+#: The ``PointRules`` fields: a variant's key among them changes ``DetectorConfig.rules``.
+RULE_KEYS = frozenset(f.name for f in fields(PointRules))
+#: Old ``TwoStepDetector`` keywords named otherwise in ``DetectorConfig``.
+RENAMED = {"kernel_name": "kernel"}
 
 
 def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
-    """``NAME[:KEY=VALUE,...]`` -> (name, keywords); values are read as int, float, None or text."""
+    """``NAME[:KEY=VALUE,...]`` -> (name, keywords); values are read as int, float, None, true or
+    false, or text."""
     name, _, rest = text.partition(":")
     kw: dict[str, Any] = {}
     for item in filter(None, rest.split(",")):
@@ -49,6 +60,8 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
         value: Any = raw
         if raw.lower() == "none":
             value = None
+        elif raw.lower() in ("true", "false"):
+            value = raw.lower() == "true"
         else:
             for cast in (int, float):
                 try:
@@ -60,6 +73,22 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
     if not name:
         raise TrainError(f"variant {text!r} has no name")
     return name, kw
+
+
+def apply_variant(config: DetectorConfig, kw: dict[str, Any]) -> tuple[str, DetectorConfig]:
+    """(the detector mode, ``config`` changed by ``kw``): ``parse_variant``'s keywords, the old flat
+    ``TwoStepDetector`` keywords, mapped onto ``DetectorConfig``: a ``PointRules`` field goes to
+    ``rules``, ``mode`` (default ``two-step``) stays apart, any other key is a ``DetectorConfig`` field."""
+    kw = dict(kw)
+    mode = kw.pop("mode", "two-step")
+    for key, value in kw.items():
+        key = RENAMED.get(key, key)
+        path = ["rules", key] if key in RULE_KEYS else [key]
+        try:
+            config = override(config, path, value, "variant")
+        except SuctionError as exc:
+            raise TrainError(str(exc)) from None
+    return str(mode), config
 
 
 def round_folder(run: Path, r: int | None) -> Path:
@@ -80,13 +109,15 @@ def evaluate(
     done = folder / "result.json"
     if done.exists():
         return PolicyResult.from_json(json.loads(done.read_text()))
-    settings = {**config.detector_kw(), **kw}
-    mode = settings.pop("mode", "two-step")
-    det = make_eval_policy(mode, rd / "sgpa", rd / "fre", **settings)
-    objects = config.objects if side == "seen" else config.unseen_objects
-    result = evaluate_policy(det, mode, objects=objects, picks=picks or config.final_picks,
-                             seed=FINAL_SEED, out=folder / "episodes", seal_surface=config.seal_surface)  # fmt: skip
-    (folder / "settings.json").write_text(json.dumps({"mode": mode, **settings}, indent=1, sort_keys=True))
+    mode, settings = apply_variant(config.detector, kw)
+    cup = loop_cup(config)
+    det = make_eval_policy(mode, rd / "sgpa", rd / "fre", settings, cup_diameter_mm=cup.diameter_mm)
+    objects = config.collect.objects if side == "seen" else config.collect.unseen_objects
+    result = evaluate_policy(det, mode, objects=objects, picks=picks or config.loop.final_picks,
+                             seed=FINAL_SEED, out=folder / "episodes", cup=cup)  # fmt: skip
+    (folder / "settings.json").write_text(
+        json.dumps({"mode": mode, **to_table(settings)}, indent=1, sort_keys=True)
+    )
     done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
     return result
 
@@ -96,7 +127,8 @@ def pick_geometry(episodes: Path, cup_diameter_mm: float) -> dict[str, np.ndarra
     circle's, ``PointRules.lip_gap_m`` and ``ring_gap_m``), the simulator's
     planarity there (mm, NaN unless measured), the clearance rule's highest pixel in reach above
     the pick (mm, ``PointRules.obstacle_m``), and the outcome."""
-    rules = PointRules(None, cup_diameter_mm, None, 0.01, max_planarity_mm=1.5, max_obstacle_mm=10.0)
+    rules = PointRules.off(cup_diameter_mm=cup_diameter_mm, floor_margin_m=0.01, max_planarity_mm=1.5,
+                           max_obstacle_mm=10.0)  # fmt: skip
     rows: dict[str, list] = {"lip_gap": [], "ring_gap": [], "planarity": [], "obstacle": [], "outcome": []}
     for path in sorted(episodes.glob("*.mcap")):
         for a in read_episode(path).attempts:
@@ -142,6 +174,8 @@ def main() -> None:
     parser.add_argument("--thresholds", type=float, nargs="+", default=[0.75, 1.0, 1.25, 1.5])
     args = parser.parse_args()
     variants = [parse_variant(v) for v in args.variant]
+    for _, kw in variants:  # a bad key fails here, before any picks
+        apply_variant(DetectorConfig(), kw)
     rd = round_folder(args.run, args.round)
     print(f"{args.run} round {rd.name}\n")
     print("| variant | objects | success | 95 % CI | failures | decision ms (median) | held, fresh view "

@@ -1,16 +1,16 @@
 """Does FRE-Net's validation pick the networks that carry over to new scenes? For rounds of a loop
 run, FRE-Net is trained again on the round's frames with a validation episode of other bin
-arrangements (the loop's ``fre_val = "episode"``), keeping every epoch; each epoch's validation
+arrangements (the loop's ``fre.val = "episode"``), keeping every epoch; each epoch's validation
 (MSE, and the label of its first-ranked regions) is then set against how it ranks regions in
 scenes never trained on, measured as ``fre_transfer.py`` does (exact labels, no picks).
 
-    .venv/bin/python benchmarks/fre_validation.py RUN --out DIR --rounds 5 6 [--seeds 0 1] [--frames 250]
+    .venv/bin/python benchmarks/experiments/fre_validation.py RUN --out DIR --rounds 5 6 [--seeds 0 1] [--frames 250]
 
 The new-scene frames are the run's round tests (``fre_transfer.py --frames-from tests``), labelled by
 each round's SGPA-Net and cached in DIR (the same cache file names, so ``fre_transfer.py``'s can
 be reused). For each round it prints every epoch, then what each way of keeping an epoch gives on
 the new scenes: the run's own FRE-Net (validation cut by attempt, least MSE), and on the episode
-validation the least MSE (``fre_keep = "best"``), the best first-region label (``"best-region"``)
+validation the least MSE (``fre.keep = "best"``), the best first-region label (``"best-region"``)
 and the last epoch; and the rank correlation of each validation measure with the new-scene one
 over all epochs and seeds. Prints Markdown.
 """
@@ -36,7 +36,8 @@ from suction_train.train import train
 
 def episode_data(run: Path, r: int, out: Path) -> tuple[Path, list[str]]:
     """Round ``r``'s FRE frames with a validation episode of other arrangements, labelled by its SGPA-Net."""
-    config = replace(from_toml(run / "learn.toml"), fre_val="episode")
+    ran = from_toml(run / "learn.toml")
+    config = replace(ran, fre=replace(ran.fre, val="episode"))
     folder = out / f"r{r:02d}" / "fre-data"
     episodes, cfg, held = fre_round_data(run, r, config)
     # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.
@@ -50,7 +51,7 @@ def epochs_of(run: Path, r: int, data: Path, out: Path, seed: int) -> list[tuple
     folder = out / f"r{r:02d}" / f"seed-{seed}"
     train_config = replace(round_train_config(config, run, r, "fre"), keep="last", seed=seed)
     while not (folder / "metrics.jsonl").exists() or len(_metrics(folder)) < train_config.epochs:
-        train(data, folder, train_config, preset=config.fre_preset, stop_after=1)
+        train(data, folder, train_config, preset=config.fre.preset, stop_after=1)
         epoch = len(_metrics(folder))
         kept = folder / f"epoch-{epoch:02d}"
         kept.mkdir(exist_ok=True)
@@ -108,7 +109,7 @@ def main() -> None:
         print("|---|---|---|---|")
         ran = from_toml(args.run / "learn.toml")
         print(
-            f"| the run's own ({ran.fre_val} validation, keep {ran.fre_keep}) | {own['first']:.3f} | {own['gain']:.0%} | |"
+            f"| the run's own ({ran.fre.val} validation, keep {ran.fre.keep}) | {own['first']:.3f} | {own['gain']:.0%} | |"
         )
         rules = {
             "episode validation, least MSE": lambda rs: min(rs, key=_mse),

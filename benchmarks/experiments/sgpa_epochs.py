@@ -1,8 +1,8 @@
 """Which SGPA-Net epoch ranks points best, and does the validation split know? Each epoch of one
-training is scored against the simulator's truth (``benchmarks/point_truth.py`` frames), beside
+training is scored against the simulator's truth (``benchmarks/experiments/point_truth.py`` frames), beside
 the validation metrics the trainer keeps its "best" checkpoint by.
 
-    .venv/bin/python benchmarks/sgpa_epochs.py DATASET FRAMES --out DIR [--epochs 8]
+    .venv/bin/python benchmarks/experiments/sgpa_epochs.py DATASET FRAMES --out DIR [--epochs 8]
         [--preset cpu] [--set key=value ...]
 
 ``--set`` overrides a field of the preset (``lr=3e-4``, ``weight_decay=1e-4``,

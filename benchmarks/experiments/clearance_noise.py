@@ -1,7 +1,7 @@
 """The clearance rule (``PointRules.obstructed``) under depth noise, and its verdicts on recorded
 frames, for comparing two versions of the rule.
 
-    .venv/bin/python benchmarks/clearance_noise.py [--episodes GLOB --save FILE [--compare FILE]]
+    .venv/bin/python benchmarks/experiments/clearance_noise.py [--episodes GLOB --save FILE [--compare FILE]]
 
 First, flat faces at 0.90, 1.00 and 1.08 m with the D435-like noise of ``sim_collect.noise``
 (sigma = z^2 x 0.08 / (615 x 0.05)), 850 points each: the share the rule at 10 mm rules out.
@@ -59,7 +59,7 @@ def main() -> None:
     parser.add_argument("--save", type=Path, help="where to write the verdicts (npz)")
     parser.add_argument("--compare", type=Path, help="an earlier --save to compare with")
     args = parser.parse_args()
-    rules = PointRules(max_obstacle_mm=10.0)
+    rules = PointRules.off(max_slope_deg=60.0, floor_z=0.0, max_obstacle_mm=10.0)
     noisy_faces(rules)
     if args.episodes is None:
         return

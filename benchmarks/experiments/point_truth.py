@@ -1,8 +1,8 @@
 """How well does SGPA-Net rank the points of a bin? Scored against the simulator's own answer at
 every point, not against a handful of picks.
 
-    .venv/bin/python benchmarks/point_truth.py frames --out DIR [--frames 100] [--objects seen]
-    .venv/bin/python benchmarks/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.0]
+    .venv/bin/python benchmarks/experiments/point_truth.py frames --out DIR [--frames 100] [--objects seen]
+    .venv/bin/python benchmarks/experiments/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.0]
 
 ``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
@@ -30,7 +30,7 @@ count as passes. Prints Markdown and writes
 60 degrees and the curvature and clearance rules off, are the detector's of when the benchmark was
 written (so that the commands in docs/benchmarks.md repeat their figures); pass ``--max-slope 40
 --max-planarity 1.0 --max-obstacle 10`` for today's detector. ``detect``'s defaults are today's
-detector's; its figures from before the sixteenth session repeat with ``--max-obstacle 0``.
+detector's; its figures from before the clearance rule repeat with ``--max-obstacle 0``.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import argparse
 import json
 import time
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,12 +52,14 @@ from sim_collect.cup import static_check
 from sim_collect.robot import PickTarget
 from sim_collect.scene import BinScene, connect
 from suction_data.dataset.fre import FRE_LABELS, region_labels
+from suction_data.dataset.point_rules import PointRules
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
 from suction_data.geometry import GRID_SIZE, PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point
 from suction_loop.evaluate import TEST_SEED_OFFSET, wilson
 from suction_loop.learn import FINAL_SEED
 from suction_train.detector import TwoStepDetector, full_coverage_points
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.selection import SELECTIONS
 
 #: Outcome codes in the frame files: the index into ``seal.OUTCOMES``; -1 where depth is missing.
@@ -140,6 +143,23 @@ def _camera(f: dict) -> tuple[CameraIntrinsics, Pose, PixelBox]:
     return k, pose, PixelBox(*(int(x) for x in f["roi"]))
 
 
+#: The networks run in fp32 here, so that scores do not depend on the hardware's bf16.
+FP32 = RuntimeConfig(precision="fp32")
+
+
+def _detector_config(
+    max_slope_deg: float | None,
+    max_planarity_mm: float | None,
+    max_obstacle_mm: float | None,
+    **settings: object,
+) -> DetectorConfig:
+    """The detector's settings with these three rules (the others the detector's defaults) and
+    ``settings`` (``DetectorConfig`` fields)."""
+    rules = replace(PointRules(), max_slope_deg=max_slope_deg, max_planarity_mm=max_planarity_mm,
+                    max_obstacle_mm=max_obstacle_mm)  # fmt: skip
+    return replace(DetectorConfig(rules=rules), **settings)  # type: ignore[arg-type]
+
+
 def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
     """P(a passing point scores above a failing one), ties counting one half (a saturated
     network ties many points at 1.0)."""
@@ -162,10 +182,10 @@ def score_frames(
     if not paths:
         raise SystemExit(f"{folder} holds no frame-*.npz; run the frames step first")
     frames = [_load(p) for p in paths]
+    config = _detector_config(max_slope_deg, max_planarity_mm, max_obstacle_mm)
     rules = TwoStepDetector.from_runs(
-        None, next(iter(models.values())), mode="full-coverage", max_slope_deg=max_slope_deg,
-        precision="fp32", max_planarity_mm=max_planarity_mm, max_obstacle_mm=max_obstacle_mm,
-    )  # fmt: skip
+        None, next(iter(models.values())), config, mode="full-coverage", runtime=FP32
+    )
     floor = {"frames": len(frames), "candidates": 0, "passing": 0, "frames_with_pass": 0,
              "passing_anywhere": 0, "passing_ruled_out": 0}  # fmt: skip
     random_pass: list[float] = []  # per frame with a candidate, the share of its candidates that pass
@@ -185,10 +205,7 @@ def score_frames(
             random_pass.append(float(passing[allowed].mean()))
     results: dict = {"floor": {**floor, "random": float(np.mean(random_pass))}, "models": []}
     for name, run in models.items():
-        det = TwoStepDetector.from_runs(
-            None, run, mode="full-coverage", max_slope_deg=max_slope_deg, precision="fp32",
-            max_planarity_mm=max_planarity_mm, max_obstacle_mm=max_obstacle_mm,
-        )  # fmt: skip
+        det = TwoStepDetector.from_runs(None, run, config, mode="full-coverage", runtime=FP32)
         rows: dict = {s: [] for s in WHOLE_BIN}
         fails: dict = {s: Counter() for s in WHOLE_BIN}
         top1, p10, aucs, seconds = [], [], [], 0.0
@@ -213,7 +230,7 @@ def score_frames(
             for s in WHOLE_BIN:
                 det.selection = s
                 prob_map = prob.reshape(tuple(f["shape"]))
-                _, choice = det._choose(prob_map, f["points"], (), ~allowed, f["depth_m"])
+                _, choice, _ = det._choose(prob_map, f["points"], (), ~allowed, f["depth_m"])
                 # As the detector's policy: with no good point, the most probable candidate.
                 i = ranked[0] if choice is None else choice[0] * int(f["shape"][1]) + choice[1]
                 rows[s].append(bool(passing[i]))
@@ -266,7 +283,7 @@ def detect_frames(
     ``exact_labels`` adds two-step detectors whose regions are ranked not by FRE-Net but by the
     FRE label itself, computed exactly from SGPA-Net on all 12 regions (mode
     ``exact-LABEL``): what FRE-Net would do if it imitated that label perfectly. ``top_regions``:
-    the two-step detector once per K (``TwoStepDetector.top_regions``; mode ``two-step-topK``
+    the two-step detector once per K (``DetectorConfig.top_regions``; mode ``two-step-topK``
     for K > 1)."""
     frames = [_load(p) for p in sorted(folder.glob("frame-*.npz"))]
     truths = [_truth_at(f) for f in frames]
@@ -278,11 +295,11 @@ def detect_frames(
         if mode == "full-coverage" and selection == "surface-centre-in-region":
             continue  # over the whole bin there is no region edge: the same as surface-centre
         exact = mode.removeprefix("exact-") if mode.startswith("exact-") else None
+        config = _detector_config(max_slope_deg, max_planarity_mm, max_obstacle_mm, selection=selection,
+                                  top_regions=top)  # fmt: skip
         det = TwoStepDetector.from_runs(
-            fre if mode == "two-step" or exact else None, sgpa,
-            mode="two-step" if exact else mode, max_slope_deg=max_slope_deg,
-            precision="fp32", selection=selection, max_planarity_mm=max_planarity_mm, top_regions=top,
-            max_obstacle_mm=max_obstacle_mm,
+            fre if mode == "two-step" or exact else None, sgpa, config,
+            mode="two-step" if exact else mode, runtime=FP32,
         )  # fmt: skip
         if top > 1:
             mode = f"two-step-top{top}"

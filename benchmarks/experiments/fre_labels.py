@@ -1,13 +1,13 @@
 """What the FRE label should measure: retrain a finished run's last FRE-Net with each label setting
 and test the two-step detector on the run's own final scenes, with the run's last SGPA-Net.
 
-    .venv/bin/python benchmarks/fre_labels.py RUN --out DIR [--variants best-point:rules good-fraction:none ...]
+    .venv/bin/python benchmarks/experiments/fre_labels.py RUN --out DIR [--variants best-point:rules good-fraction:none ...]
 
 RUN is a finished `suction learn` run. Each variant is LABEL[:RULES[:FRAMES][:dihedral]], LABEL one
 of suction_data.dataset.fre.FRE_LABELS and RULES `rules` (the detector's floor and slope rules,
 the default) or `none`. The FRE frames are the ones the run's last round labelled (the same
 episodes, `suction_loop.learn.recent_episodes`), or with FRAMES the most recent FRAMES frames
-instead of the run's `fre_max_frames`; the FRE training is the run's own preset, with `dihedral`
+instead of the run's `fre.max_frames`; the FRE training is the run's own preset, with `dihedral`
 augmentation (`TrainConfig.augment`) when the variant ends so; and every variant
 is tested on the same scenes (the run's final-test seed), so the FRE label is the only difference.
 The variant `run` is the run's own last FRE-Net and final test. Reruns resume: finished
@@ -25,14 +25,8 @@ from pathlib import Path
 from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import LearnConfig, from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import (
-    DATASET_CONFIG,
-    FINAL_SEED,
-    fre_build_config,
-    last_trained_round,
-    load_summary,
-    recent_episodes,
-)
+from suction_loop.learn import FINAL_SEED, build_config, last_trained_round, loop_cup, recent_episodes
+from suction_loop.report import load_summary
 from suction_train.config import preset
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
@@ -49,27 +43,29 @@ def run_variant(
 ) -> dict[str, dict]:
     config = from_toml(run / "learn.toml")
     rd = last_trained_round(run)
-    build = fre_build_config(
-        config, dataclasses.replace(DATASET_CONFIG, fre_label=label, fre_point_rules=rules)
+    build = dataclasses.replace(
+        build_config(config), fre_label=label, fre_rules=config.detector.rules if rules else None
     )
     if not (out / "fre-data" / "manifest.json").exists():
         shutil.rmtree(out / "fre-data", ignore_errors=True)
-        eps = recent_episodes(run, int(rd.name[1:]), frames or config.fre_max_frames)
+        eps = recent_episodes(run, int(rd.name[1:]), frames or config.fre.max_frames)
         build_dataset(eps, out / "fre-data", build, scorer=SGPAScorer(rd / "sgpa"))
     if not (out / "fre" / "done").exists():
-        fre_config = preset(config.fre_preset, "fre", epochs=config.fre_epochs, augment=augment)
-        train(out / "fre-data", out / "fre", fre_config, preset=config.fre_preset)
+        fre_config = preset(config.fre.preset, "fre", epochs=config.fre.epochs, augment=augment)
+        train(out / "fre-data", out / "fre", fre_config, preset=config.fre.preset)
         (out / "fre" / "done").write_text("")
     results_file = out / "results.json"
     results = json.loads(results_file.read_text()) if results_file.exists() else {}
     if "ranking" not in results:
         results["ranking"] = ranking(out / "fre-data", out / "fre", rd / "sgpa", config)
         results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
-    for side, objects in (("seen", config.objects), ("unseen", config.unseen_objects)):
+    cup = loop_cup(config)
+    for side, objects in (("seen", config.collect.objects), ("unseen", config.collect.unseen_objects)):
         if side not in results:
-            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", **config.detector_kw())
+            policy = make_eval_policy("two-step", rd / "sgpa", out / "fre", config.detector,
+                                      cup_diameter_mm=cup.diameter_mm)  # fmt: skip
             r = evaluate_policy(policy, "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
-                                out=out / "final" / side, seal_surface=config.seal_surface)  # fmt: skip
+                                out=out / "final" / side, cup=cup)  # fmt: skip
             results[side] = r.to_json()
             results_file.write_text(json.dumps(results, indent=1, sort_keys=True))
     return results
@@ -79,7 +75,7 @@ def run_itself(run: Path, out: Path) -> dict[str, dict]:
     """The run's own last FRE-Net and final test, as the row to compare with."""
     summary = load_summary(run)
     results: dict[str, dict] = {}
-    objects = from_toml(run / "learn.toml").objects
+    objects = from_toml(run / "learn.toml").collect.objects
     for f in summary["final"]:
         if f["policy"] == "two-step":
             results["seen" if f["objects"] == objects else "unseen"] = f
@@ -110,7 +106,9 @@ def ranking(fre_data: Path, fre_run: Path, sgpa_run: Path, config: LearnConfig) 
     from suction_data.geometry import PixelBox
     from suction_train.detector import TwoStepDetector
 
-    det = TwoStepDetector.from_runs(fre_run, sgpa_run, **config.detector_kw())
+    det = TwoStepDetector.from_runs(
+        fre_run, sgpa_run, config.detector, cup_diameter_mm=loop_cup(config).diameter_mm
+    )
     chosen, best, mean = [], [], []
     table = pq.read_table(fre_data / "fre" / "val").to_pandas()
     for row in table.itertuples():

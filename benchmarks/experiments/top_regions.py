@@ -1,12 +1,12 @@
-"""How many of FRE-Net's best regions SGPA-Net should search (``TwoStepDetector(top_regions=K)``):
+"""How many of FRE-Net's best regions SGPA-Net should search (``DetectorConfig(top_regions=K)``):
 K = 1 is the paper's two-step, and SGPA-Net over the whole bin is the ceiling; a finished run's
 final networks, on the run's own final scenes.
 
-    .venv/bin/python benchmarks/top_regions.py RUN [RUN ...] --out DIR [--k 1 3 6 12] [--picks N]
+    .venv/bin/python benchmarks/experiments/top_regions.py RUN [RUN ...] --out DIR [--k 1 3 6 12] [--picks N]
         [--objects seen unseen]
 
 Every variant uses the run's last networks, its detector settings and the scenes of its final test
-(seed ``FINAL_SEED``, ``final_picks`` picks unless ``--picks``), so K is the only difference. Reruns
+(seed ``FINAL_SEED``, ``loop.final_picks`` picks unless ``--picks``), so K is the only difference. Reruns
 resume: finished evaluations are read back from DIR. Prints Markdown: success with its interval,
 the failures by outcome, and the median decision time, per run and K; then where the picks lay in
 FRE-Net's ranking: FRE-Net is rerun on each pick's frame, and the pick's region is the one whose

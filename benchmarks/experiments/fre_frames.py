@@ -2,19 +2,19 @@
 the round's frames chosen in other ways, and each is scored on scenes never trained on, as
 ``fre_transfer.py`` does (the exact label of the region it ranks first; no picks).
 
-    .venv/bin/python benchmarks/fre_frames.py RUN --out DIR --rounds 5 [--variants recent spread all]
+    .venv/bin/python benchmarks/experiments/fre_frames.py RUN --out DIR --rounds 5 [--variants recent spread all]
         [--seeds 0 1] [--frames 250] [--picks 150]
 
 Variants, each labelled by the round's SGPA-Net with the run's FRE build settings:
-- ``recent``: the newest episodes, up to ``fre_max_frames`` frames (``fre_frames = "recent"``);
-- ``spread``: the same number of frames spread over every episode so far (``fre_frames =
+- ``recent``: the newest episodes, up to ``fre.max_frames`` frames (``fre.frames = "recent"``);
+- ``spread``: the same number of frames spread over every episode so far (``fre.frames =
   "spread"``: every Nth attempt of each, ``BuildConfig.fre_frame_every``), so they show every bin
   arrangement of the run;
 - ``all``: every frame of every episode (the paper's; labelling and training cost grow with it).
 
-The run's own choice (its ``fre_frames``) is its own data, and for seed 0 its own FRE-Net (the
+The run's own choice (its ``fre.frames``) is its own data, and for seed 0 its own FRE-Net (the
 loop trains with seed 0); other seeds train on that data again. Every variant is validated as
-the run was (``fre_val``).
+the run was (``fre.val``).
 
 The new-scene frames are the run's round tests, labelled by each round's SGPA-Net and cached in
 DIR under ``fre_transfer.py``'s names. For each variant it prints the frames, arrangements
@@ -39,7 +39,7 @@ from fre_transfer import exact_labels, paired_ci, ranking, test_frames
 from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import from_toml
 from suction_loop.evaluate import evaluate_policy, make_eval_policy, wilson
-from suction_loop.learn import FINAL_SEED, fre_round_data, round_train_config
+from suction_loop.learn import FINAL_SEED, fre_round_data, loop_cup, round_train_config
 from suction_train.scorer import SGPAScorer
 from suction_train.train import train
 
@@ -48,19 +48,19 @@ VARIANTS = ("recent", "spread", "all")
 
 def variant_data(run: Path, r: int, variant: str, out: Path) -> tuple[Path, int, int, float]:
     """(FRE data folder, frames, episodes, labelling seconds) of round ``r`` chosen as ``variant``,
-    with the run's validation (``fre_val``) as the loop builds it."""
+    with the run's validation (``fre.val``) as the loop builds it."""
     ran = from_toml(run / "learn.toml")
-    if ran.fre_warm_epochs is not None:
+    if ran.fre.warm_epochs is not None:
         raise SystemExit(
             "the run warm-starts FRE-Net from the previous round's, which trained on its own frames"
         )
-    if variant == ran.fre_frames:
+    if variant == ran.fre.frames:
         folder = run / "rounds" / f"r{r:02d}" / "fre-data"
         return folder, *_counts(folder), _state_seconds(run, f"r{r:02d}.fre-data")
     config = (
-        replace(ran, fre_max_frames=None, fre_frames="recent")
+        replace(ran, fre=replace(ran.fre, max_frames=None, frames="recent"))
         if variant == "all"
-        else replace(ran, fre_frames=variant)
+        else replace(ran, fre=replace(ran.fre, frames=variant))
     )
     episodes, cfg, _ = fre_round_data(run, r, config)
     folder = out / f"r{r:02d}" / variant / "fre-data"
@@ -83,14 +83,14 @@ def trained(
     run: Path, r: int, variant: str, data: Path, out: Path, seed: int, init: str | None = None
 ) -> Path:
     """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes); with
-    ``init``, started as ``LearnConfig.fre_init`` says instead of as the run's were."""
+    ``init``, started as ``LearnConfig.fre.init`` says instead of as the run's were."""
     ran = from_toml(run / "learn.toml")
-    config = ran if init is None else replace(ran, fre_init=init)
-    if variant == ran.fre_frames and seed == 0 and config.fre_init == ran.fre_init:
+    config = ran if init is None else replace(ran, fre=replace(ran.fre, init=init))
+    if variant == ran.fre.frames and seed == 0 and config.fre.init == ran.fre.init:
         return run / "rounds" / f"r{r:02d}" / "fre"
     folder = out / f"r{r:02d}" / (variant if init is None else f"{variant}-{init}") / f"seed-{seed}"
     train(
-        data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre_preset
+        data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre.preset
     )
     return folder
 
@@ -100,9 +100,10 @@ def picks(run: Path, r: int, fre: Path, out: Path, n: int) -> tuple[int, int]:
     seen objects in the final test's scenes (resumes)."""
     config = from_toml(run / "learn.toml")
     sgpa = run / "rounds" / f"r{r:02d}" / "sgpa"
-    policy = make_eval_policy("two-step", sgpa, fre, **config.detector_kw())
-    result = evaluate_policy(policy, "two-step", objects=config.objects, picks=n, seed=FINAL_SEED, out=out,
-                             seal_surface=config.seal_surface)  # fmt: skip
+    cup = loop_cup(config)
+    policy = make_eval_policy("two-step", sgpa, fre, config.detector, cup_diameter_mm=cup.diameter_mm)
+    result = evaluate_policy(policy, "two-step", objects=config.collect.objects, picks=n, seed=FINAL_SEED,
+                             out=out, cup=cup)  # fmt: skip
     return result.successes, result.picks
 
 

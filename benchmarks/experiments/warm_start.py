@@ -1,14 +1,14 @@
 """SGPA-Net from scratch against a warm start, on a `suction learn` run's own data: what the loop's
-``sgpa_warm_epochs`` would have trained in round R, next to what the run trained.
+``sgpa.warm_epochs`` would have trained in round R, next to what the run trained.
 
-    .venv/bin/python benchmarks/warm_start.py RUN --round R --out DIR [--epochs 1 2]
+    .venv/bin/python benchmarks/experiments/warm_start.py RUN --round R --out DIR [--epochs 1 2]
 
 For each N in ``--epochs`` this rebuilds the dataset of rounds 1..R (the same episodes, build and
 split as the loop's, checked against the round's own training), starts from round R-1's SGPA-Net,
 and trains N epochs with the run's SGPA settings into ``DIR/warm-N``, timing it. The run's own
 round-R SGPA-Net is the from-scratch row. Score them all against the simulator at every point:
 
-    .venv/bin/python benchmarks/point_truth.py score FRAMES --model scratch=RUN/rounds/rR/sgpa \\
+    .venv/bin/python benchmarks/experiments/point_truth.py score FRAMES --model scratch=RUN/rounds/rR/sgpa \\
         --model warm-1=DIR/warm-1 --model warm-2=DIR/warm-2 --max-slope 40 --max-planarity 1.5
 
 Reruns resume: a finished training is read back. Prints Markdown.
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from suction_data.dataset import build_dataset, read_manifest
 from suction_loop.config import from_toml
-from suction_loop.learn import round_train_config, sgpa_build_config
+from suction_loop.learn import build_config, round_train_config
 from suction_train.train import train
 
 
@@ -46,7 +46,7 @@ def main() -> None:
         eps = sorted(
             p for rr in range(1, r + 1) for p in (run / "rounds" / f"r{rr:02d}" / "collect").glob("*.mcap")
         )
-        build_dataset(eps, data, sgpa_build_config(config))
+        build_dataset(eps, data, build_config(config))
     counts = read_manifest(data)["counts"]
     if counts != own["dataset"]["counts"]:
         raise SystemExit(f"rebuilt dataset {counts} is not round {r}'s {own['dataset']['counts']}")
@@ -54,9 +54,11 @@ def main() -> None:
     epochs = {"scratch": own["train"]["epochs"]}
     for n in args.epochs:
         folder = args.out / f"warm-{n}"
-        sgpa_config = round_train_config(replace(config, sgpa_warm_epochs=n), run, r, "sgpa")
+        sgpa_config = round_train_config(
+            replace(config, sgpa=replace(config.sgpa, warm_epochs=n)), run, r, "sgpa"
+        )
         t0 = time.perf_counter()
-        train(data, folder, sgpa_config, preset=config.sgpa_preset)
+        train(data, folder, sgpa_config, preset=config.sgpa.preset)
         lines = [json.loads(x) for x in (folder / "metrics.jsonl").open()]
         seconds[f"warm-{n}"] = sum(x["epoch_seconds"] for x in lines)
         epochs[f"warm-{n}"] = n

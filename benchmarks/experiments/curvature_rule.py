@@ -1,7 +1,7 @@
 """How well does the curvature rule (``PointRules.lip_gap_m``) find the points where the simulator's
-seal fails on planarity? Scored on frames recorded by ``benchmarks/point_truth.py frames``.
+seal fails on planarity? Scored on frames recorded by ``benchmarks/experiments/point_truth.py frames``.
 
-    .venv/bin/python benchmarks/curvature_rule.py FRAMES [FRAMES ...] [--thresholds 1.0 1.5 2.0]
+    .venv/bin/python benchmarks/experiments/curvature_rule.py FRAMES [FRAMES ...] [--thresholds 1.0 1.5 2.0]
 
 For every grid point whose truth is ``held`` or ``not_planar`` it computes the lip's predicted gap
 from the recorded (noisy) depth and reports, per folder: the AUC of the gap against the truth
@@ -33,7 +33,7 @@ def _auc(bad: np.ndarray, good: np.ndarray) -> float:
 
 
 def score(folder: Path, thresholds: list[float]) -> str:
-    rules = PointRules(max_planarity_mm=1.5)
+    rules = PointRules.off(max_slope_deg=60.0, floor_z=0.0, max_planarity_mm=1.5)
     good, bad, seconds, frames = [], [], 0.0, 0
     for path in sorted(folder.glob("frame-*.npz")):
         with np.load(path, allow_pickle=False) as f:

@@ -3,7 +3,7 @@ out: regions ranked by the label itself, computed by the run's last SGPA-Net on 
 of the frame (what FRE-Net is trained to predict), against the run's own two-step, random region
 and SGPA-Net over the whole bin, on a finished run's final-test scenes.
 
-    .venv/bin/python benchmarks/regions.py RUN [RUN ...] --out DIR [--picks N]
+    .venv/bin/python benchmarks/experiments/regions.py RUN [RUN ...] --out DIR [--picks N]
         [--labels kernel-area best-point good-fraction] [--objects seen unseen]
 
 Every variant uses the run's last SGPA-Net, its point selection and label rules, and the scenes
@@ -34,17 +34,18 @@ from suction_data.geometry import GRID_SIZE, grid_points
 from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, wilson
 from suction_loop.files import STATE, read_json
-from suction_loop.learn import FINAL_SEED, last_trained_round
+from suction_loop.learn import FINAL_SEED, last_trained_round, loop_cup
 from suction_train.checkpoint import load_run
 from suction_train.detector import TwoStepDetector
+from suction_train.detector_config import DetectorConfig
 
 
 class LabelRanked(TwoStepDetector):
     """The two-step detector with its regions ranked by an FRE label computed by SGPA-Net on the
     frame, instead of FRE-Net's prediction of it; FRE-Net's own scores are kept for comparison."""
 
-    def __init__(self, fre, sgpa, label: str, point_rules: bool, **kw) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(fre, sgpa, **kw)
+    def __init__(self, fre, sgpa, label: str, point_rules: bool, config: DetectorConfig = DetectorConfig(), **kw) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(fre, sgpa, config, **kw)
         self.label, self.point_rules = label, point_rules
         self.ties = np.random.default_rng(0)
         self.frames: list[tuple[float, float, float]] = []  # (FRE-Net's first, best, mean) label
@@ -78,8 +79,8 @@ def final_networks(run: Path) -> Path:
 
 def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> tuple[PolicyResult, dict]:
     config = from_toml(run / "learn.toml")
-    picks = picks or config.final_picks
-    objects = config.objects if side == "seen" else config.unseen_objects
+    picks = picks or config.loop.final_picks
+    objects = config.collect.objects if side == "seen" else config.collect.unseen_objects
     rd = final_networks(run)
     (fre, _), (sgpa, sgpa_cfg) = load_run(rd / "fre"), load_run(rd / "sgpa")
     key = {"run": str(run.resolve()), "label": label, "picks": picks, "sgpa": sgpa_cfg["model_id"]}
@@ -92,9 +93,11 @@ def evaluate(run: Path, out: Path, label: str, side: str, picks: int | None) -> 
             raise SystemExit(f"{done} was measured for {saved['key']}, not {key}: use another --out")
         return PolicyResult.from_json(saved["result"]), saved["fre_net"]
     model_id = f"ranked-{label}:sgpa:{sgpa_cfg['model_id']}"
-    det = LabelRanked(fre, sgpa, label, config.fre_point_rules, model_id=model_id, **config.detector_kw())
+    cup = loop_cup(config)
+    det = LabelRanked(fre, sgpa, label, config.fre.point_rules, config.detector, model_id=model_id,
+                      cup_diameter_mm=cup.diameter_mm)  # fmt: skip
     result = evaluate_policy(AvoidRepeats(det), "two-step", objects=objects, picks=picks, seed=FINAL_SEED,
-                             out=folder / "episodes", seal_surface=config.seal_surface)  # fmt: skip
+                             out=folder / "episodes", cup=cup)  # fmt: skip
     f = np.array(det.frames) if det.frames else np.zeros((0, 3))
     if len(f) < result.picks:
         print(f"note: {run} {label} {side}: resumed, FRE-Net's ranking is over the last {len(f)} frames")
@@ -115,7 +118,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--picks", type=int, help="the run's final_picks otherwise")
+    parser.add_argument("--picks", type=int, help="the run's loop.final_picks otherwise")
     parser.add_argument("--labels", nargs="+", choices=FRE_LABELS, default=list(FRE_LABELS))
     parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen"])
     args = parser.parse_args()
@@ -142,7 +145,7 @@ def main() -> None:
                 fails = Counter({k: n for k, n in r.outcomes.items() if k != "held"})
                 failures = ", ".join(f"{k} {n}" for k, n in fails.most_common(3))
                 print(
-                    f"| {run} ({config.fre_label}) | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {failures} | {fre} |"
+                    f"| {run} ({config.fre.label}) | {name} | {side} | {r.successes / r.picks:.1%} ({lo:.1%} - {hi:.1%}) | {failures} | {fre} |"
                 )
                 acc = pooled.setdefault((name.split(" (")[0], side), [0, 0])
                 acc[0], acc[1] = acc[0] + r.successes, acc[1] + r.picks

@@ -1,7 +1,7 @@
 """How often a run's two-step final picks came from FRE-Net's first region, and how often those
 held, against the picks the detector took from a later region (its fallback).
 
-    .venv/bin/python benchmarks/fre_first_region.py RUN [RUN ...] [--round R] [--objects seen unseen]
+    .venv/bin/python benchmarks/experiments/fre_first_region.py RUN [RUN ...] [--round R] [--objects seen unseen]
 
 Each recorded frame of ``RUN/final/OBJECTS/two-step`` is scored again by round R's FRE-Net (the
 last trained round by default, the networks the final test used); a pick whose region is not
