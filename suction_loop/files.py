@@ -8,10 +8,14 @@ from pathlib import Path
 from typing import Any
 
 from suction_data.dataset.manifest import write_atomic
+from suction_data.documents import Chain, parse_version
+from suction_data.errors import ConfigError
 from suction_train.errors import TrainError
 
 #: ``MAJOR.MINOR`` as in ``docs/versioning.md``: a minor adds keys, a major changes what one means.
 LOOP_FILES_VERSION = "1.3"
+#: Minors 1.1-1.3 only added keys, so no step is needed to read 1.0 on; a newer major is refused.
+LOOP_FILES = Chain("loop file", parse_version(LOOP_FILES_VERSION, "LOOP_FILES_VERSION"))
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
 DECISIONS = "suction-evaluation-decisions"
 
@@ -36,12 +40,9 @@ def read_json(path: Path, kind: str) -> dict[str, Any]:
     version = str(doc.pop("version", "1.0"))
     doc.pop("format", None)
     try:
-        major = int(version.split(".")[0])
-    except ValueError:
-        raise TrainError(f"{path}: version {version!r} is not MAJOR.MINOR") from None
-    if major > int(LOOP_FILES_VERSION.split(".")[0]):
-        raise TrainError(f"{path} was written by a newer toolkit ({kind} {version}); upgrade the toolkit")
-    return doc
+        return LOOP_FILES.upgrade(doc, parse_version(version, str(path)), f"{path} ({kind})")
+    except ConfigError as exc:
+        raise TrainError(str(exc)) from None
 
 
 __all__ = ["DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]

@@ -20,11 +20,15 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from suction_data.dataset.manifest import write_atomic
+from suction_data.documents import Chain, parse_version
+from suction_data.errors import ConfigError
 from suction_train.errors import CheckpointError
 from suction_train.models import TwoStreamNet, create_model
 
 RUN_FORMAT = "suction-run"
 RUN_VERSION = "1.0"
+#: A run's ``config.json``: a newer major is refused; a minor only adds keys.
+RUN_CONFIG = Chain("run format", parse_version(RUN_VERSION, "RUN_VERSION"), newer_hint="upgrade the toolkit")
 CONFIG, WEIGHTS, METRICS, LAST, LAST_JSON = "config.json", "model.safetensors", "metrics.jsonl", "last.safetensors", "last.json"
 
 
@@ -114,9 +118,10 @@ def read_config(run: Path) -> dict[str, Any]:
         raise CheckpointError(f"{run / CONFIG} is not valid JSON: {exc}") from None
     if config.get("format") != RUN_FORMAT:
         raise CheckpointError(f"{run / CONFIG} is not a {RUN_FORMAT} config")
-    major = int(str(config.get("version", "0")).split(".")[0])
-    if major > int(RUN_VERSION.split(".")[0]):
-        raise CheckpointError(f"{run} was written by a newer toolkit (run format {config['version']}); upgrade")
+    try:
+        RUN_CONFIG.upgrade(config, parse_version(str(config.get("version", "1.0")), str(run / CONFIG)), str(run))
+    except ConfigError as exc:
+        raise CheckpointError(str(exc)) from None
     return config
 
 

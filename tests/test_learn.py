@@ -575,7 +575,7 @@ def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) 
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
     (tmp_path / "new.json").write_text(json.dumps({"format": SUMMARY, "version": "2.0"}))
-    with pytest.raises(TrainError, match=r"newer toolkit \(suction-learn-summary 2.0\)"):
+    with pytest.raises(TrainError, match=r"new.json \(suction-learn-summary\) is loop file 2.0, newer than this toolkit reads \(1.3\)"):
         read_json(tmp_path / "new.json", SUMMARY)
     # Before 1.0 the files had no format; results were a bare list.
     (tmp_path / "results.json").write_text("[]")
