@@ -1,5 +1,5 @@
 """What the project writes for its readers (docs, comments, help texts) describes the toolkit, not
-the team's work: no mention of work sessions, which a reader outside the team cannot know."""
+the team's way of working: things are dated by commit, never by the team's own work periods."""
 
 from __future__ import annotations
 
