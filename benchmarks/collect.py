@@ -15,6 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import cpu_model
+
 from sim_collect.catalog import load_catalog
 from sim_collect.collector import CollectConfig, collect
 from suction_loop.evaluate import wilson
@@ -42,7 +44,7 @@ def main() -> None:
     for name in (args.objects, "unseen", "primitives"):
         load_catalog(name)  # first-use mesh processing is not part of the timing
 
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    print(f"machine: {cpu_model()}, python {platform.python_version()}")
     print(f"\n| workers | picks/s (median of {args.repeats}) | picks/s per worker | runs |")
     print("|---|---|---|---|")
     for workers in (1, 2):

@@ -100,33 +100,14 @@ def build(
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally.
     ``--set`` takes the build config's keys (``rotations=8``, ``fre_rules.max_obstacle_mm=none``)."""
-    from suction_data.dataset import BuildConfig, build_dataset
+    from suction_data.dataset import build_dataset
+    from suction_data.dataset.build import resolve_build_config
 
-    given: dict[str, Any] = {
+    config = resolve_build_config(out_dir, {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label,
         "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every,
-    }  # fmt: skip
-    # No build option: an existing dataset keeps its own config (a new one gets the defaults).
-    # Options given apply over the existing dataset's config, so that only one that differs
-    # from it is refused.
-    config = None
-    if any(v is not None for v in given.values()) or point_rules is not None or sets:
-        from dataclasses import replace
-
-        from suction_data.dataset import read_manifest
-        from suction_data.dataset.point_rules import PointRules
-        from suction_data.settings import apply_sets
-
-        base = (
-            BuildConfig.from_json(read_manifest(out_dir)["build_config"])
-            if (out_dir / "manifest.json").exists()
-            else BuildConfig()
-        )
-        config = replace(base, **{k: v for k, v in given.items() if v is not None})
-        if point_rules is not None and (config.fre_rules is None) == point_rules:
-            config = replace(config, fre_rules=PointRules() if point_rules else None)
-        config = apply_sets(config, sets or [])
+    }, point_rules, sets or [])  # fmt: skip
     files = episode_files(episodes or [])
     # A held-out episode is built whether or not it is also among the episodes given.
     listed = {f.resolve() for f in files}
@@ -151,18 +132,7 @@ def build(
         bar.update(task, completed=len(files))
     for line in report.problems:
         err.print(f"warning: {line}", markup=False)
-    c = report.manifest["counts"]
-    out.print(
-        f"{out_dir}: added {len(report.added)} episodes ({len(report.already_present)} already present, "
-        f"{len(report.skipped)} unreadable"
-        + (f", {len(report.replaced)} replacing their truncated copies" if report.replaced else "")
-        + (f", {len(report.superseded)} cut copies of episodes held whole left out" if report.superseded else "")
-        + "); "
-        f"{c['episodes']} episodes, {c['attempts_used']} attempts, "
-        f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
-        + (f"; {report.fre_relabelled_frames} FRE frames labelled by {scorer.id}" if scorer else ""),
-        markup=False,
-    )
+    out.print(report.summary(scorer.id if scorer else None), markup=False)
 
 
 def _info_text(root: Path, m: dict[str, Any]) -> str:

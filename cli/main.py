@@ -6,6 +6,7 @@ line each. Anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+import shlex
 import sys
 import warnings
 from typing import Annotated
@@ -55,6 +56,21 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     err.print(f"warning: {message}", markup=False)
 
 
+#: Commands that continue where they stopped: rerun as they were (``again``), or with
+#: ``--resume`` added (``switch``). Everything they finished is kept.
+_RESUMES = {"learn": "again", "train": "again", "build-dataset": "again", "evaluate": "again",
+            "collect": "switch", "replay": "switch"}  # fmt: skip
+
+
+def interrupted_line(argv: list[str]) -> str:
+    """The one line a Ctrl-C prints: how to go on, for a command that can."""
+    how = _RESUMES.get(next((a for a in argv if not a.startswith("-")), ""))
+    if how is None:
+        return "interrupted"
+    again = ["suction", *argv, *(["--resume"] if how == "switch" and "--resume" not in argv else [])]
+    return f"interrupted; what was finished is kept, continue with: {shlex.join(again)}"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the CLI; exits with 0 on success, 1 on a toolkit error, 2 on a usage error."""
     try:
@@ -74,8 +90,14 @@ def main(argv: list[str] | None = None) -> None:
         err.print(f"error: {exc.filename}: {exc.strerror or exc}", markup=False)
         sys.exit(1)
     except KeyboardInterrupt:
-        err.print("interrupted", markup=False)
+        err.print(interrupted_line(sys.argv[1:] if argv is None else argv), markup=False)
         sys.exit(130)
+    except SystemExit as exc:
+        # Typer turns a Ctrl-C inside a command into exit code 130 itself (the interrupt is the
+        # cause of the ``Exit`` it raises): say how to go on here too.
+        if exc.code == 130 and isinstance(getattr(exc.__context__, "__cause__", None), KeyboardInterrupt):
+            err.print(interrupted_line(sys.argv[1:] if argv is None else argv), markup=False)
+        raise
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import numpy as np
 
 from sim_collect import meshes
 from sim_collect.errors import CatalogError
+from suction_data.paths import is_within
 
 #: Bumped when the processing of meshes changes, so stale cache entries are not reused.
 _CACHE_VERSION = "1"
@@ -267,6 +268,7 @@ def folder_catalog(folder: Path, *, cache_dir: Path | None = None) -> Catalog:
     files = sorted(f for f in folder.iterdir() if f.suffix.lower() in (".urdf", ".obj", ".stl"))
     if not files:
         raise CatalogError(f"object catalog {folder} has no .urdf, .obj or .stl files")
+    _check_confined(folder, files)
     if missing := set(per_file) - {f.name for f in files}:
         raise CatalogError(f"{config} names files that are not in {folder}: {', '.join(sorted(missing))}")
     kinds = []
@@ -291,6 +293,19 @@ def folder_catalog(folder: Path, *, cache_dir: Path | None = None) -> Catalog:
             collision, visual = prepare_mesh(f, scale, cache_dir=cache_dir)
             kinds.append(ObjectKind(name, mass, rgba, collision_mesh=collision, visual_mesh=visual))  # type: ignore[arg-type]
     return Catalog(f"folder:{folder.name}", tuple(kinds), attribution=f"user catalog {folder}")
+
+
+def _check_confined(folder: Path, files: list[Path]) -> None:
+    """A catalog from elsewhere loads only what lies in its folder: no object file that is a
+    symlink out of it, no URDF mesh reference that leads out of it."""
+    for f in files:
+        if not is_within(f, folder):
+            raise CatalogError(f"object catalog {folder}: {f.name} is a symlink out of the folder")
+        if f.suffix.lower() != ".urdf":
+            continue
+        for ref in _URDF_FILE.findall(f.read_text(errors="replace")):
+            if "://" not in ref and (Path(ref).is_absolute() or not is_within(f.parent / ref, folder)):
+                raise CatalogError(f"object catalog {folder}: {f.name} references {ref}, outside the folder")
 
 
 def _check_urdf(path: Path, scale: float) -> None:

@@ -555,6 +555,8 @@ def _recorded_in_episodes(out: Path) -> dict:
 def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None) -> dict:
     """Check the output folder and write (or, resuming, check) ``collection.json``."""
     manifest_path = out / COLLECTION_FILE
+    if resume and not manifest_path.exists() and not (out.is_dir() and any(out.glob("*.mcap"))):
+        resume = False  # stopped before it wrote anything: resuming it is starting it
     if resume:
         if not manifest_path.exists():
             raise ConfigError(f"cannot resume: {out} holds no {COLLECTION_FILE}; nothing to resume")

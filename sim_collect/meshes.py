@@ -8,14 +8,15 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import struct
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from sim_collect.errors import CatalogError
+from suction_data.atomic import write_atomic
 
 _STL_RECORD = np.dtype([("normal", "<f4", 3), ("tri", "<f4", (3, 3)), ("attr", "<u2")])
 
@@ -97,15 +98,7 @@ def write_obj(path: Path, verts: np.ndarray, faces: np.ndarray) -> None:
     """Write an OBJ atomically (a cache entry is either whole or absent)."""
     lines = [f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in verts]
     lines += [f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in faces]
-    _atomic_write(path, "".join(lines).encode())
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
+    write_atomic(path, "".join(lines).encode())
 
 
 @contextlib.contextmanager
@@ -130,8 +123,7 @@ def convex_decomposition(src: Path, dst: Path, client: int, *, resolution: int =
     import pybullet as p
 
     dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=dst.name, suffix=".obj")
-    os.close(fd)
+    tmp = str(dst.with_name(f".{dst.name}.{secrets.token_hex(6)}.obj"))
     log = tmp + ".log"
     try:
         with _quiet_stdout():

@@ -22,6 +22,7 @@ from safetensors.torch import load_file, save_file
 from suction_data.dataset.manifest import write_atomic
 from suction_data.documents import Chain, parse_version
 from suction_data.errors import ConfigError
+from suction_data.paths import inside
 from suction_train.errors import CheckpointError
 from suction_train.models import TwoStreamNet, create_model
 
@@ -111,13 +112,16 @@ def load_state(run: Path, model: torch.nn.Module, optimizer: torch.optim.Optimiz
 
 def read_config(run: Path) -> dict[str, Any]:
     try:
-        config = json.loads((run / CONFIG).read_text())
+        config = json.loads(inside(run, CONFIG, "run config").read_text())
     except FileNotFoundError:
         raise CheckpointError(f"{run} is not a run folder: no {CONFIG}") from None
-    except json.JSONDecodeError as exc:
-        raise CheckpointError(f"{run / CONFIG} is not valid JSON: {exc}") from None
-    if config.get("format") != RUN_FORMAT:
+    except (ValueError, RecursionError) as exc:  # JSON, UTF-8
+        raise CheckpointError(f"{run / CONFIG} is not valid JSON: {str(exc)[:200]}") from None
+    if not isinstance(config, dict) or config.get("format") != RUN_FORMAT:
         raise CheckpointError(f"{run / CONFIG} is not a {RUN_FORMAT} config")
+    model = config.get("model")
+    if not isinstance(model, dict) or not isinstance(model.get("name"), str):
+        raise CheckpointError(f"{run / CONFIG} names no model (model.name)")
     try:
         RUN_CONFIG.upgrade(config, parse_version(str(config.get("version", "1.0")), str(run / CONFIG)), str(run))
     except ConfigError as exc:
@@ -140,7 +144,7 @@ def model_runs(runs: list[Path]) -> dict[str, Path]:
 def weights_path(source: str | os.PathLike[str]) -> Path:
     """The kept weights a run folder or a weights file names (which may not exist)."""
     path = Path(source)
-    return path / WEIGHTS if path.is_dir() else path
+    return inside(path, WEIGHTS, "run weights") if path.is_dir() else path
 
 
 def init_weights(model: TwoStreamNet, source: str | os.PathLike[str]) -> str:
@@ -219,7 +223,7 @@ def load_run(run: str | os.PathLike[str], device: str | torch.device = "cpu") ->
     """The best model of a run, in eval mode, and the run's config."""
     run = Path(run)
     config = read_config(run)
-    path = run / WEIGHTS
+    path = inside(run, WEIGHTS, "run weights")
     if not path.is_file():
         raise CheckpointError(f"{run} has no {WEIGHTS} yet (has an epoch finished?)")
     model = create_model(config["model"]["name"], input_size=config["model"].get("input_size"))

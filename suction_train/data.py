@@ -21,6 +21,7 @@ import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
 from suction_data.dataset import read_manifest
+from suction_data.dataset.manifest import sha256_file
 from suction_data.dataset.normalize import depth_input, depth_to_metres, region_input, rgb_input
 from suction_train.errors import TrainError
 
@@ -51,6 +52,8 @@ def row_groups(root: Path, kind: str, split: str) -> list[RowGroup]:
         if size is None or expected not in (size, -1):
             found = "is missing" if size is None else f"has {size} bytes, not the manifest's {expected}"
             raise _shard_error(root, shard["path"], found)
+        if sha256_file(path) != shard["sha256"]:
+            raise _shard_error(root, shard["path"], "differs from its manifest's sha256 (changed or damaged)")
         meta = _parquet(root, shard["path"]).metadata
         out += [RowGroup(shard["path"], i, meta.row_group(i).num_rows) for i in range(meta.num_row_groups)]
     return out

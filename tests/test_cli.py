@@ -176,3 +176,29 @@ def test_long_commands_print_plain_progress_lines_where_stderr_is_not_a_terminal
         task = bar.add_task("r01.collect", total=4)
         bar.update(task, completed=1)
     assert "r01.collect:" not in quiet.getvalue()  # one line per interval at most
+
+
+def test_ctrl_c_says_how_to_continue(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cli import main as entry
+
+    assert entry.interrupted_line(["collect", "--out", "a b", "--picks", "8"]) == (
+        "interrupted; what was finished is kept, continue with: suction collect --out 'a b' --picks 8 --resume"
+    )
+    assert entry.interrupted_line(["learn", "--out", "r"]).endswith("continue with: suction learn --out r")
+    assert entry.interrupted_line(["dataset", "info", "x"]) == "interrupted"
+
+    def stopped(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("suction_data.dataset.build_dataset", stopped)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "eps").mkdir()
+    (tmp_path / "eps" / "a.mcap").write_bytes(b"")
+    with pytest.raises(SystemExit) as exit_:
+        entry.main(["build-dataset", "eps", "--out", "ds"])
+    assert exit_.value.code == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "interrupted; what was finished is kept, continue with: suction build-dataset eps --out ds"
+    )

@@ -314,14 +314,15 @@ def test_a_build_stopped_midway_leaves_the_folder_as_its_manifest_says(tmp_path:
         build_dataset(episodes[:1], cut)
 
 
-def test_picks_near_the_border_are_counted(tmp_path: Path) -> None:
+def test_a_build_with_no_usable_attempt_is_an_error(tmp_path: Path) -> None:
     from helpers import write_tiny_episode
 
     write_tiny_episode(tmp_path / "tiny.mcap", 4)  # a 48 x 36 image: no pick fits a 48 px crop
-    report = build_dataset([tmp_path / "tiny.mcap"], tmp_path / "ds")
-    m = report.manifest
-    assert m["counts"]["border_skipped"] == 4 and m["counts"]["attempts_used"] == 0
-    assert "no FRE frames" in m["episodes"][0]["fre_note"]
+    with pytest.raises(DatasetError, match=r"no usable attempt .* cut off by the image border"):
+        build_dataset([tmp_path / "tiny.mcap"], tmp_path / "ds")
+    with pytest.raises(DatasetError, match="no episode file was given"):
+        build_dataset([], tmp_path / "ds")
+    assert not (tmp_path / "ds").exists() and not list(tmp_path.glob(".ds*"))
 
 
 class FlatTopScorer:

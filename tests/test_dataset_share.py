@@ -152,7 +152,7 @@ def test_merge_recounts_from_the_data_and_refuses_an_inconsistent_input(
     split = next(iter(entry["counts"]))
     entry["counts"][split]["held"] += 1  # a manifest that lies about its data
     (bad / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(DatasetError, match="do not match its shards"):
+    with pytest.raises(DatasetError, match="not a sound dataset manifest: manifest totals do not add up"):
         merge_datasets([built["a"], bad], tmp_path / "m")
     assert not (tmp_path / "m").exists()
     assert not list(tmp_path.glob(".m.partial*"))

@@ -394,3 +394,26 @@ def test_avoid_repeats_gives_up_a_surface_after_two_failures_on_it() -> None:
     surface = policy.failed_surfaces(frame.depth.metres(), on_ramp[:2])
     assert surface and all(100 <= u < 300 and 100 <= v < 300 for u, v in surface)
     assert policy.failed_surfaces(frame.depth.metres(), [on_ramp[0], box]) == []  # one failure each
+
+
+def test_ctrl_c_then_resume_gives_the_uninterrupted_episodes(tmp_path):
+    reference = files(collect(small(tmp_path / "ref")).out)
+
+    def stop_at_pick_six(p):
+        if p.picks == 6:  # in the middle of the second episode
+            raise KeyboardInterrupt
+
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        collect(small(out), progress=stop_at_pick_six)
+    assert files(out) != reference
+    result = collect(small(out, resume=True))
+    assert files(out) == reference and result.resumed_picks == 4
+
+
+def test_a_collection_killed_before_it_wrote_anything_resumes(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()  # the folder was made, then the process was killed
+    reference = files(collect(small(tmp_path / "ref")).out)
+    collect(small(out, resume=True))
+    assert files(out) == reference and (out / COLLECTION_FILE).exists()

@@ -13,6 +13,7 @@ import copy
 import hashlib
 import json
 import os
+import shutil
 import warnings
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -27,6 +28,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from suction_data._version import __version__
+from suction_data.atomic import staged_folder
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import (
@@ -40,7 +42,7 @@ from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_re
 from suction_data.dataset.manifest import read_manifest, sha256_file, write_atomic, write_manifest
 from suction_data.dataset.normalize import depth_to_metres
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
-from suction_data.dataset.point_rules import Pinhole
+from suction_data.dataset.point_rules import Pinhole, PointRules
 from suction_data.dataset.relabel import gradient_measure, relabel
 from suction_data.dataset.stats import complete, empty_counts
 from suction_data.dataset.versions import check_writable
@@ -48,11 +50,12 @@ from suction_data.episode import Attempt, EpisodeMeta, EpisodeReader
 from suction_data.episode.records import utc_now
 from suction_data.errors import SuctionError, TruncatedEpisodeWarning
 from suction_data.geometry import PixelBox, region_candidates
+from suction_data.settings import apply_sets
 
 Progress = Callable[[int, int, str], None]
 
-#: Written into a folder as its first build starts, removed once its first manifest is: the
-#: folder's shards are this toolkit's before any manifest lists them, so a rerun may clear them.
+#: What a stopped first build left in its folder before first builds were staged: such a folder
+#: holds only this toolkit's files, so a rerun may clear it.
 BUILDING_MARKER = ".build-in-progress"
 
 
@@ -392,6 +395,35 @@ class BuildReport:
     #: Episodes left out as cut copies of recordings the dataset holds (or this build read) longer.
     superseded: list[str] = field(default_factory=list)
 
+    def summary(self, scorer_id: str | None = None) -> str:
+        """One line: what the build added and what the dataset now holds."""
+        c = self.manifest["counts"]
+        return (
+            f"{self.root}: added {len(self.added)} episodes ({len(self.already_present)} already present, "
+            f"{len(self.skipped)} unreadable"
+            + (f", {len(self.replaced)} replacing their truncated copies" if self.replaced else "")
+            + (f", {len(self.superseded)} cut copies of episodes held whole left out" if self.superseded else "")
+            + f"); {c['episodes']} episodes, {c['attempts_used']} attempts, "
+            f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
+            + (f"; {self.fre_relabelled_frames} FRE frames labelled by {scorer_id}" if scorer_id else "")
+        )
+
+
+def resolve_build_config(
+    root: Path, options: dict[str, Any], point_rules: bool | None, sets: Sequence[str]
+) -> BuildConfig | None:
+    """The build config that options (None: not given), ``--point-rules`` and ``--set``
+    assignments ask for, over the existing dataset's own config (or the defaults for a new one);
+    None when nothing is asked, so that an existing dataset keeps its config. Options apply over
+    the existing config so that only one that differs from it is refused."""
+    if all(v is None for v in options.values()) and point_rules is None and not sets:
+        return None
+    base = BuildConfig.from_json(read_manifest(root)["build_config"]) if (root / MANIFEST).exists() else BuildConfig()
+    config = replace(base, **{k: v for k, v in options.items() if v is not None})
+    if point_rules is not None and (config.fre_rules is None) == point_rules:
+        config = replace(config, fre_rules=PointRules() if point_rules else None)
+    return apply_sets(config, sets)
+
 
 def build_dataset(
     episodes: Sequence[str | os.PathLike[str]],
@@ -417,9 +449,6 @@ def build_dataset(
         raise DatasetError(f"workers must be at least 1, got {workers}")
     if root.exists() and not root.is_dir():
         raise DatasetError(f"{root} is a file, not a dataset folder; choose another --out")
-    manifest: dict[str, Any]
-    on_disk: dict[str, Any] | None = None  # what the folder holds, to go back to if this build fails
-    created = False
     if (root / MANIFEST).exists():
         manifest = read_manifest(root)
         check_writable(manifest, str(root / MANIFEST))
@@ -435,40 +464,34 @@ def build_dataset(
                 f"{root} was built with another build config ({differ}); leave those options out to "
                 "add to it, or build into a new folder"
             )
-        on_disk = copy.deepcopy(manifest)
+        on_disk = copy.deepcopy(manifest)  # what the folder holds, to go back to if this build fails
         sweep_unlisted(root, on_disk)
     elif root.exists() and any(root.iterdir()) and not (root / BUILDING_MARKER).exists():
         raise DatasetError(f"{root} exists, is not empty and holds no {MANIFEST}; choose another folder")
     else:
-        created = not root.exists()
-        root.mkdir(parents=True, exist_ok=True)
-        sweep_unlisted(root, None)  # a first build that stopped before its manifest
-        (root / BUILDING_MARKER).write_text("a dataset build has started here; rerun it to finish\n")
-        manifest = {
-            "episodes": [],
-            "skipped": [],
-            "fre_label_model": None,
-            "created": utc_now(),
-            "lineage": [],
-        }
-    config = config or BuildConfig()
+        # A first build fills a hidden sibling folder that becomes ``root`` only once its manifest
+        # is written: stopped in any way, it leaves ``root`` as it was (a marker is what an older
+        # toolkit's stopped first build left in it).
+        if (root / BUILDING_MARKER).exists():
+            shutil.rmtree(root)
+        with staged_folder(root, DatasetError) as tmp:
+            report = _build(tmp, _new_manifest(), episodes, config or BuildConfig(), strict, workers, scorer,
+                            license, progress, shown=root)  # fmt: skip
+            sweep_unlisted(tmp, report.manifest)  # the shards of cut copies it superseded
+        report.root = root
+        return report
     try:
         report = _build(root, manifest, episodes, config, strict, workers, scorer, license, progress)
     except BaseException:
-        # An error, Ctrl-C or a worker's crash: the folder goes back to what its manifest says,
-        # or, for a first build, to nothing (the marker stays only after a hard kill).
+        # An error, Ctrl-C or a worker's crash: the folder goes back to what its manifest says.
         sweep_unlisted(root, on_disk)
-        if on_disk is None:
-            (root / BUILDING_MARKER).unlink(missing_ok=True)
-            for sub in sorted(root.glob("*/*"), reverse=True) + sorted(root.glob("*")):
-                if sub.is_dir() and not any(sub.iterdir()):
-                    sub.rmdir()
-            if created and not any(root.iterdir()):
-                root.rmdir()
         raise
     sweep_unlisted(root, report.manifest)  # the shards the new manifest no longer names
-    (root / BUILDING_MARKER).unlink(missing_ok=True)
     return report
+
+
+def _new_manifest() -> dict[str, Any]:
+    return {"episodes": [], "skipped": [], "fre_label_model": None, "created": utc_now(), "lineage": []}
 
 
 def _build(
@@ -481,13 +504,20 @@ def _build(
     scorer: PatchScorer | None,
     license: str,
     progress: Progress | None,
+    shown: Path | None = None,
 ) -> BuildReport:
+    shown = shown or root  # the folder as the user named it, for messages
 
     known = {e["sha256"] for e in manifest["episodes"]} | {e["sha256"] for e in manifest["skipped"]}
     todo: list[tuple[str, str]] = []
     present: list[str] = []
+    dangling: list[str] = []
     for path in episodes:
         p = Path(path)
+        if p.is_symlink() and not p.exists():
+            warnings.warn(f"skipping {p}: a symlink to {os.readlink(p)}, which does not exist", stacklevel=2)
+            dangling.append(str(p))
+            continue
         if not p.is_file():
             raise DatasetError(f"episode {p} does not exist or is not a file")
         sha = sha256_file(p)
@@ -513,11 +543,17 @@ def _build(
                     progress(i + 1, len(args), Path(args[i][0]).name)
 
     problems = [f"{e['name']}: {e['problem']}" for e in entries if e["problem"]]
+    problems += [f"{p}: a dangling symlink" for p in dangling]
+    if not todo and not present and not manifest["episodes"]:
+        raise DatasetError(
+            f"no episode to build into {shown}: "
+            + (f"every input is a dangling symlink ({dangling[0]})" if dangling else "no episode file was given")
+        )
     if entries and not present and all(e.get("skipped") for e in entries):
         # Written, this would be a dataset (or a lineage step) of nothing, which exits as if the
         # build had worked; the files are not remembered, so a fixed copy builds next time.
         raise DatasetError(
-            f"none of the {len(entries)} episode(s) could be read, nothing was built into {root}: {problems[0]}"
+            f"none of the {len(entries)} episode(s) could be read, nothing was built into {shown}: {problems[0]}"
             + (f" (and {len(problems) - 1} more)" if len(problems) > 1 else "")
         )
     replaced: list[str] = []
@@ -563,7 +599,13 @@ def _build(
                 "fre_label_model": scorer.id if scorer is not None else None,
             }
         )
+    if not any(e["shards"] for e in manifest["episodes"]):
+        raise DatasetError(
+            f"no usable attempt in the {len(todo)} episode(s) given, nothing was built into {shown}"
+            + (f": {problems[0]}" if problems else " (every attempt was cut off by the image border)")
+        )
     _finish(root, manifest, config, license)
+    skipped += dangling
     return BuildReport(root, added, skipped, present, problems, manifest, relabelled, replaced, dropped)
 
 

@@ -9,18 +9,24 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from suction_data.atomic import write_atomic as write_atomic  # most writers import it from here
 from suction_data.dataset.format import (
     DATASET_FORMAT_NAME,
     DATASET_FORMAT_VERSION,
     MANIFEST,
     DatasetError,
+    check_version,
 )
-from suction_data.dataset.versions import check_writable, normalise
+from suction_data.dataset.schema import (
+    MAX_MANIFEST_BYTES,
+    consistency_problems,
+    path_problems,
+    structure_problems,
+)
+from suction_data.dataset.versions import CURRENT, check_writable, normalise, stored_version
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -31,38 +37,63 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write a file so that readers see the old content or the new, never a part."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def read_stored_manifest(root: Path) -> dict[str, Any]:
-    """The manifest exactly as stored, whatever its version (``read_manifest`` for reading data)."""
+    """The manifest exactly as stored, whatever its version (``read_manifest`` for reading data);
+    only its size and its JSON are checked."""
     path = root / MANIFEST
     try:
-        manifest = json.loads(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_MANIFEST_BYTES:
+            raise DatasetError(f"{path} is {size} bytes, more than a manifest may be ({MAX_MANIFEST_BYTES})")
+        manifest = json.loads(path.read_bytes(), parse_constant=_refuse_constant)
     except FileNotFoundError:
         raise DatasetError(f"{root} is not a dataset: no {MANIFEST}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{path} is not valid JSON: {exc}") from None
+    except IsADirectoryError:
+        raise DatasetError(f"{path} is a folder, not a manifest") from None
+    except (ValueError, RecursionError) as exc:  # JSON, UTF-8, an int of 5,000 digits, deep nesting
+        raise DatasetError(f"{path} is not valid JSON: {str(exc)[:200]}") from None
     if not isinstance(manifest, dict):
         raise DatasetError(f"{path} is not a dataset manifest (not a JSON object)")
     return manifest
 
 
+def _refuse_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a JSON number")
+
+
+def manifest_problems(root: Path, stored: dict[str, Any]) -> tuple[dict[str, Any] | None, list[str]]:
+    """Everything wrong with a stored manifest (``schema.py``), and the manifest as the current
+    format describes it (see ``versions.normalise``) if its shards can be read safely (None when
+    its structure or a path is wrong). A newer major or an unknown format is raised, not listed:
+    nothing else about it can be judged."""
+    what = str(root / MANIFEST)
+    version = stored_version(stored, what)
+    check_version(stored["format"]["version"], what)
+    problems = structure_problems(stored, min(version, CURRENT))
+    if problems:
+        return None, problems
+    manifest = normalise(stored, what)
+    unsafe = path_problems(manifest, root)
+    return (None if unsafe else manifest), unsafe + consistency_problems(manifest)
+
+
 def read_manifest(root: Path) -> dict[str, Any]:
-    """The manifest as the current format describes it (see ``versions.normalise``)."""
-    return normalise(read_stored_manifest(root), str(root / MANIFEST))
+    """The manifest as the current format describes it, once it has passed every check that
+    needs no shard (``schema.py``); a manifest that fails one is refused, naming the first."""
+    manifest, problems = manifest_problems(root, read_stored_manifest(root))
+    if problems:
+        raise unsound(root, problems)
+    assert manifest is not None
+    return manifest
+
+
+def unsound(root: Path, problems: list[str]) -> DatasetError:
+    """The one error every command gives for a manifest with ``problems``."""
+    more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+    return DatasetError(
+        f"{root / MANIFEST} is not a sound dataset manifest: {problems[0]}{more}; "
+        f"`suction dataset validate {root}` lists every problem"
+    )
 
 
 def write_manifest(root: Path, manifest: dict[str, Any]) -> None:

@@ -14,10 +14,9 @@ from __future__ import annotations
 import copy
 import hashlib
 import os
-import shutil
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, date, datetime, timedelta
 from pathlib import Path
@@ -28,18 +27,22 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from suction_data._version import __version__
+from suction_data.atomic import staged_folder, write_atomic
 from suction_data.dataset.build import same_recording, write_table
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import KINDS, SPLITS, DatasetError, geometry_differences
-from suction_data.dataset.manifest import digest_of, read_manifest, write_manifest
+from suction_data.dataset.manifest import digest_of, read_manifest, sha256_file, write_manifest
 from suction_data.dataset.stats import PROVENANCE_KEYS, complete, empty_counts, episode_counts
+from suction_data.dataset.validate import validate_dataset
 from suction_data.dataset.versions import check_writable
 from suction_data.episode.records import utc_now
 
 Manifest = dict[str, Any]
 
-#: Read and write size of a verified copy: large enough that a copy runs at disk speed.
+#: Shards up to this size are read whole, checked and then written; larger ones are hashed
+#: before they are copied in blocks of ``_COPY_BLOCK``.
+_IN_MEMORY = 256 << 20
 _COPY_BLOCK = 4 << 20
 #: Files copied at once: enough to keep the disk busy while other copies hash or wait on fsync.
 _COPY_THREADS = 8
@@ -48,49 +51,44 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-@contextmanager
-def staged(out: Path) -> Iterator[Path]:
+def staged(out: Path) -> AbstractContextManager[Path]:
     """A hidden sibling folder to write into, renamed to ``out`` only if the block succeeds."""
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise DatasetError(f"{out} exists and is not empty; choose a new folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.parent / f".{out.name}.partial"
-    if tmp.exists():  # left by an interrupted run: never part of any dataset
-        shutil.rmtree(tmp)
-    tmp.mkdir()
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if out.exists():
-        out.rmdir()
-    os.replace(tmp, out)
+    return staged_folder(out, DatasetError)
 
 
 def copy_verified(src: Path, dst: Path, sha256: str) -> int:
-    """Copy a file, hashing it in the same pass; returns its size. A file that does not match
-    ``sha256`` is refused (and its copy removed)."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    digest = hashlib.sha256()
-    size = 0
+    """Copy a file whose sha256 must be ``sha256``; returns its size. Nothing is written until
+    the source has been read and matched: a file that does not match is refused."""
     try:
-        with open(src, "rb") as fin, open(dst, "wb") as fout:
-            # Shards are mostly far smaller than a block: do not zero 4 MiB for each.
-            block = bytearray(max(1, min(_COPY_BLOCK, os.fstat(fin.fileno()).st_size)))
-            view = memoryview(block)
-            while n := fin.readinto(block):
-                digest.update(view[:n])
-                fout.write(view[:n])
-                size += n
+        size = src.stat().st_size
+        if size <= _IN_MEMORY:
+            data = src.read_bytes()
+            if hashlib.sha256(data).hexdigest() != sha256:
+                raise _damaged(src)
+            write_atomic(dst, data)
+            return len(data)
+        if sha256_file(src) != sha256:
+            raise _damaged(src)
+        # Too large to hold: copied under a temporary name and hashed again on the way, since
+        # the file may change between the two reads.
+        tmp = dst.with_name(f".{dst.name}.copy")
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        digest = hashlib.sha256()
+        with open(src, "rb") as fin, open(tmp, "wb") as fout:
+            while block := fin.read(_COPY_BLOCK):
+                digest.update(block)
+                fout.write(block)
             fout.flush()
             os.fsync(fout.fileno())
+        if digest.hexdigest() != sha256:
+            tmp.unlink()
+            raise _damaged(src)
+        os.replace(tmp, dst)
+        return size
     except FileNotFoundError:
         raise DatasetError(f"{src}: listed in its manifest but missing") from None
-    if digest.hexdigest() != sha256:
-        dst.unlink()
-        raise _damaged(src)
-    return size
+    except IsADirectoryError:
+        raise DatasetError(f"{src}: listed in its manifest as a shard, but a folder") from None
 
 
 def _damaged(shard: Path) -> DatasetError:
@@ -109,6 +107,22 @@ def read_verified(src: Path, sha256: str) -> pa.Table:
     if hashlib.sha256(data).hexdigest() != sha256:
         raise _damaged(src)
     return pq.ParquetFile(pa.BufferReader(data)).read()
+
+
+def read_checked(root: Path) -> Manifest:
+    """The manifest of a dataset that passes ``suction dataset validate`` whole (its manifest and
+    every shard it lists): an input from another lab is read by nothing less before it is copied
+    or rewritten. A manifest that fails is refused as every reader refuses it; a shard that
+    fails, with its first problem."""
+    manifest = read_manifest(root)
+    report = validate_dataset(root)
+    if not report.ok:
+        more = f" (and {len(report.problems) - 1} more)" if len(report.problems) > 1 else ""
+        raise DatasetError(
+            f"{root} does not validate: {report.problems[0]}{more}; "
+            f"`suction dataset validate {root}` lists every problem"
+        )
+    return manifest
 
 
 def parallel(fn: Callable[[T], R], jobs: Sequence[T]) -> list[R]:
@@ -216,7 +230,7 @@ def merge_datasets(
     roots = [Path(p) for p in inputs]
     if len({r.resolve() for r in roots}) < len(roots):
         raise DatasetError("the same dataset is given twice")
-    manifests = [read_manifest(r) for r in roots]
+    manifests = [read_checked(r) for r in roots]
     for root, manifest in zip(roots[1:], manifests[1:], strict=True):
         check_combinable(manifests[0], str(roots[0]), manifest, str(root))
     check_writable(manifests[0], str(roots[0]))
@@ -405,7 +419,7 @@ def filter_dataset(
 ) -> FilterReport:
     """A new dataset of the samples of ``src`` that ``flt`` keeps."""
     src = Path(src)
-    source = read_manifest(src)
+    source = read_checked(src)
     check_writable(source, str(src))
     configs = source["build_configs"]
     result: Manifest = {
@@ -505,7 +519,7 @@ def export_dataset(
     if format not in EXPORT_FORMATS:
         raise DatasetError(f"unknown export format {format!r}; one of {', '.join(EXPORT_FORMATS)}")
     src = Path(src)
-    manifest = read_manifest(src)
+    manifest = read_checked(src)
     check_writable(manifest, str(src))
     record = _input_record(src, manifest)
     if license:

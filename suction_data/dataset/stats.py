@@ -92,11 +92,11 @@ def totals(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         border += entry["border_skipped"]
         for split, counts in entry["counts"].items():
             for key, value in counts.items():
-                per_split[split][key] += value
+                per_split[split][key] = per_split[split].get(key, 0) + value
     overall = empty_counts()
     for counts in per_split.values():
         for key, value in counts.items():
-            overall[key] += value
+            overall[key] = overall.get(key, 0) + value
 
     def balance(c: dict[str, int]) -> dict[str, Any]:
         n = c["attempts"]

@@ -16,8 +16,8 @@ from suction_data.dataset.format import (
     DatasetError,
     DatasetVersionError,
 )
-from suction_data.dataset.manifest import read_stored_manifest, write_manifest
-from suction_data.dataset.share import copy_dataset_files, staged
+from suction_data.dataset.manifest import manifest_problems, read_stored_manifest, unsound, write_manifest
+from suction_data.dataset.share import copy_dataset_files, read_checked, staged
 from suction_data.dataset.stats import complete
 from suction_data.dataset.versions import CURRENT, steps_from, stored_version
 from suction_data.episode.records import utc_now
@@ -53,6 +53,11 @@ def upgrade_dataset(root: str | os.PathLike[str], out: str | os.PathLike[str] | 
             f"{path}: dataset format {fmt['version']} is newer than this toolkit "
             f"({DATASET_FORMAT_VERSION}); there is nothing to upgrade"
         )
+    _, problems = manifest_problems(src, copy.deepcopy(raw))
+    if problems:
+        raise unsound(src, problems)
+    if out is not None:
+        read_checked(src)  # a copy is only made of a dataset that is what its manifest says
     steps = steps_from(stored)
     if any(step.shards for step in steps) and out is None:
         raise DatasetError(

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -15,11 +17,14 @@ from suction_data.dataset.format import (
     SCHEMAS,
     DatasetError,
     check_version,
-    geometry_differences,
 )
-from suction_data.dataset.manifest import read_manifest, sha256_file
-from suction_data.dataset.stats import table_counts, totals
+from suction_data.dataset.manifest import manifest_problems, read_stored_manifest, sha256_file
+from suction_data.dataset.stats import table_counts
 from suction_data.dataset.versions import CURRENT
+
+_THREADS = 8
+#: What ``validate`` decodes of each kind of shard.
+COUNTED = {"sgpa": ("split", "label", "label_original", "relabelled"), "fre": ("split",)}
 
 
 @dataclass
@@ -35,82 +40,77 @@ class ValidationReport:
 
 
 def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
-    """Check hashes, schemas, versions and every count of the manifest against the shards."""
+    """Check the manifest whole (``schema.py``), then every shard it lists against it: hashes,
+    schemas, versions and counts; and that no shard lies on disk that it does not list."""
     root = Path(root)
-    manifest = read_manifest(root)
     report = ValidationReport(root)
-    problem = report.problems.append
-    cfg = manifest["build_config"]
-    configs = manifest.get("build_configs", {})
-    for digest, other in configs.items():
-        differs = geometry_differences(other, cfg)
-        if differs:
-            problem(f"build config {digest} differs from the dataset's in {', '.join(differs)}")
-    listed = set()
-    for entry in manifest["episodes"]:
-        digest = entry.get("build_config_digest", manifest["build_config_digest"])
-        if digest not in configs:
-            problem(f"episode {entry['name']}: build config {digest} is not in build_configs")
-        seen_counts: dict[str, dict[str, int]] = {}
-        for shard in entry["shards"]:
-            listed.add(shard["path"])
-            path = root / shard["path"]
-            if not path.is_file():
-                problem(f"{shard['path']}: missing")
-                continue
-            if sha256_file(path) != shard["sha256"]:
-                problem(f"{shard['path']}: sha256 differs from the manifest (file changed or damaged)")
-                continue
-            try:
-                pf = pq.ParquetFile(path)
-            except Exception as exc:  # pyarrow raises several types for damaged files
-                problem(f"{shard['path']}: not readable as Parquet ({exc})")
-                continue
+    manifest, report.problems[:] = manifest_problems(root, read_stored_manifest(root))
+    if manifest is None:  # its paths and counts cannot be trusted to read shards by
+        return report
+    rotations = manifest["build_config"]["rotations"]
+    jobs = [(entry, shard) for entry in manifest["episodes"] for shard in entry["shards"]]
+    # Hashing and Parquet decoding run outside the GIL: threads overlap them with the reads.
+    with ThreadPoolExecutor(max_workers=_THREADS) as pool:
+        checked = list(pool.map(lambda job: _check_shard(root, job[1], job[0]["build_config_digest"], rotations), jobs))
+    seen: dict[int, dict[str, dict[str, int]]] = {}
+    for (entry, shard), (problems, counts, rows) in zip(jobs, checked, strict=True):
+        report.problems += problems
+        if counts is not None:
             report.shards_checked += 1
-            meta = json.loads((pf.schema_arrow.metadata or {}).get(PARQUET_META_KEY, b"{}"))
-            try:
-                version = check_version(meta.get("version"), shard["path"])
-            except DatasetError as exc:
-                problem(str(exc))
-                continue
-            if meta.get("kind") != shard["kind"] or meta.get("build_config_digest") != digest:
-                problem(f"{shard['path']}: Parquet metadata kind/config digest do not match the manifest")
-            expected = SCHEMAS[shard["kind"]]
-            schema = pf.schema_arrow.remove_metadata()
-            # A newer minor may add columns: those this toolkit knows must still be as it knows them.
-            known = (
-                pa.schema([schema.field(n) for n in expected.names if n in schema.names])
-                if version > CURRENT
-                else schema
-            )
-            if not known.equals(expected):
-                problem(f"{shard['path']}: schema differs from the {shard['kind']} schema of this format")
-                continue
-            table = pf.read()
-            report.rows_checked += table.num_rows
-            if table.num_rows != shard["rows"]:
-                problem(f"{shard['path']}: {table.num_rows} rows, manifest says {shard['rows']}")
-            splits = set(table.column("split").to_pylist())
-            if splits != {shard["split"]}:
-                problem(f"{shard['path']}: rows of split(s) {sorted(splits)} in a {shard['split']} shard")
-            counts = seen_counts.setdefault(shard["split"], {})
-            counts.update(table_counts(table, shard["kind"], cfg["rotations"]))
-        for split, counts in seen_counts.items():
+            report.rows_checked += rows
+            seen.setdefault(id(entry), {}).setdefault(shard["split"], {}).update(counts)
+    for entry in manifest["episodes"]:
+        for split, counts in seen.get(id(entry), {}).items():
             stated = entry["counts"].get(split, {})
             for key, value in counts.items():
                 if stated.get(key) != value:
-                    problem(
+                    report.problems.append(
                         f"episode {entry['name']} ({split}): {key} is {value} in the shards, "
                         f"{stated.get(key)} in the manifest"
                     )
-    recount = totals(manifest["episodes"])
-    if any(recount[k] != manifest.get(k) for k in ("counts", "class_balance", "provenance")):
-        problem("manifest totals do not add up from its episode entries")
-    for entry in manifest["episodes"]:
-        rule = configs.get(entry.get("build_config_digest"), cfg).get("split_by")
-        if rule == "episode" and len({s["split"] for s in entry["shards"]}) > 1:
-            problem(f"episode {entry['name']} has shards in both splits")
-    on_disk = {str(p.relative_to(root)) for p in root.glob("*/*/*.parquet")}
+    listed = {s["path"] for s in manifest["shards"]}
+    on_disk = {p.relative_to(root).as_posix() for p in root.glob("*/*/*.parquet")}
     for stray in sorted(on_disk - listed):
-        problem(f"{stray}: shard on disk that the manifest does not list")
+        report.problems.append(f"{stray}: shard on disk that the manifest does not list")
     return report
+
+
+def _check_shard(
+    root: Path, shard: dict[str, Any], digest: str, rotations: int
+) -> tuple[list[str], dict[str, int] | None, int]:
+    """(problems, counts, rows) of one shard; counts is None when it could not be read as one."""
+    rel, problems = shard["path"], []
+    path = root / rel
+    if not path.is_file():
+        return [f"{rel}: missing"], None, 0
+    if sha256_file(path) != shard["sha256"]:
+        return [f"{rel}: sha256 differs from the manifest (file changed or damaged)"], None, 0
+    try:
+        pf = pq.ParquetFile(path)
+        meta = json.loads((pf.schema_arrow.metadata or {}).get(PARQUET_META_KEY, b"{}"))
+        version = check_version(meta.get("version") if isinstance(meta, dict) else None, rel)
+    except DatasetError as exc:
+        return [str(exc)], None, 0
+    except Exception as exc:  # pyarrow raises several types for damaged files
+        return [f"{rel}: not readable as Parquet ({str(exc)[:200]})"], None, 0
+    if meta.get("kind") != shard["kind"] or meta.get("build_config_digest") != digest:
+        problems.append(f"{rel}: Parquet metadata kind/config digest do not match the manifest")
+    expected = SCHEMAS[shard["kind"]]
+    schema = pf.schema_arrow.remove_metadata()
+    # A newer minor may add columns: those this toolkit knows must still be as it knows them.
+    known = (
+        pa.schema([schema.field(n) for n in expected.names if n in schema.names]) if version > CURRENT else schema
+    )
+    if not known.equals(expected):
+        return [*problems, f"{rel}: schema differs from the {shard['kind']} schema of this format"], None, 0
+    if pf.metadata.num_rows != shard["rows"]:
+        return [*problems, f"{rel}: {pf.metadata.num_rows} rows, manifest says {shard['rows']}"], None, 0
+    try:
+        # The columns that are counted; the image columns are checked by the shard's hash.
+        table = pf.read(columns=list(COUNTED[shard["kind"]]))
+    except Exception as exc:  # a column chunk that does not decode
+        return [*problems, f"{rel}: not readable as Parquet ({str(exc)[:200]})"], None, 0
+    splits = set(table.column("split").to_pylist())
+    if splits - {shard["split"]}:
+        problems.append(f"{rel}: rows of split(s) {sorted(splits)} in a {shard['split']} shard")
+    return problems, table_counts(table, shard["kind"], rotations), table.num_rows

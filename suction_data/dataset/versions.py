@@ -99,8 +99,9 @@ def steps_from(version: tuple[int, int]) -> list[Step]:
 def stored_version(manifest: Manifest, what: str) -> tuple[int, int]:
     """The version a manifest was written in, whatever it is; anything but a suction dataset
     manifest with a ``MAJOR.MINOR`` version is refused."""
-    fmt = manifest.get("format") or {}
-    if fmt.get("name") != DATASET_FORMAT_NAME:
+    fmt = manifest.get("format")
+    if not isinstance(fmt, dict) or fmt.get("name") != DATASET_FORMAT_NAME:
+        fmt = fmt if isinstance(fmt, dict) else {}
         raise DatasetError(f"{what} names format {fmt.get('name')!r}, not {DATASET_FORMAT_NAME!r}")
     return parse_version(fmt.get("version"), what)
 

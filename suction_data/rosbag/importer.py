@@ -41,6 +41,7 @@ from suction_data.episode.records import (
 )
 from suction_data.episode.writer import EpisodeWriter
 from suction_data.geometry import PixelBox
+from suction_data.paths import is_within
 from suction_data.rosbag import messages as ros
 from suction_data.rosbag.config import RosbagConfig
 from suction_data.rosbag.messages import RosbagImportError
@@ -78,6 +79,9 @@ def bag_files(bag: str | os.PathLike[str]) -> list[Path]:
                 f"or convert it with `ros2 bag convert` to MCAP"
             )
         raise RosbagImportError(f"{path} holds no .mcap files")
+
+    if outside := [f.name for f in files if not is_within(f, path)]:
+        raise RosbagImportError(f"{path}: {outside[0]} is a symlink out of the bag folder")
 
     def split_number(p: Path) -> tuple[int, str]:
         # rosbag2 names the splits <name>_0.mcap, <name>_1.mcap, ...; _10 comes after _9.
