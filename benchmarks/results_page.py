@@ -1,12 +1,15 @@
-"""Write ``docs/results.md`` from the result files of finished ``suction learn`` runs.
+"""Write ``docs/results.md`` from the result files of finished ``suction learn`` runs and
+``suction benchmark`` folders.
 
     .venv/bin/python benchmarks/results_page.py --add NAME RUN_FOLDER [--command "suction learn ..."]
+    .venv/bin/python benchmarks/results_page.py --add-benchmark NAME OUT [--command "suction benchmark ..."]
     .venv/bin/python benchmarks/results_page.py            # render docs/results.md again
 
-``--add`` copies the run's ``summary.json`` into ``docs/results/NAME.json`` with the command,
-commit, CPU and date it was run under; the page is then made from every such file, so what it
-shows is what the runs wrote and it cannot drift from them. Every row of every run's final test is
-shown, the baselines that beat the method included.
+``--add`` copies the run's ``summary.json`` into ``docs/results/NAME.json``, ``--add-benchmark``
+a benchmark's summary into ``docs/results/benchmark-NAME.json`` (and its figure into
+``docs/figures/``), each with the command, commit, CPU and date it was run under; the page is
+then made from every such file, so what it shows is what the runs wrote and it cannot drift from
+them. Every row is shown, the baselines that beat the method included.
 """
 
 from __future__ import annotations
@@ -23,11 +26,13 @@ sys.path.insert(0, str(ROOT))
 
 from machine import cpu_model  # noqa: E402
 
+from suction_loop.benchmark import read_benchmark, summary_tables  # noqa: E402
 from suction_loop.evaluate import PolicyResult, results_markdown  # noqa: E402
 from suction_loop.files import SUMMARY, read_json  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results"
 PAGE = ROOT / "docs" / "results.md"
+FIGURES = ROOT / "docs" / "figures"
 
 
 def commit() -> str:
@@ -45,6 +50,32 @@ def add(name: str, run: Path, command: str) -> Path:
     return out
 
 
+def add_benchmark(name: str, out: Path, command: str) -> Path:
+    bench = read_benchmark(out)
+    doc = {"name": name, "command": command, "commit": commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
+           "benchmark": {k: bench[k] for k in ("suite", "split", "runs", "summary")}}  # fmt: skip
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"benchmark-{name}.json"
+    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    FIGURES.mkdir(parents=True, exist_ok=True)
+    (FIGURES / f"benchmark-{name}.png").write_bytes((out / "success.png").read_bytes())
+    return path
+
+
+def render_benchmark(doc: dict) -> list[str]:
+    b = doc["benchmark"]
+    return [
+        f"## Sealed benchmark: {doc['name']}",
+        "",
+        f"Command: `{doc['command']}`; commit `{doc['commit']}`, {doc['cpu']}, {doc['date']}.",
+        "",
+        *summary_tables(b, level=3),
+        "",
+        f"![success by row](figures/benchmark-{doc['name']}.png)",
+        "",
+    ]
+
+
 def render() -> str:
     lines = [
         "# Results",
@@ -53,14 +84,17 @@ def render() -> str:
         "`summary.json`, with the command, commit and CPU it ran on); do not edit by hand. Every row of",
         "each run's final test is here, the baselines that match or beat the method included.",
         "",
-        "These final tests replay the run's own fixed test scenes (seed 10,000), on which the detector's",
-        "defaults were chosen: they are not yet a sealed test on unseen scenes.",
+        "The sealed benchmark's sections come first: its test scenes are played by nothing else, and",
+        "no default was chosen on them ([benchmark.md](benchmark.md)). A run's own final tests replay",
+        "its fixed development scenes (seed 10,000), on which the detector's defaults were chosen.",
         "",
     ]
     docs = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("*.json"))]
     if not docs:
         lines.append("No run has been added yet (`--add NAME RUN`).")
-    for doc in docs:
+    for doc in (d for d in docs if "benchmark" in d):
+        lines += render_benchmark(doc)
+    for doc in (d for d in docs if "summary" in d):
         s = doc["summary"]
         rounds = s["rounds"]
         lines += [
@@ -84,10 +118,13 @@ def render() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--add", nargs=2, metavar=("NAME", "RUN"))
-    parser.add_argument("--command", default="", help="The command that made the run.")
+    parser.add_argument("--add-benchmark", nargs=2, metavar=("NAME", "OUT"))
+    parser.add_argument("--command", default="", help="The command that made the run or benchmark.")
     args = parser.parse_args()
     if args.add:
         print(add(args.add[0], Path(args.add[1]), args.command))
+    if args.add_benchmark:
+        print(add_benchmark(args.add_benchmark[0], Path(args.add_benchmark[1]), args.command))
     PAGE.write_text(render())
     print(PAGE)
 

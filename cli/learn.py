@@ -11,7 +11,7 @@ import typer
 from rich.progress import TextColumn
 
 from cli.console import TimeLeftColumn, err, out, progress
-from cli.settings import ConfigOpt, SetOpt
+from cli.settings import CameraOpt, ConfigOpt, SetOpt
 
 PresetOpt = Annotated[str | None, typer.Option("--preset", help="paper, cpu, demo or smoke (default cpu).")]
 
@@ -25,6 +25,7 @@ def learn(
     sets: SetOpt = None,
     seed: Annotated[int | None, typer.Option(help="Seed of the whole run, 0-999 (loop.seed).")] = None,
     budget: Annotated[int | None, typer.Option(help="Training picks in all (loop.budget).")] = None,
+    camera: CameraOpt = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report.
     Every setting is a --set key (docs/config.md); a run's learn.toml reproduces it with --config."""
@@ -32,6 +33,7 @@ def learn(
     from suction_loop.settings_file import learn_config
 
     everyday = [f"loop.{k}={v}" for k, v in (("seed", seed), ("budget", budget)) if v is not None]
+    everyday += [f"collect.camera={camera}"] if camera else []
     config = learn_config(preset_name, config_file, [*everyday, *(sets or [])])
     with progress(TextColumn("{task.fields[info]}"), TimeLeftColumn()) as bar:
         task = bar.add_task("starting", total=config.loop.budget, info="", left_s=None)
@@ -88,19 +90,44 @@ def evaluate(
     out_dir: Annotated[Path, typer.Option("--out", help="Where episodes and results go.")] = Path(
         "runs/evaluate"
     ),
+    camera: CameraOpt = None,
     config_file: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour.
-    The detector's settings are --set detector.KEY and runtime.KEY (docs/config.md)."""
-    from suction_loop.evaluate import evaluate_policies
+    The detector's settings are --set detector.KEY and runtime.KEY (docs/config.md). Exits 1 when
+    a policy made no pick at all."""
+    from suction_loop.evaluate import NoPicksError, evaluate_policies
     from suction_loop.settings_file import detector_settings
 
-    settings = detector_settings(config_file, [*(sets or []), *([f"collect.objects={objects}"] if objects else [])])
-    evaluate_policies(models or [], policy or ["two-step"], objects=settings.collect.objects, picks=picks,
-                      seeds=seeds or [0], out=out_dir, settings=settings,
-                      announce=lambda line: err.print(line, markup=False))  # fmt: skip
+    given = [f"collect.{k}={v}" for k, v in (("objects", objects), ("camera", camera)) if v]
+    settings = detector_settings(config_file, [*(sets or []), *given])
+    try:
+        evaluate_policies(models or [], policy or ["two-step"], objects=settings.collect.objects, picks=picks,
+                          seeds=seeds or [0], out=out_dir, settings=settings,
+                          announce=lambda line: err.print(line, markup=False))  # fmt: skip
+    except NoPicksError:
+        out.print((out_dir / "results.md").read_text(), markup=False)
+        raise
     out.print((out_dir / "results.md").read_text(), markup=False)
+
+
+def benchmark(
+    runs: Annotated[list[Path], typer.Argument(help="suction learn run folders (one per training seed).", exists=True, file_okay=False)],
+    suite_name: Annotated[str, typer.Option("--suite", help="smoke, demo or standard (docs/benchmark.md).")] = "demo",
+    split: Annotated[str, typer.Option(help="test (reported figures only) or dev (for choosing anything).")] = "test",
+    out_dir: Annotated[Path, typer.Option("--out", help="Where episodes and results go; rerun to resume.")] = Path(
+        "runs/benchmark"
+    ),
+) -> None:
+    """The sealed benchmark: every row of the suite on each run's own scenes, seen, unseen and
+    untuned objects, clean and noisy depth; writes benchmark.json, benchmark.md and success.png."""
+    from suction_loop.benchmark import play
+
+    doc = play(runs, suite_name, split, out_dir, announce=lambda line: err.print(line, markup=False))
+    out.print((out_dir / "benchmark.md").read_text(), markup=False)
+    if empty := [f"{x['row']} on {x['objects']}, {x['camera']}" for x in doc["summary"] if x["picks"] == 0]:
+        err.print(f"warning: no pick made by {'; '.join(empty)}", markup=False)
 
 
 def detect(

@@ -34,6 +34,7 @@ app.add_typer(train.app, name="train")
 app.command("learn")(learn.learn)
 app.command("report")(learn.report)
 app.command("evaluate")(learn.evaluate)
+app.command("benchmark")(learn.benchmark)
 app.command("detect")(learn.detect)
 
 
@@ -58,7 +59,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
 
 #: Commands that continue where they stopped: rerun as they were (``again``), or with
 #: ``--resume`` added (``switch``). Everything they finished is kept.
-_RESUMES = {"learn": "again", "train": "again", "build-dataset": "again", "evaluate": "again",
+_RESUMES = {"learn": "again", "train": "again", "build-dataset": "again", "evaluate": "again", "benchmark": "again",
             "collect": "switch", "replay": "switch"}  # fmt: skip
 
 

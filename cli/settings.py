@@ -24,3 +24,11 @@ SetOpt = Annotated[
         "docs/config.md lists every key.",
     ),
 ]
+CameraOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--camera",
+        help="Camera preset of the scenes (collect.camera): d435-overhead (perfect depth, the default) or "
+        "d435-overhead-noisy (D435-like depth noise and edge holes).",
+    ),
+]

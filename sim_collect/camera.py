@@ -144,6 +144,11 @@ def d435_overhead_noisy() -> CameraPreset:
     return replace(d435_overhead(), name="d435-overhead-noisy", depth_noise=DepthNoise())
 
 
+#: The camera of every collection and test unless one is named: perfect depth.
+DEFAULT_CAMERA = "d435-overhead"
+#: The same camera with the D435-like depth noise and edge holes (``noise.py``).
+NOISY_CAMERA = "d435-overhead-noisy"
+
 CAMERA_PRESETS: dict[str, Callable[[], CameraPreset]] = {
     "d435-overhead": d435_overhead,
     "d435-overhead-noisy": d435_overhead_noisy,

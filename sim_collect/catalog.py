@@ -142,6 +142,39 @@ def primitives_unseen_catalog() -> Catalog:
     ), attribution="procedural primitives made by pybullet; no licence needed")  # fmt: skip
 
 
+#: The warehouse goods' generator seed: part of the catalog's identity, never changed.
+_WAREHOUSE_SEED = 20261222
+
+
+def warehouse_catalog() -> Catalog:
+    """Twelve procedural warehouse goods, drawn once from a fixed seed: parcels, padded mailers,
+    bottles, tins and tubes with sizes and densities of their own. No default of the toolkit was
+    chosen on them: they are the sealed benchmark's untuned object set."""
+    rng = np.random.default_rng(_WAREHOUSE_SEED)
+
+    def u(lo: float, hi: float) -> float:
+        return round(float(rng.uniform(lo, hi)), 3)
+
+    kinds = []
+    for i in range(4):  # parcels: corrugated boxes, 150-300 kg/m^3 with their contents
+        size = (u(0.07, 0.18), u(0.05, 0.12), u(0.03, 0.10))
+        kinds.append(_prim(f"parcel_{i}", "box", size, round(size[0] * size[1] * size[2] * u(150, 300), 3),
+                           (u(0.55, 0.75), u(0.40, 0.55), u(0.20, 0.35))))  # fmt: skip
+    for i in range(3):  # padded mailers: wide, thin and light
+        size = (u(0.14, 0.20), u(0.10, 0.14), u(0.012, 0.03))
+        kinds.append(_prim(f"mailer_{i}", "box", size, u(0.04, 0.15), (u(0.85, 1.0), u(0.85, 1.0), u(0.7, 0.9))))
+    for i in range(2):  # bottles standing, and tins
+        radius, height = u(0.025, 0.04), u(0.06, 0.16)
+        kinds.append(_prim(f"bottle_{i}", "cylinder", (radius, height), round(3.1416 * radius**2 * height * u(400, 800), 3),
+                           (u(0.1, 0.9), u(0.1, 0.9), u(0.1, 0.9))))  # fmt: skip
+    for i in range(2):  # tubes: long and thin, rolling
+        radius, height = u(0.015, 0.025), u(0.10, 0.16)
+        kinds.append(_prim(f"tube_{i}", "cylinder", (radius, height), round(3.1416 * radius**2 * height * u(300, 600), 3),
+                           (u(0.2, 0.9), u(0.2, 0.9), u(0.2, 0.9))))  # fmt: skip
+    kinds.append(_prim("tin_0", "cylinder", (u(0.045, 0.06), u(0.03, 0.05)), u(0.2, 0.4), (0.7, 0.7, 0.72)))
+    return Catalog("warehouse", tuple(kinds), attribution="procedural warehouse goods made by pybullet; no licence needed")
+
+
 # -- YCB ------------------------------------------------------------------------------------
 
 YCB_ATTRIBUTION = (
@@ -324,11 +357,12 @@ def _check_urdf(path: Path, scale: float) -> None:
         raise CatalogError(f"URDF {path} is {extent:.4g} m across at scale {scale:g}; check its units")
 
 
-CATALOGS = ("seen", "unseen", "primitives", "primitives-unseen")
+CATALOGS = ("seen", "unseen", "primitives", "primitives-unseen", "warehouse")
 
 
 def load_catalog(spec: str | os.PathLike[str], *, cache_dir: Path | None = None) -> Catalog:
-    """A catalog by name (``seen``, ``unseen``, ``primitives``, ``primitives-unseen``) or folder."""
+    """A catalog by name (``seen``, ``unseen``, ``primitives``, ``primitives-unseen``,
+    ``warehouse``) or folder."""
     text = str(spec)
     if text == "seen":
         return ycb_catalog(YCB_SEEN, "seen", cache_dir=cache_dir)
@@ -338,6 +372,8 @@ def load_catalog(spec: str | os.PathLike[str], *, cache_dir: Path | None = None)
         return primitives_catalog()
     if text == "primitives-unseen":
         return primitives_unseen_catalog()
+    if text == "warehouse":
+        return warehouse_catalog()
     check_catalog_name(text)
     return folder_catalog(Path(text).expanduser(), cache_dir=cache_dir)
 

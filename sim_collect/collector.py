@@ -39,7 +39,7 @@ from typing import cast
 import numpy as np
 
 from sim_collect import seal
-from sim_collect.camera import CameraPreset, RenderedFrame, camera_preset, observe
+from sim_collect.camera import DEFAULT_CAMERA, CameraPreset, RenderedFrame, camera_preset, observe
 from sim_collect.catalog import Catalog, catalog_fingerprint, load_catalog
 from sim_collect.cup import CupConfig, PickResult, attempt_pick
 from sim_collect.errors import SimulationError
@@ -98,7 +98,7 @@ class CollectConfig:
     seed: int = 0
     workers: int = 1
     policy: str = "random"
-    camera: str = "d435-overhead"
+    camera: str = DEFAULT_CAMERA
     rearrange_every: int = 50
     scene: SceneConfig = field(default_factory=SceneConfig)
     cup: CupConfig = field(default_factory=CupConfig)

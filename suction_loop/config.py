@@ -16,6 +16,7 @@ from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
+from sim_collect.camera import CAMERA_PRESETS, DEFAULT_CAMERA
 from sim_collect.seal import SURFACES as SEAL_SURFACES
 from suction_data.dataset.fre import FRE_LABELS
 from suction_data.documents import Chain, Document, parse_version
@@ -99,6 +100,9 @@ class CollectSettings:
     #: What the simulated cup's lip is probed on (``SealParams.surface``): "visual", the objects as
     #: the camera renders them, or "collision", their collision shapes.
     seal_surface: str = "visual"
+    #: The camera preset of every collection and test (``sim_collect.camera``): perfect depth,
+    #: or "d435-overhead-noisy", the D435-like noise and edge holes.
+    camera: str = DEFAULT_CAMERA
     #: Picks per bin arrangement.
     rearrange_every: int = 50
     #: The simulated clock's start, fixed so that episodes are reproducible byte for byte.
@@ -108,6 +112,7 @@ class CollectSettings:
         _check("collect", {
             "explore_anywhere": (0 <= self.explore_anywhere <= 1, self.explore_anywhere),
             "seal_surface": (self.seal_surface in SEAL_SURFACES, self.seal_surface),
+            "camera": (self.camera in CAMERA_PRESETS, self.camera),
             "rearrange_every": (self.rearrange_every >= 1, self.rearrange_every),
         })  # fmt: skip
 

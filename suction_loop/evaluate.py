@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from sim_collect import CollectConfig, CupConfig, SealParams, collect
+from sim_collect.camera import DEFAULT_CAMERA
 from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
@@ -27,6 +28,7 @@ from suction_data.episode.records import Frame, PickAction
 from suction_data.geometry import PixelBox
 from suction_loop.config import POLICY_NAMES
 from suction_loop.files import DECISIONS, RESULTS, read_json, write_json
+from suction_loop.seeds import dev_seed
 from suction_loop.settings_file import DetectorSettings
 from suction_train.checkpoint import model_runs
 from suction_train.detector import TwoStepDetector
@@ -34,8 +36,6 @@ from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.selection import CENTRING
 
-#: Seeds of test scenes live far from training seeds, so no test scene is ever trained on.
-TEST_SEED_OFFSET = 1_000_000
 #: A fixed clock for evaluation episodes, so that the same seed gives the same files.
 EVAL_CREATED = "2026-01-01T00:00:00+00:00"
 
@@ -110,6 +110,10 @@ class PolicyResult:
     failed_objects: dict[str, int] | None = None
     #: The scenes' seed (``suction evaluate --seeds``); None where the result predates this field.
     seed: int | None = None
+    #: The camera preset that saw the scenes; None where the result predates this field.
+    camera: str | None = None
+    #: [held, picks] per arrangement, in order; empty where the result predates this field.
+    scenes: list[list[int]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -195,7 +199,11 @@ def policy_identity(policy: Policy, name: str) -> str:
     rules = getattr(inner, "rules", None)
     if rules is not None and rules.max_slope_deg != 60.0:
         # 60 degrees was the rule before it was recorded, so such folders keep matching.
-        parts.append(f"max_slope={rules.max_slope_deg:g}")
+        parts.append("max_slope=none" if rules.max_slope_deg is None else f"max_slope={rules.max_slope_deg:g}")
+    if rules is not None and rules.floor_z is None:
+        parts.append("floor=none")
+    if getattr(inner, "identity_note", None):
+        parts.append(inner.identity_note)
     if rules is not None and rules.max_planarity_mm is not None:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
     if rules is not None and rules.max_ring_gap_mm is not None:
@@ -210,18 +218,31 @@ def policy_identity(policy: Policy, name: str) -> str:
 
 
 def evaluate_policy(
-    policy: Policy, name: str, *, objects: str, picks: int, seed: int, out: Path, cup: CupConfig | None = None
+    policy: Policy,
+    name: str,
+    *,
+    objects: str,
+    picks: int,
+    seed: int,
+    out: Path,
+    cup: CupConfig | None = None,
+    camera: str = DEFAULT_CAMERA,
+    scenes: int | None = None,
+    rearrange_every: int = 50,
 ) -> PolicyResult:
-    """Run ``picks`` test picks with ``policy`` in the scenes of ``seed`` (offset away from
-    training seeds) with the simulated ``cup`` (the default cup when None); the episodes go to
-    ``out``. Rerunning continues a cut evaluation."""
+    """Run ``picks`` test picks with ``policy`` in the development scenes of ``seed``
+    (``seeds.dev_seed``; ``scenes``: another collection seed, as the sealed benchmark's) with the
+    simulated ``cup`` (the default cup when None), seen by ``camera``; the episodes go to
+    ``out``, a new arrangement every ``rearrange_every`` picks (or when the bin is empty).
+    Rerunning continues a cut evaluation."""
     resume = (out / "collection.json").exists()
     timed = _Timed(policy, out / "decisions.json", resume)
     # The policy's identity is part of what a resumed evaluation must match, so that episodes of
     # one model are never counted as another's.
-    config = CollectConfig(out=out, picks=picks, objects=objects, seed=TEST_SEED_OFFSET + seed,
+    config = CollectConfig(out=out, picks=picks, objects=objects, seed=dev_seed(seed) if scenes is None else scenes,
                            policy=policy_identity(policy, name), created=EVAL_CREATED,
-                           cup=cup or CupConfig(), resume=resume)  # fmt: skip
+                           cup=cup or CupConfig(), camera=camera, rearrange_every=rearrange_every,
+                           resume=resume)  # fmt: skip
     collect(config, policy=timed)
     successes, attempts, omitted, with_region, sim_seconds = 0, 0, 0, 0, 0.0
     guesses, guess_successes = 0, 0
@@ -271,7 +292,15 @@ def evaluate_policy(
         arrangements=len(paths),
         failed_objects=dict(failed.most_common()),
         seed=seed,
+        camera=camera,
+        scenes=[_scene_counts(p) for p in paths],
     )
+
+
+def _scene_counts(path: Path) -> list[int]:
+    """[held, picks] of one arrangement: the unit a clustered interval resamples."""
+    attempts = read_episode(path).attempts
+    return [sum(a.vacuum.held for a in attempts), len(attempts)]
 
 
 def _names(results: list[PolicyResult]) -> list[str]:
@@ -337,11 +366,13 @@ def table_ii(results: list[PolicyResult]) -> str:
     return "\n".join(lines)
 
 
-def episodes_folder(out: Path, policy: str, objects: str, seed: int) -> Path:
+def episodes_folder(out: Path, policy: str, objects: str, seed: int, camera: str = DEFAULT_CAMERA) -> Path:
     """One evaluation's episodes folder inside ``out``. A catalog folder is named by its last part
     and a digest of its full path: its path would nest the folder, and two folders of one name
     must not share episodes. An evaluation begun before this naming (``POLICY-OBJECTS-SEED`` with
-    the catalog as given) continues in its folder."""
+    the catalog as given) continues in its folder. Another camera than the default adds its name."""
+    if camera != DEFAULT_CAMERA:
+        return episodes_folder(out, f"{policy}-{camera}", objects, seed)
     if objects in CATALOGS:
         return out / f"{policy}-{objects}-{seed}"
     legacy = out / f"{policy}-{objects}-{seed}"
@@ -399,13 +430,24 @@ def evaluate_policies(
                                       runtime=settings.runtime, cup_diameter_mm=cup.diameter_mm)  # fmt: skip
             if announce:
                 announce(f"evaluating {name} on {objects}, seed {seed}")
-            out_dir = episodes_folder(out, name, objects, seed)
-            results.append(evaluate_policy(policy, name, objects=objects, picks=picks, seed=seed, out=out_dir, cup=cup))
+            out_dir = episodes_folder(out, name, objects, seed, settings.collect.camera)
+            results.append(evaluate_policy(policy, name, objects=objects, picks=picks, seed=seed, out=out_dir,
+                                           cup=cup, camera=settings.collect.camera))  # fmt: skip
     if not results:
         raise TrainError("nothing to evaluate")
+    made = results
     results = with_saved_results(results, out)
     write_results(results, out, f"Evaluation on {', '.join(sorted({r.objects for r in results}))}")
+    if empty := [f"{r.policy} (seed {r.seed})" for r in made if r.picks == 0]:
+        raise NoPicksError(
+            f"{', '.join(empty)} made no pick of the {picks} asked: the policy declined every scene "
+            f"(a detector whose rules rule out every point reports each bin empty); see {out / 'results.md'}"
+        )
     return results
+
+
+class NoPicksError(TrainError):
+    """An evaluation ran but a policy made no pick at all: it has no success rate to report."""
 
 
 def write_results(results: list[PolicyResult], out: Path, title: str = "Evaluation") -> None:

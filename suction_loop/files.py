@@ -1,5 +1,6 @@
 """The loop's JSON files (a run's ``state.json`` and ``summary.json``, an evaluation's
-``results.json`` and each episodes folder's ``decisions.json``): each names its format and version, and is replaced atomically."""
+``results.json``, each episodes folder's ``decisions.json``, and ``suction benchmark``'s
+``benchmark.json``): each names its format and version, and is replaced atomically."""
 
 from __future__ import annotations
 
@@ -13,11 +14,12 @@ from suction_data.errors import ConfigError
 from suction_train.errors import TrainError
 
 #: ``MAJOR.MINOR`` as in ``docs/versioning.md``: a minor adds keys, a major changes what one means.
-LOOP_FILES_VERSION = "1.3"
-#: Minors 1.1-1.3 only added keys, so no step is needed to read 1.0 on; a newer major is refused.
+LOOP_FILES_VERSION = "1.4"
+#: Minors 1.1-1.4 only added keys (1.4: results' ``camera`` and ``scenes``; the benchmark's file), so no step is needed to read 1.0 on; a newer major is refused.
 LOOP_FILES = Chain("loop file", parse_version(LOOP_FILES_VERSION, "LOOP_FILES_VERSION"))
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
 DECISIONS = "suction-evaluation-decisions"
+BENCHMARK = "suction-benchmark"
 
 
 def write_json(path: Path, kind: str, body: dict[str, Any]) -> None:
@@ -45,4 +47,4 @@ def read_json(path: Path, kind: str) -> dict[str, Any]:
         raise TrainError(str(exc)) from None
 
 
-__all__ = ["DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]
+__all__ = ["BENCHMARK", "DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]

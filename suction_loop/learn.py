@@ -268,7 +268,8 @@ def _round(
         folder = rd / "collect"
         cfg = CollectConfig(out=folder, picks=picks, objects=collect_cfg.objects, seed=config.loop.seed * 1000 + r,
                             rearrange_every=collect_cfg.rearrange_every, created=collect_cfg.created,
-                            cup=loop_cup(config), resume=(folder / "collection.json").exists())  # fmt: skip
+                            cup=loop_cup(config), camera=collect_cfg.camera,
+                            resume=(folder / "collection.json").exists())  # fmt: skip
 
         def tick(pr: Any) -> None:
             if progress:
@@ -316,7 +317,7 @@ def _round(
     def do_test() -> dict[str, Any]:
         result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=collect_cfg.objects,
                                  picks=config.loop.test_picks, seed=r, out=rd / "test",
-                                 cup=loop_cup(config))  # fmt: skip
+                                 cup=loop_cup(config), camera=collect_cfg.camera)  # fmt: skip
         return result.to_json()
 
     test = _stage(state, f"r{r:02d}.test", do_test, progress)
@@ -382,7 +383,8 @@ def _final(
             policy = make_eval_policy(name, last / "sgpa", last / "fre", config.detector,
                                       cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
             return evaluate_policy(policy, name, objects=objects, picks=config.loop.final_picks, seed=FINAL_SEED,
-                                   out=run / "final" / side / name, cup=loop_cup(config)).to_json()  # fmt: skip
+                                   out=run / "final" / side / name, cup=loop_cup(config),
+                                   camera=config.collect.camera).to_json()  # fmt: skip
 
         results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
     write_results([PolicyResult.from_json(r) for r in results], run / "final", "Final test")

@@ -554,4 +554,18 @@ def full_coverage_points(roi: PixelBox) -> tuple[np.ndarray, tuple[int, int]]:
     return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
 
 
-__all__ = ["EXCLUDE_RADIUS_PX", "MODES", "Detection", "TwoStepDetector", "full_coverage_points"]
+class RulesOnlyDetector(TwoStepDetector):
+    """The geometric rules alone: SGPA-Net's score replaced by a constant, so that every point
+    the rules allow is equally good and the selection (kernel, surface centre) chooses among
+    them. The sealed benchmark's ``rules-only`` row: what the hand-written rules do without the
+    networks."""
+
+    #: What a test of it records beside the detector's settings (its episodes are not SGPA-Net's).
+    identity_note = "constant-score"
+
+    def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
+        del rgb, depth_m
+        return np.ones(len(points), np.float32)
+
+
+__all__ = ["EXCLUDE_RADIUS_PX", "MODES", "Detection", "RulesOnlyDetector", "TwoStepDetector", "full_coverage_points"]

@@ -216,7 +216,7 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
-    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.3"
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.4"
     assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
@@ -812,3 +812,63 @@ def test_cli_detect_passes_its_settings(
     assert (config.selection, config.top_regions, config.max_covered_edge, config.region_fallback) == ("kernel", 3, None, False)
     assert (rules.max_slope_deg, rules.max_planarity_mm, rules.max_obstacle_mm, rules.max_ring_gap_mm) == (35.0, None, None, None)
     assert not rules.ring_pits and runtime.precision == "fp32"
+
+
+# ---- the sealed benchmark -----------------------------------------------------------------------
+
+
+def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
+    tmp_path: Path, smoke_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cli.main import main
+    from suction_loop.benchmark import SUITES, read_benchmark
+    from suction_loop.seeds import suite_seed
+
+    out = tmp_path / "bench"
+    argv = ["benchmark", str(smoke_run), "--suite", "smoke", "--split", "dev", "--out", str(out)]
+    with pytest.raises(SystemExit) as done:
+        main(argv)
+    assert done.value.code == 0
+    doc = read_benchmark(out)
+    suite = SUITES["smoke"]
+    assert [x["row"] for x in doc["summary"]] == list(suite.rows)
+    assert all(x["picks"] == suite.picks for x in doc["summary"])
+    seeds = {json.loads(f.read_text())["config"]["seed"] for f in out.rglob("collection.json")}
+    assert seeds == {suite_seed("dev", 0)}  # every row of the run on the same scenes
+    assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v1, dev scenes")
+    assert (out / "success.png").stat().st_size > 1000
+    first = {f: f.stat().st_mtime_ns for f in out.rglob("*.mcap")}
+    with pytest.raises(SystemExit):
+        main(argv)  # resumes: nothing is played again
+    assert {f: f.stat().st_mtime_ns for f in out.rglob("*.mcap")} == first
+    assert read_benchmark(out)["summary"] == doc["summary"]
+    with pytest.raises(SystemExit) as refused:
+        main([*argv[:-4], "--split", "test", "--out", str(out)])
+    assert refused.value.code == 1 and "not smoke v1 (test)" in capsys.readouterr().err
+
+
+def test_a_clustered_interval_widens_when_picks_cluster() -> None:
+    from suction_loop.benchmark import clustered_interval
+
+    rng = np.random.default_rng(0)
+    spread = [[[1, 2]] * 20]  # 20 arrangements of 2 picks, half held in each
+    clustered = [[[2, 2]] * 10 + [[0, 2]] * 10]  # the same picks, all or nothing per arrangement
+    lo_s, hi_s = clustered_interval(spread, rng)
+    lo_c, hi_c = clustered_interval(clustered, rng)
+    assert lo_s == hi_s == 0.5 and lo_c < 0.35 and hi_c > 0.65
+
+
+def test_the_test_scenes_are_read_by_the_benchmark_alone() -> None:
+    import re
+
+    root = Path(__file__).resolve().parent.parent
+    sources = [p for d in ("suction_data", "suction_train", "sim_collect", "suction_loop", "cli", "benchmarks")
+               for p in (root / d).rglob("*.py")]  # fmt: skip
+    naming = {p.relative_to(root).as_posix() for p in sources if re.search(r"\bTEST\b(?!_)", p.read_text())}
+    assert naming == {"suction_loop/seeds.py"}
+    asking = {p.relative_to(root).as_posix() for p in sources if re.search(r"suite_seed\(", p.read_text())}
+    assert asking == {"suction_loop/seeds.py", "suction_loop/benchmark.py"}
+    from suction_loop.seeds import DEV, TEST, TRAIN, dev_seed, suite_seed
+
+    assert not set(TEST) & set(DEV) and not set(TEST) & set(TRAIN)
+    assert suite_seed("test", 999) in TEST and suite_seed("dev", 0) in DEV and dev_seed(999_999) in DEV

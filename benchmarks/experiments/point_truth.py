@@ -4,7 +4,7 @@ every point, not against a handful of picks.
     .venv/bin/python benchmarks/experiments/point_truth.py frames --out DIR [--frames 100] [--objects seen]
     .venv/bin/python benchmarks/experiments/point_truth.py score DIR --model NAME=SGPA_RUN [...] [--max-slope 40 --max-planarity 1.0]
 
-``frames`` plays test scenes (the final tests' seeds, ``TEST_SEED_OFFSET + FINAL_SEED``) and on
+``frames`` plays test scenes (the final tests' seeds, ``seeds.dev_seed(FINAL_SEED)``) and on
 each frame runs the simulator's seal and static wrench checks (``sim_collect.cup.static_check``,
 what a pick runs before its lift) at every point of the full-coverage grid: the two-step grid's
 spacing (100 / 17 px) over the whole bin, 1,728 points. The bin is emptied by picking, each
@@ -56,8 +56,9 @@ from suction_data.dataset.point_rules import PointRules
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
 from suction_data.geometry import GRID_SIZE, PixelBox, grid_points, region_candidates
 from suction_data.surface import pick_point
-from suction_loop.evaluate import TEST_SEED_OFFSET, wilson
+from suction_loop.evaluate import wilson
 from suction_loop.learn import FINAL_SEED
+from suction_loop.seeds import dev_seed
 from suction_train.detector import TwoStepDetector, full_coverage_points
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.selection import SELECTIONS
@@ -84,7 +85,7 @@ def _frame_truth(scene: BinScene, cell: SimCell, frame, points: np.ndarray) -> n
 
 def make_frames(out: Path, frames: int, objects: str, seed: int, picks_per_arrangement: int) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    config = CollectConfig(out=out, picks=frames, objects=objects, seed=TEST_SEED_OFFSET + FINAL_SEED + seed)
+    config = CollectConfig(out=out, picks=frames, objects=objects, seed=dev_seed(FINAL_SEED + seed))
     camera = camera_preset(config.camera)
     catalog = load_catalog(config.objects, cache_dir=config.cache_dir)
     client = connect()

@@ -1,0 +1,346 @@
+"""``suction benchmark``: the sealed benchmark. A named, versioned suite fixes the object sets,
+the cameras, the picks per row and the rows; its ``test`` split plays scenes that nothing else in
+the toolkit plays (``seeds.suite_seed``), its ``dev`` split scenes for choosing defaults.
+
+Every row of one run plays the same scenes: the scenes of a run's training seed, so that each
+seed of a method has test scenes of its own. The rows separate what learning adds from what the
+hand-written geometric rules add:
+
+- ``paper``: the paper's method as printed: FRE-Net's first region, the kernel E as printed, no
+  geometric rule;
+- ``learned``: the two networks without hand-written rules (two-step with region fallback,
+  kernel E; only the bin's known floor is ruled out);
+- ``default``: the run's own detector (today's defaults, unless the run set others);
+- ``rules-only``: the run's rules with SGPA-Net's score replaced by a constant, over the whole
+  bin: what the rules do without the networks;
+- ``full-coverage``, ``random-regions``, ``one-random-region``: SGPA-Net with the run's rules,
+  without FRE-Net's choice; ``heuristic`` and ``random``: no network.
+
+Success intervals resample the unit that makes picks alike: arrangements within a run, and runs
+(a bootstrap over runs, then over each run's arrangements).
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
+from sim_collect.policies import AvoidRepeats, Policy, make_policy
+from suction_data.dataset.point_rules import PointRules
+from suction_data.errors import ConfigError
+from suction_loop.config import LearnConfig, from_toml
+from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity
+from suction_loop.files import BENCHMARK, read_json, write_json
+from suction_loop.learn import last_trained_round, loop_cup
+from suction_loop.seeds import suite_seed
+from suction_train.detector import RulesOnlyDetector, TwoStepDetector
+from suction_train.detector_config import DetectorConfig
+from suction_train.errors import TrainError
+
+#: Bootstrap resamples of a success interval, and their seed (the intervals are reproducible).
+RESAMPLES = 4000
+INTERVAL_SEED = 0
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row: the policy that picks (``evaluate``'s name, which decides the detector's mode),
+    and how its detector config follows from the run's (None: no detector)."""
+
+    name: str
+    policy: str
+    detector: Callable[[DetectorConfig], DetectorConfig] | None = None
+    rules_only: bool = False
+    what: str = ""
+
+
+def _paper(_: DetectorConfig) -> DetectorConfig:
+    return DetectorConfig(rules=PointRules.off(), selection="kernel", kernel="printed",
+                          region_fallback=False, max_covered_edge=None)  # fmt: skip
+
+
+def _learned(_: DetectorConfig) -> DetectorConfig:
+    return DetectorConfig(rules=PointRules.off(floor_z=0.0), selection="kernel", max_covered_edge=None)
+
+
+def _own(config: DetectorConfig) -> DetectorConfig:
+    return config
+
+
+ROWS: dict[str, Row] = {r.name: r for r in (
+    Row("paper", "first-region", _paper, what="FRE-Net's first region, kernel E as printed, no geometric rule"),
+    Row("learned", "two-step", _learned, what="both networks, region fallback, kernel E; only the floor ruled out"),
+    Row("default", "two-step", _own, what="the run's own detector: networks and geometric rules"),
+    Row("rules-only", "full-coverage", _own, rules_only=True, what="the run's rules, SGPA-Net replaced by a constant"),
+    Row("full-coverage", "full-coverage", _own, what="SGPA-Net over the whole bin, with the rules"),
+    Row("random-regions", "random-region", _own, what="SGPA-Net in random regions in turn, with the rules"),
+    Row("one-random-region", "one-random-region", _own, what="SGPA-Net in one random region, with the rules"),
+    Row("heuristic", "heuristic", what="the highest flat patch, no network"),
+    Row("random", "random", what="a random object pixel"),
+)}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Suite:
+    """What a benchmark plays. Changing any of it is a new ``version``: results of two versions
+    are never compared or resumed into one folder."""
+
+    name: str
+    version: int
+    objects: tuple[str, ...]
+    cameras: tuple[str, ...]
+    #: Test picks per row, object set, camera and run.
+    picks: int
+    #: Picks per bin arrangement (the bin is also refilled when it is empty).
+    rearrange_every: int
+    rows: tuple[str, ...] = tuple(ROWS)
+
+    def __post_init__(self) -> None:
+        if unknown := set(self.rows) - set(ROWS):
+            raise ConfigError(f"suite {self.name}: unknown rows {', '.join(sorted(unknown))}")
+
+
+ALL_OBJECTS = ("seen", "unseen", "warehouse")
+SUITES: dict[str, Suite] = {s.name: s for s in (
+    Suite("smoke", 1, ("primitives",), (DEFAULT_CAMERA,), picks=4, rearrange_every=2,
+          rows=("default", "rules-only", "learned", "heuristic")),
+    Suite("demo", 1, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=20, rearrange_every=5),
+    Suite("standard", 1, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=150, rearrange_every=10),
+)}  # fmt: skip
+SPLITS = ("dev", "test")
+
+
+def suite(name: str) -> Suite:
+    try:
+        return SUITES[name]
+    except KeyError:
+        raise ConfigError(f"unknown benchmark suite {name!r}; known: {', '.join(SUITES)}") from None
+
+
+@dataclass(frozen=True)
+class TrainedRun:
+    """A ``suction learn`` run as the benchmark plays it: its last round's networks, its seed (which
+    picks its test scenes), its cup and the camera it was trained with."""
+
+    path: Path
+    config: LearnConfig
+    networks: Path
+
+    @classmethod
+    def load(cls, path: Path) -> TrainedRun:
+        toml = path / "learn.toml"
+        if not toml.is_file():
+            raise TrainError(f"{path} is not a suction learn run (no learn.toml)")
+        return cls(path, from_toml(toml), last_trained_round(path))
+
+    @property
+    def seed(self) -> int:
+        return self.config.loop.seed
+
+
+def row_policy(row: Row, run: TrainedRun) -> Policy:
+    if row.detector is None:
+        return make_policy(row.policy)
+    config = row.detector(run.config.detector)
+    if row.policy == "first-region":
+        config = replace(config, region_fallback=False)
+    uses_fre = row.policy in ("two-step", "first-region")
+    kind = RulesOnlyDetector if row.rules_only else TwoStepDetector
+    det = kind.from_runs(run.networks / "fre" if uses_fre else None, run.networks / "sgpa", config,
+                         mode="two-step" if uses_fre else row.policy,
+                         cup_diameter_mm=loop_cup(run.config).diameter_mm)  # fmt: skip
+    return AvoidRepeats(det)
+
+
+def play(
+    runs: list[Path],
+    suite_name: str,
+    split: str,
+    out: Path,
+    *,
+    announce: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Play the suite's rows for each run into ``out`` (rerun: it resumes), then write
+    ``benchmark.json``, ``benchmark.md`` and ``success.png``; returns the JSON document."""
+    if split not in SPLITS:
+        raise ConfigError(f"unknown split {split!r}; one of {', '.join(SPLITS)}")
+    s = suite(suite_name)
+    trained = [TrainedRun.load(Path(p)) for p in runs]
+    if not trained:
+        raise TrainError("give at least one suction learn run")
+    names = [t.path.name for t in trained]
+    if len(set(names)) < len(names):
+        raise TrainError(f"two runs share a folder name ({', '.join(names)}): their results would mix")
+    _check_suite(out, s, split)
+    results: list[dict[str, Any]] = []
+    for t in trained:
+        for camera in s.cameras:
+            for objects in s.objects:
+                for row_name in s.rows:
+                    row = ROWS[row_name]
+                    if announce:
+                        announce(f"{t.path.name}: {row_name} on {objects}, {camera}")
+                    policy = row_policy(row, t)
+                    folder = out / t.path.name / camera / objects / row_name
+                    r = evaluate_policy(policy, row.policy, objects=objects, picks=s.picks, seed=t.seed, out=folder,
+                                        cup=loop_cup(t.config), camera=camera, scenes=suite_seed(split, t.seed),
+                                        rearrange_every=s.rearrange_every)  # fmt: skip
+                    results.append({"run": t.path.name, "row": row_name, "trained_camera": t.config.collect.camera,
+                                    "identity": policy_identity(policy, row.policy), **r.to_json()})  # fmt: skip
+    doc = {
+        "suite": asdict(s),
+        "split": split,
+        "runs": [_run_record(t) for t in trained],
+        "results": results,
+        "summary": summarise(results),
+    }
+    write_json(out / "benchmark.json", BENCHMARK, doc)
+    (out / "benchmark.md").write_text(markdown(doc))
+    figure(doc, out / "success.png")
+    return doc
+
+
+def _run_record(t: TrainedRun) -> dict[str, Any]:
+    return {"name": t.path.name, "path": str(t.path), "seed": t.seed, "preset": t.config.loop.preset,
+            "trained_camera": t.config.collect.camera, "networks": str(t.networks)}  # fmt: skip
+
+
+def _check_suite(out: Path, s: Suite, split: str) -> None:
+    """A folder holds one suite version and one split: resuming into it with another would mix
+    scenes or picks that are not the same benchmark."""
+    path = out / "benchmark.json"
+    if not path.is_file():
+        return
+    old = read_json(path, BENCHMARK)
+    if (old["suite"]["name"], old["suite"]["version"], old["split"]) != (s.name, s.version, split):
+        raise TrainError(
+            f"{out} holds suite {old['suite']['name']} v{old['suite']['version']} ({old['split']}), "
+            f"not {s.name} v{s.version} ({split}); use another --out"
+        )
+
+
+def clustered_interval(groups: list[list[list[int]]], rng: np.random.Generator) -> tuple[float, float]:
+    """95 % interval of the pooled success rate, by a bootstrap over runs and, within each run
+    drawn, over its arrangements. ``groups``: per run, [held, picks] per arrangement."""
+    groups = [[s for s in g if s[1] > 0] for g in groups]
+    groups = [np.asarray(g, dtype=np.int64) for g in groups if g]
+    if not groups:
+        return (0.0, 1.0)
+    rates = np.empty(RESAMPLES)
+    for b in range(RESAMPLES):
+        held = picks = 0
+        for k in rng.integers(len(groups), size=len(groups)):
+            g = groups[k]
+            drawn = g[rng.integers(len(g), size=len(g))]
+            held += int(drawn[:, 0].sum())
+            picks += int(drawn[:, 1].sum())
+        rates[b] = held / picks
+    lo, hi = np.percentile(rates, [2.5, 97.5])
+    return (float(lo), float(hi))
+
+
+def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One line per camera, object set and row, pooled over the runs."""
+    rng = np.random.default_rng(INTERVAL_SEED)
+    keys = list(dict.fromkeys((r["camera"], r["objects"], r["row"]) for r in results))
+    out = []
+    for camera, objects, row in keys:
+        rs = [PolicyResult.from_json(r) for r in results if (r["camera"], r["objects"], r["row"]) == (camera, objects, row)]
+        picks = sum(r.picks for r in rs)
+        held = sum(r.successes for r in rs)
+        with_region = [r for r in rs if r.omission_rate is not None]
+        outcomes: Counter[str] = Counter()
+        for r in rs:
+            outcomes.update(r.outcomes)
+        decide = [r.decision_ms["decide"]["median"] for r in rs if r.decision_ms.get("decide")]
+        pph = [r.picks_per_hour for r in rs if r.picks_per_hour]
+        out.append({
+            "camera": camera, "objects": objects, "row": row, "runs": len(rs), "picks": picks, "successes": held,
+            "success_rate": held / picks if picks else None,
+            "ci95": clustered_interval([r.scenes for r in rs], rng) if picks else None,
+            "omission_rate": statistics.mean(r.omission_rate for r in with_region) if with_region else None,
+            "failures": {k: v for k, v in outcomes.most_common() if k != "held"},
+            "decision_ms_median": statistics.median(decide) if decide else None,
+            "picks_per_hour": statistics.mean(pph) if pph else None,
+        })  # fmt: skip
+    return out
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    s = doc["suite"]
+    lines = [f"# Benchmark: suite {s['name']} v{s['version']}, {doc['split']} scenes", "", *summary_tables(doc)]
+    return "\n".join([*lines, "", "![success by row](success.png)", ""])
+
+
+def summary_tables(doc: dict[str, Any], level: int = 2) -> list[str]:
+    """The benchmark's tables (one per camera) and its row legend, as Markdown lines."""
+    s, runs = doc["suite"], doc["runs"]
+    trained = sorted({r["trained_camera"] for r in runs})
+    lines = [
+        f"Suite {s['name']} v{s['version']}, {doc['split']} scenes. {len(runs)} run(s): "
+        + ", ".join(f"{r['name']} (preset {r['preset']}, seed {r['seed']})" for r in runs)
+        + f"; trained on {', '.join(trained)}. {s['picks']} picks per row, object set, camera and run, "
+        f"a new arrangement every {s['rearrange_every']} picks. 95 % intervals: bootstrap over runs and "
+        "their arrangements.",
+    ]
+    for camera in s["cameras"]:
+        lines += ["", f"{'#' * level} Tested on {camera}" + (" (trained on it)" if trained == [camera] else ""), ""]
+        lines += ["| row | objects | picks | success | 95 % CI | region omission | failures | decision ms | picks/hour |",
+                  "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for line in doc["summary"]:
+            if line["camera"] != camera:
+                continue
+            if line["picks"] == 0:
+                lines.append(f"| {line['row']} | {line['objects']} | 0 | no pick made | - | - | - | - | - |")
+                continue
+            lo, hi = line["ci95"]
+            om = "-" if line["omission_rate"] is None else f"{line['omission_rate']:.1%}"
+            fails = ", ".join(f"{k} {v}" for k, v in list(line["failures"].items())[:3]) or "-"
+            dm = "-" if line["decision_ms_median"] is None else f"{line['decision_ms_median']:.0f}"
+            pph = "-" if line["picks_per_hour"] is None else f"{line['picks_per_hour']:.0f}"
+            lines.append(f"| {line['row']} | {line['objects']} | {line['picks']} | {line['success_rate']:.1%} | "
+                         f"{lo:.1%} - {hi:.1%} | {om} | {fails} | {dm} | {pph} |")  # fmt: skip
+    lines += ["", "Rows:", ""] + [f"- `{name}`: {ROWS[name].what}" for name in s["rows"]]
+    return lines
+
+
+def figure(doc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = doc["suite"]
+    panels = [(c, o) for c in s["cameras"] for o in s["objects"]]
+    fig, axes = plt.subplots(len(s["cameras"]), len(s["objects"]), figsize=(3.2 * len(s["objects"]), 2.8 * len(s["cameras"])),
+                             dpi=110, squeeze=False)  # fmt: skip
+    for ax, (camera, objects) in zip(axes.flat, panels, strict=True):
+        lines = [x for x in doc["summary"] if (x["camera"], x["objects"]) == (camera, objects)]
+        rates = [100 * (x["success_rate"] or 0) for x in lines]
+        err = [[100 * ((x["success_rate"] or 0) - (x["ci95"] or (0, 0))[0]) for x in lines],
+               [100 * ((x["ci95"] or (0, 0))[1] - (x["success_rate"] or 0)) for x in lines]]  # fmt: skip
+        colours = ["tab:green" if x["row"] in ("learned", "paper") else "tab:blue" if x["row"] == "default" else "tab:gray"
+                   for x in lines]  # fmt: skip
+        ax.bar(range(len(lines)), rates, yerr=err, capsize=2, color=colours)
+        ax.set_xticks(range(len(lines)), [x["row"] for x in lines], rotation=60, ha="right", fontsize=7)
+        ax.set_ylim(0, 100)
+        ax.set_title(f"{objects}, {camera}", fontsize=8)
+    axes[0][0].set_ylabel("success (%)")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def read_benchmark(out: Path) -> dict[str, Any]:
+    return read_json(out / "benchmark.json", BENCHMARK)
+
+
+__all__ = ["ROWS", "SUITES", "Row", "Suite", "TrainedRun", "clustered_interval", "play", "read_benchmark", "summarise",
+           "summary_tables"]
