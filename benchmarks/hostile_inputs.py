@@ -66,6 +66,10 @@ def run(argv: list[str]) -> tuple[str, str]:
         return "traceback", f"{type(exc).__name__}: {exc}"
 
 
+def intact(victim: Path) -> bool:
+    return victim.is_file() and victim.read_bytes() == VICTIM_BYTES
+
+
 def rows(ds: Path) -> dict[str, list[dict[str, Any]]] | None:
     """The dataset's rows as the toolkit reads them (None if it refuses the manifest), without
     the columns that name where a row is stored."""
@@ -172,7 +176,7 @@ def main_() -> None:
                 argv, out = make(ds, oth, scratch / f"out-{command}")
                 before = snapshot(scratch, skip=(out,))
                 status, err = run(argv)
-                if snapshot(scratch, skip=(out,)) != before or victim.read_bytes() != VICTIM_BYTES:
+                if snapshot(scratch, skip=(out,)) != before or not intact(victim):
                     record(name, command, "write outside", err)
                 elif status == "traceback":
                     record(name, command, "traceback", err)

@@ -6,7 +6,7 @@
     .venv/bin/python benchmarks/results_page.py            # render docs/results.md again
 
 ``--add`` copies the run's ``summary.json`` into ``docs/results/NAME.json``, ``--add-benchmark``
-a benchmark's summary into ``docs/results/benchmark-NAME.json`` (and its figure into
+a benchmark's summary into ``docs/results/benchmark-NAME.json`` (and draws its figure into
 ``docs/figures/``), each with the command, commit, CPU and date it was run under; the page is
 then made from every such file, so what it shows is what the runs wrote and it cannot drift from
 them. Every row is shown, the baselines that beat the method included.
@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from machine import cpu_model  # noqa: E402
 
-from suction_loop.benchmark import read_benchmark, summary_tables  # noqa: E402
+from suction_loop.benchmark import figure, read_benchmark, summarise, summary_tables  # noqa: E402
 from suction_loop.evaluate import PolicyResult, results_markdown  # noqa: E402
 from suction_loop.files import SUMMARY, read_json  # noqa: E402
 
@@ -40,9 +40,9 @@ def commit() -> str:
     return done.stdout.strip() or "unknown"
 
 
-def add(name: str, run: Path, command: str) -> Path:
+def add(name: str, run: Path, command: str, made_at: str | None = None) -> Path:
     summary = read_json(run / "summary.json", SUMMARY)
-    doc = {"name": name, "command": command, "commit": commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
+    doc = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
            "summary": summary}  # fmt: skip
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / f"{name}.json"
@@ -50,15 +50,15 @@ def add(name: str, run: Path, command: str) -> Path:
     return out
 
 
-def add_benchmark(name: str, out: Path, command: str) -> Path:
+def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None) -> Path:
     bench = read_benchmark(out)
-    doc = {"name": name, "command": command, "commit": commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
-           "benchmark": {k: bench[k] for k in ("suite", "split", "runs", "summary")}}  # fmt: skip
+    doc = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
+           "benchmark": {**{k: bench[k] for k in ("suite", "split", "runs")}, "summary": summarise(bench["results"])}}  # fmt: skip
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"benchmark-{name}.json"
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     FIGURES.mkdir(parents=True, exist_ok=True)
-    (FIGURES / f"benchmark-{name}.png").write_bytes((out / "success.png").read_bytes())
+    figure(doc["benchmark"], FIGURES / f"benchmark-{name}.png")
     return path
 
 
@@ -70,6 +70,11 @@ def render_benchmark(doc: dict) -> list[str]:
         f"Command: `{doc['command']}`; commit `{doc['commit']}`, {doc['cpu']}, {doc['date']}.",
         "",
         *summary_tables(b, level=3),
+        "",
+        "These runs were trained with the geometric rules on: their `learned` and `paper` rows are the",
+        "same networks with the rules taken away, not networks trained without them. Decision times",
+        "are those of the benchmark's machine beside other jobs; the detector's speed is measured in",
+        "[benchmarks.md](benchmarks.md).",
         "",
         f"![success by row](figures/benchmark-{doc['name']}.png)",
         "",
@@ -120,11 +125,12 @@ def main() -> None:
     parser.add_argument("--add", nargs=2, metavar=("NAME", "RUN"))
     parser.add_argument("--add-benchmark", nargs=2, metavar=("NAME", "OUT"))
     parser.add_argument("--command", default="", help="The command that made the run or benchmark.")
+    parser.add_argument("--commit", help="The commit the run or benchmark was made at (default: HEAD).")
     args = parser.parse_args()
     if args.add:
-        print(add(args.add[0], Path(args.add[1]), args.command))
+        print(add(args.add[0], Path(args.add[1]), args.command, args.commit))
     if args.add_benchmark:
-        print(add_benchmark(args.add_benchmark[0], Path(args.add_benchmark[1]), args.command))
+        print(add_benchmark(args.add_benchmark[0], Path(args.add_benchmark[1]), args.command, args.commit))
     PAGE.write_text(render())
     print(PAGE)
 

@@ -17,7 +17,8 @@ hand-written geometric rules add:
   without FRE-Net's choice; ``heuristic`` and ``random``: no network.
 
 Success intervals resample the unit that makes picks alike: arrangements within a run, and runs
-(a bootstrap over runs, then over each run's arrangements).
+(a bootstrap over runs, then over each run's arrangements), widened to Wilson's interval of the
+pooled picks where that is wider (a few arrangements alike can shrink a bootstrap to a point).
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.dataset.point_rules import PointRules
 from suction_data.errors import ConfigError
-from suction_loop.config import LearnConfig, from_toml
-from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity
+from suction_data.settings import from_table
+from suction_loop.config import PAPER_DETECTOR, LearnConfig, from_toml
+from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity, wilson
 from suction_loop.files import BENCHMARK, read_json, write_json
 from suction_loop.learn import last_trained_round, loop_cup
 from suction_loop.seeds import suite_seed
@@ -62,8 +64,7 @@ class Row:
 
 
 def _paper(_: DetectorConfig) -> DetectorConfig:
-    return DetectorConfig(rules=PointRules.off(), selection="kernel", kernel="printed",
-                          region_fallback=False, max_covered_edge=None)  # fmt: skip
+    return from_table(DetectorConfig, PAPER_DETECTOR, "the paper's detector")
 
 
 def _learned(_: DetectorConfig) -> DetectorConfig:
@@ -246,6 +247,14 @@ def clustered_interval(groups: list[list[list[int]]], rng: np.random.Generator) 
     return (float(lo), float(hi))
 
 
+def _interval(groups: list[list[list[int]]], held: int, picks: int, rng: np.random.Generator) -> tuple[float, float]:
+    """The wider of the clustered bootstrap and Wilson's interval: with a handful of
+    arrangements alike, the bootstrap alone can shrink to a point."""
+    lo, hi = clustered_interval(groups, rng)
+    w_lo, w_hi = wilson(held, picks)
+    return (min(lo, w_lo), max(hi, w_hi))
+
+
 def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One line per camera, object set and row, pooled over the runs."""
     rng = np.random.default_rng(INTERVAL_SEED)
@@ -264,7 +273,7 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         out.append({
             "camera": camera, "objects": objects, "row": row, "runs": len(rs), "picks": picks, "successes": held,
             "success_rate": held / picks if picks else None,
-            "ci95": clustered_interval([r.scenes for r in rs], rng) if picks else None,
+            "ci95": _interval([r.scenes for r in rs], held, picks, rng) if picks else None,
             "omission_rate": statistics.mean(r.omission_rate for r in with_region) if with_region else None,
             "failures": {k: v for k, v in outcomes.most_common() if k != "held"},
             "decision_ms_median": statistics.median(decide) if decide else None,
@@ -288,7 +297,7 @@ def summary_tables(doc: dict[str, Any], level: int = 2) -> list[str]:
         + ", ".join(f"{r['name']} (preset {r['preset']}, seed {r['seed']})" for r in runs)
         + f"; trained on {', '.join(trained)}. {s['picks']} picks per row, object set, camera and run, "
         f"a new arrangement every {s['rearrange_every']} picks. 95 % intervals: bootstrap over runs and "
-        "their arrangements.",
+        "their arrangements, or Wilson's where wider.",
     ]
     for camera in s["cameras"]:
         lines += ["", f"{'#' * level} Tested on {camera}" + (" (trained on it)" if trained == [camera] else ""), ""]
@@ -302,7 +311,9 @@ def summary_tables(doc: dict[str, Any], level: int = 2) -> list[str]:
                 continue
             lo, hi = line["ci95"]
             om = "-" if line["omission_rate"] is None else f"{line['omission_rate']:.1%}"
-            fails = ", ".join(f"{k} {v}" for k, v in list(line["failures"].items())[:3]) or "-"
+            # Sorted here: a summary read back from JSON written with sorted keys is in name order.
+            worst = sorted(line["failures"].items(), key=lambda kv: (-kv[1], kv[0]))[:3]
+            fails = ", ".join(f"{k} {v}" for k, v in worst) or "-"
             dm = "-" if line["decision_ms_median"] is None else f"{line['decision_ms_median']:.0f}"
             pph = "-" if line["picks_per_hour"] is None else f"{line['picks_per_hour']:.0f}"
             lines.append(f"| {line['row']} | {line['objects']} | {line['picks']} | {line['success_rate']:.1%} | "
@@ -329,6 +340,9 @@ def figure(doc: dict[str, Any], path: Path) -> None:
         colours = ["tab:green" if x["row"] in ("learned", "paper") else "tab:blue" if x["row"] == "default" else "tab:gray"
                    for x in lines]  # fmt: skip
         ax.bar(range(len(lines)), rates, yerr=err, capsize=2, color=colours)
+        for i, x in enumerate(lines):
+            if x["picks"] == 0:  # not a success rate of 0: no rate at all
+                ax.text(i, 3, "no pick made", rotation=90, ha="center", va="bottom", fontsize=6)
         ax.set_xticks(range(len(lines)), [x["row"] for x in lines], rotation=60, ha="right", fontsize=7)
         ax.set_ylim(0, 100)
         ax.set_title(f"{objects}, {camera}", fontsize=8)

@@ -177,9 +177,13 @@ class FRESettings:
     label: str = "best-point"
     #: The labels count only points the detector's rules allow (``[detector.rules]``).
     point_rules: bool = True
+    #: FRE-Net's loss: "bce" (cross-entropy on the logit) or "mse" (the paper's squared error of
+    #: the sigmoid); none: the training preset's ("mse" in ``paper``, else "bce").
+    loss: str | None = None
 
     def __post_init__(self) -> None:
         _check("fre", {
+            "loss": (self.loss in (None, "bce", "mse"), self.loss),
             "preset": (self.preset in TRAIN_PRESETS, self.preset),
             "epochs": (self.epochs is None or self.epochs >= 1, self.epochs),
             "warm_epochs": (self.warm_epochs is None or self.warm_epochs >= 1, self.warm_epochs),
@@ -233,9 +237,22 @@ class LearnConfig:
                 *(("seen", b, c.objects) for b in self.loop.baselines)]  # fmt: skip
 
 
+#: The paper's detector: FRE-Net's first region, the kernel E as printed, no geometric rule.
+PAPER_DETECTOR = {
+    "selection": "kernel", "kernel": "printed", "region_fallback": False, "max_covered_edge": None,
+    "rules": {"max_slope_deg": None, "floor_z": None, "max_planarity_mm": None, "max_ring_gap_mm": None,
+              "ring_pits": False, "max_obstacle_mm": None},
+}  # fmt: skip
+
+
 def _paper() -> dict[str, Any]:
+    # Table I for both networks (FRE-Net's squared error included), the paper's FRE label over
+    # every point, and its detector. At CPU scale: --set sgpa.preset=cpu --set fre.preset=cpu
+    # (fre.loss stays the paper's).
     return {"loop": {"preset": "paper"}, "sgpa": {"preset": "paper"},
-            "fre": {"preset": "paper", "max_frames": None}}  # fmt: skip
+            "fre": {"preset": "paper", "max_frames": None, "label": "good-fraction", "point_rules": False,
+                    "loss": "mse"},
+            "detector": PAPER_DETECTOR}  # fmt: skip
 
 
 def _cpu() -> dict[str, Any]:

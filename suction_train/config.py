@@ -52,6 +52,9 @@ class TrainConfig:
     #: it holds); "dihedral+colour" both; "none", the paper's. SGPA's dataset already holds 16
     #: rotations.
     augment: Literal["none", "dihedral", "colour", "dihedral+colour"] = "none"
+    #: FRE-Net's loss against its soft labels: "bce", cross-entropy on the logit (its gradient
+    #: never vanishes), or "mse", the paper's squared error of the sigmoid output.
+    fre_loss: Literal["bce", "mse"] = "bce"
 
     def __post_init__(self) -> None:
         # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
@@ -72,6 +75,7 @@ class TrainConfig:
             "balance_classes": not (self.balance_classes and self.task == "fre"),
             "keep": self.keep in ("best", "last") or (self.keep == "best-region" and self.task == "fre"),
             "augment": self.augment in AUGMENTS,
+            "fre_loss": self.fre_loss == "bce" or (self.fre_loss == "mse" and self.task == "fre"),
         }
         for name, ok in checks.items():
             if not ok:
@@ -79,7 +83,9 @@ class TrainConfig:
 
     @property
     def loss(self) -> str:
-        return "CrossEntropyLoss" if self.task == "sgpa" else "BCEWithLogitsLoss"
+        if self.task == "sgpa":
+            return "CrossEntropyLoss"
+        return "MSELoss(sigmoid)" if self.fre_loss == "mse" else "BCEWithLogitsLoss"
 
     def to_json(self) -> dict[str, Any]:
         doc = {**asdict(self), "loss": self.loss}
@@ -87,8 +93,9 @@ class TrainConfig:
             # Left out while off, so the config.json of a run from scratch is what it was before
             # the option, and such runs still resume.
             del doc["init_from"]
-        if doc["augment"] == "none":
-            del doc["augment"]  # likewise
+        for key, off in (("augment", "none"), ("fre_loss", "bce")):
+            if doc[key] == off:
+                del doc[key]  # likewise
         return doc
 
     @classmethod
@@ -101,7 +108,7 @@ def paper(task: Task) -> TrainConfig:
     """Table I of the paper, with VGG-16. Batch size is not given there; 64 is our choice."""
     if task == "sgpa":
         return TrainConfig("sgpa", "sgpa-vgg16", "sgd", lr=1e-3, momentum=0.9, weight_decay=1e-5, epochs=100, batch_size=64)
-    return TrainConfig("fre", "fre-vgg16", "adam", lr=1e-3, epochs=300, batch_size=64)
+    return TrainConfig("fre", "fre-vgg16", "adam", lr=1e-3, epochs=300, batch_size=64, fre_loss="mse")
 
 
 def cpu(task: Task) -> TrainConfig:

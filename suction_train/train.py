@@ -140,7 +140,16 @@ def _optimizer(config: TrainConfig, model: nn.Module) -> torch.optim.Optimizer:
     return torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
 
 
+class SigmoidMSE(nn.Module):
+    """The paper's FRE-Net loss: the squared error of the sigmoid output against the label."""
+
+    def forward(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return nn.functional.mse_loss(torch.sigmoid(logits), target)
+
+
 def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module:
+    if config.task == "fre" and config.fre_loss == "mse":
+        return SigmoidMSE()
     if config.task == "fre":
         # Cross-entropy against the soft label, on the logit: its gradient (sigmoid - label) never
         # vanishes, where a squared error through the sigmoid does once the output saturates; an

@@ -416,7 +416,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.3")
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.4")
     results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic", "first-region"]
     assert all(r["picks"] == 2 for r in results)
@@ -570,12 +570,12 @@ def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) 
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
-    assert (doc["format"], doc["version"]) == (SUMMARY, "1.3")
+    assert (doc["format"], doc["version"]) == (SUMMARY, "1.4")
     assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
     (tmp_path / "new.json").write_text(json.dumps({"format": SUMMARY, "version": "2.0"}))
-    with pytest.raises(TrainError, match=r"new.json \(suction-learn-summary\) is loop file 2.0, newer than this toolkit reads \(1.3\)"):
+    with pytest.raises(TrainError, match=r"new.json \(suction-learn-summary\) is loop file 2.0, newer than this toolkit reads \(1.4\)"):
         read_json(tmp_path / "new.json", SUMMARY)
     # Before 1.0 the files had no format; results were a bare list.
     (tmp_path / "results.json").write_text("[]")

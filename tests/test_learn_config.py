@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from suction_data.dataset.point_rules import PointRules
 from suction_data.errors import SuctionError
 from suction_data.settings import apply_sets
 from suction_loop.config import (
@@ -190,3 +191,17 @@ def test_a_hand_edited_or_newer_file_is_refused_by_key(tmp_path: Path) -> None:
 def test_the_settings_reference_shows_the_resolved_cpu_preset() -> None:
     text = (Path(__file__).resolve().parent.parent / "docs" / "config.md").read_text()
     assert "```toml\n" + to_toml(learn_preset("cpu")) + "```" in text
+
+
+def test_the_paper_preset_is_the_paper_end_to_end() -> None:
+    from suction_loop.learn import round_train_config
+
+    config = learn_preset("paper")
+    d = config.detector
+    assert (d.selection, d.kernel, d.region_fallback, d.max_covered_edge) == ("kernel", "printed", False, None)
+    assert d.rules == PointRules.off()
+    assert (config.fre.label, config.fre.point_rules, config.fre.loss) == ("good-fraction", False, "mse")
+    assert round_train_config(config, Path("run"), 1, "fre").fre_loss == "mse"
+    small = learn_preset("paper", ["sgpa.preset=cpu", "fre.preset=cpu"])  # at CPU scale: the same loss
+    assert round_train_config(small, Path("run"), 1, "fre").fre_loss == "mse"
+    assert round_train_config(learn_preset("cpu"), Path("run"), 1, "fre").fre_loss == "bce"

@@ -443,6 +443,21 @@ def test_a_saturated_fre_net_still_learns() -> None:
     assert through.grad.item() == 0.0
 
 
+def test_the_papers_fre_loss_is_the_squared_error_of_the_sigmoid() -> None:
+    from suction_train.config import paper
+    from suction_train.train import _loss
+
+    config = preset("smoke", "fre", fre_loss="mse")
+    assert paper("fre").fre_loss == "mse" and config.loss == "MSELoss(sigmoid)"
+    assert config.to_json()["fre_loss"] == "mse" and "fre_loss" not in preset("smoke", "fre").to_json()
+    logit = torch.tensor([0.0, 2.0], requires_grad=True)
+    value = _loss(config, Path("unused"), torch.device("cpu"))(logit, torch.tensor([1.0, 0.0]))
+    expected = ((0.5 - 1.0) ** 2 + float(torch.sigmoid(torch.tensor(2.0))) ** 2) / 2
+    assert float(value) == pytest.approx(expected, rel=1e-6)
+    with pytest.raises(TrainError, match="fre_loss"):
+        preset("smoke", "sgpa", fre_loss="mse")
+
+
 @pytest.mark.skipif(sys.platform != "linux", reason="gloo over loopback")
 def test_ddp_two_processes_agree(tmp_path: Path, dataset: Path) -> None:
     """torchrun with 2 CPU processes (gloo): both ranks end with the same weights."""
