@@ -1,7 +1,7 @@
 """Versioned documents: one reader for every file the toolkit writes with a format version.
 
 A document kind (``learn.toml``, a run's ``config.json``, the loop's JSON files, a dataset
-manifest) names its current version and, for each older version, one small step that turns a
+manifest, an episode's metadata) names its current version and, for each older version, one small step that turns a
 document of that version into one of the next. Reading an older document applies the chain of
 steps in memory; a document of a newer major version is refused with a message that says what to
 do. A field that only got a new default needs no step: the step exists to keep an old document

@@ -26,6 +26,8 @@ from suction_data.dataset.format import (
     parse_version,
 )
 from suction_data.dataset.stats import provenance_summary
+from suction_data.documents import Chain
+from suction_data.errors import ConfigError
 
 Manifest = dict[str, Any]
 
@@ -39,6 +41,9 @@ class Step:
     to: tuple[int, int]
     manifest: Callable[[Manifest], None]
     shards: Callable[[Path, Manifest], None] | None = None
+
+    def __call__(self, m: Manifest) -> None:
+        self.manifest(m)
 
 
 def _1_0_to_1_1(m: Manifest) -> None:
@@ -84,16 +89,19 @@ STEPS: dict[tuple[int, int], Step] = {
 CURRENT = (DATASET_MAJOR, DATASET_MINOR)
 
 
+#: The manifest's versions on the chain every versioned document of the toolkit reads through
+#: (``suction_data.documents``); a step's shard rewrite, if any, rides along on the step.
+MANIFEST_CHAIN = Chain("dataset format", CURRENT, {v: (step.to, step) for v, step in STEPS.items()},
+                       newer_hint="upgrade the toolkit (pip install -U suction-toolkit)")  # fmt: skip
+
+
 def steps_from(version: tuple[int, int]) -> list[Step]:
-    steps, at = [], version
-    while at < CURRENT:
-        if at not in STEPS:
-            raise DatasetVersionError(
-                f"dataset format {at[0]}.{at[1]} has no upgrade path to {DATASET_FORMAT_VERSION}"
-            )
-        steps.append(STEPS[at])
-        at = STEPS[at].to
-    return steps
+    """The steps from a version of this major up to the current one, in order."""
+    try:
+        path = MANIFEST_CHAIN.path(version, "dataset")
+    except ConfigError as exc:
+        raise DatasetVersionError(str(exc)) from None
+    return [step for _, step in path]  # type: ignore[misc]
 
 
 def stored_version(manifest: Manifest, what: str) -> tuple[int, int]:

@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from suction_data.errors import EpisodeVersionError, NotAnEpisodeError
+from suction_data.documents import Chain
+from suction_data.errors import ConfigError, EpisodeVersionError, NotAnEpisodeError
 
 FORMAT_NAME = "suction-episode"
 FORMAT_MAJOR = 1
@@ -120,13 +121,17 @@ def parse_version(text: str) -> FormatVersion:
     return FormatVersion(major, minor)
 
 
+#: The episode format on the chain every versioned document reads through: its minors only added
+#: fields, which readers default, so there is no step; a newer major is refused.
+EPISODE_CHAIN = Chain("episode format", (FORMAT_MAJOR, FORMAT_MINOR),
+                      newer_hint="upgrade the toolkit (pip install -U suction-toolkit)")  # fmt: skip
+
+
 def check_readable(version: FormatVersion, *, path: str = "") -> None:
     """Refuse a newer major version; a newer minor is read (unknown fields are ignored)."""
-    if version.major > FORMAT_MAJOR:
-        where = f"{path}: " if path else ""
-        raise EpisodeVersionError(
-            f"{where}episode format {version} is newer than this toolkit reads "
-            f"({FORMAT_VERSION}); upgrade the toolkit (pip install -U suction-toolkit)"
-        )
+    try:
+        EPISODE_CHAIN.check((version.major, version.minor), path or "the episode")
+    except ConfigError as exc:
+        raise EpisodeVersionError(str(exc)) from None
     if version.major < 1:
         raise EpisodeVersionError(f"episode format {version} predates version 1 and has no reader")
