@@ -26,9 +26,16 @@ sys.path.insert(0, str(ROOT))
 
 from machine import cpu_model  # noqa: E402
 
-from suction_loop.benchmark import figure, read_benchmark, summarise, summary_tables  # noqa: E402
+from suction_loop.benchmark import (  # noqa: E402
+    curve_figure,
+    curve_table,
+    figure,
+    read_benchmark,
+    summarise,
+    summary_tables,
+)
 from suction_loop.evaluate import PolicyResult, results_markdown  # noqa: E402
-from suction_loop.files import SUMMARY, read_json  # noqa: E402
+from suction_loop.files import CURVE, SUMMARY, read_json  # noqa: E402
 
 RESULTS = ROOT / "docs" / "results"
 PAGE = ROOT / "docs" / "results.md"
@@ -57,8 +64,14 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
     RESULTS.mkdir(parents=True, exist_ok=True)
     path = RESULTS / f"benchmark-{name}.json"
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    curve = out / "curve" / "curve.json"
+    if curve.is_file():
+        c = read_json(curve, CURVE)
+        doc["curve"] = {k: c[k] for k in ("suite", "objects", "runs", "summary")}
     FIGURES.mkdir(parents=True, exist_ok=True)
     figure(doc["benchmark"], FIGURES / f"benchmark-{name}.png")
+    if "curve" in doc:
+        curve_figure(doc["curve"], FIGURES / f"benchmark-{name}-curve.png")
     return path
 
 
@@ -78,6 +91,8 @@ def render_benchmark(doc: dict) -> list[str]:
         "",
         f"![success by row](figures/benchmark-{doc['name']}.png)",
         "",
+        *([*curve_table(doc["curve"]), "", f"![learning curve](figures/benchmark-{doc['name']}-curve.png)", ""]
+          if "curve" in doc else []),
     ]
 
 

@@ -119,13 +119,20 @@ def benchmark(
     out_dir: Annotated[Path, typer.Option("--out", help="Where episodes and results go; rerun to resume.")] = Path(
         "runs/benchmark"
     ),
+    curve: Annotated[
+        bool, typer.Option("--learning-curve", help="Also each round's learned and default rows on dev scenes.")
+    ] = False,
 ) -> None:
     """The sealed benchmark: every row of the suite on each run's own scenes, seen, unseen and
     untuned objects, clean and noisy depth; writes benchmark.json, benchmark.md and success.png."""
-    from suction_loop.benchmark import play
+    from suction_loop.benchmark import learning_curve, play
 
-    doc = play(runs, suite_name, split, out_dir, announce=lambda line: err.print(line, markup=False))
+    announce = lambda line: err.print(line, markup=False)  # noqa: E731
+    doc = play(runs, suite_name, split, out_dir, announce=announce)
     out.print((out_dir / "benchmark.md").read_text(), markup=False)
+    if curve:
+        learning_curve(runs, suite_name, out_dir, announce=announce)
+        out.print((out_dir / "curve" / "curve.md").read_text(), markup=False)
     if empty := [f"{x['row']} on {x['objects']}, {x['camera']}" for x in doc["summary"] if x["picks"] == 0]:
         err.print(f"warning: no pick made by {'; '.join(empty)}", markup=False)
 

@@ -39,7 +39,7 @@ from suction_data.errors import ConfigError
 from suction_data.settings import from_table
 from suction_loop.config import PAPER_DETECTOR, LearnConfig, from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity, wilson
-from suction_loop.files import BENCHMARK, read_json, write_json
+from suction_loop.files import BENCHMARK, CURVE, read_json, write_json
 from suction_loop.learn import last_trained_round, loop_cup
 from suction_loop.seeds import suite_seed
 from suction_train.detector import RulesOnlyDetector, TwoStepDetector
@@ -352,9 +352,100 @@ def figure(doc: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
+#: The rows of the learning curve: what the networks carry, and what the toolkit's detector does.
+CURVE_ROWS = ("learned", "default")
+
+
+def learning_curve(
+    runs: list[Path], suite_name: str, out: Path, *, announce: Callable[[str], None] | None = None
+) -> dict[str, Any]:
+    """Each trained round's networks of each run, as the ``learned`` and ``default`` rows, on the
+    same development scenes (the suite's first object set, the camera the run trained with): the
+    paper's Figure 10 with intervals, across the runs' seeds. Into ``out/curve``; rerun resumes."""
+    s = suite(suite_name)
+    trained = [TrainedRun.load(Path(p)) for p in runs]
+    results: list[dict[str, Any]] = []
+    for t in trained:
+        rounds = sorted(int(p.name[1:]) for p in (t.path / "rounds").iterdir() if (p / "fre").exists())
+        for r in rounds:
+            at = replace(t, networks=t.path / "rounds" / f"r{r:02d}")
+            for row_name in CURVE_ROWS:
+                if announce:
+                    announce(f"{t.path.name}: round {r}, {row_name}")
+                policy = row_policy(ROWS[row_name], at)
+                folder = out / "curve" / t.path.name / f"r{r:02d}" / row_name
+                res = evaluate_policy(policy, ROWS[row_name].policy, objects=s.objects[0], picks=s.picks, seed=t.seed,
+                                      out=folder, cup=loop_cup(t.config), camera=t.config.collect.camera,
+                                      scenes=suite_seed("dev", t.seed), rearrange_every=s.rearrange_every)  # fmt: skip
+                results.append({"run": t.path.name, "round": r, "row": row_name,
+                                "training_picks": r * t.config.loop.round_picks, **res.to_json()})  # fmt: skip
+    rng = np.random.default_rng(INTERVAL_SEED)
+    summary = []
+    for r, row in dict.fromkeys((x["round"], x["row"]) for x in results):
+        rs = [x for x in results if (x["round"], x["row"]) == (r, row)]
+        picks, held = sum(x["picks"] for x in rs), sum(x["successes"] for x in rs)
+        summary.append({"round": r, "row": row, "runs": len(rs), "training_picks": rs[0]["training_picks"],
+                        "picks": picks, "successes": held, "success_rate": held / picks if picks else None,
+                        "ci95": _interval([x["scenes"] for x in rs], held, picks, rng) if picks else None})  # fmt: skip
+    doc = {"suite": asdict(s), "objects": s.objects[0], "runs": [_run_record(t) for t in trained],
+           "results": results, "summary": summary}  # fmt: skip
+    (out / "curve").mkdir(parents=True, exist_ok=True)
+    write_json(out / "curve" / "curve.json", CURVE, doc)
+    (out / "curve" / "curve.md").write_text("\n".join(curve_table(doc)) + "\n")
+    curve_figure(doc, out / "curve" / "curve.png")
+    return doc
+
+
+def curve_table(doc: dict[str, Any]) -> list[str]:
+    lines = [f"Learning curve: each round's networks on the same development scenes ({doc['objects']}, "
+             f"{doc['suite']['picks']} picks a run), {len(doc['runs'])} run(s).", "",
+             "| round | training picks | row | picks | success | 95 % CI |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for x in doc["summary"]:
+        rate = "no pick made" if x["success_rate"] is None else f"{x['success_rate']:.1%}"
+        ci = "-" if x["ci95"] is None else f"{x['ci95'][0]:.1%} - {x['ci95'][1]:.1%}"
+        lines.append(f"| {x['round']} | {x['training_picks']} | {x['row']} | {x['picks']} | {rate} | {ci} |")
+    return lines
+
+
+def curve_figure(doc: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.5, 3.2), dpi=110)
+    for row, colour in zip(CURVE_ROWS, ("tab:green", "tab:blue"), strict=True):
+        xs = [x for x in doc["summary"] if x["row"] == row and x["picks"]]
+        if not xs:
+            continue
+        picks = [x["training_picks"] for x in xs]
+        rate = [100 * x["success_rate"] for x in xs]
+        err = [[100 * (x["success_rate"] - x["ci95"][0]) for x in xs], [100 * (x["ci95"][1] - x["success_rate"]) for x in xs]]
+        ax.errorbar(picks, rate, yerr=err, marker="o", capsize=3, color=colour, label=row)
+    ax.set_xlabel("training picks")
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def read_benchmark(out: Path) -> dict[str, Any]:
     return read_json(out / "benchmark.json", BENCHMARK)
 
 
-__all__ = ["ROWS", "SUITES", "Row", "Suite", "TrainedRun", "clustered_interval", "play", "read_benchmark", "summarise",
-           "summary_tables"]
+__all__ = [
+    "CURVE_ROWS",
+    "ROWS",
+    "SUITES",
+    "Row",
+    "Suite",
+    "TrainedRun",
+    "clustered_interval",
+    "learning_curve",
+    "play",
+    "read_benchmark",
+    "summarise",
+    "summary_tables",
+]

@@ -19,7 +19,7 @@ LOOP_FILES_VERSION = "1.4"
 LOOP_FILES = Chain("loop file", parse_version(LOOP_FILES_VERSION, "LOOP_FILES_VERSION"))
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
 DECISIONS = "suction-evaluation-decisions"
-BENCHMARK = "suction-benchmark"
+BENCHMARK, CURVE = "suction-benchmark", "suction-benchmark-curve"
 
 
 def write_json(path: Path, kind: str, body: dict[str, Any]) -> None:
@@ -47,4 +47,4 @@ def read_json(path: Path, kind: str) -> dict[str, Any]:
         raise TrainError(str(exc)) from None
 
 
-__all__ = ["BENCHMARK", "DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]
+__all__ = ["BENCHMARK", "CURVE", "DECISIONS", "LOOP_FILES_VERSION", "RESULTS", "STATE", "SUMMARY", "read_json", "write_json"]

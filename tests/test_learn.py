@@ -872,3 +872,16 @@ def test_the_test_scenes_are_read_by_the_benchmark_alone() -> None:
 
     assert not set(TEST) & set(DEV) and not set(TEST) & set(TRAIN)
     assert suite_seed("test", 999) in TEST and suite_seed("dev", 0) in DEV and dev_seed(999_999) in DEV
+
+
+def test_the_learning_curve_plays_every_round_on_the_same_dev_scenes(tmp_path: Path, smoke_run: Path) -> None:
+    from suction_loop.benchmark import CURVE_ROWS, learning_curve
+    from suction_loop.seeds import suite_seed
+
+    doc = learning_curve([smoke_run], "smoke", tmp_path / "bench")
+    assert [(x["round"], x["row"]) for x in doc["summary"]] == [(r, row) for r in (1, 2) for row in CURVE_ROWS]
+    assert [x["training_picks"] for x in doc["summary"]] == [6, 6, 12, 12]
+    seeds = {json.loads(f.read_text())["config"]["seed"] for f in (tmp_path / "bench" / "curve").rglob("collection.json")}
+    assert seeds == {suite_seed("dev", 0)}
+    assert (tmp_path / "bench" / "curve" / "curve.png").is_file()
+    assert "| 2 | 12 | learned |" in (tmp_path / "bench" / "curve" / "curve.md").read_text()
