@@ -61,13 +61,13 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
     bench = read_benchmark(out)
     doc = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
            "benchmark": {**{k: bench[k] for k in ("suite", "split", "runs")}, "summary": summarise(bench["results"])}}  # fmt: skip
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    path = RESULTS / f"benchmark-{name}.json"
-    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     curve = out / "curve" / "curve.json"
     if curve.is_file():
         c = read_json(curve, CURVE)
         doc["curve"] = {k: c[k] for k in ("suite", "objects", "runs", "summary")}
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"benchmark-{name}.json"
+    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     FIGURES.mkdir(parents=True, exist_ok=True)
     figure(doc["benchmark"], FIGURES / f"benchmark-{name}.png")
     if "curve" in doc:
