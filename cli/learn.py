@@ -39,10 +39,10 @@ def learn(
         task = bar.add_task("starting", total=config.loop.budget, info="", left_s=None)
         summary = run_learn(config, out_dir, progress=loop_progress(bar, task, config.loop.round_picks))
     for r in summary["final"]:
-        out.print(
-            f"{r['policy']:>17} on {r['objects']:<10} {(r['success_rate'] or 0):.1%} ({r['successes']}/{r['picks']})",
-            markup=False,
-        )
+        rate = "no pick made" if not r["picks"] else f"{r['success_rate']:.1%} ({r['successes']}/{r['picks']})"
+        out.print(f"{r['policy']:>17} on {r['objects']:<10} {rate}", markup=False)
+    if empty := [f"{r['policy']} on {r['objects']}" for r in summary["final"] if not r["picks"]]:
+        err.print(f"warning: no pick made in the final test by {', '.join(empty)} (every scene declined)", markup=False)
     out.print(f"report: {out_dir / 'report' / 'report.md'}", markup=False)
 
 

@@ -309,6 +309,11 @@ def _names(results: list[PolicyResult]) -> list[str]:
     return [f"{r.policy} (seed {r.seed})" if several and r.seed is not None else r.policy for r in results]
 
 
+def _seen_as(r: PolicyResult) -> str:
+    """The objects, and the camera where it is not the default one."""
+    return r.objects if r.camera in (None, DEFAULT_CAMERA) else f"{r.objects}, {r.camera}"
+
+
 def results_markdown(results: list[PolicyResult]) -> str:
     lines = [
         "| policy | objects | picks | success | 95 % CI | region omission | best guesses (held) | decision ms (median / p95) | picks/hour |",
@@ -322,7 +327,7 @@ def results_markdown(results: list[PolicyResult]) -> str:
         pph = "-" if r.picks_per_hour is None else f"{r.picks_per_hour:.0f}"
         bg = "-" if r.best_guesses is None else f"{r.best_guesses} ({r.best_guess_successes})"
         lines.append(
-            f"| {name} | {r.objects} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
+            f"| {name} | {_seen_as(r)} | {r.picks} | {rate} | {r.ci95[0]:.1%} - {r.ci95[1]:.1%} | {om} | {bg} | {dm} | {pph} |"
         )
     return "\n".join(lines)
 

@@ -885,3 +885,23 @@ def test_the_learning_curve_plays_every_round_on_the_same_dev_scenes(tmp_path: P
     assert seeds == {suite_seed("dev", 0)}
     assert (tmp_path / "bench" / "curve" / "curve.png").is_file()
     assert "| 2 | 12 | learned |" in (tmp_path / "bench" / "curve" / "curve.md").read_text()
+
+
+def test_an_evaluation_that_made_no_pick_says_so_and_exits_1(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cli.main import main
+    from suction_loop import evaluate as ev
+
+    def declined(policy, name, *, objects, picks, seed, out, **kw):  # type: ignore[no-untyped-def]
+        out.mkdir(parents=True, exist_ok=True)
+        return ev.PolicyResult(name, objects, 0, 0, None, ev.wilson(0, 0), None, episodes=str(out), seed=seed)
+
+    monkeypatch.setattr(ev, "evaluate_policy", declined)
+    with pytest.raises(SystemExit) as done:
+        main(["evaluate", "--policy", "heuristic", "--objects", "primitives", "--picks", "5", "--out", str(tmp_path)])
+    captured = capsys.readouterr()
+    assert done.value.code == 1
+    assert "error: heuristic (seed 0) made no pick of the 5 asked" in captured.err
+    assert "| heuristic | primitives | 0 | n/a |" in captured.out  # the results are still written and shown
+    assert (tmp_path / "results.json").is_file()
