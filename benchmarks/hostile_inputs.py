@@ -236,7 +236,7 @@ def main_() -> None:
                     subset = all(r in (reference or {}).get(k, []) for k, v in got.items() for r in v)
                     record(name, command, "harmless acceptance" if subset else "silent acceptance", "rows not in the clean episode's")
 
-    total = Counter()
+    total: Counter[str] = Counter()
     for c in counts.values():
         total.update(c)
     cpu = cpu_model()

@@ -20,6 +20,7 @@ import subprocess
 import sys
 from datetime import date
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -59,8 +60,10 @@ def add(name: str, run: Path, command: str, made_at: str | None = None) -> Path:
 
 def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None) -> Path:
     bench = read_benchmark(out)
-    doc = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(), "date": date.today().isoformat(),
-           "benchmark": {**{k: bench[k] for k in ("suite", "split", "runs")}, "summary": summarise(bench["results"])}}  # fmt: skip
+    doc: dict[str, Any] = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(),
+                           "date": date.today().isoformat(),
+                           "benchmark": {**{k: bench[k] for k in ("suite", "split", "runs")},
+                                         "summary": summarise(bench["results"])}}  # fmt: skip
     curve = out / "curve" / "curve.json"
     if curve.is_file():
         c = read_json(curve, CURVE)

@@ -73,7 +73,7 @@ def coerce(tp: Any, value: Any, where: str) -> Any:
             return None
         raise ConfigError(f"{where} cannot be none: it is {describe(tp)}")
     if dataclasses.is_dataclass(inner):
-        if isinstance(value, inner):
+        if isinstance(value, inner):  # type: ignore[arg-type]
             return value
         if not isinstance(value, Mapping):
             raise ConfigError(f"{where} must be a table, got {value!r}")

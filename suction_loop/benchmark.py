@@ -230,15 +230,14 @@ def _check_suite(out: Path, s: Suite, split: str) -> None:
 def clustered_interval(groups: list[list[list[int]]], rng: np.random.Generator) -> tuple[float, float]:
     """95 % interval of the pooled success rate, by a bootstrap over runs and, within each run
     drawn, over its arrangements. ``groups``: per run, [held, picks] per arrangement."""
-    groups = [[s for s in g if s[1] > 0] for g in groups]
-    groups = [np.asarray(g, dtype=np.int64) for g in groups if g]
-    if not groups:
+    kept = [np.asarray(g, dtype=np.int64) for g in ([s for s in g if s[1] > 0] for g in groups) if g]
+    if not kept:
         return (0.0, 1.0)
     rates = np.empty(RESAMPLES)
     for b in range(RESAMPLES):
         held = picks = 0
-        for k in rng.integers(len(groups), size=len(groups)):
-            g = groups[k]
+        for k in rng.integers(len(kept), size=len(kept)):
+            g = kept[k]
             drawn = g[rng.integers(len(g), size=len(g))]
             held += int(drawn[:, 0].sum())
             picks += int(drawn[:, 1].sum())
@@ -274,7 +273,7 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "camera": camera, "objects": objects, "row": row, "runs": len(rs), "picks": picks, "successes": held,
             "success_rate": held / picks if picks else None,
             "ci95": _interval([r.scenes for r in rs], held, picks, rng) if picks else None,
-            "omission_rate": statistics.mean(r.omission_rate for r in with_region) if with_region else None,
+            "omission_rate": statistics.mean(r.omission_rate or 0.0 for r in with_region) if with_region else None,
             "failures": {k: v for k, v in outcomes.most_common() if k != "held"},
             "decision_ms_median": statistics.median(decide) if decide else None,
             "picks_per_hour": statistics.mean(pph) if pph else None,

@@ -202,8 +202,9 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append("max_slope=none" if rules.max_slope_deg is None else f"max_slope={rules.max_slope_deg:g}")
     if rules is not None and rules.floor_z is None:
         parts.append("floor=none")
-    if getattr(inner, "identity_note", None):
-        parts.append(inner.identity_note)
+    note = getattr(inner, "identity_note", None)
+    if note:
+        parts.append(str(note))
     if rules is not None and rules.max_planarity_mm is not None:
         parts.append(f"max_planarity={rules.max_planarity_mm:g}")
     if rules is not None and rules.max_ring_gap_mm is not None:

@@ -354,7 +354,8 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
         extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment}
     else:
         t = config.fre  # type: ignore[assignment]
-        extra = {"augment": t.augment, "keep": t.keep, **({"fre_loss": t.loss} if t.loss else {})}
+        loss = config.fre.loss
+        extra = {"augment": t.augment, "keep": t.keep, **({"fre_loss": loss} if loss else {})}
     name, epochs, warm_epochs = t.preset, t.epochs, t.warm_epochs
     warm = warm_epochs is not None and r > 1
     init = str(run / "rounds" / f"r{r - 1:02d}" / task) if warm else None

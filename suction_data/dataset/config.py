@@ -201,7 +201,7 @@ class BuildConfig:
         settings["max_slope_deg"] = stored.get("fre_max_slope_deg", base.gradient_threshold_deg)
         settings["percentile"] = stored.get("fre_percentile", base.gradient_percentile)
         try:
-            rules = PointRules(**settings)
+            rules = PointRules(**settings)  # type: ignore[arg-type]  # checked by PointRules itself
         except (TypeError, ConfigError) as exc:
             raise ConfigError(f"build config point rules: {exc}") from None
         return replace(base, fre_rules=rules)
