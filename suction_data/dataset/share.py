@@ -32,7 +32,7 @@ from suction_data.dataset.build import same_recording, write_table
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import KINDS, SPLITS, DatasetError, geometry_differences
-from suction_data.dataset.manifest import digest_of, read_manifest, sha256_file, write_manifest
+from suction_data.dataset.manifest import digest_of, sha256_file, unsound, write_manifest
 from suction_data.dataset.stats import PROVENANCE_KEYS, complete, empty_counts, episode_counts
 from suction_data.dataset.validate import validate_dataset
 from suction_data.dataset.versions import check_writable
@@ -114,15 +114,17 @@ def read_checked(root: Path) -> Manifest:
     every shard it lists): an input from another lab is read by nothing less before it is copied
     or rewritten. A manifest that fails is refused as every reader refuses it; a shard that
     fails, with its first problem."""
-    manifest = read_manifest(root)
     report = validate_dataset(root)
+    if report.manifest_problems:
+        raise unsound(root, report.manifest_problems)
     if not report.ok:
         more = f" (and {len(report.problems) - 1} more)" if len(report.problems) > 1 else ""
         raise DatasetError(
             f"{root} does not validate: {report.problems[0]}{more}; "
             f"`suction dataset validate {root}` lists every problem"
         )
-    return manifest
+    assert report.manifest is not None
+    return report.manifest
 
 
 def parallel(fn: Callable[[T], R], jobs: Sequence[T]) -> list[R]:

@@ -33,6 +33,10 @@ class ValidationReport:
     shards_checked: int = 0
     rows_checked: int = 0
     problems: list[str] = field(default_factory=list)
+    #: The problems of the manifest itself (``schema.py``), which every reader refuses, and the
+    #: manifest as the current format reads it (None where its shards could not be read safely).
+    manifest_problems: list[str] = field(default_factory=list)
+    manifest: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -44,7 +48,8 @@ def validate_dataset(root: str | os.PathLike[str]) -> ValidationReport:
     schemas, versions and counts; and that no shard lies on disk that it does not list."""
     root = Path(root)
     report = ValidationReport(root)
-    manifest, report.problems[:] = manifest_problems(root, read_stored_manifest(root))
+    manifest, found = manifest_problems(root, read_stored_manifest(root))
+    report.manifest, report.manifest_problems, report.problems[:] = manifest, list(found), found
     if manifest is None:  # its paths and counts cannot be trusted to read shards by
         return report
     rotations = manifest["build_config"]["rotations"]
