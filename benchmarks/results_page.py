@@ -33,6 +33,7 @@ from suction_loop.benchmark import (  # noqa: E402
     figure,
     read_benchmark,
     summarise,
+    summarise_points,
     summary_tables,
 )
 from suction_loop.evaluate import PolicyResult, results_markdown  # noqa: E402
@@ -63,7 +64,8 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
     doc: dict[str, Any] = {"name": name, "command": command, "commit": made_at or commit(), "cpu": cpu_model(),
                            "date": date.today().isoformat(),
                            "benchmark": {**{k: bench[k] for k in ("suite", "split", "runs")},
-                                         "summary": summarise(bench["results"])}}  # fmt: skip
+                                         "summary": summarise(bench["results"]),
+                                         "points_summary": summarise_points(bench.get("points") or [])}}  # fmt: skip
     curve = out / "curve" / "curve.json"
     if curve.is_file():
         c = read_json(curve, CURVE)

@@ -38,6 +38,12 @@ def collect(
     seal_surface: Annotated[str, typer.Option(
         help="What the lip's rays hit: visual (the objects as rendered) or collision (their collision "
              "shapes, as collections made before the option were judged).")] = "visual",
+    probe_points: Annotated[int, typer.Option(min=0, max=10_000,
+        help="Also probe this many pixels of each frame: the seal and wrench checks' verdict there, "
+             "without a pick (simulation's labels, on their own channel). With --policy probe-oracle, "
+             "probe-only collection: each pick goes to a pixel the probes passed.")] = 0,
+    probe_on_objects: Annotated[float, typer.Option(min=0.0, max=1.0,
+        help="Share of the probed pixels drawn among object pixels (the rest anywhere in the bin).")] = 0.75,
     created: Annotated[str | None, typer.Option(
         help="ISO 8601 time recorded as the collection time (default: now); fix it for byte-identical files.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the collection in --out.")] = False,
@@ -51,6 +57,7 @@ def collect(
     from sim_collect.collector import CollectConfig
     from sim_collect.collector import collect as run_collect
     from sim_collect.cup import CupConfig
+    from sim_collect.probe import ProbeConfig
     from sim_collect.scene import SceneConfig
     from sim_collect.seal import SealParams
 
@@ -59,7 +66,7 @@ def collect(
         rearrange_every=rearrange_every, scene=SceneConfig(objects=(min_objects, max_objects)),
         cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa,
                     seal=SealParams(surface=seal_surface)), created=created,
-        resume=resume, gui=gui, cache_dir=cache_dir,
+        resume=resume, gui=gui, cache_dir=cache_dir, probes=ProbeConfig(probe_points, probe_on_objects),
     )  # fmt: skip
     result = _with_bar("collecting", picks, lambda show: run_collect(config, progress=show))
     rate = "n/a" if result.success_rate is None else f"{result.success_rate:.1%}"

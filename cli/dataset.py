@@ -151,6 +151,11 @@ def _info_text(root: Path, m: dict[str, Any]) -> str:
         f"  episodes      {c['episodes']} ({len(m['skipped'])} skipped)  attempts {c['attempts_read']} read, "
         f"{c['attempts_used']} used, {c['border_skipped']} too near the border",
         f"  sgpa rows     train {per['train']['sgpa_rows']}  val {per['val']['sgpa_rows']}",
+        *(
+            [f"  probes        {probes} points ({sum(per[s]['probe_passing'] for s in per)} pass), "
+             f"train {per['train']['probe_points']}  val {per['val']['probe_points']}: rows labelled by the simulator"]
+            if (probes := sum(per[s]["probe_points"] for s in per)) else []
+        ),
         f"  fre frames    train {per['train']['fre_frames']}  val {per['val']['fre_frames']}  "
         f"labels: {fre['id'] if fre else 'not labelled'}",
         f"  positives     {frac(b['all']['before_relabel']['positive_fraction'])} before relabelling, "

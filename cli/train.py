@@ -59,6 +59,12 @@ PretrainedOpt = Annotated[
 ]
 
 
+PickWeightOpt = Annotated[float | None, typer.Option(
+    min=0.0, max=100.0, help="SGPA: times each pick row is shown per epoch (fractions drawn; 0: no pick rows).")]
+ProbeWeightOpt = Annotated[float | None, typer.Option(
+    min=0.0, max=100.0, help="SGPA: times each probe row (simulation's labels) is shown per epoch; 0: none.")]
+
+
 def _run(task: Task, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
     from suction_train.train import train as run_training
 
@@ -101,11 +107,12 @@ def _command(task: Task, doc: str):  # type: ignore[no-untyped-def]
                 batch_size: BatchOpt = None, lr: LrOpt = None, model: ModelOpt = None, seed: SeedOpt = None,
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
                 balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None,
-                augment: AugmentOpt = None) -> None:  # fmt: skip
+                augment: AugmentOpt = None, pick_weight: PickWeightOpt = None,
+                probe_weight: ProbeWeightOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
              balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from),
-             augment=augment)  # fmt: skip
+             augment=augment, pick_weight=pick_weight, probe_weight=probe_weight)  # fmt: skip
 
     command.__doc__ = doc
     return command

@@ -44,6 +44,7 @@ from sim_collect.catalog import Catalog, catalog_fingerprint, load_catalog
 from sim_collect.cup import CupConfig, PickResult, attempt_pick
 from sim_collect.errors import SimulationError
 from sim_collect.policies import Policy, make_policy
+from sim_collect.probe import ProbeConfig, draw_pixels, probe_pixels, probe_rng
 from sim_collect.robot import (
     HELD,
     LOOP_KEYS,
@@ -65,6 +66,7 @@ from suction_data.episode.records import (
     EpisodeMeta,
     Frame,
     PickAction,
+    Probes,
     SimGroundTruth,
     VacuumReading,
 )
@@ -82,7 +84,7 @@ ENDED_SUFFIX = ".ended.json"
 ENDED_FORMAT = "suction-episode-ended"
 #: Configuration keys that must match for ``resume`` to continue a collection.
 _RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup",
-                "robot", "depth_unit")  # fmt: skip
+                "robot", "depth_unit", "probes")  # fmt: skip
 #: Keys that collections made before they were compared lack in ``collection.json``: read from
 #: the collection's first episode instead (None: not compared).
 _UNRECORDED = ("robot", "depth_unit", "catalog_sha256")
@@ -102,6 +104,8 @@ class CollectConfig:
     rearrange_every: int = 50
     scene: SceneConfig = field(default_factory=SceneConfig)
     cup: CupConfig = field(default_factory=CupConfig)
+    #: Probes of each frame (simulation's labels at many pixels, ``sim_collect.probe``); none by default.
+    probes: ProbeConfig = field(default_factory=ProbeConfig)
     #: ISO 8601 time of the collection (episode headers, and the base of message stamps).
     #: None: now. Fix it to reproduce files byte for byte.
     created: str | None = None
@@ -129,12 +133,15 @@ class CollectConfig:
             raise ConfigError(f"depth_unit must be 'mm' or 'm', got {self.depth_unit!r}")
         if self.created is not None:
             _parse_created(self.created)
+        if self.policy == "probe-oracle" and not self.probes.points:
+            raise ConfigError("the probe-oracle policy picks among the frame's probes: give probe points (--probe-points N)")
 
     def identity(self) -> dict:
         """The JSON-able configuration that ``resume`` compares."""
         data = {k: getattr(self, k) for k in _RESUME_KEYS}
         data["scene"] = asdict(self.scene)
         data["cup"] = asdict(self.cup)
+        data["probes"] = asdict(self.probes)
         if (fingerprint := catalog_fingerprint(self.objects)) is not None:
             data["catalog_sha256"] = fingerprint
         return json.loads(json.dumps(data, default=str))
@@ -280,7 +287,12 @@ def run_episode(
             frame = cell.camera.capture()
             intr = frame.intrinsics
             roi = info.bin_roi or PixelBox(0, 0, intr.width, intr.height)
-            action = policy(frame, roi, rng)
+            probe = getattr(cell.truth, "probe", None)
+            probes = None if probe is None else probe(frame, roi)
+            if getattr(policy, "uses_probes", False):
+                action = policy(frame, roi, rng, probes=probes)  # type: ignore[call-arg]
+            else:
+                action = policy(frame, roi, rng)
             if action is None:
                 return writer.attempts_written, True
             u, v = action.pixel
@@ -295,7 +307,7 @@ def run_episode(
             # The recorded point is where the cup went down, which the arm knows best.
             action = replace(action, point=done.point, stamp_ns=decided)
             truth = None if cell.truth is None else cell.truth.observe(action, reading)
-            writer.write(Attempt(writer.next_index, frame, action, reading, truth))
+            writer.write(Attempt(writer.next_index, frame, action, reading, truth, probes))
             report("attempt", outcome_of(reading, truth))
             cell.arm.place(reading.held)
         return writer.attempts_written, False
@@ -422,6 +434,7 @@ class SimCell:
         self._motion_ns = round(config.cup.approach_s * 1e9)
         self._extra_ns = 0
         self._rng: np.random.Generator | None = None
+        self._probe_rng: np.random.Generator | None = None
         # A failed seal leaves the scene as it was: the next frame reuses the render.
         self._render: RenderedFrame | None = None
         self._seen: RenderedFrame | None = None
@@ -439,6 +452,7 @@ class SimCell:
         scene.arrange(rng)
         # The camera's depth noise draws from the episode's generator, between the policy's draws.
         self._rng, self._extra_ns, self._render = rng, 0, None
+        self._probe_rng = probe_rng(cfg.seed, index)
         noise = scene.camera.depth_noise
         return EpisodeInfo(
             source="sim", robot=cfg.robot, camera=scene.camera.name, object_set=scene.catalog.name,
@@ -470,6 +484,15 @@ class SimCell:
         depth = observe(self._render, preset, self._rng)
         return Frame(self._render.rgb, DepthImage.from_metres(depth, self._unit), preset.intrinsics,
                      self.scene.camera_pose, self._clock())  # fmt: skip
+
+    def probe(self, frame: Frame, roi: PixelBox) -> Probes | None:
+        """The configured probes of the frame just captured (None when the collection has none)."""
+        cfg = self.config.probes
+        if not cfg.points:
+            return None
+        assert self._probe_rng is not None, "begin_episode first"
+        pixels = draw_pixels(frame, roi, cfg.points, cfg.on_objects, self._probe_rng)
+        return probe_pixels(self.scene, self.config.cup, frame, pixels)
 
     def pick(self, target: PickTarget) -> PickReport:
         self._extra_ns += self._motion_ns
@@ -567,6 +590,7 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
         stored = manifest.get("config", {})
         if any(key not in stored for key in _UNRECORDED):
             stored = {**_recorded_in_episodes(out), **stored}
+        stored.setdefault("probes", asdict(ProbeConfig()))  # collected before probes existed: none
         stored_seal = stored.get("cup", {}).get("seal")
         if isinstance(stored_seal, dict) and "surface" not in stored_seal:
             # Collected before the option: the lip's rays hit the collision shapes then.

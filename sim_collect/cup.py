@@ -83,11 +83,23 @@ class PickResult:
         return self.outcome == seal.HELD
 
 
+#: Rays per ``rayTestBatch`` call: pybullet's batch limit is 16,384.
+RAY_BATCH = 16_000
+
+
 def probe(
     scene: BinScene, xy: tuple[float, float], radius_m: float, samples: int, surface: str = "visual"
 ) -> RingProbe:
     """Cast rays straight down along the cup's axis and lip from above the bin, onto the objects
     as rendered (``surface="visual"``) or onto their collision shapes (``"collision"``)."""
+    return probe_many(scene, np.asarray([xy], np.float64), radius_m, samples, surface)[0]
+
+
+def probe_many(
+    scene: BinScene, xys: np.ndarray, radius_m: float, samples: int, surface: str = "visual"
+) -> list[RingProbe]:
+    """``probe`` at each of ``xys`` (N, 2), in as few ray batches as pybullet allows: the scene is
+    synchronised once for all of them."""
     import pybullet as p
 
     if surface not in seal.SURFACES:
@@ -97,21 +109,26 @@ def probe(
         client, label = rendered.client, rendered.label
     else:
         client, label = scene.client, scene.label
-
-    offsets = seal.ring_offsets(radius_m, samples)
-    starts = np.zeros((samples + 1, 3))
-    starts[0, :2] = xy
-    starts[1:, :2] = np.asarray(xy) + offsets
+    xys = np.asarray(xys, np.float64).reshape(-1, 2)
+    per = samples + 1
+    offsets = np.concatenate([np.zeros((1, 2)), seal.ring_offsets(radius_m, samples)])
+    grid = np.zeros((len(xys), per, 3))
+    grid[:, :, :2] = xys[:, None, :] + offsets[None]
+    starts = grid.reshape(-1, 3)
     ends = starts.copy()
     starts[:, 2] = scene.rim_z + 0.5
     ends[:, 2] = -0.005
-    hits = p.rayTestBatch(starts.tolist(), ends.tolist(), numThreads=1, physicsClientId=client)
-    labels = np.array([label(h[0]) for h in hits], dtype=np.int64)
-    points = np.array([h[3] if h[0] >= 0 else (math.nan,) * 3 for h in hits], dtype=np.float64)
-    return RingProbe(
-        axis_xy=(float(xy[0]), float(xy[1])), radius_m=radius_m, ring_points=points[1:],
-        ring_bodies=labels[1:], centre_point=points[0], centre_body=int(labels[0]),
-    )  # fmt: skip
+    hits = []
+    for i in range(0, len(starts), RAY_BATCH):
+        hits += p.rayTestBatch(starts[i : i + RAY_BATCH].tolist(), ends[i : i + RAY_BATCH].tolist(),
+                               numThreads=1, physicsClientId=client)  # fmt: skip
+    labels = np.array([label(h[0]) for h in hits], dtype=np.int64).reshape(len(xys), per)
+    points = np.array([h[3] if h[0] >= 0 else (math.nan,) * 3 for h in hits], np.float64).reshape(len(xys), per, 3)
+    return [
+        RingProbe(axis_xy=(float(x), float(y)), radius_m=radius_m, ring_points=points[j, 1:],
+                  ring_bodies=labels[j, 1:], centre_point=points[j, 0], centre_body=int(labels[j, 0]))
+        for j, (x, y) in enumerate(xys)
+    ]  # fmt: skip
 
 
 def _lift_profile(distance: float, speed: float, accel: float, dt: float) -> np.ndarray:
@@ -144,28 +161,41 @@ class StaticCheck:
 
 def static_check(scene: BinScene, xy: tuple[float, float], cup: CupConfig) -> StaticCheck:
     """Probe, seal and wrench checks at world ``xy``, without touching the scene."""
+    return static_checks(scene, np.asarray([xy], np.float64), cup)[0]
+
+
+def static_checks(scene: BinScene, xys: np.ndarray, cup: CupConfig) -> list[StaticCheck]:
+    """``static_check`` at each of ``xys`` (N, 2): the rays of all of them in one go."""
     import pybullet as p
 
     params = cup.seal
-    sealed = seal.evaluate_seal(probe(scene, xy, cup.radius_m, params.ring_samples, params.surface), params)
-    values = dict(sealed.values)
-    name = None if sealed.target is None else scene.by_index(sealed.target).kind.name
-    if not sealed.sealed:
-        return StaticCheck(sealed.outcome, sealed.target, name, values)
-    assert sealed.point is not None and sealed.normal is not None and sealed.target is not None
-    body, c = scene.by_index(sealed.target).body, scene.client
-    mass = float(p.getDynamicsInfo(body, -1, physicsClientId=c)[0])
-    com = np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=c)[0])
-    contact, normal = np.asarray(sealed.point), np.asarray(sealed.normal)
-    swung_com, swung_normal, swing_deg = seal.swing(com, contact, normal, params.max_swing_deg)
-    force, moment = seal.static_load(mass, swung_com, contact, cup.lift_acceleration_m_s2)
-    static = seal.check_wrench(
-        force, moment, swung_normal, pull=cup.pull_n, radius_m=cup.radius_m, params=params
-    )
-    values.update(mass_kg=mass, lever_arm_m=float(np.hypot(*(com - contact)[:2])), swing_deg=swing_deg,
-                  swung_lever_arm_m=float(np.hypot(*(swung_com - contact)[:2])))  # fmt: skip
-    values.update(static.values)
-    return StaticCheck(static.outcome, sealed.target, name, values, contact, normal)
+    rings = probe_many(scene, xys, cup.radius_m, params.ring_samples, params.surface)
+    bodies: dict[int, tuple[float, np.ndarray]] = {}  # mass and centre of mass, per object touched
+    out = []
+    for ring in rings:
+        sealed = seal.evaluate_seal(ring, params)
+        values = dict(sealed.values)
+        name = None if sealed.target is None else scene.by_index(sealed.target).kind.name
+        if not sealed.sealed:
+            out.append(StaticCheck(sealed.outcome, sealed.target, name, values))
+            continue
+        assert sealed.point is not None and sealed.normal is not None and sealed.target is not None
+        if sealed.target not in bodies:
+            body, c = scene.by_index(sealed.target).body, scene.client
+            bodies[sealed.target] = (float(p.getDynamicsInfo(body, -1, physicsClientId=c)[0]),
+                                     np.asarray(p.getBasePositionAndOrientation(body, physicsClientId=c)[0]))  # fmt: skip
+        mass, com = bodies[sealed.target]
+        contact, normal = np.asarray(sealed.point), np.asarray(sealed.normal)
+        swung_com, swung_normal, swing_deg = seal.swing(com, contact, normal, params.max_swing_deg)
+        force, moment = seal.static_load(mass, swung_com, contact, cup.lift_acceleration_m_s2)
+        static = seal.check_wrench(
+            force, moment, swung_normal, pull=cup.pull_n, radius_m=cup.radius_m, params=params
+        )
+        values.update(mass_kg=mass, lever_arm_m=float(np.hypot(*(com - contact)[:2])), swing_deg=swing_deg,
+                      swung_lever_arm_m=float(np.hypot(*(swung_com - contact)[:2])))  # fmt: skip
+        values.update(static.values)
+        out.append(StaticCheck(static.outcome, sealed.target, name, values, contact, normal))
+    return out
 
 
 def attempt_pick(scene: BinScene, xy: tuple[float, float], cup: CupConfig) -> PickResult:

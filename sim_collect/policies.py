@@ -265,9 +265,16 @@ class AvoidRepeats:
         return action
 
 
+def _probe_oracle() -> Policy:
+    from sim_collect.probe import ProbeOracle  # it builds on this module's RandomPolicy
+
+    return ProbeOracle()
+
+
 POLICIES: dict[str, Callable[[], Policy]] = {
     "random": RandomPolicy,
     "heuristic": lambda: AvoidRepeats(FlattestPolicy()),
+    "probe-oracle": _probe_oracle,
 }
 
 

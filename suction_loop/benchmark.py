@@ -23,6 +23,7 @@ pooled picks where that is wider (a few arrangements alike can shrink a bootstra
 
 from __future__ import annotations
 
+import json
 import statistics
 from collections import Counter
 from collections.abc import Callable
@@ -34,6 +35,7 @@ import numpy as np
 
 from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
+from suction_data.atomic import write_atomic
 from suction_data.dataset.point_rules import PointRules
 from suction_data.errors import ConfigError
 from suction_data.settings import from_table
@@ -41,14 +43,19 @@ from suction_loop.config import PAPER_DETECTOR, LearnConfig, from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity, wilson
 from suction_loop.files import BENCHMARK, CURVE, read_json, write_json
 from suction_loop.learn import last_trained_round, loop_cup
+from suction_loop.points import score_frame, truth_frames
+from suction_loop.points import summarise as points_summary
+from suction_loop.points import table as points_table
 from suction_loop.seeds import suite_seed
 from suction_train.detector import RulesOnlyDetector, TwoStepDetector
-from suction_train.detector_config import DetectorConfig
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 
 #: Bootstrap resamples of a success interval, and their seed (the intervals are reproducible).
 RESAMPLES = 4000
 INTERVAL_SEED = 0
+#: The point-level score runs the networks in fp32, so that it does not depend on the CPU's bf16.
+FP32 = RuntimeConfig(precision="fp32")
 
 
 @dataclass(frozen=True)
@@ -102,6 +109,8 @@ class Suite:
     #: Picks per bin arrangement (the bin is also refilled when it is empty).
     rearrange_every: int
     rows: tuple[str, ...] = tuple(ROWS)
+    #: Truth frames per object set, camera and run for the point-level score (``points.py``; 0: none).
+    point_frames: int = 0
 
     def __post_init__(self) -> None:
         if unknown := set(self.rows) - set(ROWS):
@@ -110,10 +119,12 @@ class Suite:
 
 ALL_OBJECTS = ("seen", "unseen", "warehouse")
 SUITES: dict[str, Suite] = {s.name: s for s in (
-    Suite("smoke", 1, ("primitives",), (DEFAULT_CAMERA,), picks=4, rearrange_every=2,
-          rows=("default", "rules-only", "learned", "heuristic")),
-    Suite("demo", 1, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=20, rearrange_every=5),
-    Suite("standard", 1, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=150, rearrange_every=10),
+    Suite("smoke", 2, ("primitives",), (DEFAULT_CAMERA,), picks=4, rearrange_every=2,
+          rows=("default", "rules-only", "learned", "heuristic"), point_frames=2),
+    # Version 2 added the point-level score; the pick rows play what version 1 played.
+    Suite("demo", 2, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=20, rearrange_every=5, point_frames=10),
+    Suite("standard", 2, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=150, rearrange_every=10,
+          point_frames=50),
 )}  # fmt: skip
 SPLITS = ("dev", "test")
 
@@ -195,17 +206,82 @@ def play(
                                         rearrange_every=s.rearrange_every)  # fmt: skip
                     results.append({"run": t.path.name, "row": row_name, "trained_camera": t.config.collect.camera,
                                     "identity": policy_identity(policy, row.policy), **r.to_json()})  # fmt: skip
+    points = play_points(trained, s, split, out, announce=announce)
     doc = {
         "suite": asdict(s),
         "split": split,
         "runs": [_run_record(t) for t in trained],
         "results": results,
         "summary": summarise(results),
+        "points": points,
+        "points_summary": summarise_points(points),
     }
     write_json(out / "benchmark.json", BENCHMARK, doc)
     (out / "benchmark.md").write_text(markdown(doc))
     figure(doc, out / "success.png")
     return doc
+
+
+#: The rows the point-level score judges: SGPA-Net without the rules, with them, and the rules
+#: alone (whose constant score ranks nothing: its AUC is 0.5 by construction, its chosen point is
+#: what the rules' selection takes).
+POINT_ROWS = ("learned", "default", "rules-only")
+
+
+def point_detector(row: Row, run: TrainedRun) -> TwoStepDetector:
+    """The row's detector over the whole bin (``full-coverage``): the point-level score judges
+    SGPA-Net's map and the selection on it, not FRE-Net's choice of region."""
+    assert row.detector is not None
+    kind = RulesOnlyDetector if row.rules_only else TwoStepDetector
+    return kind.from_runs(None, run.networks / "sgpa", row.detector(run.config.detector), mode="full-coverage",
+                          runtime=FP32, cup_diameter_mm=loop_cup(run.config).diameter_mm)  # fmt: skip
+
+
+def play_points(
+    trained: list[TrainedRun], s: Suite, split: str, out: Path, *, announce: Callable[[str], None] | None = None
+) -> list[dict[str, Any]]:
+    """The point-level score of ``POINT_ROWS`` on each run's truth frames (``points.py``), per
+    camera and object set; frames and scores are kept under ``out/points`` (rerun: resumes)."""
+    if not s.point_frames:
+        return []
+    results = []
+    for t in trained:
+        for camera in s.cameras:
+            for objects in s.objects:
+                folder = out / "points" / t.path.name / camera / objects
+                scores_path = folder / "scores.json"
+                done = json.loads(scores_path.read_text()) if scores_path.is_file() else {}
+                if all(r in done for r in POINT_ROWS):
+                    results += [done[r] for r in POINT_ROWS]
+                    continue
+                if announce:
+                    announce(f"{t.path.name}: point-level truth on {objects}, {camera}")
+                frames = truth_frames(folder / "frames", objects=objects, camera=camera,
+                                      scenes=suite_seed(split, t.seed), frames=s.point_frames, cup=loop_cup(t.config),
+                                      rearrange_every=s.rearrange_every)  # fmt: skip
+                for row_name in POINT_ROWS:
+                    det = point_detector(ROWS[row_name], t)
+                    done[row_name] = {"run": t.path.name, "row": row_name, "camera": camera, "objects": objects,
+                                      "frames": [score_frame(det, f) for f in frames]}  # fmt: skip
+                write_atomic(scores_path, (json.dumps(done, indent=1, sort_keys=True) + "\n").encode())
+                results += [done[r] for r in POINT_ROWS]
+    return results
+
+
+def summarise_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One line per camera, object set and row, pooled over the runs."""
+    rng = np.random.default_rng(INTERVAL_SEED)
+    out = []
+    for camera, objects, row in dict.fromkeys((p["camera"], p["objects"], p["row"]) for p in points):
+        per_run = [p["frames"] for p in points if (p["camera"], p["objects"], p["row"]) == (camera, objects, row)]
+        line = points_summary(per_run, rng, RESAMPLES)
+        chosen = [f["chosen"] for r in per_run for f in r]
+        # A share over frames: never narrower than Wilson's interval of the pooled frames.
+        if line["chosen_ci95"] is not None:
+            w = wilson(sum(chosen), len(chosen))
+            line["chosen_ci95"] = (min(line["chosen_ci95"][0], w[0]), max(line["chosen_ci95"][1], w[1]))
+        out.append({"camera": camera, "objects": objects, "row": row, "runs": len(per_run), **line})
+    return out
 
 
 def _run_record(t: TrainedRun) -> dict[str, Any]:
@@ -318,6 +394,14 @@ def summary_tables(doc: dict[str, Any], level: int = 2) -> list[str]:
             lines.append(f"| {line['row']} | {line['objects']} | {line['picks']} | {line['success_rate']:.1%} | "
                          f"{lo:.1%} - {hi:.1%} | {om} | {fails} | {dm} | {pph} |")  # fmt: skip
     lines += ["", "Rows:", ""] + [f"- `{name}`: {ROWS[name].what}" for name in s["rows"]]
+    points = doc.get("points_summary") or []
+    for camera in s["cameras"]:
+        mine = [x for x in points if x["camera"] == camera]
+        if mine:
+            lines += ["", f"{'#' * level} Point-level score on {camera}", "",
+                      f"SGPA-Net's map over the whole bin against the simulator's checks at every grid point, "
+                      f"{s['point_frames']} frames per object set and run (`docs/benchmark.md`).", "",
+                      *points_table(mine)]  # fmt: skip
     return lines
 
 

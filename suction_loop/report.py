@@ -104,9 +104,9 @@ def write_report(run: str | Path) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2), dpi=110)
     if sgpa:
         axes[0].plot([m["epoch"] for m in sgpa], [m["train_loss"] for m in sgpa], label="train loss")
-        axes[0].plot([m["epoch"] for m in sgpa], [m["val_loss"] for m in sgpa], label="val loss")
+        axes[0].plot([m["epoch"] for m in sgpa], [m.get("val_loss") for m in sgpa], label="val loss")
         axes[0].plot(
-            [m["epoch"] for m in sgpa], [m["val_average_precision"] or 0 for m in sgpa], label="val AP"
+            [m["epoch"] for m in sgpa], [m.get("val_average_precision") or 0 for m in sgpa], label="val AP"
         )
         axes[0].set_title("SGPA-Net, last round")
         axes[0].legend(fontsize=7)
@@ -115,7 +115,7 @@ def write_report(run: str | Path) -> Path:
         # each on its own axis.
         axes[1].plot([m["epoch"] for m in fre], [m["train_loss"] for m in fre], label="train loss (BCE)")
         twin = axes[1].twinx()
-        twin.plot([m["epoch"] for m in fre], [m["val_mse"] for m in fre], "C1", label="val MSE")
+        twin.plot([m["epoch"] for m in fre], [m.get("val_mse") for m in fre], "C1", label="val MSE")
         twin.legend(fontsize=7, loc="upper center")
         axes[1].set_title("FRE-Net, last round")
         axes[1].legend(fontsize=7)

@@ -55,6 +55,12 @@ class TrainConfig:
     #: FRE-Net's loss against its soft labels: "bce", cross-entropy on the logit (its gradient
     #: never vanishes), or "mse", the paper's squared error of the sigmoid output.
     fre_loss: Literal["bce", "mse"] = "bce"
+    #: SGPA only: how often each training row is shown per epoch, by where its label comes from
+    #: (``label_source``): a pick's vacuum reading or a probe's verdict (simulation's checks at a
+    #: pixel, without a pick). A weight w shows a row floor(w) times plus once more with
+    #: probability w - floor(w), drawn per epoch; 0 leaves the source out, validation included.
+    pick_weight: float = 1.0
+    probe_weight: float = 1.0
 
     def __post_init__(self) -> None:
         # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
@@ -76,10 +82,14 @@ class TrainConfig:
             "keep": self.keep in ("best", "last") or (self.keep == "best-region" and self.task == "fre"),
             "augment": self.augment in AUGMENTS,
             "fre_loss": self.fre_loss == "bce" or (self.fre_loss == "mse" and self.task == "fre"),
+            "pick_weight": 0 <= self.pick_weight <= 100 and (self.pick_weight == 1 or self.task == "sgpa"),
+            "probe_weight": 0 <= self.probe_weight <= 100 and (self.probe_weight == 1 or self.task == "sgpa"),
         }
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"train config {name}={getattr(self, name)!r} is not valid")
+        if self.pick_weight + self.probe_weight == 0:
+            raise TrainError("train config: pick_weight and probe_weight are both 0, which leaves no row")
 
     @property
     def loss(self) -> str:
@@ -93,7 +103,7 @@ class TrainConfig:
             # Left out while off, so the config.json of a run from scratch is what it was before
             # the option, and such runs still resume.
             del doc["init_from"]
-        for key, off in (("augment", "none"), ("fre_loss", "bce")):
+        for key, off in (("augment", "none"), ("fre_loss", "bce"), ("pick_weight", 1.0), ("probe_weight", 1.0)):
             if doc[key] == off:
                 del doc[key]  # likewise
         return doc

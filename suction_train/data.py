@@ -70,6 +70,14 @@ def _parquet(root: Path, rel: str) -> pq.ParquetFile:
         raise _shard_error(root, rel, f"cannot be read ({exc})") from None
 
 
+def probe_rows(table) -> np.ndarray:
+    """(N,) bool: the SGPA rows whose label is a probe's (a shard without ``label_source``, from
+    before format 1.4, holds picks only)."""
+    if "label_source" not in table.column_names:
+        return np.zeros(table.num_rows, bool)
+    return np.array([s == "probe" for s in table.column("label_source").to_pylist()], bool)
+
+
 def decode_sgpa(table, patch: int, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(rgb (N, P, P, 3) uint8, depth (N, P, P) float32 metres, label (N,) int64)."""
     n = table.num_rows
@@ -124,6 +132,7 @@ class ShardStream(IterableDataset):
         shuffle_buffer: int = 4096,
         cache: bool = True,
         augment: str = "none",
+        weights: tuple[float, float] = (1.0, 1.0),
     ) -> None:
         self.root = Path(root)
         manifest = read_manifest(self.root)
@@ -136,6 +145,10 @@ class ShardStream(IterableDataset):
         self.input_size, self.shuffle, self.seed = input_size, shuffle, seed
         self.rank, self.world, self.steps = rank, world, steps
         self.shuffle_buffer, self.cache, self.augment = shuffle_buffer, cache, augment
+        #: (pick, probe): rows shown per epoch by label source (``TrainConfig.pick_weight``).
+        self.weights = weights
+        self._counts = manifest["counts"]["per_split"][split]
+        self._rotations = manifest["build_config"]["rotations"]
         self.groups = row_groups(self.root, kind, split)
         if not self.groups:
             raise TrainError(f"{self.root} has no {kind} samples in the {split} split")
@@ -144,9 +157,15 @@ class ShardStream(IterableDataset):
 
     @property
     def rows(self) -> int:
-        """Samples in this split (regions, for FRE)."""
-        per_row = self.regions_per_frame if self.kind == "fre" else 1
-        return sum(g.rows for g in self.groups) * per_row
+        """Samples in this split (regions, for FRE); for SGPA, as many as the weights show per epoch
+        on average."""
+        if self.kind == "fre":
+            return sum(g.rows for g in self.groups) * self.regions_per_frame
+        total = sum(g.rows for g in self.groups)
+        if self.weights == (1.0, 1.0):
+            return total
+        probes = self._counts.get("probe_points", 0) * self._rotations
+        return round((total - probes) * self.weights[0] + probes * self.weights[1])
 
     def _load(self, group: RowGroup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hit = self._cache.get(group)
@@ -159,6 +178,11 @@ class ShardStream(IterableDataset):
         arrays = (
             decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
         )
+        if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+            # The weights' repeats are drawn per epoch (``_weigh``); a source weighted 0 is dropped here.
+            w = np.where(probe_rows(table), self.weights[1], self.weights[0])
+            keep = w > 0
+            arrays = (*(a[keep] for a in arrays), w[keep])  # type: ignore[assignment]
         if self.cache:
             self._cache[group] = arrays
         return arrays
@@ -203,6 +227,9 @@ class ShardStream(IterableDataset):
             if held < self.shuffle_buffer and not last:
                 continue
             rgb, depth, target = (np.concatenate([b[k] for b in buf]) for k in range(3))
+            if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+                shown = self._weigh(np.concatenate([b[3] for b in buf]), rng)  # type: ignore[misc]
+                rgb, depth, target = rgb[shown], depth[shown], target[shown]
             if self.shuffle:
                 perm = rng.permutation(len(target))
                 rgb, depth, target = rgb[perm], depth[perm], target[perm]
@@ -218,8 +245,20 @@ class ShardStream(IterableDataset):
                     depth[s : s + self.batch_size],
                     target[s : s + self.batch_size],
                 )
-            buf = [(rgb[cut:], depth[cut:], target[cut:])] if cut < len(target) else []
+            rest = (rgb[cut:], depth[cut:], target[cut:])
+            if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+                rest = (*rest, np.ones(len(target) - cut))  # type: ignore[assignment]  # shown already: once more
+            buf = [rest] if cut < len(target) else []
             held = len(target) - cut
+
+
+    def _weigh(self, w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Indices of the rows to show, row i repeated by its weight w[i]: floor(w) times, and once
+        more with probability w - floor(w)."""
+        if not self.shuffle:  # validation: every kept row once
+            return np.flatnonzero(w > 0)
+        times = np.floor(w).astype(np.int64) + (rng.random(len(w)) < w - np.floor(w))
+        return np.repeat(np.arange(len(w)), times)
 
 
 #: ``colour_jitter``'s ranges: the saturation and brightness factors.

@@ -217,6 +217,18 @@ class TwoStepDetector:
             depth_m, _pinhole(k), _matrix(extrinsics), points, slope
         )
 
+    def select(
+        self, prob: np.ndarray, points: np.ndarray, blocked: np.ndarray, depth_m: np.ndarray
+    ) -> tuple[int, int] | None:
+        """The pixel the detector's selection (``config.selection``, the kernel E, covered
+        surfaces) takes from a probability map (rows, cols) over ``points``, as over the whole
+        bin; None when no point is good."""
+        _, choice, _ = self._choose(prob, points, (), blocked, depth_m)
+        if choice is None:
+            return None
+        u, v = points[choice[0] * prob.shape[1] + choice[1]]
+        return int(u), int(v)
+
     def _choose(
         self,
         prob: np.ndarray,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ from suction_data.dataset.manifest import manifest_digest, write_atomic
 from suction_data.episode.records import utc_now
 from suction_train import checkpoint as ck
 from suction_train.config import TrainConfig
-from suction_train.data import ShardStream
+from suction_train.data import ShardStream, row_groups
 from suction_train.errors import TrainError
 from suction_train.metrics import classification, region_ranking, regression
 from suction_train.models import TwoStreamNet, create_model, load_pretrained
@@ -158,8 +159,10 @@ def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module
     if not config.balance_classes:
         return nn.CrossEntropyLoss()
     train = read_manifest(dataset)["counts"]["per_split"]["train"]
-    pos = max(train["positive"], 1)
-    neg = max(train["attempts"] - train["positive"], 1)
+    # The classes as training shows them: picks and probed points, each by its source's weight.
+    wp, wq = config.pick_weight, config.probe_weight
+    pos = max(train["positive"] * wp + train["probe_passing"] * wq, 1)
+    neg = max((train["attempts"] - train["positive"]) * wp + (train["probe_points"] - train["probe_passing"]) * wq, 1)
     weights = torch.tensor([0.5 * (pos + neg) / neg, 0.5 * (pos + neg) / pos], device=device)
     return nn.CrossEntropyLoss(weight=weights)
 
@@ -195,6 +198,10 @@ def _autocast(rt: Runtime):
 def _to(rt: Runtime, rgb: torch.Tensor, depth: torch.Tensor, target: torch.Tensor):
     fmt = torch.channels_last if rt.channels_last else torch.contiguous_format
     return (rgb.to(rt.device, memory_format=fmt), depth.to(rt.device, memory_format=fmt), target.to(rt.device))
+
+
+class NoValidationWarning(UserWarning):
+    """A run trains without validation metrics: its dataset has no validation samples."""
 
 
 def _better(config: TrainConfig, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
@@ -262,12 +269,21 @@ def train(
     train_stream = ShardStream(
         dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
         start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
-        augment=config.augment,
+        augment=config.augment, weights=(config.pick_weight, config.probe_weight),
     )  # fmt: skip
     if rt.world > 1:
         train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
-    val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False)
-    if config.keep == "best-region" and val_stream.regions_per_frame < 2:
+    val_stream = None
+    if row_groups(dataset, config.task, "val"):
+        val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False,
+                                 weights=(config.pick_weight, config.probe_weight))  # fmt: skip
+    else:
+        # A small dataset split by hash can leave validation empty (a loop's first round of a few
+        # picks): it trains all the same, and says so.
+        kept = "" if config.keep == "last" else f"; it keeps the last epoch, not the {config.keep} one"
+        warnings.warn(f"{dataset} has no {config.task} samples in the val split: no validation metrics{kept}",
+                      NoValidationWarning, stacklevel=2)  # fmt: skip
+    if config.keep == "best-region" and val_stream is not None and val_stream.regions_per_frame < 2:
         raise TrainError("keep = 'best-region' needs FRE frames of at least 2 regions to rank")
     loader = DataLoader(train_stream, batch_size=None, num_workers=config.num_workers,
                         persistent_workers=config.num_workers > 0)  # fmt: skip
@@ -303,8 +319,9 @@ def train(
                   "epoch_seconds": elapsed, "samples_per_second": seen * rt.world / elapsed if elapsed else None}  # fmt: skip
         if config.task == "sgpa":
             record["train_accuracy"] = correct / max(seen, 1)
-        record.update(evaluate(model, val_stream, rt, loss_fn))
-        is_best = config.keep == "last" or _better(config, record, state["best"])
+        if val_stream is not None:
+            record.update(evaluate(model, val_stream, rt, loss_fn))
+        is_best = config.keep == "last" or val_stream is None or _better(config, record, state["best"])
         if is_best:
             state["best"] = record
         state["epoch"] = epoch

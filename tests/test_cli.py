@@ -40,7 +40,7 @@ def test_episode_info_text_and_json(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert [r["attempts"] for r in rows] == [4, 2]
     assert [r["source"] for r in rows] == ["sim", "real"]
     assert rows[0]["success_rate"] == pytest.approx(successes / 4)
-    assert rows[0]["format_version"] == "1.0" and rows[0]["complete"] is True
+    assert rows[0]["format_version"] == "1.1" and rows[0]["complete"] is True
     assert "/sim/ground_truth" not in rows[1]["channels"]
 
 

@@ -447,8 +447,9 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "detector.best_guess=false", "--set", "detector.top_regions=2", "--set", "detector.rules.ring_pits=false",
               "--set", "detector.max_covered_edge=none", "--set", "detector.region_fallback=false",
               "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
-    assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
+    # A detector that declines every scene made no pick, which evaluate reports by exiting 1.
+    assert e.value.code in (0, None) if declining["picks"] else e.value.code == 1
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
     assert "no-best-guess selection=surface-centre-past-edge top_regions=2 no-fallback untried-regions max_slope" in collection["config"]["policy"]
@@ -835,16 +836,38 @@ def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
     assert all(x["picks"] == suite.picks for x in doc["summary"])
     seeds = {json.loads(f.read_text())["config"]["seed"] for f in out.rglob("collection.json")}
     assert seeds == {suite_seed("dev", 0)}  # every row of the run on the same scenes
-    assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v1, dev scenes")
+    assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v2, dev scenes")
     assert (out / "success.png").stat().st_size > 1000
-    first = {f: f.stat().st_mtime_ns for f in out.rglob("*.mcap")}
+    # The point-level score: every point row on the same truth frames of the run's scenes.
+    points = doc["points_summary"]
+    assert [x["row"] for x in points] == ["learned", "default", "rules-only"]
+    assert all(x["frames"] == suite.point_frames for x in points)
+    assert next(x for x in points if x["row"] == "rules-only")["auc"] in (0.5, None)  # a constant ranks nothing
+    for x in points:
+        assert x["random"] is None or 0 <= x["random"] <= 1
+    frames = json.loads(next(out.rglob("frames.json")).read_text())
+    assert frames["scenes"] == suite_seed("dev", 0)
+    assert "Point-level score on d435-overhead" in (out / "benchmark.md").read_text()
+    first = {f: f.stat().st_mtime_ns for f in [*out.rglob("*.mcap"), *out.rglob("*.npz")]}
     with pytest.raises(SystemExit):
         main(argv)  # resumes: nothing is played again
-    assert {f: f.stat().st_mtime_ns for f in out.rglob("*.mcap")} == first
+    assert {f: f.stat().st_mtime_ns for f in [*out.rglob("*.mcap"), *out.rglob("*.npz")]} == first
     assert read_benchmark(out)["summary"] == doc["summary"]
+    assert read_benchmark(out)["points_summary"] == json.loads(json.dumps(points))
     with pytest.raises(SystemExit) as refused:
         main([*argv[:-4], "--split", "test", "--out", str(out)])
-    assert refused.value.code == 1 and "not smoke v1 (test)" in capsys.readouterr().err
+    assert refused.value.code == 1 and "not smoke v2 (test)" in capsys.readouterr().err
+
+
+def test_the_point_level_auc_counts_ties_as_half_and_needs_both_classes() -> None:
+    from suction_loop.points import auc
+
+    label = np.array([True, True, False, False])
+    assert auc(np.array([0.9, 0.8, 0.2, 0.1]), label) == 1.0
+    assert auc(np.array([0.1, 0.2, 0.8, 0.9]), label) == 0.0
+    assert auc(np.ones(4), label) == 0.5
+    assert auc(np.array([0.9, 0.5, 0.5, 0.1]), label) == pytest.approx(0.875)
+    assert auc(np.ones(3), np.array([True, True, True])) is None
 
 
 def test_a_clustered_interval_widens_when_picks_cluster() -> None:

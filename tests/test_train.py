@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +24,7 @@ from suction_train.data import ShardStream
 from suction_train.errors import TrainError
 from suction_train.models import create_model, list_models, load_imagenet_trunks
 from suction_train.scorer import SGPAScorer
-from suction_train.train import train
+from suction_train.train import NoValidationWarning, train
 
 
 @pytest.fixture(scope="module")
@@ -221,7 +222,10 @@ def test_sgpa_net_sees_its_datasets_patches_and_the_detector_cuts_them(tmp_path:
 
     eps = [write_synthetic_episode(tmp_path / "eps" / f"ep-{i}.mcap", 6, seed=200 + i) for i in range(3)]
     build_dataset(eps, tmp_path / "ds48", replace(BuildConfig(), patch_size=48, rotations=2))
-    train(tmp_path / "ds48", tmp_path / "run", preset("smoke", "sgpa", epochs=1), preset="smoke")
+    # Three episodes split by their hash may leave validation empty; the patch size is the point here.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NoValidationWarning)
+        train(tmp_path / "ds48", tmp_path / "run", preset("smoke", "sgpa", epochs=1, keep="last"), preset="smoke")
     model, config = load_run(tmp_path / "run")
     assert model.spec.input_size == config["model"]["input_size"] == 48
     assert TwoStepDetector(None, model, mode="full-coverage").patch_size == 48
@@ -514,3 +518,14 @@ def test_auto_precision_picks_bf16_on_cpus_with_bf16_instructions(monkeypatch, a
     assert (rt.bf16, rt.channels_last) == (want, want)
     assert not train_module.runtime("fp32").bf16
     assert train_module.runtime("bf16").bf16
+
+
+def test_a_dataset_without_validation_trains_and_keeps_its_last_epoch(tmp_path: Path) -> None:
+    eps = [write_synthetic_episode(tmp_path / "eps" / f"ep-{i}.mcap", 4, seed=300 + i) for i in range(2)]
+    build_dataset(eps, tmp_path / "ds", BuildConfig(val_fraction=0.0, rotations=2))
+    with pytest.warns(NoValidationWarning, match="no validation metrics; it keeps the last epoch, not the best one"):
+        result = train(tmp_path / "ds", tmp_path / "best", preset("smoke", "sgpa", epochs=2, keep="best"), preset="smoke")
+    assert result.epochs_done == 2 and result.best["epoch"] == 2 and "val_loss" not in result.best
+    assert (tmp_path / "best" / "model.safetensors").is_file()
+    with pytest.warns(NoValidationWarning, match="no validation metrics$"):
+        train(tmp_path / "ds", tmp_path / "last", preset("smoke", "sgpa", epochs=1, keep="last"), preset="smoke")

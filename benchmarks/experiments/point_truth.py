@@ -58,6 +58,7 @@ from suction_data.geometry import GRID_SIZE, PixelBox, grid_points, region_candi
 from suction_data.surface import pick_point
 from suction_loop.evaluate import wilson
 from suction_loop.learn import FINAL_SEED
+from suction_loop.points import auc
 from suction_loop.seeds import dev_seed
 from suction_train.detector import TwoStepDetector, full_coverage_points
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
@@ -161,17 +162,6 @@ def _detector_config(
     return replace(DetectorConfig(rules=rules), **settings)  # type: ignore[arg-type]
 
 
-def _auc(score: np.ndarray, label: np.ndarray) -> float | None:
-    """P(a passing point scores above a failing one), ties counting one half (a saturated
-    network ties many points at 1.0)."""
-    pos, neg = score[label], np.sort(score[~label])
-    if not len(pos) or not len(neg):
-        return None
-    below = np.searchsorted(neg, pos, side="left")
-    tied = np.searchsorted(neg, pos, side="right") - below
-    return float((below.sum() + 0.5 * tied.sum()) / (len(pos) * len(neg)))
-
-
 def score_frames(
     folder: Path,
     models: dict[str, Path],
@@ -225,9 +215,9 @@ def score_frames(
                 by_outcome.setdefault(seal.OUTCOMES[code], []).extend(at.tolist())
             top1.append(bool(passing[ranked[0]]))
             p10.append(float(passing[ranked[:10]].mean()))
-            auc = _auc(prob[cand], passing[cand])
-            if auc is not None:
-                aucs.append(auc)
+            frame_auc = auc(prob[cand], passing[cand])
+            if frame_auc is not None:
+                aucs.append(frame_auc)
             for s in WHOLE_BIN:
                 det.selection = s
                 prob_map = prob.reshape(tuple(f["shape"]))

@@ -127,7 +127,11 @@ def write_shard(
 
 
 def write_table(root: Path, rel: str, kind: str, table: pa.Table, cfg: BuildConfig) -> dict[str, Any]:
-    """``write_shard`` for rows already in a table of the kind's schema."""
+    """``write_shard`` for rows already in a table of the kind's schema, or of an older minor's
+    (the columns it added are filled in as that minor meant them: rows of a shard without
+    ``label_source`` are picks)."""
+    if kind == "sgpa" and "label_source" not in table.column_names:
+        table = table.append_column("label_source", pa.array(["pick"] * table.num_rows, pa.string()))
     schema = SCHEMAS[kind].with_metadata(
         parquet_metadata(kind, cfg.digest, cfg.patch_size, cfg.depth_unit, cfg.grid_size)
     )
@@ -312,10 +316,34 @@ def _add_attempt(
             },
         )
         counts["fre_frames"] += 1
+    if attempt.probes is not None:
+        _add_probes(attempt, raw, meta, cfg, counts, cols, base, split, angles, side, lo)
     u, v = attempt.action.pixel
     if not fits(k.width, k.height, u, v, side):
         entry["border_skipped"] += 1
         return
+    held = bool(attempt.vacuum.held)
+    rows, measure = _patch_rows(frame, raw, u, v, meta, cfg, angles, side, lo)
+    label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
+    counts["attempts"] += 1
+    counts["held"] += held
+    counts["positive"] += label
+    counts["relabelled"] += relabelled
+    counts["sgpa_rows"] += len(angles)
+    sim_outcome = attempt.sim.outcome if attempt.sim is not None else None
+    for row in rows:
+        cols.add("sgpa", split, {**base, **row, "label": int(label), "label_original": int(held),
+                                 "relabelled": relabelled, "policy": attempt.action.policy,
+                                 "sim_outcome": sim_outcome, "label_source": "pick"})  # fmt: skip
+
+
+def _patch_rows(
+    frame: Any, raw: np.ndarray, u: int, v: int, meta: EpisodeMeta, cfg: BuildConfig, angles: np.ndarray,
+    side: int, lo: int,
+) -> tuple[list[dict[str, Any]], float]:
+    """The rotated patches at (u, v) as row fields (without labels), and the gradient measure
+    there (the pick's relabelling reads it; a probe records it)."""
+    k = frame.intrinsics
     crop_rgb = crop_centred(frame.rgb, u, v, side)
     crop_depth = crop_centred(raw, u, v, side)
     centre_m = depth_to_metres(crop_depth[lo : lo + cfg.patch_size, lo : lo + cfg.patch_size], cfg.depth_unit)
@@ -323,39 +351,39 @@ def _add_attempt(
     measure, valid = gradient_measure(
         centre_m, focal, cup_radius_px(cfg, meta, centre_m, focal), cfg.gradient_percentile
     )
-    held = bool(attempt.vacuum.held)
-    label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
-    counts["attempts"] += 1
-    counts["held"] += held
-    counts["positive"] += label
-    counts["relabelled"] += relabelled
-    counts["sgpa_rows"] += len(angles)
     rgb_rot = rotate_patches(crop_rgb, angles, cfg.patch_size, nearest=False)
     depth_rot = rotate_patches(
         crop_depth.astype(_dtype(cfg.depth_unit)), angles, cfg.patch_size, nearest=True
     )
-    sim_outcome = attempt.sim.outcome if attempt.sim is not None else None
-    for r, angle in enumerate(angles):
-        cols.add(
-            "sgpa",
-            split,
-            {
-                **base,
-                "rotation": r,
-                "angle_deg": float(angle),
-                "u": u,
-                "v": v,
-                "rgb": rgb_rot[r].tobytes(),
-                "depth": depth_rot[r].tobytes(),
-                "label": int(label),
-                "label_original": int(held),
-                "relabelled": relabelled,
-                "gradient_deg": measure,
-                "depth_valid_fraction": valid,
-                "policy": attempt.action.policy,
-                "sim_outcome": sim_outcome,
-            },
-        )
+    rows = [
+        {"rotation": r, "angle_deg": float(angle), "u": u, "v": v, "rgb": rgb_rot[r].tobytes(),
+         "depth": depth_rot[r].tobytes(), "gradient_deg": measure, "depth_valid_fraction": valid}
+        for r, angle in enumerate(angles)
+    ]  # fmt: skip
+    return rows, measure
+
+
+def _add_probes(
+    attempt: Attempt, raw: np.ndarray, meta: EpisodeMeta, cfg: BuildConfig, counts: dict[str, int],
+    cols: _Columns, base: dict[str, Any], split: str, angles: np.ndarray, side: int, lo: int,
+) -> None:
+    """SGPA rows from the frame's probes: the same patches and rotations as a pick's, labelled by
+    the checks' verdict (no gradient relabelling: the verdict already judged the surface), marked
+    ``label_source = probe`` and counted apart from the picks. Probes too near the image's border
+    for a patch are left out, as picks are (collections probe inside the bin, away from it)."""
+    assert attempt.probes is not None
+    frame, k = attempt.frame, attempt.frame.intrinsics
+    for (u, v), outcome in zip(attempt.probes.pixels.tolist(), attempt.probes.outcomes, strict=True):
+        if not fits(k.width, k.height, u, v, side):
+            continue
+        passed = int(outcome == "held")
+        rows, _ = _patch_rows(frame, raw, u, v, meta, cfg, angles, side, lo)
+        counts["probe_points"] += 1
+        counts["probe_passing"] += passed
+        counts["sgpa_rows"] += len(angles)
+        for row in rows:
+            cols.add("sgpa", split, {**base, **row, "label": passed, "label_original": passed, "relabelled": False,
+                                     "policy": "probe", "sim_outcome": outcome, "label_source": "probe"})  # fmt: skip
 
 
 def cup_radius_px(cfg: BuildConfig, meta: EpisodeMeta, depth_m: np.ndarray, focal_px: float) -> float:
@@ -404,7 +432,8 @@ class BuildReport:
             + (f", {len(self.replaced)} replacing their truncated copies" if self.replaced else "")
             + (f", {len(self.superseded)} cut copies of episodes held whole left out" if self.superseded else "")
             + f"); {c['episodes']} episodes, {c['attempts_used']} attempts, "
-            f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
+            + (f"{probes} probed points, " if (probes := sum(s["probe_points"] for s in c["per_split"].values())) else "")
+            + f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
             + (f"; {self.fre_relabelled_frames} FRE frames labelled by {scorer_id}" if scorer_id else "")
         )
 

@@ -21,7 +21,10 @@ DATASET_MAJOR = 1
 #: the FRE labels' geometric rules need (shards unchanged).
 #: 1.3: FRE ``score_maps`` may hold NaN, at points the geometric rules ruled out, which are no
 #: longer scored (every label counts them as 0); a 1.2 map, fully scored, is a valid 1.3 map.
-DATASET_MINOR = 3
+#: 1.4: SGPA rows may come from probes (the simulator's checks at a pixel, without a pick): the
+#: ``label_source`` column says which ("pick" or "probe"), and each split's counts gain
+#: ``probe_points`` and ``probe_passing``; a 1.3 shard, without the column, holds picks only.
+DATASET_MINOR = 4
 DATASET_FORMAT_VERSION = f"{DATASET_MAJOR}.{DATASET_MINOR}"
 
 MANIFEST = "manifest.json"
@@ -89,8 +92,11 @@ SGPA_SCHEMA = pa.schema(
         pa.field("depth_valid_fraction", pa.float32()),
         pa.field("policy", pa.string()),
         pa.field("sim_outcome", pa.string()),
+        pa.field("label_source", pa.string()),
     ]
 )
+#: Where an SGPA row's label comes from: a pick's vacuum reading, or a probe's verdict.
+LABEL_SOURCES = ("pick", "probe")
 
 FRE_SCHEMA = pa.schema(
     [
@@ -111,6 +117,17 @@ FRE_SCHEMA = pa.schema(
 )
 
 SCHEMAS = {"sgpa": SGPA_SCHEMA, "fre": FRE_SCHEMA}
+#: Columns a minor version added to a kind's shards: a shard of an older minor lacks them.
+ADDED_COLUMNS: dict[str, dict[str, tuple[int, int]]] = {"sgpa": {"label_source": (1, 4)}}
+
+
+def shard_schema(kind: str, version: tuple[int, int]) -> pa.Schema:
+    """The schema of a ``kind`` shard written in ``version`` (this major, up to the current minor)."""
+    schema = SCHEMAS[kind]
+    for name, since in ADDED_COLUMNS.get(kind, {}).items():
+        if version < since:
+            schema = schema.remove(schema.get_field_index(name))
+    return schema
 
 
 def parquet_metadata(

@@ -180,10 +180,15 @@ def both(*checks: Check) -> Check:
     return check
 
 
-SPLIT_COUNTS = mapping(
-    both(mapping(integer()), record({k: integer() for k in empty_counts()})),
-    key_check=text(8, choices=SPLITS),
-)
+#: Count keys a minor version added, and since when they are required.
+ADDED_COUNTS = {"probe_points": (1, 4), "probe_passing": (1, 4)}
+
+
+@cache
+def split_counts(version: tuple[int, int]) -> Check:
+    required = {k: integer() for k in empty_counts() if version >= ADDED_COUNTS.get(k, (1, 0))}
+    optional = {k: integer() for k in empty_counts() if k not in required}
+    return mapping(both(mapping(integer()), record(required, optional)), key_check=text(8, choices=SPLITS))
 CALIBRATION = record(
     {
         **{k: number(-1e6, 1e6) for k in ("fx", "fy", "cx", "cy")},
@@ -219,7 +224,7 @@ def _episode(version: tuple[int, int]) -> Check:
         "border_skipped": integer(),
         "complete": boolean,
         "problem": nullable(text()),
-        "counts": SPLIT_COUNTS,
+        "counts": split_counts(version),
         "shards": array(SHARD, max_items=2 * len(KINDS) * len(SPLITS)),
         "recorded": text(64),
         **{k: LABEL for k in ("source", "lab", "robot", "camera", "object_set")},

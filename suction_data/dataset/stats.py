@@ -28,24 +28,39 @@ def _split_rule(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def empty_counts() -> dict[str, int]:
-    return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0}
+    """A split's counts: pick attempts and their labels, then the probed points (format 1.4)."""
+    return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0,
+            "probe_points": 0, "probe_passing": 0}  # fmt: skip
+
+
+#: What ``table_counts`` reads of an SGPA shard (``label_source`` where the shard has it).
+LABEL_COLUMNS = ("label", "label_original", "relabelled", "label_source")
 
 
 def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
     """The counts one shard contributes; an SGPA shard needs ``label``, ``label_original`` and
-    ``relabelled`` (every rotation of an attempt is a row with the same labels)."""
+    ``relabelled``, and ``label_source`` if it holds probes (every rotation of an attempt or a
+    probed point is a row with the same labels; a shard without the column holds picks only)."""
     if kind == "fre":
         return {"fre_frames": table.num_rows}
+    rows = table.num_rows
+    if "label_source" in table.column_names:
+        probe = pc.fill_null(pc.equal(table.column("label_source"), "probe"), False)
+        probes, picks = table.filter(probe), table.filter(pc.invert(probe))
+    else:
+        probes, picks = table.slice(0, 0), table
 
-    def ones(name: str) -> int:
-        return int(pc.sum(table.column(name).cast(pa.int64())).as_py() or 0)
+    def ones(t: pa.Table, name: str) -> int:
+        return int(pc.sum(t.column(name).cast(pa.int64())).as_py() or 0)
 
     return {
-        "sgpa_rows": table.num_rows,
-        "attempts": table.num_rows // rotations,
-        "positive": ones("label") // rotations,
-        "held": ones("label_original") // rotations,
-        "relabelled": ones("relabelled") // rotations,
+        "sgpa_rows": rows,
+        "attempts": picks.num_rows // rotations,
+        "positive": ones(picks, "label") // rotations,
+        "held": ones(picks, "label_original") // rotations,
+        "relabelled": ones(picks, "relabelled") // rotations,
+        "probe_points": probes.num_rows // rotations,
+        "probe_passing": ones(probes, "label") // rotations,
     }
 
 
@@ -54,7 +69,8 @@ def shard_counts(path: Path, kind: str, rotations: int) -> dict[str, int]:
     if kind == "fre":
         return {"fre_frames": pq.ParquetFile(path).metadata.num_rows}
     # ParquetFile, not read_table: read_table loads pyarrow.dataset (and pandas) on first use.
-    table = pq.ParquetFile(path).read(columns=["label", "label_original", "relabelled"])
+    pf = pq.ParquetFile(path)
+    table = pf.read(columns=[c for c in LABEL_COLUMNS if c in pf.schema_arrow.names])
     return table_counts(table, kind, rotations)
 
 

@@ -14,9 +14,9 @@ import pyarrow.parquet as pq
 
 from suction_data.dataset.format import (
     PARQUET_META_KEY,
-    SCHEMAS,
     DatasetError,
     check_version,
+    shard_schema,
 )
 from suction_data.dataset.manifest import manifest_problems, read_stored_manifest, sha256_file
 from suction_data.dataset.stats import table_counts
@@ -24,7 +24,7 @@ from suction_data.dataset.versions import CURRENT
 
 _THREADS = 8
 #: What ``validate`` decodes of each kind of shard.
-COUNTED = {"sgpa": ("split", "label", "label_original", "relabelled"), "fre": ("split",)}
+COUNTED = {"sgpa": ("split", "label", "label_original", "relabelled", "label_source"), "fre": ("split",)}
 
 
 @dataclass
@@ -100,7 +100,7 @@ def _check_shard(
         return [f"{rel}: not readable as Parquet ({str(exc)[:200]})"], None, 0
     if meta.get("kind") != shard["kind"] or meta.get("build_config_digest") != digest:
         problems.append(f"{rel}: Parquet metadata kind/config digest do not match the manifest")
-    expected = SCHEMAS[shard["kind"]]
+    expected = shard_schema(shard["kind"], min(version, CURRENT))
     schema = pf.schema_arrow.remove_metadata()
     # A newer minor may add columns: those this toolkit knows must still be as it knows them.
     known = (
@@ -112,7 +112,7 @@ def _check_shard(
         return [*problems, f"{rel}: {pf.metadata.num_rows} rows, manifest says {shard['rows']}"], None, 0
     try:
         # The columns that are counted; the image columns are checked by the shard's hash.
-        table = pf.read(columns=list(COUNTED[shard["kind"]]))
+        table = pf.read(columns=[c for c in COUNTED[shard["kind"]] if c in expected.names])
     except Exception as exc:  # a column chunk that does not decode
         return [*problems, f"{rel}: not readable as Parquet ({str(exc)[:200]})"], None, 0
     splits = set(table.column("split").to_pylist())

@@ -78,12 +78,24 @@ def _1_2_to_1_3(m: Manifest) -> None:
     del m
 
 
+def _1_3_to_1_4(m: Manifest) -> None:
+    # 1.3 had no probes: every split's counts gain zero probed points (its shards, without the
+    # label_source column, read as picks).
+    added = {"probe_points": 0, "probe_passing": 0}
+    splits = [c for e in m["episodes"] for c in e["counts"].values()]
+    per_split = (m.get("counts") or {}).get("per_split") or {}
+    for counts in [*splits, *(c for c in per_split.values() if isinstance(c, dict))]:
+        for key, value in added.items():
+            counts.setdefault(key, value)
+
+
 #: From each version, the step to the next. A new format version adds one entry here, a test
 #: fixture written by it under ``tests/data/``, and a line in ``docs/versioning.md``.
 STEPS: dict[tuple[int, int], Step] = {
     (1, 0): Step((1, 1), _1_0_to_1_1),
     (1, 1): Step((1, 2), _1_1_to_1_2),
     (1, 2): Step((1, 3), _1_2_to_1_3),
+    (1, 3): Step((1, 4), _1_3_to_1_4),
 }
 
 CURRENT = (DATASET_MAJOR, DATASET_MINOR)

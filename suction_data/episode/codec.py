@@ -19,11 +19,13 @@ from suction_data.episode.format import (
     FRAME_CAMERA,
 )
 from suction_data.episode.records import (
+    MAX_PROBES,
     CameraIntrinsics,
     DepthImage,
     DepthUnit,
     PickAction,
     Pose,
+    Probes,
     SimGroundTruth,
     VacuumReading,
 )
@@ -286,3 +288,24 @@ def decode_sim_truth(data: bytes, stamp_ns: int) -> SimGroundTruth:
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise CorruptEpisodeError(f"sim ground truth is missing or has a bad field: {exc}") from None
+
+
+def encode_probes(probes: Probes, attempt: int) -> bytes:
+    return _dumps({"attempt": attempt, "u": probes.pixels[:, 0].tolist(), "v": probes.pixels[:, 1].tolist(),
+                   "outcome": list(probes.outcomes)})  # fmt: skip
+
+
+def decode_probes(data: bytes) -> Probes:
+    obj = _loads(data, "probes")
+    u, v, outcome = obj.get("u"), obj.get("v"), obj.get("outcome")
+    if not (isinstance(u, list) and isinstance(v, list) and isinstance(outcome, list)):
+        raise CorruptEpisodeError("probes message needs lists 'u', 'v' and 'outcome'")
+    if len(u) != len(v) or len(u) != len(outcome):
+        raise CorruptEpisodeError(f"probes message has {len(u)} u, {len(v)} v and {len(outcome)} outcomes")
+    if len(u) > MAX_PROBES:
+        raise CorruptEpisodeError(f"probes message holds {len(u):,} points, over the {MAX_PROBES:,} a frame may hold")
+    ints = all(type(x) is int and 0 <= x < 2**31 for x in (*u, *v))
+    if not ints or not all(isinstance(o, str) and o for o in outcome):
+        raise CorruptEpisodeError("probes message: u and v must be pixel indices and outcomes non-empty strings")
+    return Probes(np.array([u, v], dtype=np.int64).T.reshape(-1, 2), tuple(outcome))
+

@@ -14,7 +14,8 @@ from suction_data.errors import ConfigError, EpisodeVersionError, NotAnEpisodeEr
 
 FORMAT_NAME = "suction-episode"
 FORMAT_MAJOR = 1
-FORMAT_MINOR = 0
+#: 1.1 added the optional probes channel (``TOPIC_PROBES``).
+FORMAT_MINOR = 1
 FORMAT_VERSION = f"{FORMAT_MAJOR}.{FORMAT_MINOR}"
 
 #: Name of the MCAP metadata record that holds the episode header.
@@ -29,6 +30,8 @@ TOPIC_ACTION = "/pick/action"
 TOPIC_VACUUM = "/pick/vacuum"
 TOPIC_ANNOTATION = "/pick/annotation"
 TOPIC_SIM_TRUTH = "/sim/ground_truth"
+#: Optional, simulation only: the seal and wrench checks at many pixels of the frame (1.1).
+TOPIC_PROBES = "/sim/probes"
 
 #: Topics every attempt must carry. Simulated episodes also need ``TOPIC_SIM_TRUTH``.
 REQUIRED_TOPICS = (TOPIC_COLOR, TOPIC_DEPTH, TOPIC_CALIBRATION, TOPIC_TF, TOPIC_ACTION, TOPIC_VACUUM)
@@ -43,6 +46,7 @@ SCHEMA_ANNOTATIONS = "foxglove.ImageAnnotations"
 SCHEMA_ACTION = "suction.PickAction"
 SCHEMA_VACUUM = "suction.VacuumReading"
 SCHEMA_SIM_TRUTH = "suction.SimGroundTruth"
+SCHEMA_PROBES = "suction.Probes"
 
 #: Frame ids. The camera frame is the optical frame: +x right, +y down, +z into the scene.
 FRAME_WORLD = "world"
@@ -96,6 +100,20 @@ JSON_SCHEMAS: dict[str, dict] = {
             "values": {"type": "object", "additionalProperties": {"type": "number"}},
         },
     },
+    SCHEMA_PROBES: {
+        "title": SCHEMA_PROBES,
+        "description": "The simulator's seal and static wrench checks at pixels of the attempt's frame, "
+        "made without a pick: a label at each pixel.",
+        "type": "object",
+        "required": ["attempt", "u", "v", "outcome"],
+        "properties": {
+            "attempt": {"type": "integer", "minimum": 0},
+            "u": {"type": "array", "items": {"type": "integer"}, "description": "pixel columns"},
+            "v": {"type": "array", "items": {"type": "integer"}, "description": "pixel rows, as many"},
+            "outcome": {"type": "array", "items": {"type": "string"},
+                        "description": "per pixel: held (the checks pass) or the check that failed"},
+        },
+    },
 }
 
 
@@ -122,7 +140,7 @@ def parse_version(text: str) -> FormatVersion:
 
 
 #: The episode format on the chain every versioned document reads through: its minors only added
-#: fields, which readers default, so there is no step; a newer major is refused.
+#: fields or optional channels, which readers default, so there is no step; a newer major is refused.
 EPISODE_CHAIN = Chain("episode format", (FORMAT_MAJOR, FORMAT_MINOR),
                       newer_hint="upgrade the toolkit (pip install -U suction-toolkit)")  # fmt: skip
 

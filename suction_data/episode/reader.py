@@ -41,6 +41,7 @@ _EXPECTED_SCHEMAS = {
     fmt.TOPIC_ACTION: fmt.SCHEMA_ACTION,
     fmt.TOPIC_VACUUM: fmt.SCHEMA_VACUUM,
     fmt.TOPIC_SIM_TRUTH: fmt.SCHEMA_SIM_TRUTH,
+    fmt.TOPIC_PROBES: fmt.SCHEMA_PROBES,
 }
 
 # What a damaged or cut file can raise from inside the mcap library, the decompressors (lz4
@@ -276,12 +277,14 @@ class EpisodeReader:
             action = group[fmt.TOPIC_ACTION]
             vacuum = group[fmt.TOPIC_VACUUM]
             sim = group.get(fmt.TOPIC_SIM_TRUTH)
+            probes = group.get(fmt.TOPIC_PROBES)
             attempt = Attempt(
                 index=index,
                 frame=frame,
                 action=codec.decode_action(action.data, action.log_time),
                 vacuum=codec.decode_vacuum(vacuum.data, vacuum.log_time),
                 sim=None if sim is None else codec.decode_sim_truth(sim.data, sim.log_time),
+                probes=None if probes is None else codec.decode_probes(probes.data),
             )
         except SuctionError as exc:
             raise type(exc)(f"{self.path}: attempt {index}: {exc}") from None

@@ -234,6 +234,52 @@ class SimGroundTruth:
         object.__setattr__(self, "values", {str(k): float(v) for k, v in self.values.items()})
 
 
+#: Points one frame's probes may hold: far more than a bin's grid (the two-step grid over a whole
+#: bin is under 2,000), few enough that a hostile file cannot ask for gigabytes.
+MAX_PROBES = 100_000
+
+
+@dataclass(frozen=True, eq=False)
+class Probes:
+    """The simulator's seal and static wrench checks (those a pick runs before its lift) at many
+    pixels of an attempt's frame, made without moving anything: a label source of its own.
+    ``pixels`` (N, 2) are (u, v); ``outcomes`` hold ``held`` where the checks pass, else the first
+    check that fails (the lift is not simulated, so no probe reads ``dropped``). They are stamped
+    with their frame."""
+
+    pixels: np.ndarray
+    outcomes: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        pixels = np.asarray(self.pixels)
+        if pixels.size == 0:
+            pixels = pixels.reshape(0, 2)
+        if pixels.ndim != 2 or pixels.shape[1] != 2 or not np.issubdtype(pixels.dtype, np.integer):
+            raise ConfigError(f"probe pixels must be (N, 2) integers, got shape {pixels.shape} {pixels.dtype}")
+        if len(pixels) > MAX_PROBES:
+            raise ConfigError(f"a frame holds at most {MAX_PROBES:,} probes, got {len(pixels):,}")
+        outcomes = tuple(str(o) for o in self.outcomes)
+        if len(outcomes) != len(pixels):
+            raise ConfigError(f"{len(pixels)} probe pixels but {len(outcomes)} outcomes")
+        if not all(outcomes):
+            raise ConfigError("a probe outcome must name held or the check that failed")
+        object.__setattr__(self, "pixels", pixels.astype(np.int32))
+        object.__setattr__(self, "outcomes", outcomes)
+
+    def __len__(self) -> int:
+        return len(self.outcomes)
+
+    @property
+    def passed(self) -> np.ndarray:
+        """(N,) bool: the checks pass at the pixel."""
+        return np.array([o == "held" for o in self.outcomes], dtype=bool)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Probes):
+            return NotImplemented
+        return np.array_equal(self.pixels, other.pixels) and self.outcomes == other.outcomes
+
+
 @dataclass(frozen=True, eq=False)
 class Attempt:
     """One pick attempt: the frame before it, the action, the outcome, and sim ground truth."""
@@ -243,8 +289,17 @@ class Attempt:
     action: PickAction
     vacuum: VacuumReading
     sim: SimGroundTruth | None = None
+    #: Simulation only: the checks' verdicts at other pixels of the same frame.
+    probes: Probes | None = None
 
     def __post_init__(self) -> None:
+        if self.probes is not None and self.sim is None:
+            raise ConfigError(f"attempt {self.index}: probes are simulation's and need its ground truth")
+        if self.probes is not None and len(self.probes):
+            w, h = self.frame.intrinsics.width, self.frame.intrinsics.height
+            px = self.probes.pixels
+            if px.min(initial=0) < 0 or (px[:, 0] >= w).any() or (px[:, 1] >= h).any():
+                raise ConfigError(f"attempt {self.index}: a probe pixel lies outside the {w}x{h} image")
         if self.index < 0:
             raise ConfigError(f"attempt index must be >= 0, got {self.index}")
         u, v = self.action.pixel
@@ -263,6 +318,7 @@ class Attempt:
             and self.action == other.action
             and self.vacuum == other.vacuum
             and self.sim == other.sim
+            and self.probes == other.probes
         )
 
 

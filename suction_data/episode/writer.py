@@ -106,6 +106,8 @@ class EpisodeWriter:
         for name, proto in codec.PROTO_TYPES.items():
             schema_ids[name] = writer.register_schema(name, "protobuf", codec.file_descriptor_set(proto))
         for name in fmt.JSON_SCHEMAS:
+            if name == fmt.SCHEMA_PROBES:
+                continue  # with its channel, on first use
             schema_ids[name] = writer.register_schema(name, "jsonschema", fmt.json_schema_bytes(name))
         for topic, schema in _CHANNELS:
             if topic == fmt.TOPIC_SIM_TRUTH and self.meta.source != "sim":
@@ -150,6 +152,8 @@ class EpisodeWriter:
             raise EpisodeError("the episode writer is not open; use it in a with block")
         if attempt.index != self._next_index:
             raise EpisodeError(f"attempt index {attempt.index} out of order; expected {self._next_index}")
+        if attempt.probes is not None and self.meta.source != "sim":
+            raise EpisodeError(f"probes are simulation's labels; this episode's source is {self.meta.source!r}")
         if (attempt.sim is None) == (self.meta.source == "sim"):
             raise EpisodeError(
                 "simulated attempts need sim ground truth and real ones must not carry it "
@@ -164,6 +168,7 @@ class EpisodeWriter:
             (fmt.TOPIC_TF, t_frame, codec.encode_transform(frame.extrinsics, t_frame)),
             (fmt.TOPIC_COLOR, t_frame, codec.encode_rgb(frame.rgb, t_frame)),
             (fmt.TOPIC_DEPTH, t_frame, codec.encode_depth(frame.depth, t_frame)),
+            *([(fmt.TOPIC_PROBES, t_frame, codec.encode_probes(attempt.probes, i))] if attempt.probes is not None else []),
             (fmt.TOPIC_ACTION, t_action, codec.encode_action(action, i)),
             (fmt.TOPIC_ANNOTATION, t_frame, codec.encode_annotation(action, vacuum.held, t_frame)),
         ]
@@ -172,6 +177,12 @@ class EpisodeWriter:
             messages.append((fmt.TOPIC_SIM_TRUTH, t_sim, codec.encode_sim_truth(attempt.sim, i)))
         # The vacuum reading goes last: it is the label, and marks the attempt complete.
         messages.append((fmt.TOPIC_VACUUM, t_result, codec.encode_vacuum(vacuum, i)))
+        if attempt.probes is not None and fmt.TOPIC_PROBES not in self._channels:
+            # Registered with the first probes, so an episode without them is byte for byte as before.
+            schema = self._writer.register_schema(
+                fmt.SCHEMA_PROBES, "jsonschema", fmt.json_schema_bytes(fmt.SCHEMA_PROBES)
+            )
+            self._channels[fmt.TOPIC_PROBES] = self._writer.register_channel(fmt.TOPIC_PROBES, "json", schema)
         self._mid_attempt = True
         for topic, stamp, data in messages:
             self._writer.add_message(

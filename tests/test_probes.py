@@ -1,0 +1,234 @@
+"""Probes: simulation's labels at many pixels of a frame, from collection to dataset to training."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from cli.main import main
+from sim_collect import seal
+from sim_collect.collector import CollectConfig, collect
+from sim_collect.probe import ProbeConfig
+from sim_collect.scene import SceneConfig
+from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset.schema import consistency_problems
+from suction_data.dataset.stats import shard_counts
+from suction_data.dataset.validate import validate_dataset
+from suction_data.episode import EpisodeWriter, Probes, codec, read_episode
+from suction_data.errors import ConfigError, CorruptEpisodeError, EpisodeError
+from suction_data.synthetic import synthetic_attempts, synthetic_meta
+from suction_train.data import ShardStream
+
+CREATED = "2026-01-01T00:00:00+00:00"
+FIXTURE_1_3 = Path(__file__).parent / "data" / "dataset-v1.3"
+
+
+def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """Exit code and standard error of ``suction ARGV``."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    return int(exit_info.value.code or 0), capsys.readouterr().err
+
+
+def _small(out: Path, **kw) -> CollectConfig:  # type: ignore[no-untyped-def]
+    base = dict(out=out, picks=6, objects="primitives", seed=3, rearrange_every=3, created=CREATED,
+                scene=SceneConfig(objects=(5, 6)))  # fmt: skip
+    base.update(kw)
+    return CollectConfig(**base)  # type: ignore[arg-type]
+
+
+def _probes(rng: np.random.Generator, n: int) -> Probes:
+    """Probes inside the synthetic bin, a third of them passing."""
+    pixels = np.stack([rng.integers(200, 440, n), rng.integers(170, 310, n)], axis=1)
+    outcomes = tuple(seal.HELD if x < 1 / 3 else seal.GAP for x in rng.random(n))
+    return Probes(pixels, outcomes)
+
+
+def _episode_with_probes(path: Path, seed: int, attempts: int = 4, probes: int = 5) -> Path:
+    rng = np.random.default_rng(seed)
+    with EpisodeWriter(path, synthetic_meta(seed)) as w:
+        for a in synthetic_attempts(rng, attempts):
+            w.write(dataclasses.replace(a, probes=_probes(rng, probes)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def probed(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A dataset of six synthetic episodes with probes on every frame, half of them validation."""
+    root = tmp_path_factory.mktemp("probed")
+    eps = [_episode_with_probes(root / f"ep{i}.mcap", 40 + i) for i in range(6)]
+    build_dataset(eps, root / "ds", BuildConfig(val_fraction=0.5, split_seed=1, rotations=4))
+    return root / "ds"
+
+
+# -- the episode channel ---------------------------------------------------------------------------
+
+
+def test_probes_round_trip_and_episodes_without_them_read_as_before(tmp_path: Path) -> None:
+    path = _episode_with_probes(tmp_path / "p.mcap", 1)
+    ep = read_episode(path, strict=True)
+    assert ep.meta.extra is not None and all(a.probes is not None and len(a.probes) == 5 for a in ep.attempts)
+    rng = np.random.default_rng(1)
+    written = [dataclasses.replace(a, probes=_probes(rng, 5)) for a in synthetic_attempts(rng, 4)]
+    assert ep.attempts == written
+    plain = tmp_path / "plain.mcap"
+    with EpisodeWriter(plain, synthetic_meta(2)) as w:
+        for a in synthetic_attempts(np.random.default_rng(2), 2):
+            w.write(a)
+    assert all(a.probes is None for a in read_episode(plain).attempts)
+    assert b"/sim/probes" not in plain.read_bytes()  # the channel comes with the first probes
+
+
+def test_probes_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="outcomes"):
+        Probes(np.zeros((3, 2), np.int64), ("held",))
+    with pytest.raises(ConfigError, match=r"\(N, 2\) integers"):
+        Probes(np.zeros((3, 2)), ("held",) * 3)
+    a = next(iter(synthetic_attempts(np.random.default_rng(0), 1)))
+    with pytest.raises(ConfigError, match="outside"):
+        dataclasses.replace(a, probes=Probes(np.array([[640, 10]]), ("held",)))
+    with pytest.raises(ConfigError, match="simulation"):
+        dataclasses.replace(a, sim=None, probes=Probes(np.array([[1, 1]]), ("held",)))
+    real = dataclasses.replace(synthetic_meta(0), source="real")
+    with EpisodeWriter(tmp_path / "r.mcap", real) as w, pytest.raises(EpisodeError, match="simulation"):
+        w.write(dataclasses.replace(a, probes=Probes(np.array([[1, 1]]), ("held",))))
+    for bad in (b'{"u": [1], "v": [1, 2], "outcome": ["held"]}', b'{"u": [1.5], "v": [1], "outcome": ["held"]}',
+                b'{"u": [1], "v": [1], "outcome": [""]}', b'{"u": 1, "v": 1, "outcome": "held"}'):  # fmt: skip
+        with pytest.raises(CorruptEpisodeError):
+            codec.decode_probes(bad)
+
+
+# -- collection ------------------------------------------------------------------------------------
+
+
+def test_probing_changes_no_pick_and_labels_as_a_pick_would(tmp_path: Path) -> None:
+    plain = collect(_small(tmp_path / "plain"))
+    probed = collect(_small(tmp_path / "probed", probes=ProbeConfig(points=30)))
+    assert (plain.picks, plain.outcomes) == (probed.picks, probed.outcomes)
+    for a_path, b_path in zip(plain.episodes, probed.episodes, strict=True):
+        a_ep, b_ep = read_episode(a_path), read_episode(b_path)
+        assert [dataclasses.replace(a, probes=None) for a in b_ep.attempts] == a_ep.attempts
+        for attempt in b_ep.attempts:
+            assert attempt.probes is not None and 0 < len(attempt.probes) <= 30
+            assert set(attempt.probes.outcomes) <= set(seal.OUTCOMES) - {seal.DROPPED}
+            assert len({tuple(p) for p in attempt.probes.pixels.tolist()}) == len(attempt.probes)
+    again = collect(_small(tmp_path / "again", probes=ProbeConfig(points=30)))
+    assert [p.read_bytes() for p in again.episodes] == [p.read_bytes() for p in probed.episodes]
+
+
+def test_probe_only_collection_picks_where_the_probes_passed(tmp_path: Path) -> None:
+    result = collect(_small(tmp_path / "oracle", policy="probe-oracle", probes=ProbeConfig(points=80)))
+    attempts = [a for p in result.episodes for a in read_episode(p).attempts]
+    assert attempts and all(a.action.policy == "probe-oracle" for a in attempts)
+    for a in attempts:
+        assert a.probes is not None
+        passed = {tuple(p) for p in a.probes.pixels[a.probes.passed].tolist()}
+        assert a.action.pixel in passed
+    # The checks a probe runs are those of the pick before its lift: the oracle's picks seal.
+    assert all(a.sim is not None and a.sim.outcome in (seal.HELD, seal.DROPPED) for a in attempts)
+
+
+def test_probe_options_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(ConfigError, match="probe-oracle"):
+        _small(tmp_path / "x", policy="probe-oracle")
+    with pytest.raises(ConfigError, match="probe points"):
+        ProbeConfig(points=-1)
+    code, err = _cli(["collect", "--out", str(tmp_path / "y"), "--picks", "2", "--policy", "probe-oracle"], capsys)
+    assert code == 1 and "--probe-points" in err and "Traceback" not in err
+    assert not (tmp_path / "y").exists()
+
+
+def test_resume_refuses_other_probes_and_reads_older_collections_as_without(tmp_path: Path) -> None:
+    out = tmp_path / "c"
+    collect(_small(out, picks=3, probes=ProbeConfig(points=10)))
+    with pytest.raises(ConfigError, match="probes"):
+        collect(_small(out, picks=3, resume=True))
+    manifest = json.loads((out / "collection.json").read_text())
+    manifest["config"].pop("probes")  # as written before probes existed
+    (out / "collection.json").write_text(json.dumps(manifest))
+    assert collect(_small(out, picks=3, resume=True)).resumed_picks == 3
+
+
+# -- the dataset -----------------------------------------------------------------------------------
+
+
+def test_probes_become_sgpa_rows_marked_and_counted_apart(probed: Path) -> None:
+    m = read_manifest(probed)
+    assert m["format"]["version"] == "1.4" and validate_dataset(probed).ok
+    per = m["counts"]["per_split"]
+    assert sum(s["probe_points"] for s in per.values()) == 6 * 4 * 5
+    assert sum(s["attempts"] for s in per.values()) == 6 * 4
+    rows, recounted = 0, {split: dict.fromkeys(("attempts", "probe_points", "probe_passing", "positive"), 0)
+                          for split in per}  # fmt: skip
+    for shard in (s for s in m["shards"] if s["kind"] == "sgpa"):
+        t = pq.read_table(probed / shard["path"]).to_pydict()
+        rows += len(t["label"])
+        for source, label, outcome, policy, relabelled in zip(
+            t["label_source"], t["label"], t["sim_outcome"], t["policy"], t["relabelled"], strict=True
+        ):
+            assert source in ("pick", "probe")
+            if source == "probe":
+                assert label == int(outcome == seal.HELD) and policy == "probe" and not relabelled
+        counts = shard_counts(probed / shard["path"], "sgpa", 4)
+        for key in recounted[shard["split"]]:
+            recounted[shard["split"]][key] += counts[key]
+    assert recounted == {split: {k: per[split][k] for k in recounted[split]} for split in per}
+    assert rows == sum(s["sgpa_rows"] for s in per.values()) == (6 * 4 + 6 * 4 * 5) * 4
+    # Validation recounts them: a manifest that says otherwise is caught.
+    ep = m["episodes"][0]
+    split = next(iter(ep["counts"]))
+    ep["counts"][split]["probe_points"] += 1
+    assert "do not add up" in " ".join(consistency_problems(m))
+
+
+def test_a_format_1_3_dataset_reads_as_picks_and_filtering_it_writes_the_column(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    m = read_manifest(FIXTURE_1_3)
+    assert m["format"]["stored"] == "1.3"
+    assert all(c["probe_points"] == 0 for c in m["counts"]["per_split"].values())
+    assert validate_dataset(FIXTURE_1_3).ok
+    code, err = _cli(["dataset", "filter", str(FIXTURE_1_3), "--out", str(tmp_path / "f"), "--label", "1"], capsys)
+    assert code == 0, err
+    for shard in (s for s in read_manifest(tmp_path / "f")["shards"] if s["kind"] == "sgpa"):
+        assert set(pq.read_table(tmp_path / "f" / shard["path"]).column("label_source").to_pylist()) == {"pick"}
+    assert validate_dataset(tmp_path / "f").ok
+
+
+# -- training --------------------------------------------------------------------------------------
+
+
+def _shown(root: Path, weights: tuple[float, float], split: str = "train", shuffle: bool = True) -> int:
+    stream = ShardStream(root, "sgpa", split, 16, input_size=32, shuffle=shuffle, weights=weights)
+    return sum(len(t) for _, _, t in stream)
+
+
+def test_training_shows_each_source_by_its_weight(probed: Path) -> None:
+    per = read_manifest(probed)["counts"]["per_split"]["train"]
+    picks, probes = per["attempts"] * 4, per["probe_points"] * 4
+    assert _shown(probed, (1.0, 1.0)) == picks + probes
+    assert _shown(probed, (1.0, 0.0)) == picks
+    assert _shown(probed, (0.0, 1.0)) == probes
+    assert _shown(probed, (3.0, 1.0)) == 3 * picks + probes
+    half = _shown(probed, (1.0, 0.5))
+    assert picks + 0.3 * probes < half < picks + 0.7 * probes
+    # Validation shows every row of a kept source once.
+    val = read_manifest(probed)["counts"]["per_split"]["val"]
+    assert _shown(probed, (3.0, 0.0), "val", shuffle=False) == val["attempts"] * 4
+
+
+def test_train_cli_takes_the_weights(probed: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, err = _cli(["train", "sgpa", str(probed), "--out", str(tmp_path / "run"), "--preset", "smoke", "--epochs", "1",
+                 "--pick-weight", "2", "--probe-weight", "0.5", "--precision", "fp32"], capsys)  # fmt: skip
+    assert code == 0, err
+    train = json.loads((tmp_path / "run" / "config.json").read_text())["train"]
+    assert (train["pick_weight"], train["probe_weight"]) == (2.0, 0.5)
+    code, err = _cli(["train", "sgpa", str(probed), "--out", str(tmp_path / "plain"), "--preset", "smoke",
+                      "--epochs", "1", "--precision", "fp32"], capsys)  # fmt: skip
+    assert code == 0, err
+    assert "probe_weight" not in json.loads((tmp_path / "plain" / "config.json").read_text())["train"]
