@@ -93,6 +93,9 @@ def evaluate(
     camera: CameraOpt = None,
     config_file: ConfigOpt = None,
     sets: SetOpt = None,
+    point_frames: Annotated[int, typer.Option(
+        min=0, max=10_000, help="Also score the SGPA run against the simulator's checks at every grid point of "
+                                "this many frames per seed (AUC, chosen point, precision@10).")] = 0,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour.
     The detector's settings are --set detector.KEY and runtime.KEY (docs/config.md). Exits 1 when
@@ -104,7 +107,7 @@ def evaluate(
     settings = detector_settings(config_file, [*(sets or []), *given])
     try:
         evaluate_policies(models or [], policy or ["two-step"], objects=settings.collect.objects, picks=picks,
-                          seeds=seeds or [0], out=out_dir, settings=settings,
+                          seeds=seeds or [0], out=out_dir, settings=settings, point_frames=point_frames,
                           announce=lambda line: err.print(line, markup=False))  # fmt: skip
     except NoPicksError:
         out.print((out_dir / "results.md").read_text(), markup=False)

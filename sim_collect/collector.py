@@ -74,6 +74,8 @@ from suction_data.episode.writer import EpisodeWriter
 from suction_data.errors import ConfigError, SuctionError
 from suction_data.geometry import PixelBox, region_candidates
 
+#: Where a collection's workers run (``CollectConfig.backend``).
+BACKENDS = ("local", "ray")
 COLLECTION_FILE = "collection.json"
 COLLECTION_FORMAT = "suction-collection"
 COLLECTION_VERSION = "1.0"
@@ -116,6 +118,11 @@ class CollectConfig:
     cache_dir: Path | None = None
     #: fsync after every attempt (under 1 ms), so an attempt survives a power cut too.
     fsync: bool = True
+    #: Where the workers run: "local" processes, or "ray" tasks (``ray_backend``); the episodes
+    #: are the same either way, so a collection may be resumed on the other.
+    backend: str = "local"
+    #: The Ray cluster's address ("auto": the one this machine belongs to); None: a local instance.
+    ray_address: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -129,6 +136,10 @@ class CollectConfig:
             raise ConfigError(f"rearrange_every must be at least 1, got {self.rearrange_every}")
         if self.gui and self.workers > 1:
             raise ConfigError("the GUI shows one simulator; use workers=1 with gui")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.gui and self.backend != "local":
+            raise ConfigError("the GUI shows a local simulator; use backend local with gui")
         if self.depth_unit not in ("mm", "m"):
             raise ConfigError(f"depth_unit must be 'mm' or 'm', got {self.depth_unit!r}")
         if self.created is not None:
@@ -215,6 +226,8 @@ class CollectResult:
     resumed_picks: int = 0
     #: Picks the policy chose that the arm did not make, so that were not recorded.
     unanswered: int = 0
+    #: Ray tasks run again after their worker died (each resumed from its last finished episode).
+    retried: int = 0
 
     @property
     def success_rate(self) -> float | None:
@@ -380,7 +393,10 @@ def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: in
         else:
             marker = _ended_marker(path)
             marker.unlink(missing_ok=True)
-            tmp = path.with_suffix(".mcap.partial") if path.exists() else path
+            # Written under a temporary name and renamed when finished, so that a worker lost
+            # mid-episode leaves no file that looks whole; a real bin's cut episode is kept as it
+            # is (it cannot be collected again), so it is written in place.
+            tmp = path.with_suffix(".mcap.partial") if path.exists() or cell.repeatable else path
             outcome = run_episode(cell, policy, plan, k, budget, tmp, report)
             if outcome is None:
                 return
@@ -679,9 +695,38 @@ def collect(
     plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created,
                  getattr(chosen, "name", config.policy), config.resume, config.fsync, config.workers)  # fmt: skip
     setup = _SimSetup(config, catalog, camera, _parse_created(created))
+    if config.backend == "ray":
+        return _collect_on_ray(config, setup, plan, chosen, progress)
     if config.workers == 1:
         return _gather(plan, progress, lambda handle: _sim_worker(setup, plan, chosen, 0, handle))
     return _gather(plan, progress, lambda handle: _run_workers(setup, plan, chosen, handle))
+
+
+def _collect_on_ray(
+    config: CollectConfig, setup: _SimSetup, plan: _Plan, policy: Policy, progress: ProgressCallback | None
+) -> CollectResult:
+    from sim_collect.ray_backend import run_tasks
+
+    out = config.out
+    before = sum(episode_finished(p) or 0 for p in sorted(out.glob("episode-*.mcap"))) if config.resume else 0
+    retried = 0
+
+    def run(handle: Report) -> None:
+        nonlocal retried
+        retried = run_tasks(setup, plan, policy, handle, config.ray_address)
+
+    gathered = _gather(plan, progress, run)
+    # Counted again from the files: a retried task reports its kept episodes and its cut one's
+    # attempts a second time.
+    result = CollectResult(out, elapsed_s=gathered.elapsed_s, resumed_picks=before, unanswered=gathered.unanswered,
+                           retried=retried)  # fmt: skip
+    for path in sorted(out.glob("episode-*.mcap")):
+        outcomes = _outcomes(path)
+        result.episodes.append(path)
+        result.picks += sum(outcomes.values())
+        result.successes += outcomes[HELD]
+        result.outcomes.update(outcomes)
+    return result
 
 
 def policy_name(policy: Policy) -> str:

@@ -87,6 +87,11 @@ def _disconnect_quietly(client: int) -> None:
         p.disconnect(physicsClientId=client)
 
 
+def disconnect(client: int) -> None:
+    """End a client that ``connect`` made (nothing if it has ended)."""
+    _disconnect_quietly(client)
+
+
 def connect(gui: bool = False) -> int:
     """A new pybullet client: DIRECT (headless) unless ``gui``."""
     import pybullet as p

@@ -36,26 +36,23 @@ import numpy as np
 from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.atomic import write_atomic
-from suction_data.dataset.point_rules import PointRules
 from suction_data.errors import ConfigError
 from suction_data.settings import from_table
 from suction_loop.config import PAPER_DETECTOR, LearnConfig, from_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, policy_identity, wilson
 from suction_loop.files import BENCHMARK, CURVE, read_json, write_json
 from suction_loop.learn import last_trained_round, loop_cup
-from suction_loop.points import score_frame, truth_frames
+from suction_loop.points import FP32, learned_detector, score_frame, truth_frames
 from suction_loop.points import summarise as points_summary
 from suction_loop.points import table as points_table
 from suction_loop.seeds import suite_seed
 from suction_train.detector import RulesOnlyDetector, TwoStepDetector
-from suction_train.detector_config import DetectorConfig, RuntimeConfig
+from suction_train.detector_config import DetectorConfig
 from suction_train.errors import TrainError
 
 #: Bootstrap resamples of a success interval, and their seed (the intervals are reproducible).
 RESAMPLES = 4000
 INTERVAL_SEED = 0
-#: The point-level score runs the networks in fp32, so that it does not depend on the CPU's bf16.
-FP32 = RuntimeConfig(precision="fp32")
 
 
 @dataclass(frozen=True)
@@ -75,7 +72,7 @@ def _paper(_: DetectorConfig) -> DetectorConfig:
 
 
 def _learned(_: DetectorConfig) -> DetectorConfig:
-    return DetectorConfig(rules=PointRules.off(floor_z=0.0), selection="kernel", max_covered_edge=None)
+    return learned_detector()
 
 
 def _own(config: DetectorConfig) -> DetectorConfig:

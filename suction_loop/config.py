@@ -67,6 +67,12 @@ class LoopSettings:
     schedule: str = "intended"
     #: Seed of the whole run: training scenes are seeded seed * 1000 + round.
     seed: int = 0
+    #: Networks to start from (none: the training presets' start): a folder holding ``sgpa/`` and
+    #: ``fre/`` run folders (a round of another run, or two ``suction train`` runs), or a
+    #: ``suction learn`` run (its last trained round). They pick the first round's greedy picks,
+    #: and every round's training fine-tunes the previous round's networks, the first round theirs
+    #: (for ``warm_epochs``, else ``epochs``). A sim-pretrained pair, fine-tuned on picks.
+    init: str | None = None
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.baselines) - set(POLICY_NAMES))
@@ -107,9 +113,14 @@ class CollectSettings:
     rearrange_every: int = 50
     #: The simulated clock's start, fixed so that episodes are reproducible byte for byte.
     created: str = "2026-01-01T00:00:00+00:00"
+    #: Probes per frame of the training collections (``sim_collect.probe``): simulation's labels
+    #: at many pixels, which SGPA-Net then also trains on (``[sgpa] probe_weight``); 0: none, as
+    #: the paper (and a real robot) has none.
+    probe_points: int = 0
 
     def __post_init__(self) -> None:
         _check("collect", {
+            "probe_points": (0 <= self.probe_points <= 10_000, self.probe_points),
             "explore_anywhere": (0 <= self.explore_anywhere <= 1, self.explore_anywhere),
             "seal_surface": (self.seal_surface in SEAL_SURFACES, self.seal_surface),
             "camera": (self.camera in CAMERA_PRESETS, self.camera),
@@ -136,9 +147,15 @@ class SGPASettings:
     #: Training augmentation (``TrainConfig.augment``): "colour" turns each patch's hue at random
     #: (in simulation one colour is one object, which SGPA-Net must not learn).
     augment: str = "colour"
+    #: How often each pick row and each probe row is shown per epoch (``TrainConfig.pick_weight``).
+    pick_weight: float = 1.0
+    probe_weight: float = 1.0
 
     def __post_init__(self) -> None:
         _check("sgpa", {
+            "pick_weight": (0 <= self.pick_weight <= 100, self.pick_weight),
+            "probe_weight": (0 <= self.probe_weight <= 100 and self.pick_weight + self.probe_weight > 0,
+                             self.probe_weight),
             "preset": (self.preset in TRAIN_PRESETS, self.preset),
             "epochs": (self.epochs is None or self.epochs >= 1, self.epochs),
             "warm_epochs": (self.warm_epochs is None or self.warm_epochs >= 1, self.warm_epochs),

@@ -423,10 +423,13 @@ def evaluate_policies(
     out: Path,
     settings: DetectorSettings = DetectorSettings(),
     announce: Callable[[str], None] | None = None,
+    point_frames: int = 0,
 ) -> list[PolicyResult]:
     """``suction evaluate``: each policy in the scenes of each seed, with the detector, runtime and
     seal settings of ``settings``; the results of earlier evaluations into ``out`` are kept beside
-    these (``with_saved_results``), and all are written to ``out``'s results files."""
+    these (``with_saved_results``), and all are written to ``out``'s results files. With
+    ``point_frames``, also the SGPA run's point-level score on that many truth frames of each seed's
+    scenes (``points.evaluate_points``), in ``points.json`` and the results page."""
     runs = model_runs(models)
     cup = CupConfig(seal=SealParams(surface=settings.collect.seal_surface))
     results = []
@@ -444,6 +447,19 @@ def evaluate_policies(
     made = results
     results = with_saved_results(results, out)
     write_results(results, out, f"Evaluation on {', '.join(sorted({r.objects for r in results}))}")
+    if point_frames:
+        if "sgpa" not in runs:
+            raise TrainError("the point-level score (--point-frames) judges an SGPA run: give one with --model")
+        from suction_loop.points import evaluate_points, table
+
+        if announce:
+            announce(f"point-level score on {point_frames} truth frames per seed")
+        lines = evaluate_points(runs["sgpa"], settings.detector, objects=objects, camera=settings.collect.camera,
+                                scenes={s: dev_seed(s) for s in seeds}, frames=point_frames, cup=cup, out=out)  # fmt: skip
+        with open(out / "results.md", "a") as f:
+            f.write("\n## Point-level score\n\nSGPA-Net's map over the whole bin against the simulator's checks at "
+                    f"every grid point, {point_frames} truth frames per seed (docs/evaluate.md).\n\n"
+                    + "\n".join(table(lines)) + "\n")  # fmt: skip
     if empty := [f"{r.policy} (seed {r.seed})" for r in made if r.picks == 0]:
         raise NoPicksError(
             f"{', '.join(empty)} made no pick of the {picks} asked: the policy declined every scene "

@@ -20,6 +20,7 @@ from typing import Any
 from sim_collect import CollectConfig, CupConfig, SealParams, collect
 from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
+from sim_collect.probe import ProbeConfig
 from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import sha256_file, write_atomic
 from suction_data.episode import read_episode
@@ -205,6 +206,8 @@ def prepare_run(out: Path, config: LearnConfig) -> LearnConfig:
                 f"(or --config {stored}) or use a new --out"
             )
     else:
+        if config.loop.init is not None:
+            init_networks(config)  # a missing folder fails before the run folder exists
         # A misspelt object set fails here, before the folder holds a learn.toml that would refuse
         # the corrected command as "other settings".
         check_catalog_name(config.collect.objects)
@@ -224,7 +227,8 @@ def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = N
     run = Path(out)
     prepare_run(run, config)
     state = _State(run / "state.json", config)
-    detector: TwoStepDetector | None = None
+    # Given networks pick the first round's greedy picks; without them the first round explores.
+    detector = None if config.loop.init is None else loop_detector(config, init_networks(config))
     picks_done = 0
     rounds: list[dict[str, Any]] = []
     for r in range(1, config.rounds + 1):
@@ -269,6 +273,7 @@ def _round(
         cfg = CollectConfig(out=folder, picks=picks, objects=collect_cfg.objects, seed=config.loop.seed * 1000 + r,
                             rearrange_every=collect_cfg.rearrange_every, created=collect_cfg.created,
                             cup=loop_cup(config), camera=collect_cfg.camera,
+                            probes=ProbeConfig(points=collect_cfg.probe_points),
                             resume=(folder / "collection.json").exists())  # fmt: skip
 
         def tick(pr: Any) -> None:
@@ -351,17 +356,37 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
     from round ``r - 1``'s network, or (FRE-Net, ``fre_init = "sgpa"``) from round ``r``'s SGPA-Net."""
     if task == "sgpa":
         t = config.sgpa
-        extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment}
+        extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment,
+                 "pick_weight": t.pick_weight, "probe_weight": t.probe_weight}  # fmt: skip
     else:
         t = config.fre  # type: ignore[assignment]
         loss = config.fre.loss
         extra = {"augment": t.augment, "keep": t.keep, **({"fre_loss": loss} if loss else {})}
     name, epochs, warm_epochs = t.preset, t.epochs, t.warm_epochs
+    if config.loop.init is not None:
+        # Fine-tuning from the start: round 1 from the given networks, each later round from its predecessor.
+        before = init_networks(config) if r == 1 else run / "rounds" / f"r{r - 1:02d}"
+        return preset(name, task, epochs=warm_epochs or epochs, init_from=str(before / task), **extra)
     warm = warm_epochs is not None and r > 1
     init = str(run / "rounds" / f"r{r - 1:02d}" / task) if warm else None
     if task == "fre" and not warm and config.fre.init == "sgpa":
         init = str(run / "rounds" / f"r{r:02d}" / "sgpa")  # trained earlier in the same round
     return preset(name, task, epochs=warm_epochs if warm else epochs, init_from=init, **extra)
+
+
+def init_networks(config: LearnConfig) -> Path:
+    """The folder of ``loop.init``'s ``sgpa/`` and ``fre/`` runs (a learn run: its last trained round)."""
+    assert config.loop.init is not None
+    folder = Path(config.loop.init)
+    if (folder / "learn.toml").is_file():
+        folder = last_trained_round(folder)
+    missing = [task for task in ("sgpa", "fre") if not (folder / task / "model.safetensors").is_file()]
+    if missing:
+        raise TrainError(
+            f"loop.init = {config.loop.init}: no {' or '.join(missing)} run in {folder} (give a folder holding "
+            "sgpa/ and fre/ run folders, a round of a suction learn run, or a learn run)"
+        )
+    return folder
 
 
 def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:

@@ -37,11 +37,13 @@ from sim_collect.collector import CollectConfig, SimCell, episode_rng
 from sim_collect.cup import CupConfig
 from sim_collect.probe import ProbeOracle, probe_pixels, probe_rng
 from sim_collect.robot import PickTarget
-from sim_collect.scene import BinScene, connect
+from sim_collect.scene import BinScene, connect, disconnect
 from suction_data.atomic import write_atomic
+from suction_data.dataset.point_rules import PointRules
 from suction_data.episode.records import CameraIntrinsics, Pose
 from suction_data.geometry import PixelBox
 from suction_train.detector import TwoStepDetector, full_coverage_points
+from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 
 FRAMES_FORMAT = "suction-truth-frames"
@@ -147,10 +149,8 @@ def _play(paths: list[Path], *, objects: str, camera: str, scenes: int, cup: Cup
                     break
                 cell.pick(PickTarget.from_action(frame, action))
     finally:
-        import pybullet as p
-
         scene.close()
-        p.disconnect(physicsClientId=client)
+        disconnect(client)
 
 
 def auc(score: np.ndarray, label: np.ndarray) -> float | None:
@@ -230,4 +230,46 @@ def table(lines: list[dict[str, Any]]) -> list[str]:
     return out
 
 
-__all__ = ["METRICS", "TruthFrame", "auc", "score_frame", "summarise", "table", "truth_frames"]
+#: The networks run in fp32 here, so that the score does not depend on the CPU's bf16.
+FP32 = RuntimeConfig(precision="fp32")
+#: New arrangements of ``suction evaluate``'s truth frames every this many frames.
+EVALUATE_REARRANGE = 10
+
+
+def learned_detector() -> DetectorConfig:
+    """The networks without hand-written rules: only the bin's known floor is ruled out."""
+    return DetectorConfig(rules=PointRules.off(floor_z=0.0), selection="kernel", max_covered_edge=None)
+
+
+def evaluate_points(
+    sgpa: Path,
+    detector: DetectorConfig,
+    *,
+    objects: str,
+    camera: str,
+    scenes: dict[int, int],
+    frames: int,
+    cup: CupConfig,
+    out: Path,
+) -> list[dict[str, Any]]:
+    """``suction evaluate --point-frames N``: the SGPA run's point-level score with the detector's
+    rules (``with rules``) and without (``learned``), on ``frames`` truth frames of each seed's
+    scenes (``scenes``: seed to collection seed); frames are kept under ``out/points`` (rerun:
+    read back). Writes ``out/points.json`` and returns its summary lines."""
+    per_seed = {seed: truth_frames(out / "points" / camera / objects / f"seed-{seed}", objects=objects, camera=camera,
+                                   scenes=s, frames=frames, cup=cup, rearrange_every=EVALUATE_REARRANGE)
+                for seed, s in scenes.items()}  # fmt: skip
+    lines = []
+    for row, config in (("learned", learned_detector()), ("with rules", detector)):
+        det = TwoStepDetector.from_runs(None, sgpa, config, mode="full-coverage", runtime=FP32,
+                                        cup_diameter_mm=cup.diameter_mm)  # fmt: skip
+        scored = [[score_frame(det, f) for f in fs] for fs in per_seed.values()]
+        lines.append({"row": row, "objects": objects, "camera": camera, "sgpa": str(sgpa),
+                      **summarise(scored, np.random.default_rng(0))})  # fmt: skip
+    write_atomic(out / "points.json", (json.dumps({"frames_per_seed": frames, "seeds": list(scenes), "rows": lines},
+                                                  indent=1, sort_keys=True) + "\n").encode())  # fmt: skip
+    return lines
+
+
+__all__ = ["METRICS", "TruthFrame", "auc", "evaluate_points", "learned_detector", "score_frame", "summarise", "table",
+           "truth_frames"]

@@ -214,6 +214,33 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run
 
 
+def test_a_run_starts_from_given_networks_and_collects_probes(smoke_run: Path, tmp_path: Path) -> None:
+    from suction_loop.learn import round_train_config
+
+    config = learn_preset("smoke", ["loop.budget=6", f"loop.init={smoke_run}", "collect.probe_points=8",
+                                    "sgpa.probe_weight=0.5"])  # fmt: skip
+    run = tmp_path / "tuned"
+    summary = learn(config, run)
+    assert from_toml(run / "learn.toml") == config
+    # The given run's last round starts the first round's trainings, and its networks pick.
+    for task in ("sgpa", "fre"):
+        init = json.loads((run / "rounds" / "r01" / task / "config.json").read_text())["init"]
+        assert Path(init["from"]) == smoke_run / "rounds" / "r02" / task
+    assert round_train_config(config, run, 2, "sgpa").init_from == str(run / "rounds" / "r01" / "sgpa")
+    assert summary["rounds"][0]["collect"]["picks"] == 6
+    # Every training frame carries its probes, and the dataset counts them apart from the picks.
+    from suction_data.episode import read_episode
+
+    attempts = [a for p in (run / "rounds" / "r01" / "collect").glob("*.mcap") for a in read_episode(p).attempts]
+    assert attempts and all(a.probes is not None and len(a.probes) <= 8 for a in attempts)
+    per_split = json.loads((run / "dataset" / "manifest.json").read_text())["counts"]["per_split"]
+    assert sum(s["probe_points"] for s in per_split.values()) == sum(len(a.probes or ()) for a in attempts)
+    assert json.loads((run / "rounds" / "r01" / "sgpa" / "config.json").read_text())["train"]["probe_weight"] == 0.5
+    with pytest.raises(TrainError, match="no sgpa or fre run"):
+        learn(learn_preset("smoke", [f"loop.init={tmp_path}"]), tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
+
+
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
     assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.4"
@@ -857,6 +884,30 @@ def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
     with pytest.raises(SystemExit) as refused:
         main([*argv[:-4], "--split", "test", "--out", str(out)])
     assert refused.value.code == 1 and "not smoke v2 (test)" in capsys.readouterr().err
+
+
+def test_evaluate_scores_the_sgpa_run_at_every_point_of_its_scenes(
+    smoke_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cli.main import main
+
+    last = smoke_run / "rounds" / "r02"
+    argv = ["evaluate", "--model", str(last / "sgpa"), "--policy", "full-coverage", "--objects", "primitives",
+            "--picks", "2", "--point-frames", "2", "--out", str(tmp_path / "eval")]  # fmt: skip
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code in (0, None)
+    doc = json.loads((tmp_path / "eval" / "points.json").read_text())
+    assert [r["row"] for r in doc["rows"]] == ["learned", "with rules"] and all(r["frames"] == 2 for r in doc["rows"])
+    assert "## Point-level score" in (tmp_path / "eval" / "results.md").read_text()
+    frames = json.loads(next((tmp_path / "eval" / "points").rglob("frames.json")).read_text())
+    from suction_loop.seeds import dev_seed
+
+    assert frames["scenes"] == dev_seed(0)  # the evaluation's own scenes
+    with pytest.raises(SystemExit) as e:
+        main(["evaluate", "--policy", "random", "--objects", "primitives", "--picks", "1", "--point-frames", "1",
+              "--out", str(tmp_path / "bad")])  # fmt: skip
+    assert e.value.code == 1 and "judges an SGPA run" in capsys.readouterr().err
 
 
 def test_the_point_level_auc_counts_ties_as_half_and_needs_both_classes() -> None:

@@ -463,46 +463,59 @@ def test_the_papers_fre_loss_is_the_squared_error_of_the_sigmoid() -> None:
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="gloo over loopback")
-def test_ddp_two_processes_agree(tmp_path: Path, dataset: Path) -> None:
-    """torchrun with 2 CPU processes (gloo): both ranks end with the same weights."""
+def test_ddp_two_processes_agree_and_resume(tmp_path: Path, dataset: Path) -> None:
+    """torchrun with 2 CPU processes (gloo): both ranks end with the same weights, and the same
+    command run again after a stop resumes after the last finished epoch."""
     script = tmp_path / "ddp.py"
     script.write_text(
         f"""
-import os, torch
+import os, sys, torch
 from safetensors.torch import save_file
 from suction_train.config import preset
 from suction_train.train import train
 torch.set_num_threads(1)
-result = train({str(dataset)!r}, {str(tmp_path / "ddp-run")!r}, preset("smoke", "sgpa", epochs=2))
+stop = {{"stop": 1, "all": None}}[sys.argv[1]]  # a stop after epoch 1 is what a kill then leaves
+result = train({str(dataset)!r}, {str(tmp_path / "ddp-run")!r}, preset("smoke", "sgpa", epochs=2), stop_after=stop)
 state = {{k: v.contiguous() for k, v in result.model.state_dict().items()}}
 save_file(state, os.path.join({str(tmp_path)!r}, "rank-" + os.environ["RANK"] + ".safetensors"))
+print("resumed_from", result.resumed_from)
 """
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "torch.distributed.run",
-            "--nproc_per_node",
-            "2",
-            "--master_port",
-            "29517",
-            str(script),
-        ],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+
+    def torchrun(how: str) -> subprocess.CompletedProcess[str]:
+        command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
+                   str(script), how]  # fmt: skip
+        proc = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return proc
+
+    assert torchrun("stop").stdout.count("resumed_from 0") == 2
+    assert torchrun("all").stdout.count("resumed_from 1") == 2  # both ranks picked up after epoch 1
     dumps = sorted(tmp_path.glob("rank-*.safetensors"))
     assert len(dumps) == 2
     a, b = (load_file(str(p)) for p in dumps)
     for key in a:
         assert torch.equal(a[key], b[key]), key
     lines = (tmp_path / "ddp-run" / "metrics.jsonl").read_text().splitlines()
-    assert len(lines) == 2 and json.loads(lines[0])["train_samples"] > 0
+    assert [json.loads(x)["epoch"] for x in lines] == [1, 2] and json.loads(lines[0])["train_samples"] > 0
+
+
+def test_ranks_and_their_loader_workers_share_out_every_row_once(dataset: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from types import SimpleNamespace
+
+    import suction_train.data as data
+
+    def rows(stream: ShardStream) -> list[bytes]:
+        return [bytes(np.asarray(x).tobytes()) for rgb, _, _ in stream for x in rgb.numpy()]
+
+    everything = rows(ShardStream(dataset, "sgpa", "train", 32, input_size=32, seed=3))
+    dealt: list[bytes] = []
+    for rank in range(2):
+        for worker in range(2):
+            monkeypatch.setattr(data, "get_worker_info", lambda w=worker: SimpleNamespace(id=w, num_workers=2))
+            dealt += rows(ShardStream(dataset, "sgpa", "train", 32, input_size=32, seed=3, rank=rank, world=2))
+    assert sorted(dealt) == sorted(everything) and len(set(everything)) > 1
 
 
 @pytest.mark.parametrize(

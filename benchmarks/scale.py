@@ -1,0 +1,111 @@
+"""Collection throughput by backend and workers: picks per second (random policy) and probe points
+per second (probe-only collection), with 1 and 2 workers, local processes against Ray tasks, in one
+run; and Ray's own cost per task.
+
+    .venv/bin/python benchmarks/scale.py [--picks 60] [--probe-frames 24] [--probe-points 64]
+        [--repeats 3] [--out FILE]
+
+Each configuration collects into a fresh folder (the seen YCB objects, default scene and camera,
+a new arrangement every 10 picks), timed from the call to its return: the workers' start (a
+process, or a Ray task on a local Ray instance started once before timing) is included, as a
+user pays it. Medians over ``--repeats``; ratios against local with 1 worker measured in the same
+run. Ray's cost per task: the median round trip of an empty task on a warm worker, and of the first
+task on a fresh worker process. Prints Markdown and, with ``--out``, writes JSON beside the CPU
+model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from machine import cpu_model
+
+from sim_collect.collector import CollectConfig, collect
+from sim_collect.probe import ProbeConfig
+from sim_collect.ray_backend import connect
+from suction_data.episode import read_episode
+
+CREATED = "2026-01-01T00:00:00+00:00"
+
+
+def _run(root: Path, backend: str, workers: int, picks: int, probes: ProbeConfig | None) -> tuple[float, int]:
+    """(seconds, picks or probe points) of one fresh collection."""
+    out = Path(tempfile.mkdtemp(dir=root))
+    extra = {"policy": "probe-oracle", "probes": probes} if probes else {}
+    config = CollectConfig(out=out, picks=picks, objects="seen", seed=3, workers=workers, rearrange_every=10,
+                           created=CREATED, backend=backend, **extra)  # type: ignore[arg-type]  # fmt: skip
+    t0 = time.perf_counter()
+    result = collect(config)
+    seconds = time.perf_counter() - t0
+    count = result.picks
+    if probes:
+        count = sum(len(a.probes or ()) for p in result.episodes for a in read_episode(p).attempts)
+    shutil.rmtree(out)
+    return seconds, count
+
+
+def _ray_task_cost(ray, repeats: int = 20) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    @ray.remote(num_cpus=1)
+    def nothing() -> None:
+        return None
+
+    ray.get(nothing.remote())
+    warm = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        ray.get(nothing.remote())
+        warm.append(time.perf_counter() - t0)
+    fresh = []
+    for _ in range(3):
+        task = ray.remote(num_cpus=1, max_calls=1)(lambda: None)  # each call on a new worker process
+        t0 = time.perf_counter()
+        ray.get(task.remote())
+        fresh.append(time.perf_counter() - t0)
+    return {"warm_task_ms": 1000 * statistics.median(warm), "fresh_worker_task_ms": 1000 * statistics.median(fresh)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--picks", type=int, default=60)
+    ap.add_argument("--probe-frames", type=int, default=24)
+    ap.add_argument("--probe-points", type=int, default=64)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path)
+    args = ap.parse_args()
+    ray = connect(None)
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        _run(root, "local", 1, 4, None)  # meshes processed and cached before timing
+        for job, picks, probes in (("picks", args.picks, None),
+                                   ("probe points", args.probe_frames, ProbeConfig(points=args.probe_points))):  # fmt: skip
+            for backend in ("local", "ray"):
+                for workers in (1, 2):
+                    runs = [_run(root, backend, workers, picks, probes) for _ in range(args.repeats)]
+                    rates = [n / s for s, n in runs]
+                    rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
+                                 "runs_per_s": rates, "seconds": [s for s, _ in runs]})  # fmt: skip
+                    print(f"{job} {backend} x{workers}: {statistics.median(rates):.1f}/s", flush=True)
+    cost = _ray_task_cost(ray)
+    doc = {"cpu": cpu_model(), "args": vars(args) | {"out": str(args.out)}, "rows": rows, "ray_task": cost,
+           "ray_version": ray.__version__}  # fmt: skip
+    print(f"\n{doc['cpu']}, Ray {ray.__version__}; medians of {args.repeats}\n")
+    print("| job | backend | workers | per second | x local 1 worker |\n|---|---|---|---|---|")
+    for r in rows:
+        base = next(x for x in rows if x["job"] == r["job"] and x["backend"] == "local" and x["workers"] == 1)
+        print(f"| {r['job']} | {r['backend']} | {r['workers']} | {r['per_s']:.1f} | {r['per_s'] / base['per_s']:.2f} |")
+    print(f"\nRay task round trip: {cost['warm_task_ms']:.1f} ms on a warm worker, "
+          f"{cost['fresh_worker_task_ms']:.0f} ms on a fresh worker process")
+    if args.out:
+        args.out.write_text(json.dumps(doc, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

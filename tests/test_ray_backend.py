@@ -1,0 +1,89 @@
+"""The Ray backend: the same episodes byte for byte as local workers, and a killed worker's task
+retried without a duplicate or a missing attempt. On a local Ray instance of 2 CPUs."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim_collect.collector import CollectConfig, collect
+from sim_collect.policies import RandomPolicy
+from sim_collect.probe import ProbeConfig
+from sim_collect.scene import SceneConfig
+from suction_data.episode import read_episode
+from suction_data.errors import ConfigError
+
+ray = pytest.importorskip("ray")
+CREATED = "2026-01-01T00:00:00+00:00"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():  # type: ignore[no-untyped-def]
+    # The tests' own policy below is sent by value: Ray's workers cannot import this file.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False,
+             configure_logging=False)  # fmt: skip
+    yield
+    ray.shutdown()
+
+
+def _config(out: Path, **kw: object) -> CollectConfig:
+    base: dict[str, object] = dict(out=out, picks=8, objects="primitives", seed=5, workers=2, rearrange_every=2,
+                                   created=CREATED, scene=SceneConfig(objects=(5, 6)))  # fmt: skip
+    base.update(kw)
+    return CollectConfig(**base)  # type: ignore[arg-type]
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.mcap"))}
+
+
+def test_ray_tasks_write_the_local_workers_episodes_byte_for_byte(tmp_path: Path) -> None:
+    local = collect(_config(tmp_path / "local"))
+    on_ray = collect(_config(tmp_path / "ray", backend="ray"))
+    assert _files(tmp_path / "ray") == _files(tmp_path / "local") and len(_files(tmp_path / "ray")) == 4
+    assert (on_ray.picks, on_ray.successes, on_ray.outcomes) == (local.picks, local.successes, local.outcomes)
+    assert on_ray.retried == 0
+    # Probe-only collection, the heaviest job, too.
+    probes = ProbeConfig(points=20)
+    collect(_config(tmp_path / "p-local", policy="probe-oracle", probes=probes))
+    collect(_config(tmp_path / "p-ray", policy="probe-oracle", probes=probes, backend="ray"))
+    assert _files(tmp_path / "p-ray") == _files(tmp_path / "p-local")
+
+
+class DiesOnce:
+    """The random policy, whose process dies at its fifth pick the first time a marker file is
+    absent: a worker lost mid-episode."""
+
+    name = "random"
+
+    def __init__(self, marker: Path) -> None:
+        self.marker, self.calls, self.inner = marker, 0, RandomPolicy()
+
+    def __call__(self, frame, roi, rng: np.random.Generator):  # type: ignore[no-untyped-def]
+        self.calls += 1
+        if self.calls == 3 and not self.marker.exists():
+            self.marker.write_text("died")
+            os._exit(1)
+        return self.inner(frame, roi, rng)
+
+
+def test_a_killed_workers_task_is_retried_without_a_duplicate_or_a_missing_attempt(tmp_path: Path) -> None:
+    collect(_config(tmp_path / "local"))
+    result = collect(_config(tmp_path / "ray", backend="ray"), policy=DiesOnce(tmp_path / "marker"))
+    assert (tmp_path / "marker").exists() and result.retried == 1
+    assert _files(tmp_path / "ray") == _files(tmp_path / "local")
+    assert not list((tmp_path / "ray").glob("*.partial"))
+    attempts = [len(read_episode(p).attempts) for p in sorted((tmp_path / "ray").glob("*.mcap"))]
+    assert result.picks == sum(attempts) == 8
+
+
+def test_backend_options_are_checked(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="backend"):
+        _config(tmp_path / "x", backend="slurm")
+    with pytest.raises(ConfigError, match="GUI"):
+        _config(tmp_path / "x", backend="ray", gui=True, workers=1)
