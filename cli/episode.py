@@ -33,6 +33,8 @@ def _table(s: EpisodeSummary) -> str:
     ]
     if s.outcomes:
         lines.append(f"  outcomes    {', '.join(f'{k}={v}' for k, v in s.outcomes.items())}")
+    if s.probes:
+        lines.append(f"  probes      {s.probes} pixels probed, {s.probes_passed} passed ({s.probes_passed / s.probes:.1%})")
     lines.append("  channels    " + ", ".join(f"{k} ({v})" for k, v in s.channels.items()))
     if not s.complete:
         lines.append(f"  INCOMPLETE  {s.problem}")

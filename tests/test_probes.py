@@ -82,6 +82,11 @@ def test_probes_round_trip_and_episodes_without_them_read_as_before(tmp_path: Pa
             w.write(a)
     assert all(a.probes is None for a in read_episode(plain).attempts)
     assert b"/sim/probes" not in plain.read_bytes()  # the channel comes with the first probes
+    from suction_data.episode import summarize
+
+    passed = sum(int(a.probes.passed.sum()) for a in written if a.probes is not None)
+    assert (summarize(path).probes, summarize(path).probes_passed) == (20, passed)
+    assert summarize(plain).probes == 0
 
 
 def test_probes_are_checked(tmp_path: Path) -> None:

@@ -35,6 +35,9 @@ class EpisodeSummary:
     channels: dict[str, int] = field(default_factory=dict)
     policies: dict[str, int] = field(default_factory=dict)
     outcomes: dict[str, int] = field(default_factory=dict)
+    #: Probed pixels over all frames (simulation's labels without a pick), and those that passed.
+    probes: int = 0
+    probes_passed: int = 0
 
     @property
     def success_rate(self) -> float | None:
@@ -69,11 +72,14 @@ def summarize(path: str | os.PathLike[str]) -> EpisodeSummary:
     """Read an episode once and count what it holds; a cut-short file is summarised as read."""
     counts: Counter[str] = Counter()
     outcomes: Counter[str] = Counter()
-    successes = 0
+    successes = probes = passed = 0
     first = last = None
     with EpisodeReader(path) as reader:
         for attempt in reader:
             counts[attempt.action.policy] += 1
+            if attempt.probes is not None:
+                probes += len(attempt.probes)
+                passed += int(attempt.probes.passed.sum())
             successes += attempt.vacuum.held
             if attempt.sim is not None:
                 outcomes[attempt.sim.outcome] += 1
@@ -104,4 +110,6 @@ def summarize(path: str | os.PathLike[str]) -> EpisodeSummary:
         channels=channels,
         policies=dict(counts.most_common()),
         outcomes=dict(outcomes.most_common()),
+        probes=probes,
+        probes_passed=passed,
     )
