@@ -125,13 +125,17 @@ def benchmark(
     curve: Annotated[
         bool, typer.Option("--learning-curve", help="Also each round's learned and default rows on dev scenes.")
     ] = False,
+    backend: Annotated[str, typer.Option(
+        help="local, or ray: the rows side by side as Ray tasks (the same results; docs/scale.md).")] = "local",
+    ray_address: Annotated[str | None, typer.Option(
+        help="The Ray cluster ('auto': the one this machine belongs to); default: a local instance.")] = None,
 ) -> None:
     """The sealed benchmark: every row of the suite on each run's own scenes, seen, unseen and
     untuned objects, clean and noisy depth; writes benchmark.json, benchmark.md and success.png."""
     from suction_loop.benchmark import learning_curve, play
 
     announce = lambda line: err.print(line, markup=False)  # noqa: E731
-    doc = play(runs, suite_name, split, out_dir, announce=announce)
+    doc = play(runs, suite_name, split, out_dir, announce=announce, backend=backend, ray_address=ray_address)
     out.print((out_dir / "benchmark.md").read_text(), markup=False)
     if curve:
         learning_curve(runs, suite_name, out_dir, announce=announce)

@@ -110,4 +110,24 @@ def run_tasks(
     return sum(n - 1 for n in starts.values())
 
 
-__all__ = ["RETRIES", "connect", "ray_module", "run_tasks"]
+def map_tasks(fn: Callable[..., Any], jobs: list[tuple[Any, ...]], address: str | None) -> list[Any]:
+    """``[fn(*job) for job in jobs]``, each job a Ray task of one CPU, run side by side (retried as
+    collection tasks are, so ``fn`` must be safe to run again: the toolkit's evaluations resume).
+    ``fn`` must be importable on every node (a function of an installed module). An error of ours
+    in a task is raised here as it was raised there."""
+    ray = connect(address)
+    task = ray.remote(num_cpus=1, max_retries=RETRIES)(fn)
+    refs = [task.remote(*job) for job in jobs]
+    try:
+        return list(ray.get(refs))
+    except BaseException as exc:
+        for ref in refs:  # the others' work is not wanted: a rerun resumes what they finished
+            ray.cancel(ref, force=True)
+        if isinstance(exc, ray.exceptions.RayTaskError) and isinstance(exc.cause, SuctionError):
+            raise exc.cause from None
+        if isinstance(exc, ray.exceptions.RayError):
+            raise SimulationError(f"a Ray task failed: {exc}") from None
+        raise
+
+
+__all__ = ["RETRIES", "connect", "map_tasks", "ray_module", "run_tasks"]

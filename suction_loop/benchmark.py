@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
+from sim_collect.collector import BACKENDS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.atomic import write_atomic
 from suction_data.errors import ConfigError
@@ -175,11 +176,17 @@ def play(
     out: Path,
     *,
     announce: Callable[[str], None] | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> dict[str, Any]:
     """Play the suite's rows for each run into ``out`` (rerun: it resumes), then write
-    ``benchmark.json``, ``benchmark.md`` and ``success.png``; returns the JSON document."""
+    ``benchmark.json``, ``benchmark.md`` and ``success.png``; returns the JSON document. With
+    ``backend = "ray"`` the rows run side by side as Ray tasks (each row's episodes are those it
+    plays locally: a row depends on nothing but its run and scenes)."""
     if split not in SPLITS:
         raise ConfigError(f"unknown split {split!r}; one of {', '.join(SPLITS)}")
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
     s = suite(suite_name)
     trained = [TrainedRun.load(Path(p)) for p in runs]
     if not trained:
@@ -188,21 +195,20 @@ def play(
     if len(set(names)) < len(names):
         raise TrainError(f"two runs share a folder name ({', '.join(names)}): their results would mix")
     _check_suite(out, s, split)
-    results: list[dict[str, Any]] = []
-    for t in trained:
-        for camera in s.cameras:
-            for objects in s.objects:
-                for row_name in s.rows:
-                    row = ROWS[row_name]
-                    if announce:
-                        announce(f"{t.path.name}: {row_name} on {objects}, {camera}")
-                    policy = row_policy(row, t)
-                    folder = out / t.path.name / camera / objects / row_name
-                    r = evaluate_policy(policy, row.policy, objects=objects, picks=s.picks, seed=t.seed, out=folder,
-                                        cup=loop_cup(t.config), camera=camera, scenes=suite_seed(split, t.seed),
-                                        rearrange_every=s.rearrange_every)  # fmt: skip
-                    results.append({"run": t.path.name, "row": row_name, "trained_camera": t.config.collect.camera,
-                                    "identity": policy_identity(policy, row.policy), **r.to_json()})  # fmt: skip
+    jobs = [(row_name, str(t.path), camera, objects, split, s.name, str(out / t.path.name / camera / objects / row_name))
+            for t in trained for camera in s.cameras for objects in s.objects for row_name in s.rows]  # fmt: skip
+    if backend == "ray":
+        from sim_collect.ray_backend import map_tasks
+
+        if announce:
+            announce(f"{len(jobs)} rows as Ray tasks")
+        results = map_tasks(play_row, jobs, ray_address)
+    else:
+        results = []
+        for job in jobs:
+            if announce:
+                announce(f"{Path(job[1]).name}: {job[0]} on {job[3]}, {job[2]}")
+            results.append(play_row(*job))
     points = play_points(trained, s, split, out, announce=announce)
     doc = {
         "suite": asdict(s),
@@ -279,6 +285,18 @@ def summarise_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
             line["chosen_ci95"] = (min(line["chosen_ci95"][0], w[0]), max(line["chosen_ci95"][1], w[1]))
         out.append({"camera": camera, "objects": objects, "row": row, "runs": len(per_run), **line})
     return out
+
+
+def play_row(row_name: str, run: str, camera: str, objects: str, split: str, suite_name: str, folder: str) -> dict[str, Any]:
+    """One row of one run on one object set and camera (the unit a backend runs), as
+    ``benchmark.json`` records it."""
+    s, t, row = suite(suite_name), TrainedRun.load(Path(run)), ROWS[row_name]
+    policy = row_policy(row, t)
+    r = evaluate_policy(policy, row.policy, objects=objects, picks=s.picks, seed=t.seed, out=Path(folder),
+                        cup=loop_cup(t.config), camera=camera, scenes=suite_seed(split, t.seed),
+                        rearrange_every=s.rearrange_every)  # fmt: skip
+    return {"run": t.path.name, "row": row_name, "trained_camera": t.config.collect.camera,
+            "identity": policy_identity(policy, row.policy), **r.to_json()}  # fmt: skip
 
 
 def _run_record(t: TrainedRun) -> dict[str, Any]:

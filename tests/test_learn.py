@@ -921,6 +921,30 @@ def test_the_point_level_auc_counts_ties_as_half_and_needs_both_classes() -> Non
     assert auc(np.ones(3), np.array([True, True, True])) is None
 
 
+def test_the_benchmark_on_ray_plays_the_rows_local_workers_play(smoke_run: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    from suction_data.errors import ConfigError
+    from suction_loop.benchmark import play
+
+    local = play([smoke_run], "smoke", "dev", tmp_path / "local")
+    ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False,
+             configure_logging=False)  # fmt: skip
+    try:
+        on_ray = play([smoke_run], "smoke", "dev", tmp_path / "ray", backend="ray")
+    finally:
+        ray.shutdown()
+
+    def episodes(root: Path) -> dict[str, bytes]:
+        return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*.mcap"))}
+
+    assert episodes(tmp_path / "ray") == episodes(tmp_path / "local") and episodes(tmp_path / "local")
+    unclocked = [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")} for x in local["summary"]]
+    assert [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")}
+            for x in on_ray["summary"]] == unclocked  # fmt: skip
+    with pytest.raises(ConfigError, match="backend"):
+        play([smoke_run], "smoke", "dev", tmp_path / "x", backend="slurm")
+
+
 def test_a_clustered_interval_widens_when_picks_cluster() -> None:
     from suction_loop.benchmark import clustered_interval
 
