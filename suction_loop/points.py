@@ -175,9 +175,8 @@ def score_frame(detector: TwoStepDetector, f: TruthFrame) -> dict[str, Any]:
     ranked = idx[np.argsort(-prob[idx], kind="stable")]
     shape = (len(np.unique(f.points[:, 1])), len(np.unique(f.points[:, 0])))
     pixel = detector.select(prob.reshape(shape), f.points, ~cand, f.depth_m)
-    index = {(int(u), int(v)): i for i, (u, v) in enumerate(f.points)}
     # As the detector's policy does: with no good point, its most probable candidate.
-    chosen = index[pixel] if pixel is not None else int(ranked[0])
+    chosen = int(np.flatnonzero((f.points == pixel).all(axis=1))[0]) if pixel is not None else int(ranked[0])
     return {
         "declined": False,
         "chosen": bool(chosen >= 0 and f.passed[chosen]),

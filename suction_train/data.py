@@ -23,6 +23,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 from suction_data.dataset import read_manifest
 from suction_data.dataset.manifest import sha256_file
 from suction_data.dataset.normalize import depth_input, depth_to_metres, region_input, rgb_input
+from suction_data.dataset.stats import probe_mask
 from suction_train.errors import TrainError
 
 Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
@@ -68,14 +69,6 @@ def _parquet(root: Path, rel: str) -> pq.ParquetFile:
         return pq.ParquetFile(root / rel)
     except (pa.ArrowException, OSError) as exc:
         raise _shard_error(root, rel, f"cannot be read ({exc})") from None
-
-
-def probe_rows(table) -> np.ndarray:
-    """(N,) bool: the SGPA rows whose label is a probe's (a shard without ``label_source``, from
-    before format 1.4, holds picks only)."""
-    if "label_source" not in table.column_names:
-        return np.zeros(table.num_rows, bool)
-    return np.array([s == "probe" for s in table.column("label_source").to_pylist()], bool)
 
 
 def decode_sgpa(table, patch: int, unit: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -180,7 +173,8 @@ class ShardStream(IterableDataset):
         )
         if self.kind == "sgpa" and self.weights != (1.0, 1.0):
             # The weights' repeats are drawn per epoch (``_weigh``); a source weighted 0 is dropped here.
-            w = np.where(probe_rows(table), self.weights[1], self.weights[0])
+            probe = np.asarray(probe_mask(table), dtype=bool)
+            w = np.where(probe, self.weights[1], self.weights[0])
             keep = w > 0
             arrays = (*(a[keep] for a in arrays), w[keep])  # type: ignore[assignment]
         if self.cache:

@@ -473,10 +473,11 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
         main(["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--set",
               "detector.best_guess=false", "--set", "detector.top_regions=2", "--set", "detector.rules.ring_pits=false",
               "--set", "detector.max_covered_edge=none", "--set", "detector.region_fallback=false",
-              "--objects", "primitives", "--picks", "2", "--out", str(tmp_path / "decline")])  # fmt: skip
+              "--objects", "primitives", "--picks", "6", "--out", str(tmp_path / "decline")])  # fmt: skip
+    # Declined scenes count against the budget: six give the detector scenes where it picks.
+    assert e.value.code in (0, None)
     declining = json.loads((tmp_path / "decline" / "results.json").read_text())["results"][0]
-    # A detector that declines every scene made no pick, which evaluate reports by exiting 1.
-    assert e.value.code in (0, None) if declining["picks"] else e.value.code == 1
+    assert declining["picks"] > 0
     assert declining["best_guesses"] == 0 and declining["arrangements"] >= 1
     collection = json.loads((tmp_path / "decline" / "two-step-primitives-0" / "collection.json").read_text())
     assert "no-best-guess selection=surface-centre-past-edge top_regions=2 no-fallback untried-regions max_slope" in collection["config"]["policy"]

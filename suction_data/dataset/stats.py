@@ -37,6 +37,14 @@ def empty_counts() -> dict[str, int]:
 LABEL_COLUMNS = ("label", "label_original", "relabelled", "label_source")
 
 
+def probe_mask(table: pa.Table) -> pa.Array:
+    """(N,) bool: the SGPA rows whose label is a probe's; a table without ``label_source`` (a
+    shard from before format 1.4) holds picks only."""
+    if "label_source" not in table.column_names:
+        return pa.array([False] * table.num_rows, pa.bool_())
+    return pc.fill_null(pc.equal(table.column("label_source"), "probe"), False)
+
+
 def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
     """The counts one shard contributes; an SGPA shard needs ``label``, ``label_original`` and
     ``relabelled``, and ``label_source`` if it holds probes (every rotation of an attempt or a
@@ -44,11 +52,8 @@ def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
     if kind == "fre":
         return {"fre_frames": table.num_rows}
     rows = table.num_rows
-    if "label_source" in table.column_names:
-        probe = pc.fill_null(pc.equal(table.column("label_source"), "probe"), False)
-        probes, picks = table.filter(probe), table.filter(pc.invert(probe))
-    else:
-        probes, picks = table.slice(0, 0), table
+    probe = probe_mask(table)
+    probes, picks = table.filter(probe), table.filter(pc.invert(probe))
 
     def ones(t: pa.Table, name: str) -> int:
         return int(pc.sum(t.column(name).cast(pa.int64())).as_py() or 0)
