@@ -27,6 +27,7 @@ from typing import Any
 
 from machine import cpu_model
 
+from sim_collect.backend import Backend
 from sim_collect.collector import CollectConfig, collect
 from sim_collect.probe import ProbeConfig
 from sim_collect.ray_backend import connect
@@ -40,7 +41,7 @@ def _run(root: Path, backend: str, workers: int, picks: int, probes: ProbeConfig
     out = Path(tempfile.mkdtemp(dir=root))
     extra = {"policy": "probe-oracle", "probes": probes} if probes else {}
     config = CollectConfig(out=out, picks=picks, objects="seen", seed=3, workers=workers, rearrange_every=10,
-                           created=CREATED, backend=backend, **extra)  # type: ignore[arg-type]  # fmt: skip
+                           created=CREATED, backend=Backend(backend), **extra)  # type: ignore[arg-type]  # fmt: skip
     t0 = time.perf_counter()
     result = collect(config)
     seconds = time.perf_counter() - t0

@@ -13,6 +13,7 @@ from rich.progress import TextColumn
 
 from cli.console import out, progress
 from cli.dataset import episode_files
+from cli.settings import BackendOpt, RayAddressOpt, backend_of
 from sim_collect.camera import CAMERA_PRESETS
 from sim_collect.policies import POLICIES
 
@@ -48,11 +49,8 @@ def collect(
         help="ISO 8601 time recorded as the collection time (default: now); fix it for byte-identical files.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the collection in --out.")] = False,
     gui: Annotated[bool, typer.Option("--gui", help="Show the simulator (one worker only).")] = False,
-    backend: Annotated[str, typer.Option(
-        help="Where the workers run: local processes, or ray tasks (the same episodes; pip install "
-             "'suction-toolkit[ray]').")] = "local",
-    ray_address: Annotated[str | None, typer.Option(
-        help="The Ray cluster to run on ('auto': the one this machine belongs to); default: a local instance.")] = None,
+    backend: BackendOpt = "local",
+    ray_address: RayAddressOpt = None,
     cache_dir: Annotated[Path | None, typer.Option(
         help="Cache for processed meshes (default $SUCTION_CACHE_DIR, else $XDG_CACHE_HOME/suction-toolkit, "
              "else ~/.cache/suction-toolkit).")] = None,
@@ -72,7 +70,7 @@ def collect(
         cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa,
                     seal=SealParams(surface=seal_surface)), created=created,
         resume=resume, gui=gui, cache_dir=cache_dir, probes=ProbeConfig(probe_points, probe_on_objects),
-        backend=backend, ray_address=ray_address,
+        backend=backend_of(backend, ray_address),
     )  # fmt: skip
     result = _with_bar("collecting", picks, lambda show: run_collect(config, progress=show))
     rate = "n/a" if result.success_rate is None else f"{result.success_rate:.1%}"

@@ -9,7 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from cli.console import err, out, progress
-from cli.settings import SetOpt
+from cli.settings import BackendOpt, RayAddressOpt, SetOpt, backend_of
 from suction_data.dataset.format import DatasetError
 
 app = typer.Typer(
@@ -97,6 +97,8 @@ def build(
     ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
     sets: SetOpt = None,
+    backend: BackendOpt = "local",
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """Turn episodes into SGPA and FRE Parquet shards; new episodes are added incrementally.
     ``--set`` takes the build config's keys (``rotations=8``, ``fre_rules.max_obstacle_mm=none``)."""
@@ -112,6 +114,7 @@ def build(
     # A held-out episode is built whether or not it is also among the episodes given.
     listed = {f.resolve() for f in files}
     files += [f for f in episode_files(val_episode or []) if f.resolve() not in listed]
+    where = backend_of(backend, ray_address)
     scorer = None
     if sgpa_model is not None:
         from suction_train.scorer import SGPAScorer
@@ -127,6 +130,7 @@ def build(
             workers=workers,
             strict=strict,
             license=license,
+            mapper=where.map if where.remote else None,
             progress=lambda done, total, name: bar.update(task, completed=done + len(files) - total),
         )
         bar.update(task, completed=len(files))

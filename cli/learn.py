@@ -11,7 +11,7 @@ import typer
 from rich.progress import TextColumn
 
 from cli.console import TimeLeftColumn, err, out, progress
-from cli.settings import CameraOpt, ConfigOpt, SetOpt
+from cli.settings import BackendOpt, CameraOpt, ConfigOpt, RayAddressOpt, SetOpt, backend_of
 
 PresetOpt = Annotated[str | None, typer.Option("--preset", help="paper, cpu, demo or smoke (default cpu).")]
 
@@ -26,9 +26,14 @@ def learn(
     seed: Annotated[int | None, typer.Option(help="Seed of the whole run, 0-999 (loop.seed).")] = None,
     budget: Annotated[int | None, typer.Option(help="Training picks in all (loop.budget).")] = None,
     camera: CameraOpt = None,
+    workers: Annotated[int, typer.Option(
+        min=1, max=64, help="Simulators side by side in each collection (the same picks with any number).")] = 1,
+    backend: BackendOpt = "local",
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """The self-supervised loop: pick, build, train SGPA-Net and FRE-Net, test; then report.
-    Every setting is a --set key (docs/config.md); a run's learn.toml reproduces it with --config."""
+    Every setting is a --set key (docs/config.md); a run's learn.toml reproduces it with --config.
+    Where it runs (--workers, --backend) is not a setting: it changes no result."""
     from suction_loop.learn import learn as run_learn
     from suction_loop.settings_file import learn_config
 
@@ -37,7 +42,8 @@ def learn(
     config = learn_config(preset_name, config_file, [*everyday, *(sets or [])])
     with progress(TextColumn("{task.fields[info]}"), TimeLeftColumn()) as bar:
         task = bar.add_task("starting", total=config.loop.budget, info="", left_s=None)
-        summary = run_learn(config, out_dir, progress=loop_progress(bar, task, config.loop.round_picks))
+        summary = run_learn(config, out_dir, progress=loop_progress(bar, task, config.loop.round_picks),
+                            backend=backend_of(backend, ray_address), workers=workers)  # fmt: skip
     for r in summary["final"]:
         rate = "no pick made" if not r["picks"] else f"{r['success_rate']:.1%} ({r['successes']}/{r['picks']})"
         out.print(f"{r['policy']:>17} on {r['objects']:<10} {rate}", markup=False)
@@ -96,6 +102,8 @@ def evaluate(
     point_frames: Annotated[int, typer.Option(
         min=0, max=10_000, help="Also score the SGPA run against the simulator's checks at every grid point of "
                                 "this many frames per seed (AUC, chosen point, precision@10).")] = 0,
+    backend: BackendOpt = "local",
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """Test policies in fresh scenes: success (Wilson 95 % CI), omission, timings, picks/hour.
     The detector's settings are --set detector.KEY and runtime.KEY (docs/config.md). Exits 1 when
@@ -108,7 +116,8 @@ def evaluate(
     try:
         evaluate_policies(models or [], policy or ["two-step"], objects=settings.collect.objects, picks=picks,
                           seeds=seeds or [0], out=out_dir, settings=settings, point_frames=point_frames,
-                          announce=lambda line: err.print(line, markup=False))  # fmt: skip
+                          announce=lambda line: err.print(line, markup=False),
+                          backend=backend_of(backend, ray_address))  # fmt: skip
     except NoPicksError:
         out.print((out_dir / "results.md").read_text(), markup=False)
         raise
@@ -125,20 +134,19 @@ def benchmark(
     curve: Annotated[
         bool, typer.Option("--learning-curve", help="Also each round's learned and default rows on dev scenes.")
     ] = False,
-    backend: Annotated[str, typer.Option(
-        help="local, or ray: the rows side by side as Ray tasks (the same results; docs/scale.md).")] = "local",
-    ray_address: Annotated[str | None, typer.Option(
-        help="The Ray cluster ('auto': the one this machine belongs to); default: a local instance.")] = None,
+    backend: BackendOpt = "local",
+    ray_address: RayAddressOpt = None,
 ) -> None:
     """The sealed benchmark: every row of the suite on each run's own scenes, seen, unseen and
     untuned objects, clean and noisy depth; writes benchmark.json, benchmark.md and success.png."""
     from suction_loop.benchmark import learning_curve, play
 
     announce = lambda line: err.print(line, markup=False)  # noqa: E731
-    doc = play(runs, suite_name, split, out_dir, announce=announce, backend=backend, ray_address=ray_address)
+    where = backend_of(backend, ray_address)
+    doc = play(runs, suite_name, split, out_dir, announce=announce, backend=where)
     out.print((out_dir / "benchmark.md").read_text(), markup=False)
     if curve:
-        learning_curve(runs, suite_name, out_dir, announce=announce)
+        learning_curve(runs, suite_name, out_dir, announce=announce, backend=where)
         out.print((out_dir / "curve" / "curve.md").read_text(), markup=False)
     if empty := [f"{x['row']} on {x['objects']}, {x['camera']}" for x in doc["summary"] if x["picks"] == 0]:
         err.print(f"warning: no pick made by {'; '.join(empty)}", markup=False)

@@ -1,11 +1,15 @@
-"""The options every settings-driven command declares once: ``--config FILE`` and ``--set``."""
+"""The options several commands declare once: ``--config FILE``, ``--set``, ``--camera`` and the
+simulation's ``--backend``."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
+
+if TYPE_CHECKING:
+    from sim_collect.backend import Backend
 
 ConfigOpt = Annotated[
     Path | None,
@@ -32,3 +36,25 @@ CameraOpt = Annotated[
         "d435-overhead-noisy (D435-like depth noise and edge holes).",
     ),
 ]
+BackendOpt = Annotated[
+    str,
+    typer.Option(
+        "--backend",
+        help="Where the simulation runs: local (this machine's processes) or ray (Ray tasks; the same "
+        "results; pip install 'suction-toolkit[ray]', docs/scale.md).",
+    ),
+]
+RayAddressOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--ray-address",
+        help="The Ray cluster to run on ('auto': the one this machine belongs to); default: a local instance.",
+    ),
+]
+
+
+def backend_of(kind: str, address: str | None) -> Backend:
+    """The ``--backend`` and ``--ray-address`` options as one ``Backend``."""
+    from sim_collect.backend import Backend
+
+    return Backend(kind, address)

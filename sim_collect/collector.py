@@ -11,9 +11,14 @@ the simulation clock (not the wall clock) stamps its messages, so the same confi
 bit-identical files. ``created`` (default: now) is the only wall-clock input; pass it to
 reproduce a collection byte for byte.
 
-Workers run separate simulator processes. Worker ``w`` of ``W`` collects episodes
-``w, w + W, w + 2W, ...`` until it has made its share of the picks, so a collection depends on
-the seed *and* the number of workers.
+A collection is planned in waves that do not depend on the workers: the first wave is the
+episodes ``0, 1, ...`` whose budgets (``rearrange_every`` each, the last one the rest) add up to
+the picks; an episode may end early (an emptied bin, a policy that sees nothing), and the next wave
+plans the shortfall as episodes of its own, numbered on. Within a wave worker ``w`` of ``W`` (a
+simulator process, or a Ray task) plays the episodes ``w, w + W, ...``. An episode depends only on
+its index, its budget and the seed, so a collection's files are the same with any number of
+workers and on either backend. (Collections of format 1.0 were planned per worker, episodes
+``w, w + W, ...`` until the worker's share was made; they resume as they were planned.)
 
 ``collection.json`` in the output folder records the configuration. With ``resume`` the
 collector keeps every finished episode and collects again, deterministically the same, any
@@ -39,6 +44,7 @@ from typing import cast
 import numpy as np
 
 from sim_collect import seal
+from sim_collect.backend import Backend
 from sim_collect.camera import DEFAULT_CAMERA, CameraPreset, RenderedFrame, camera_preset, observe
 from sim_collect.catalog import Catalog, catalog_fingerprint, load_catalog
 from sim_collect.cup import CupConfig, PickResult, attempt_pick
@@ -74,18 +80,19 @@ from suction_data.episode.writer import EpisodeWriter
 from suction_data.errors import ConfigError, SuctionError
 from suction_data.geometry import PixelBox, region_candidates
 
-#: Where a collection's workers run (``CollectConfig.backend``).
-BACKENDS = ("local", "ray")
 COLLECTION_FILE = "collection.json"
 COLLECTION_FORMAT = "suction-collection"
-COLLECTION_VERSION = "1.0"
+COLLECTION_VERSION = "1.1"
+#: How a collection's episodes are planned: "waves" (format 1.1, the same episodes with any number
+#: of workers) or "strided" (format 1.0: each worker's share of the picks, its own episodes).
+PLANS = ("waves", "strided")
 EPISODE_PATTERN = "episode-{:05d}.mcap"
 #: Beside an episode its policy ended before the planned attempts (it returned None: nothing
 #: pickable, or a detector declining): a resume then counts the episode as finished.
 ENDED_SUFFIX = ".ended.json"
 ENDED_FORMAT = "suction-episode-ended"
 #: Configuration keys that must match for ``resume`` to continue a collection.
-_RESUME_KEYS = ("picks", "objects", "seed", "workers", "policy", "camera", "rearrange_every", "scene", "cup",
+_RESUME_KEYS = ("picks", "objects", "seed", "policy", "camera", "rearrange_every", "scene", "cup",
                 "robot", "depth_unit", "probes")  # fmt: skip
 #: Keys that collections made before they were compared lack in ``collection.json``: read from
 #: the collection's first episode instead (None: not compared).
@@ -118,11 +125,9 @@ class CollectConfig:
     cache_dir: Path | None = None
     #: fsync after every attempt (under 1 ms), so an attempt survives a power cut too.
     fsync: bool = True
-    #: Where the workers run: "local" processes, or "ray" tasks (``ray_backend``); the episodes
-    #: are the same either way, so a collection may be resumed on the other.
-    backend: str = "local"
-    #: The Ray cluster's address ("auto": the one this machine belongs to); None: a local instance.
-    ray_address: str | None = None
+    #: Where the workers run: local processes, or Ray tasks (``ray_backend``); the episodes are
+    #: the same either way, so a collection may be resumed on the other.
+    backend: Backend = field(default_factory=Backend)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -136,9 +141,7 @@ class CollectConfig:
             raise ConfigError(f"rearrange_every must be at least 1, got {self.rearrange_every}")
         if self.gui and self.workers > 1:
             raise ConfigError("the GUI shows one simulator; use workers=1 with gui")
-        if self.backend not in BACKENDS:
-            raise ConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        if self.gui and self.backend != "local":
+        if self.gui and self.backend.remote:
             raise ConfigError("the GUI shows a local simulator; use backend local with gui")
         if self.depth_unit not in ("mm", "m"):
             raise ConfigError(f"depth_unit must be 'mm' or 'm', got {self.depth_unit!r}")
@@ -182,6 +185,9 @@ class LoopConfig:
     created: str | None = None
     resume: bool = False
     fsync: bool = True
+    #: Each episode's budget, where the cell's episodes are known beforehand (a replay of
+    #: recordings): they are the whole plan, one wave. None: planned from the picks.
+    budgets: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -191,6 +197,8 @@ class LoopConfig:
             raise ConfigError(f"rearrange_every must be at least 1, got {self.rearrange_every}")
         if self.created is not None:
             _parse_created(self.created)
+        if self.budgets is not None and (not self.budgets or min(self.budgets) < 0):
+            raise ConfigError(f"budgets must be one count of attempts per episode, got {self.budgets}")
 
 
 @dataclass(frozen=True)
@@ -244,8 +252,30 @@ def episode_rng(seed: int, episode: int) -> np.random.Generator:
 
 
 def worker_budget(picks: int, workers: int, worker: int) -> int:
-    """Worker ``worker``'s share of the picks."""
+    """Worker ``worker``'s share of the picks in a collection planned per worker (format 1.0)."""
     return picks // workers + (1 if worker < picks % workers else 0)
+
+
+#: One planned episode: its index, its budget of attempts, and the picks planned before it.
+Planned = tuple[int, int, int]
+
+
+def plan_wave(picks: int, rearrange_every: int, first_episode: int, picks_before: int) -> list[Planned]:
+    """The episodes of a wave that makes ``picks`` more picks: numbered from ``first_episode``,
+    ``rearrange_every`` attempts each and the last one the rest."""
+    full, rest = divmod(picks, rearrange_every)
+    budgets = [rearrange_every] * full + ([rest] if rest else [])
+    before = picks_before + np.cumsum([0, *budgets[:-1]])
+    return [(first_episode + i, b, int(p)) for i, (b, p) in enumerate(zip(budgets, before, strict=True))]
+
+
+@dataclass(frozen=True)
+class Share:
+    """One worker's part of a wave: its planned episodes (a collection planned in waves), or, in one
+    planned per worker (format 1.0), the worker whose strided share it is."""
+
+    worker: int
+    episodes: tuple[Planned, ...] = ()
 
 
 # -- the loop, over any cell ----------------------------------------------------------------------
@@ -262,6 +292,8 @@ class _Plan:
     resume: bool = False
     fsync: bool = True
     workers: int = 1
+    layout: str = "waves"
+    budgets: tuple[int, ...] | None = None
 
 
 def _episode_meta(info: EpisodeInfo, plan: _Plan, k: int, planned: int) -> EpisodeMeta:
@@ -377,43 +409,119 @@ def _kept(path: Path, cell: Cell) -> int | None:
     return len(episode.attempts)
 
 
-def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report, worker: int = 0) -> None:
-    """Worker ``worker``'s share of a collection: episodes ``worker``, ``worker + workers``, ..."""
+def _play(cell: Cell, policy: Policy, plan: _Plan, k: int, budget: int, first_pick: int, report: Report) -> int | None:
+    """Episode ``k`` with up to ``budget`` attempts, kept when a resumed collection finished it;
+    returns its attempts, or None when the cell has no episode ``k``."""
+    path = plan.out / EPISODE_PATTERN.format(k)
+    done = _kept(path, cell) if plan.resume else None
+    if done is not None:
+        report("kept", (path, done))
+        return done
+    start = getattr(policy, "start_episode", None)
+    if start is not None:
+        start(first_pick)
+    marker = _ended_marker(path)
+    marker.unlink(missing_ok=True)
+    # Written under a temporary name and renamed when finished, so that a worker lost
+    # mid-episode leaves no file that looks whole; a real bin's cut episode is kept as it
+    # is (it cannot be collected again), so it is written in place.
+    tmp = path.with_suffix(".mcap.partial") if path.exists() or cell.repeatable else path
+    outcome = run_episode(cell, policy, plan, k, budget, tmp, report)
+    if outcome is None:
+        return None
+    done, ended = outcome
+    if tmp != path:
+        os.replace(tmp, path)
+    if ended:
+        body = {"format": ENDED_FORMAT, "version": "1.0", "attempts": done}
+        marker.with_suffix(".tmp").write_text(json.dumps(body) + "\n")
+        os.replace(marker.with_suffix(".tmp"), marker)
+    report("episode", (path, done))
+    return done
+
+
+def play_share(cell: Cell, policy: Policy, plan: _Plan, share: Share, report: Report) -> None:
+    """A worker's part of a wave, on ``cell``; reports "exhausted" when the cell has no more
+    episodes (a replay of recorded ones)."""
+    if plan.layout == "strided":
+        _play_strided(cell, policy, plan, share.worker, report)
+        return
+    for k, budget, first_pick in share.episodes:
+        if _play(cell, policy, plan, k, budget, first_pick, report) is None:
+            report("exhausted", k)
+            return
+
+
+def _play_strided(cell: Cell, policy: Policy, plan: _Plan, worker: int, report: Report) -> None:
+    """Worker ``worker``'s share of a collection planned per worker (format 1.0): episodes
+    ``worker``, ``worker + workers``, ... until its share of the picks is made."""
     remaining = worker_budget(plan.picks, plan.workers, worker)
+    share = remaining
     k = worker
     while remaining > 0:
-        budget = min(plan.rearrange_every, remaining)
-        path = plan.out / EPISODE_PATTERN.format(k)
-        done = _kept(path, cell) if plan.resume else None
-        if done is not None:
-            skip = getattr(policy, "skip", None)
-            if skip is not None:
-                skip(done)
-            report("kept", (path, done))
-        else:
-            marker = _ended_marker(path)
-            marker.unlink(missing_ok=True)
-            # Written under a temporary name and renamed when finished, so that a worker lost
-            # mid-episode leaves no file that looks whole; a real bin's cut episode is kept as it
-            # is (it cannot be collected again), so it is written in place.
-            tmp = path.with_suffix(".mcap.partial") if path.exists() or cell.repeatable else path
-            outcome = run_episode(cell, policy, plan, k, budget, tmp, report)
-            if outcome is None:
-                return
-            done, ended = outcome
-            if tmp != path:
-                os.replace(tmp, path)
-            if ended:
-                body = {"format": ENDED_FORMAT, "version": "1.0", "attempts": done}
-                marker.with_suffix(".tmp").write_text(json.dumps(body) + "\n")
-                os.replace(marker.with_suffix(".tmp"), marker)
-            report("episode", (path, done))
-        if done == 0:
-            # An empty arrangement (every object bounced out, or the policy sees nothing):
-            # count it so that a broken setup cannot loop forever.
-            done = 1
-        remaining -= done
+        done = _play(cell, policy, plan, k, min(plan.rearrange_every, remaining), share - remaining, report)
+        if done is None:
+            return
+        # An empty arrangement (every object bounced out, or the policy sees nothing): counted,
+        # so that a broken setup cannot loop forever.
+        remaining -= max(done, 1)
         k += plan.workers
+
+
+def run_plan(plan: _Plan, run_wave: Callable[[list[Share], Report], None], report: Report) -> None:
+    """Run a collection wave after wave (``run_wave`` plays a wave's shares side by side) until
+    its picks are made or the cell runs out of episodes."""
+    if plan.layout == "strided":
+        run_wave([Share(w) for w in range(plan.workers)], report)
+        return
+    made = first = 0
+    while made < plan.picks:
+        if plan.budgets is not None:
+            before = np.cumsum([0, *plan.budgets[:-1]])
+            wave = [(k, b, int(p)) for k, (b, p) in enumerate(zip(plan.budgets, before, strict=True))]
+        else:
+            wave = plan_wave(plan.picks - made, plan.rearrange_every, first, made)
+        done, exhausted = _run_wave(plan, wave, run_wave, report)
+        if exhausted:
+            return
+        # An empty arrangement (every object bounced out, or the policy sees nothing) counts as
+        # one pick, so that a broken setup cannot loop forever.
+        made += sum(max(done.get(plan.out / EPISODE_PATTERN.format(k), 0), 1) for k, _, _ in wave)
+        first += len(wave)
+        if plan.budgets is not None:
+            return
+
+
+def _run_wave(
+    plan: _Plan, wave: list[Planned], run_wave: Callable[[list[Share], Report], None], report: Report
+) -> tuple[dict[Path, int], bool]:
+    """One wave's episodes dealt to the workers; returns each episode's attempts and whether the
+    cell ran out of episodes."""
+    done: dict[Path, int] = {}
+    exhausted = False
+
+    def track(kind: str, data: object) -> None:
+        nonlocal exhausted
+        if kind == "exhausted":
+            exhausted = True
+            return
+        if kind in ("kept", "episode"):
+            path, n = cast(tuple[Path, int], data)
+            done[path] = n  # a retried Ray task reports its kept episodes again
+        report(kind, data)
+
+    run_wave([Share(w, tuple(wave[w :: plan.workers])) for w in range(min(plan.workers, len(wave)))], track)
+    return done, exhausted
+
+
+def run_cell(cell: Cell, policy: Policy, plan: _Plan, report: Report) -> None:
+    """A whole collection on one cell, in this process."""
+
+    def wave(shares: list[Share], track: Report) -> None:
+        for share in shares:
+            play_share(cell, policy, plan, share, track)
+
+    run_plan(plan, wave, report)
 
 
 # -- the simulator as a cell ------------------------------------------------------------------------
@@ -549,30 +657,52 @@ class _SimSetup:
     base_ns: int
 
 
-def _sim_worker(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, report: Report) -> None:
+def _open_cell(setup: _SimSetup) -> tuple[int, BinScene, SimCell]:
     client = connect(setup.config.gui)
-    scene = None
     try:
         scene = BinScene(client, setup.config.scene, setup.catalog, setup.camera)
-        run_cell(SimCell(scene, setup.config, base_ns=setup.base_ns), policy, plan, report, worker)
-    finally:
-        import pybullet as p
-
-        if scene is not None:
-            scene.close()
-        p.disconnect(physicsClientId=client)
-
-
-def _worker_process(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, events: mp.Queue) -> None:
-    try:
-        _sim_worker(setup, plan, policy, worker, lambda kind, data: events.put((worker, kind, data)))
-        events.put((worker, "done", None))
-    except KeyboardInterrupt:
-        events.put((worker, "interrupted", None))
-    except SuctionError as exc:
-        events.put((worker, "error", str(exc)))
     except BaseException:
-        events.put((worker, "crash", traceback.format_exc()))
+        _close(client, None)
+        raise
+    return client, scene, SimCell(scene, setup.config, base_ns=setup.base_ns)
+
+
+def _close(client: int, scene: BinScene | None) -> None:
+    import pybullet as p
+
+    if scene is not None:
+        scene.close()
+    p.disconnect(physicsClientId=client)
+
+
+def _sim_worker(setup: _SimSetup, plan: _Plan, policy: Policy, share: Share, report: Report) -> None:
+    client, scene, cell = _open_cell(setup)
+    try:
+        play_share(cell, policy, plan, share, report)
+    finally:
+        _close(client, scene)
+
+
+def _in_process(setup: _SimSetup, plan: _Plan, policy: Policy, report: Report) -> None:
+    """One worker: every wave in this process, on one simulator."""
+    client, scene, cell = _open_cell(setup)
+    try:
+        run_cell(cell, policy, plan, report)
+    finally:
+        _close(client, scene)
+
+
+def _worker_process(setup: _SimSetup, plan: _Plan, policy: Policy, share: Share, events: mp.Queue) -> None:
+    w = share.worker
+    try:
+        _sim_worker(setup, plan, policy, share, lambda kind, data: events.put((w, kind, data)))
+        events.put((w, "done", None))
+    except KeyboardInterrupt:
+        events.put((w, "interrupted", None))
+    except SuctionError as exc:
+        events.put((w, "error", str(exc)))
+    except BaseException:
+        events.put((w, "crash", traceback.format_exc()))
 
 
 # -- the collection -----------------------------------------------------------------------------
@@ -591,8 +721,14 @@ def _recorded_in_episodes(out: Path) -> dict:
     return {}
 
 
-def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None) -> dict:
-    """Check the output folder and write (or, resuming, check) ``collection.json``."""
+def plan_of(manifest: dict) -> str:
+    """How a collection's episodes are planned (``PLANS``): format 1.0 planned them per worker."""
+    return str(manifest.get("plan", "strided" if manifest.get("format_version") == "1.0" else "waves"))
+
+
+def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None, workers: int = 1) -> dict:
+    """Check the output folder and write (or, resuming, check) ``collection.json``. A collection
+    planned per worker (format 1.0) resumes only with the workers it was made with."""
     manifest_path = out / COLLECTION_FILE
     if resume and not manifest_path.exists() and not (out.is_dir() and any(out.glob("*.mcap"))):
         resume = False  # stopped before it wrote anything: resuming it is starting it
@@ -618,6 +754,19 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
                 f"not the {now} one, and the two seal models' outcomes must not mix; continue it with "
                 f"that surface (suction collect --seal-surface {was}), or write to another folder"
             )
+        version = str(manifest.get("format_version", "1.0"))
+        if version.split(".")[0] != COLLECTION_VERSION.split(".")[0]:
+            raise ConfigError(f"cannot resume: {manifest_path} is collection format {version}, which this toolkit "
+                              f"(format {COLLECTION_VERSION}) cannot continue; upgrade the toolkit")  # fmt: skip
+        if plan_of(manifest) not in PLANS:
+            raise ConfigError(f"cannot resume: {manifest_path} plans its episodes as {plan_of(manifest)!r}, "
+                              f"which this toolkit does not know (one of {', '.join(PLANS)})")  # fmt: skip
+        if plan_of(manifest) == "strided" and stored.get("workers", 1) != workers:
+            raise ConfigError(
+                f"cannot resume: {out} was collected by toolkit {manifest.get('toolkit_version', '?')} with "
+                f"{stored.get('workers', 1)} workers, whose episodes depended on them; rerun with "
+                f"--workers {stored.get('workers', 1)} (or collect to another folder)"
+            )
         for key, now in identity.items():
             if key not in stored and key in _UNRECORDED:
                 continue
@@ -641,7 +790,7 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
     out.mkdir(parents=True, exist_ok=True)
     manifest = {
         "format": COLLECTION_FORMAT, "format_version": COLLECTION_VERSION, "toolkit_version": __version__,
-        "created": created or datetime.now(UTC).isoformat(timespec="seconds"), "config": identity,
+        "plan": "waves", "created": created or datetime.now(UTC).isoformat(timespec="seconds"), "config": identity,
     }  # fmt: skip
     tmp = manifest_path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
@@ -690,16 +839,19 @@ def collect(
     BinScene(-1, config.scene, _placeholder_catalog(), camera)  # checks the camera sees the bin
     chosen = policy if policy is not None else make_policy(config.policy)
     catalog = load_catalog(config.objects, cache_dir=config.cache_dir)
-    manifest = _prepare_out(config.out, config.identity(), resume=config.resume, created=config.created)
+    manifest = _prepare_out(config.out, config.identity(), resume=config.resume, created=config.created,
+                            workers=config.workers)  # fmt: skip
     created = config.created if config.created and not config.resume else manifest["created"]
     plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created,
-                 getattr(chosen, "name", config.policy), config.resume, config.fsync, config.workers)  # fmt: skip
+                 getattr(chosen, "name", config.policy), config.resume, config.fsync, config.workers,
+                 plan_of(manifest))  # fmt: skip
     setup = _SimSetup(config, catalog, camera, _parse_created(created))
-    if config.backend == "ray":
+    if config.backend.remote:
         return _collect_on_ray(config, setup, plan, chosen, progress)
     if config.workers == 1:
-        return _gather(plan, progress, lambda handle: _sim_worker(setup, plan, chosen, 0, handle))
-    return _gather(plan, progress, lambda handle: _run_workers(setup, plan, chosen, handle))
+        return _gather(plan, progress, lambda handle: _in_process(setup, plan, chosen, handle))
+    return _gather(plan, progress, lambda handle: run_plan(
+        plan, lambda shares, track: _run_workers(setup, plan, chosen, shares, track), handle))
 
 
 def _collect_on_ray(
@@ -711,9 +863,12 @@ def _collect_on_ray(
     before = sum(episode_finished(p) or 0 for p in sorted(out.glob("episode-*.mcap"))) if config.resume else 0
     retried = 0
 
-    def run(handle: Report) -> None:
+    def wave(shares: list[Share], track: Report) -> None:
         nonlocal retried
-        retried = run_tasks(setup, plan, policy, handle, config.ray_address)
+        retried += run_tasks(setup, plan, policy, shares, track, config.backend.address)
+
+    def run(handle: Report) -> None:
+        run_plan(plan, wave, handle)
 
     gathered = _gather(plan, progress, run)
     # Counted again from the files: a retried task reports its kept episodes and its cut one's
@@ -754,15 +909,16 @@ def collect_cell(
     manifest = _prepare_out(config.out, ident, resume=config.resume, created=config.created)
     created = config.created if config.created and not config.resume else manifest["created"]
     plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created, name,
-                 config.resume, config.fsync)  # fmt: skip
+                 config.resume, config.fsync, layout=plan_of(manifest), budgets=config.budgets)  # fmt: skip
     return _gather(plan, progress, lambda handle: run_cell(cell, policy, plan, handle))
 
 
-def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, handle: Report) -> None:
+def _run_workers(setup: _SimSetup, plan: _Plan, policy: Policy, shares: list[Share], handle: Report) -> None:
+    """A wave's shares in worker processes side by side."""
     spawn = mp.get_context("spawn")
     events: mp.Queue = spawn.Queue()
-    procs = [spawn.Process(target=_worker_process, args=(setup, plan, policy, w, events), daemon=True)
-             for w in range(plan.workers)]  # fmt: skip
+    procs = [spawn.Process(target=_worker_process, args=(setup, plan, policy, share, events), daemon=True)
+             for share in shares]  # fmt: skip
     for proc in procs:
         proc.start()
     running = set(range(len(procs)))
@@ -828,17 +984,23 @@ def _placeholder_catalog() -> Catalog:
 
 
 __all__ = [
+    "PLANS",
     "CollectConfig",
     "CollectResult",
     "LoopConfig",
     "Progress",
+    "Share",
     "SimCell",
     "collect",
     "collect_cell",
     "episode_finished",
     "episode_rng",
+    "plan_of",
+    "plan_wave",
+    "play_share",
     "policy_name",
     "run_cell",
     "run_episode",
+    "run_plan",
     "worker_budget",
 ]

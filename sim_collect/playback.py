@@ -193,7 +193,7 @@ def replay(
         # The loop counts an episode without attempts as one pick, so that one cannot loop forever.
         picks = sum(max(n, 1) for n in cell.counts)
         config = LoopConfig(out=Path(out), picks=picks, rearrange_every=max(*cell.counts, 1), seed=seed,
-                            created=created, resume=resume, fsync=fsync)  # fmt: skip
+                            created=created, resume=resume, fsync=fsync, budgets=tuple(cell.counts))  # fmt: skip
         identity = {
             "episodes": [{"name": p.name, "sha256": h} for p, h in zip(cell.paths, cell.hashes, strict=True)],
             "tolerance_px": cell.tolerance_px,

@@ -25,10 +25,10 @@ from suction_data.surface import smooth_surface, surface_normal
 class Policy(Protocol):
     """Chooses a pick in a frame; ``None`` means the bin looks empty.
 
-    A policy whose choices depend on how many picks it has made (``suction_loop``'s greedy
-    schedule) may also define ``skip(attempts)``: a resumed collection calls it with the attempts
-    of each episode it keeps instead of replaying them, so that the episodes it collects again are
-    the ones an uninterrupted run would have made.
+    A policy whose choices depend on how far the collection has come (``suction_loop``'s greedy
+    schedule) may also define ``start_episode(first_pick)``: the collector calls it before each
+    episode it plays with the picks planned before that episode, which no worker's history
+    changes, so an episode is the same whichever worker plays it and after a resume.
     """
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None: ...

@@ -1,6 +1,6 @@
-"""The Ray backend of a collection: each worker's share runs as one Ray task, exactly as a local
-worker process runs it (worker ``w`` of ``W`` collects episodes ``w, w + W, ...`` with the same
-seed stream), so a collection gives the same episodes byte for byte on either backend.
+"""The Ray backend of a collection: each worker's share of a wave runs as one Ray task, exactly as
+a local worker process runs it (``collector.Share``: the same episodes, each from its own seed
+stream), so a collection gives the same episodes byte for byte on either backend.
 
 A task always runs with ``resume``: a task that Ray retries after its worker died (a lost node, a
 preempted machine, an out-of-memory kill) keeps the episodes it finished and collects again, the
@@ -22,7 +22,7 @@ from sim_collect.errors import SimulationError
 from suction_data.errors import ConfigError, SuctionError
 
 if TYPE_CHECKING:
-    from sim_collect.collector import _Plan, _SimSetup
+    from sim_collect.collector import Share, _Plan, _SimSetup
     from sim_collect.policies import Policy
 
 #: How often Ray runs a task again after its worker process died.
@@ -51,29 +51,35 @@ def connect(address: str | None) -> Any:
     return ray
 
 
-def _task(setup: _SimSetup, plan: _Plan, policy: Policy, worker: int, events: Any) -> None:
+def _task(setup: _SimSetup, plan: _Plan, policy: Policy, share: Share, events: Any) -> None:
     from sim_collect.collector import _sim_worker
 
+    worker = share.worker
     events.put((worker, "start", None))
     try:
-        _sim_worker(setup, replace(plan, resume=True), policy, worker, lambda kind, data: events.put((worker, kind, data)))
+        _sim_worker(setup, replace(plan, resume=True), policy, share, lambda kind, data: events.put((worker, kind, data)))
     except SuctionError as exc:
         # Sent as text: an error of ours is the user's to read, not Ray's to retry.
         events.put((worker, "error", str(exc)))
 
 
 def run_tasks(
-    setup: _SimSetup, plan: _Plan, policy: Policy, handle: Callable[[str, object], None], address: str | None
+    setup: _SimSetup,
+    plan: _Plan,
+    policy: Policy,
+    shares: list[Share],
+    handle: Callable[[str, object], None],
+    address: str | None,
 ) -> int:
-    """Run the collection's worker shares as Ray tasks, feeding their events to ``handle``; returns
-    the number of retried tasks. Progress counts during a retry may run ahead (the cut episode's
+    """Run a wave's shares as Ray tasks, feeding their events to ``handle``; returns the number of
+    retried tasks. Progress counts during a retry may run ahead (the cut episode's
     attempts are counted again); ``collect`` recounts the result from the files."""
     ray = connect(address)
     from ray.util.queue import Empty, Queue
 
     events = Queue()
     task = ray.remote(num_cpus=1, max_retries=RETRIES)(_task)
-    refs = {task.remote(setup, plan, policy, w, events): w for w in range(plan.workers)}
+    refs = {task.remote(setup, plan, policy, share, events): share.worker for share in shares}
     starts: dict[int, int] = {}
     pending = dict(refs)
     try:

@@ -33,8 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from sim_collect.backend import Backend
 from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
-from sim_collect.collector import BACKENDS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.atomic import write_atomic
 from suction_data.errors import ConfigError
@@ -176,17 +176,15 @@ def play(
     out: Path,
     *,
     announce: Callable[[str], None] | None = None,
-    backend: str = "local",
-    ray_address: str | None = None,
+    backend: Backend = Backend(),
 ) -> dict[str, Any]:
     """Play the suite's rows for each run into ``out`` (rerun: it resumes), then write
-    ``benchmark.json``, ``benchmark.md`` and ``success.png``; returns the JSON document. With
-    ``backend = "ray"`` the rows run side by side as Ray tasks (each row's episodes are those it
-    plays locally: a row depends on nothing but its run and scenes)."""
+    ``benchmark.json``, ``benchmark.md`` and ``success.png``; returns the JSON document. On the
+    ray ``backend`` the rows, then the point-level units, run side by side as Ray tasks (each
+    row's episodes and scores are those it makes locally: it depends on nothing but its run and
+    scenes)."""
     if split not in SPLITS:
         raise ConfigError(f"unknown split {split!r}; one of {', '.join(SPLITS)}")
-    if backend not in BACKENDS:
-        raise ConfigError(f"unknown backend {backend!r}; one of {', '.join(BACKENDS)}")
     s = suite(suite_name)
     trained = [TrainedRun.load(Path(p)) for p in runs]
     if not trained:
@@ -197,19 +195,15 @@ def play(
     _check_suite(out, s, split)
     jobs = [(row_name, str(t.path), camera, objects, split, s.name, str(out / t.path.name / camera / objects / row_name))
             for t in trained for camera in s.cameras for objects in s.objects for row_name in s.rows]  # fmt: skip
-    if backend == "ray":
-        from sim_collect.ray_backend import map_tasks
+    if announce and backend.remote:
+        announce(f"{len(jobs)} rows as Ray tasks")
 
+    def starting(job: tuple[Any, ...]) -> None:
         if announce:
-            announce(f"{len(jobs)} rows as Ray tasks")
-        results = map_tasks(play_row, jobs, ray_address)
-    else:
-        results = []
-        for job in jobs:
-            if announce:
-                announce(f"{Path(job[1]).name}: {job[0]} on {job[3]}, {job[2]}")
-            results.append(play_row(*job))
-    points = play_points(trained, s, split, out, announce=announce)
+            announce(f"{Path(job[1]).name}: {job[0]} on {job[3]}, {job[2]}")
+
+    results = backend.map(play_row, jobs, announce=starting)
+    points = play_points(trained, s, split, out, announce=announce, backend=backend)
     doc = {
         "suite": asdict(s),
         "split": split,
@@ -241,34 +235,44 @@ def point_detector(row: Row, run: TrainedRun) -> TwoStepDetector:
 
 
 def play_points(
-    trained: list[TrainedRun], s: Suite, split: str, out: Path, *, announce: Callable[[str], None] | None = None
+    trained: list[TrainedRun],
+    s: Suite,
+    split: str,
+    out: Path,
+    *,
+    announce: Callable[[str], None] | None = None,
+    backend: Backend = Backend(),
 ) -> list[dict[str, Any]]:
     """The point-level score of ``POINT_ROWS`` on each run's truth frames (``points.py``), per
-    camera and object set; frames and scores are kept under ``out/points`` (rerun: resumes)."""
+    camera and object set (``score_points``, the unit a backend runs); frames and scores are kept
+    under ``out/points`` (rerun: resumes)."""
     if not s.point_frames:
         return []
-    results = []
-    for t in trained:
-        for camera in s.cameras:
-            for objects in s.objects:
-                folder = out / "points" / t.path.name / camera / objects
-                scores_path = folder / "scores.json"
-                done = json.loads(scores_path.read_text()) if scores_path.is_file() else {}
-                if all(r in done for r in POINT_ROWS):
-                    results += [done[r] for r in POINT_ROWS]
-                    continue
-                if announce:
-                    announce(f"{t.path.name}: point-level truth on {objects}, {camera}")
-                frames = truth_frames(folder / "frames", objects=objects, camera=camera,
-                                      scenes=suite_seed(split, t.seed), frames=s.point_frames, cup=loop_cup(t.config),
-                                      rearrange_every=s.rearrange_every)  # fmt: skip
-                for row_name in POINT_ROWS:
-                    det = point_detector(ROWS[row_name], t)
-                    done[row_name] = {"run": t.path.name, "row": row_name, "camera": camera, "objects": objects,
-                                      "frames": [score_frame(det, f) for f in frames]}  # fmt: skip
-                write_atomic(scores_path, (json.dumps(done, indent=1, sort_keys=True) + "\n").encode())
-                results += [done[r] for r in POINT_ROWS]
-    return results
+    jobs = [(str(t.path), camera, objects, split, s.name, str(out / "points" / t.path.name / camera / objects))
+            for t in trained for camera in s.cameras for objects in s.objects]  # fmt: skip
+
+    def starting(job: tuple[Any, ...]) -> None:
+        if announce:
+            announce(f"{Path(job[0]).name}: point-level truth on {job[2]}, {job[1]}")
+
+    return [line for lines in backend.map(score_points, jobs, announce=starting) for line in lines]
+
+
+def score_points(run: str, camera: str, objects: str, split: str, suite_name: str, folder: str) -> list[dict[str, Any]]:
+    """``POINT_ROWS`` of one run on one object set and camera: its truth frames (played, or read
+    back from ``folder``) and each row's score of every frame, kept in ``folder/scores.json``."""
+    s, t, root = suite(suite_name), TrainedRun.load(Path(run)), Path(folder)
+    scores_path = root / "scores.json"
+    done = json.loads(scores_path.read_text()) if scores_path.is_file() else {}
+    if not all(r in done for r in POINT_ROWS):
+        frames = truth_frames(root / "frames", objects=objects, camera=camera, scenes=suite_seed(split, t.seed),
+                              frames=s.point_frames, cup=loop_cup(t.config), rearrange_every=s.rearrange_every)  # fmt: skip
+        for row_name in POINT_ROWS:
+            det = point_detector(ROWS[row_name], t)
+            done[row_name] = {"run": t.path.name, "row": row_name, "camera": camera, "objects": objects,
+                              "frames": [score_frame(det, f) for f in frames]}  # fmt: skip
+        write_atomic(scores_path, (json.dumps(done, indent=1, sort_keys=True) + "\n").encode())
+    return [done[r] for r in POINT_ROWS]
 
 
 def summarise_points(points: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -455,28 +459,29 @@ CURVE_ROWS = ("learned", "default")
 
 
 def learning_curve(
-    runs: list[Path], suite_name: str, out: Path, *, announce: Callable[[str], None] | None = None
+    runs: list[Path],
+    suite_name: str,
+    out: Path,
+    *,
+    announce: Callable[[str], None] | None = None,
+    backend: Backend = Backend(),
 ) -> dict[str, Any]:
     """Each trained round's networks of each run, as the ``learned`` and ``default`` rows, on the
     same development scenes (the suite's first object set, the camera the run trained with): the
-    paper's Figure 10 with intervals, across the runs' seeds. Into ``out/curve``; rerun resumes."""
+    paper's Figure 10 with intervals, across the runs' seeds. Into ``out/curve``; rerun resumes.
+    On the ray ``backend`` every round's rows run side by side as Ray tasks."""
     s = suite(suite_name)
     trained = [TrainedRun.load(Path(p)) for p in runs]
-    results: list[dict[str, Any]] = []
-    for t in trained:
-        rounds = sorted(int(p.name[1:]) for p in (t.path / "rounds").iterdir() if (p / "fre").exists())
-        for r in rounds:
-            at = replace(t, networks=t.path / "rounds" / f"r{r:02d}")
-            for row_name in CURVE_ROWS:
-                if announce:
-                    announce(f"{t.path.name}: round {r}, {row_name}")
-                policy = row_policy(ROWS[row_name], at)
-                folder = out / "curve" / t.path.name / f"r{r:02d}" / row_name
-                res = evaluate_policy(policy, ROWS[row_name].policy, objects=s.objects[0], picks=s.picks, seed=t.seed,
-                                      out=folder, cup=loop_cup(t.config), camera=t.config.collect.camera,
-                                      scenes=suite_seed("dev", t.seed), rearrange_every=s.rearrange_every)  # fmt: skip
-                results.append({"run": t.path.name, "round": r, "row": row_name,
-                                "training_picks": r * t.config.loop.round_picks, **res.to_json()})  # fmt: skip
+    jobs = [(str(t.path), r, row_name, s.name, str(out / "curve" / t.path.name / f"r{r:02d}" / row_name))
+            for t in trained
+            for r in sorted(int(p.name[1:]) for p in (t.path / "rounds").iterdir() if (p / "fre").exists())
+            for row_name in CURVE_ROWS]  # fmt: skip
+
+    def starting(job: tuple[Any, ...]) -> None:
+        if announce:
+            announce(f"{Path(job[0]).name}: round {job[1]}, {job[2]}")
+
+    results: list[dict[str, Any]] = backend.map(play_curve_row, jobs, announce=starting)
     rng = np.random.default_rng(INTERVAL_SEED)
     summary = []
     for r, row in dict.fromkeys((x["round"], x["row"]) for x in results):
@@ -492,6 +497,18 @@ def learning_curve(
     (out / "curve" / "curve.md").write_text("\n".join(curve_table(doc)) + "\n")
     curve_figure(doc, out / "curve" / "curve.png")
     return doc
+
+
+def play_curve_row(run: str, r: int, row_name: str, suite_name: str, folder: str) -> dict[str, Any]:
+    """Round ``r``'s networks of one run as one row of the learning curve (the unit a backend runs)."""
+    s, t = suite(suite_name), TrainedRun.load(Path(run))
+    at = replace(t, networks=t.path / "rounds" / f"r{r:02d}")
+    policy = row_policy(ROWS[row_name], at)
+    res = evaluate_policy(policy, ROWS[row_name].policy, objects=s.objects[0], picks=s.picks, seed=t.seed,
+                          out=Path(folder), cup=loop_cup(t.config), camera=t.config.collect.camera,
+                          scenes=suite_seed("dev", t.seed), rearrange_every=s.rearrange_every)  # fmt: skip
+    return {"run": t.path.name, "round": r, "row": row_name, "training_picks": r * t.config.loop.round_picks,
+            **res.to_json()}  # fmt: skip
 
 
 def curve_table(doc: dict[str, Any]) -> list[str]:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from sim_collect import CollectConfig, CupConfig, SealParams, collect
+from sim_collect.backend import Backend
 from sim_collect.camera import DEFAULT_CAMERA
 from sim_collect.catalog import CATALOGS
 from sim_collect.policies import AvoidRepeats, Policy, make_policy
@@ -67,10 +68,10 @@ class _Timed:
             saved = read_json(record, DECISIONS)
             self.seconds, self.stages = list(saved["seconds"]), list(saved["stages"])
 
-    def skip(self, attempts: int) -> None:
-        skip = getattr(self.policy, "skip", None)
-        if skip is not None:
-            skip(attempts)
+    def start_episode(self, first_pick: int) -> None:
+        start = getattr(self.policy, "start_episode", None)
+        if start is not None:
+            start(first_pick)
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
         t0 = time.perf_counter()
@@ -424,26 +425,32 @@ def evaluate_policies(
     settings: DetectorSettings = DetectorSettings(),
     announce: Callable[[str], None] | None = None,
     point_frames: int = 0,
+    backend: Backend = Backend(),
 ) -> list[PolicyResult]:
     """``suction evaluate``: each policy in the scenes of each seed, with the detector, runtime and
     seal settings of ``settings``; the results of earlier evaluations into ``out`` are kept beside
     these (``with_saved_results``), and all are written to ``out``'s results files. With
     ``point_frames``, also the SGPA run's point-level score on that many truth frames of each seed's
-    scenes (``points.evaluate_points``), in ``points.json`` and the results page."""
+    scenes (``points.evaluate_points``), in ``points.json`` and the results page. On the ray
+    ``backend`` each policy and seed is a Ray task (``evaluate_row``), all side by side."""
     runs = model_runs(models)
     cup = CupConfig(seal=SealParams(surface=settings.collect.seal_surface))
-    results = []
-    for name in policies:
-        for seed in seeds:
-            policy = make_eval_policy(name, runs.get("sgpa"), runs.get("fre"), settings.detector,
-                                      runtime=settings.runtime, cup_diameter_mm=cup.diameter_mm)  # fmt: skip
-            if announce:
-                announce(f"evaluating {name} on {objects}, seed {seed}")
-            out_dir = episodes_folder(out, name, objects, seed, settings.collect.camera)
-            results.append(evaluate_policy(policy, name, objects=objects, picks=picks, seed=seed, out=out_dir,
-                                           cup=cup, camera=settings.collect.camera))  # fmt: skip
-    if not results:
+    for name in policies:  # an unknown policy, or one without its runs, fails before any pick
+        make_eval_policy(name, runs.get("sgpa"), runs.get("fre"), settings.detector, runtime=settings.runtime,
+                         cup_diameter_mm=cup.diameter_mm)  # fmt: skip
+    jobs = [(name, runs.get("sgpa"), runs.get("fre"), objects, picks, seed,
+             episodes_folder(out, name, objects, seed, settings.collect.camera), settings)
+            for name in policies for seed in seeds]  # fmt: skip
+    if not jobs:
         raise TrainError("nothing to evaluate")
+    if announce and backend.remote:
+        announce(f"{len(jobs)} evaluations as Ray tasks")
+
+    def starting(job: tuple[Any, ...]) -> None:
+        if announce:
+            announce(f"evaluating {job[0]} on {objects}, seed {job[5]}")
+
+    results = [PolicyResult.from_json(r) for r in backend.map(evaluate_row, jobs, announce=starting)]
     made = results
     results = with_saved_results(results, out)
     write_results(results, out, f"Evaluation on {', '.join(sorted({r.objects for r in results}))}")
@@ -455,7 +462,8 @@ def evaluate_policies(
         if announce:
             announce(f"point-level score on {point_frames} truth frames per seed")
         lines = evaluate_points(runs["sgpa"], settings.detector, objects=objects, camera=settings.collect.camera,
-                                scenes={s: dev_seed(s) for s in seeds}, frames=point_frames, cup=cup, out=out)  # fmt: skip
+                                scenes={s: dev_seed(s) for s in seeds}, frames=point_frames, cup=cup, out=out,
+                                backend=backend)  # fmt: skip
         with open(out / "results.md", "a") as f:
             f.write("\n## Point-level score\n\nSGPA-Net's map over the whole bin against the simulator's checks at "
                     f"every grid point, {point_frames} truth frames per seed (docs/evaluate.md).\n\n"
@@ -466,6 +474,25 @@ def evaluate_policies(
             f"(a detector whose rules rule out every point reports each bin empty); see {out / 'results.md'}"
         )
     return results
+
+
+def evaluate_row(
+    name: str,
+    sgpa: Path | None,
+    fre: Path | None,
+    objects: str,
+    picks: int,
+    seed: int,
+    out: Path,
+    settings: DetectorSettings,
+) -> dict[str, Any]:
+    """One policy in one seed's scenes, as ``evaluate_policies`` runs it (the unit a backend runs):
+    the policy is built where it picks, from its run folders."""
+    cup = CupConfig(seal=SealParams(surface=settings.collect.seal_surface))
+    policy = make_eval_policy(name, sgpa, fre, settings.detector, runtime=settings.runtime,
+                              cup_diameter_mm=cup.diameter_mm)  # fmt: skip
+    return evaluate_policy(policy, name, objects=objects, picks=picks, seed=seed, out=out, cup=cup,
+                           camera=settings.collect.camera).to_json()  # fmt: skip
 
 
 class NoPicksError(TrainError):

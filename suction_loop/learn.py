@@ -14,10 +14,12 @@ import shutil
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from sim_collect import CollectConfig, CupConfig, SealParams, collect
+from sim_collect.backend import Backend
 from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
 from sim_collect.probe import ProbeConfig
@@ -221,9 +223,18 @@ def prepare_run(out: Path, config: LearnConfig) -> LearnConfig:
     return config
 
 
-def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = None) -> dict[str, Any]:
+def learn(
+    config: LearnConfig,
+    out: str | Path,
+    *,
+    progress: Progress | None = None,
+    backend: Backend = Backend(),
+    workers: int = 1,
+) -> dict[str, Any]:
     """Run (or resume) the loop into ``out`` and write its report; returns the summary that the
-    report is made from."""
+    report is made from. The collections run with ``workers`` simulators on ``backend``, and the
+    tests there too (on the ray backend as Ray tasks, the final ones side by side); neither changes
+    a result, so a run may be resumed with others."""
     run = Path(out)
     prepare_run(run, config)
     state = _State(run / "state.json", config)
@@ -232,14 +243,14 @@ def learn(config: LearnConfig, out: str | Path, *, progress: Progress | None = N
     picks_done = 0
     rounds: list[dict[str, Any]] = []
     for r in range(1, config.rounds + 1):
-        entry, detector = _round(config, run, state, r, picks_done, detector, progress)
+        entry, detector = _round(config, run, state, r, picks_done, detector, progress, backend, workers)
         picks_done = entry["picks"]
         rounds.append(entry)
         target = config.loop.target_success
         if target is not None and (entry["test"]["success_rate"] or 0) >= target:
             break
     last = run / "rounds" / f"r{len(rounds):02d}"
-    final = _final(config, run, state, last, progress)
+    final = _final(config, run, state, last, progress, backend)
     summary = {"config": to_table(config), "rounds": rounds, "final": final}
     write_json(run / "summary.json", SUMMARY, summary)
     write_report(run)
@@ -254,6 +265,8 @@ def _round(
     picks_done: int,
     detector: TwoStepDetector | None,
     progress: Progress | None,
+    backend: Backend,
+    workers: int,
 ) -> tuple[dict[str, Any], TwoStepDetector]:
     """One round: collect, build, SGPA, FRE labels, FRE, test. Returns its log entry and the
     round's detector."""
@@ -263,8 +276,8 @@ def _round(
     picks = min(config.loop.round_picks, config.loop.budget - picks_done)
     collect_cfg = config.collect
 
-    def p(n: int) -> float:
-        return greedy_probability(n, form=config.loop.schedule)
+    # A partial, not a closure: it goes to the worker processes with the policy.
+    p = partial(greedy_probability, form=config.loop.schedule)
 
     def do_collect() -> dict[str, Any]:
         greedy = AvoidRepeats(detector) if detector is not None else None
@@ -274,7 +287,8 @@ def _round(
                             rearrange_every=collect_cfg.rearrange_every, created=collect_cfg.created,
                             cup=loop_cup(config), camera=collect_cfg.camera,
                             probes=ProbeConfig(points=collect_cfg.probe_points),
-                            resume=(folder / "collection.json").exists())  # fmt: skip
+                            resume=(folder / "collection.json").exists(), workers=min(workers, picks),
+                            backend=backend)  # fmt: skip
 
         def tick(pr: Any) -> None:
             if progress:
@@ -284,7 +298,7 @@ def _round(
         return {**_picks_summary(folder), "greedy_probability_at_start": p(picks_done)}
 
     def do_build() -> dict[str, Any]:
-        report = build_dataset(_episodes(rd / "collect"), dataset, build)
+        report = build_dataset(_episodes(rd / "collect"), dataset, build, mapper=backend.map if backend.remote else None)
         return {"problems": report.problems, "counts": report.manifest["counts"],
                 "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
 
@@ -319,16 +333,18 @@ def _round(
     fre = _stage(state, f"r{r:02d}.fre", do_fre, progress)
     new_detector = loop_detector(config, rd)
 
-    def do_test() -> dict[str, Any]:
-        result = evaluate_policy(AvoidRepeats(new_detector), "two-step", objects=collect_cfg.objects,
-                                 picks=config.loop.test_picks, seed=r, out=rd / "test",
-                                 cup=loop_cup(config), camera=collect_cfg.camera)  # fmt: skip
-        return result.to_json()
-
-    test = _stage(state, f"r{r:02d}.test", do_test, progress)
+    test = _stage(state, f"r{r:02d}.test", lambda: backend.map(round_test, [(config, str(rd), r)])[0], progress)
     entry = {"round": r, "picks": picks_done + collected["picks"], "collect": collected, "build": built,
              "sgpa": sgpa, "fre_data": fre_data, "fre": fre, "test": test}  # fmt: skip
     return entry, new_detector
+
+
+def round_test(config: LearnConfig, rd: str, r: int) -> dict[str, Any]:
+    """Round ``r``'s test of its networks in ``rd`` (the unit a backend runs)."""
+    detector = loop_detector(config, Path(rd))
+    return evaluate_policy(AvoidRepeats(detector), "two-step", objects=config.collect.objects,
+                           picks=config.loop.test_picks, seed=r, out=Path(rd) / "test", cup=loop_cup(config),
+                           camera=config.collect.camera).to_json()  # fmt: skip
 
 
 def build_config(config: LearnConfig) -> BuildConfig:
@@ -398,28 +414,38 @@ def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:
 
 
 def _final(
-    config: LearnConfig, run: Path, state: _State, last: Path, progress: Progress | None
+    config: LearnConfig, run: Path, state: _State, last: Path, progress: Progress | None, backend: Backend
 ) -> list[dict[str, Any]]:
     """The final tests of the latest networks on seen and unseen objects, and the baselines on
-    the very scenes the networks were tested in."""
-    results = []
-    for side, name, objects in config.final_tests():
-
-        def do_eval(name: str = name, objects: str = objects, side: str = side) -> dict[str, Any]:
-            policy = make_eval_policy(name, last / "sgpa", last / "fre", config.detector,
-                                      cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
-            return evaluate_policy(policy, name, objects=objects, picks=config.loop.final_picks, seed=FINAL_SEED,
-                                   out=run / "final" / side / name, cup=loop_cup(config),
-                                   camera=config.collect.camera).to_json()  # fmt: skip
-
-        results.append(_stage(state, f"final.{side}.{name}", do_eval, progress))
+    the very scenes the networks were tested in (on the ray backend, side by side)."""
+    jobs = {f"final.{side}.{name}": (config, str(last), str(run / "final" / side / name), name, objects)
+            for side, name, objects in config.final_tests()}  # fmt: skip
+    early: dict[str, dict[str, Any]] = {}
+    if backend.remote:
+        pending = [stage for stage in jobs if not state.done(stage)]
+        early = dict(zip(pending, backend.map(final_test, [jobs[s] for s in pending]), strict=True))
+    results = [_stage(state, stage, partial(_ran_or_test, early.get(stage), job), progress)
+               for stage, job in jobs.items()]  # fmt: skip
     write_results([PolicyResult.from_json(r) for r in results], run / "final", "Final test")
     return results
+
+
+def _ran_or_test(ran: dict[str, Any] | None, job: tuple[Any, ...]) -> dict[str, Any]:
+    return ran if ran is not None else final_test(*job)
+
+
+def final_test(config: LearnConfig, last: str, out: str, name: str, objects: str) -> dict[str, Any]:
+    """One final test: ``name`` with the networks of the round ``last`` (the unit a backend runs)."""
+    policy = make_eval_policy(name, Path(last) / "sgpa", Path(last) / "fre", config.detector,
+                              cup_diameter_mm=loop_cup(config).diameter_mm)  # fmt: skip
+    return evaluate_policy(policy, name, objects=objects, picks=config.loop.final_picks, seed=FINAL_SEED,
+                           out=Path(out), cup=loop_cup(config), camera=config.collect.camera).to_json()  # fmt: skip
 
 
 __all__ = [
     "FINAL_SEED",
     "build_config",
+    "final_test",
     "fre_frame_plan",
     "fre_round_data",
     "learn",
@@ -427,5 +453,6 @@ __all__ = [
     "loop_detector",
     "prepare_run",
     "recent_episodes",
+    "round_test",
     "round_train_config",
 ]

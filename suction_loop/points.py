@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_collect.backend import Backend
 from sim_collect.camera import camera_preset
 from sim_collect.catalog import load_catalog
 from sim_collect.collector import CollectConfig, SimCell, episode_rng
@@ -250,14 +251,20 @@ def evaluate_points(
     frames: int,
     cup: CupConfig,
     out: Path,
+    backend: Backend = Backend(),
 ) -> list[dict[str, Any]]:
     """``suction evaluate --point-frames N``: the SGPA run's point-level score with the detector's
     rules (``with rules``) and without (``learned``), on ``frames`` truth frames of each seed's
     scenes (``scenes``: seed to collection seed); frames are kept under ``out/points`` (rerun:
-    read back). Writes ``out/points.json`` and returns its summary lines."""
-    per_seed = {seed: truth_frames(out / "points" / camera / objects / f"seed-{seed}", objects=objects, camera=camera,
-                                   scenes=s, frames=frames, cup=cup, rearrange_every=EVALUATE_REARRANGE)
-                for seed, s in scenes.items()}  # fmt: skip
+    read back; on the ray ``backend`` each seed's frames are played by a Ray task, then read
+    back). Writes ``out/points.json`` and returns its summary lines."""
+    jobs = [(str(out / "points" / camera / objects / f"seed-{seed}"), objects, camera, s, frames, cup, EVALUATE_REARRANGE)
+            for seed, s in scenes.items()]  # fmt: skip
+    if backend.remote:
+        backend.map(play_truth_frames, jobs)
+    per_seed = {seed: truth_frames(Path(job[0]), objects=objects, camera=camera, scenes=job[3], frames=frames,
+                                   cup=cup, rearrange_every=EVALUATE_REARRANGE)
+                for seed, job in zip(scenes, jobs, strict=True)}  # fmt: skip
     lines = []
     for row, config in (("learned", learned_detector()), ("with rules", detector)):
         det = TwoStepDetector.from_runs(None, sgpa, config, mode="full-coverage", runtime=FP32,
@@ -270,5 +277,13 @@ def evaluate_points(
     return lines
 
 
-__all__ = ["METRICS", "TruthFrame", "auc", "evaluate_points", "learned_detector", "score_frame", "summarise", "table",
-           "truth_frames"]
+def play_truth_frames(
+    folder: str, objects: str, camera: str, scenes: int, frames: int, cup: CupConfig, rearrange_every: int
+) -> int:
+    """``truth_frames`` as a backend's unit: the frames are kept in ``folder``; returns how many."""
+    return len(truth_frames(Path(folder), objects=objects, camera=camera, scenes=scenes, frames=frames, cup=cup,
+                            rearrange_every=rearrange_every))  # fmt: skip
+
+
+__all__ = ["METRICS", "TruthFrame", "auc", "evaluate_points", "learned_detector", "play_truth_frames", "score_frame",
+           "summarise", "table", "truth_frames"]

@@ -14,7 +14,8 @@ from suction_data.geometry import PixelBox
 class MixedPolicy:
     """The paper's greedy-policy sampling: pick ``n`` goes to ``greedy`` with probability
     ``p(n)`` and to ``explore`` otherwise; a greedy policy that sees nothing pickable hands the
-    pick to exploration. ``n`` counts picks over the whole run, from ``start``."""
+    pick to exploration. ``n`` counts picks over the whole run, from ``start``: at each episode's
+    start it is set from the picks the collection planned before it (``start_episode``)."""
 
     name = "mixed"
 
@@ -22,11 +23,11 @@ class MixedPolicy:
         self, greedy: Policy | None, explore: Policy, p: Callable[[int], float], start: int = 0
     ) -> None:
         self.greedy, self.explore, self.p = greedy, explore, p
-        self.n = start
+        self.start = self.n = start
 
-    def skip(self, attempts: int) -> None:
-        """Count the picks of an episode a resumed collection keeps (``sim_collect.Policy``)."""
-        self.n += attempts
+    def start_episode(self, first_pick: int) -> None:
+        """The collection's picks planned before this episode (``sim_collect.Policy``)."""
+        self.n = self.start + first_pick
 
     def __call__(self, frame: Frame, roi: PixelBox, rng: np.random.Generator) -> PickAction | None:
         use_greedy = self.greedy is not None and rng.random() < self.p(self.n)

@@ -754,10 +754,12 @@ def test_cli_learn_passes_its_settings_and_refuses_a_bad_seed(
     from cli.main import main
 
     seen: list[LearnConfig] = []
+    where: list[tuple] = []
 
-    def fake_learn(config: LearnConfig, out: Path, progress=None) -> dict:  # type: ignore[no-untyped-def]
+    def fake_learn(config: LearnConfig, out: Path, progress=None, backend=None, workers=1) -> dict:  # type: ignore[no-untyped-def]
         loop.prepare_run(Path(out), config)
         seen.append(config)
+        where.append((backend, workers))
         return {"final": []}
 
     monkeypatch.setattr(loop, "learn", fake_learn)
@@ -766,8 +768,11 @@ def test_cli_learn_passes_its_settings_and_refuses_a_bad_seed(
             "fre.val=episode", "fre.keep=best-region", "fre.frames=spread", "detector.rules.max_obstacle_mm=none"]
     with pytest.raises(SystemExit) as e:
         main(["learn", "--preset", "smoke", "--seed", "7", *(x for s in sets for x in ("--set", s)),
-              "--out", str(tmp_path / "run")])  # fmt: skip
+              "--workers", "3", "--out", str(tmp_path / "run")])  # fmt: skip
     assert e.value.code == 0
+    from sim_collect.backend import Backend
+
+    assert where == [(Backend(), 3)]  # where it runs is no setting: learn.toml does not hold it
     c = seen[0]
     assert (c.collect.objects, c.collect.unseen_objects, c.loop.seed) == ("primitives", "primitives-unseen", 7)
     assert (c.fre.label, c.detector.selection, c.sgpa.warm_epochs) == ("good-fraction", "surface-centre", 3)
@@ -922,28 +927,58 @@ def test_the_point_level_auc_counts_ties_as_half_and_needs_both_classes() -> Non
     assert auc(np.ones(3), np.array([True, True, True])) is None
 
 
-def test_the_benchmark_on_ray_plays_the_rows_local_workers_play(smoke_run: Path, tmp_path: Path) -> None:
+def test_on_ray_the_loop_the_benchmark_and_evaluate_give_the_local_results(smoke_run: Path, tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
+    from cli.main import main
+    from sim_collect.backend import Backend
     from suction_data.errors import ConfigError
     from suction_loop.benchmark import play
 
+    last = smoke_run / "rounds" / "r02"
+    argv = ["evaluate", "--model", str(last / "sgpa"), "--model", str(last / "fre"), "--policy", "two-step",
+            "--policy", "heuristic", "--seeds", "0", "--seeds", "1", "--objects", "primitives", "--picks", "2",
+            "--point-frames", "1"]  # fmt: skip
     local = play([smoke_run], "smoke", "dev", tmp_path / "local")
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--out", str(tmp_path / "eval-local")])
+    assert e.value.code in (0, None)
     ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False,
              configure_logging=False)  # fmt: skip
     try:
-        on_ray = play([smoke_run], "smoke", "dev", tmp_path / "ray", backend="ray")
+        on_ray = play([smoke_run], "smoke", "dev", tmp_path / "ray", backend=Backend("ray"))
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--out", str(tmp_path / "eval-ray"), "--backend", "ray"])
+        assert e.value.code in (0, None)
+        # The loop: its collections with two simulators as Ray tasks, its tests as tasks too.
+        learn(learn_preset("smoke"), tmp_path / "loop", backend=Backend("ray"), workers=2)
     finally:
         ray.shutdown()
 
     def episodes(root: Path) -> dict[str, bytes]:
         return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*.mcap"))}
 
+    assert episodes(tmp_path / "eval-ray") == episodes(tmp_path / "eval-local") and episodes(tmp_path / "eval-local")
+    unclocked = ("decision_ms", "picks_per_hour", "episodes")
+    evaluated = {side: [{k: v for k, v in r.items() if k not in unclocked}
+                        for r in json.loads((tmp_path / f"eval-{side}" / "results.json").read_text())["results"]]
+                 for side in ("local", "ray")}  # fmt: skip
+    assert evaluated["ray"] == evaluated["local"] and len(evaluated["local"]) == 4
+    points = {side: json.loads((tmp_path / f"eval-{side}" / "points.json").read_text()) for side in ("local", "ray")}
+    assert points["ray"] == points["local"]
+    loop, alone = episodes(tmp_path / "loop"), episodes(smoke_run)
+    assert loop == {k: v for k, v in alone.items() if k in loop} and any(k.startswith("final/") for k in loop)
+    assert {k for k in loop if "/collect/" in k} == {k for k in alone if "/collect/" in k}
+
     assert episodes(tmp_path / "ray") == episodes(tmp_path / "local") and episodes(tmp_path / "local")
     unclocked = [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")} for x in local["summary"]]
     assert [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")}
             for x in on_ray["summary"]] == unclocked  # fmt: skip
+    # The point-level truth frames too, each run's object set and camera a task of its own.
+    assert on_ray["points"] == local["points"] and local["points"]
     with pytest.raises(ConfigError, match="backend"):
-        play([smoke_run], "smoke", "dev", tmp_path / "x", backend="slurm")
+        Backend("slurm")
+    with pytest.raises(ConfigError, match="needs the ray backend"):
+        Backend("local", "auto")
 
 
 def test_a_clustered_interval_widens_when_picks_cluster() -> None:

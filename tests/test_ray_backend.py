@@ -1,5 +1,5 @@
-"""The Ray backend: the same episodes byte for byte as local workers, and a killed worker's task
-retried without a duplicate or a missing attempt. On a local Ray instance of 2 CPUs."""
+"""The Ray backend: the same episodes byte for byte as local workers (of any number), and a killed
+worker's task retried without a duplicate or a missing attempt. On a local Ray instance of 2 CPUs."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim_collect.backend import Backend
 from sim_collect.collector import CollectConfig, collect
 from sim_collect.policies import RandomPolicy
 from sim_collect.probe import ProbeConfig
@@ -19,6 +20,7 @@ from suction_data.errors import ConfigError
 
 ray = pytest.importorskip("ray")
 CREATED = "2026-01-01T00:00:00+00:00"
+RAY = Backend("ray")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -43,16 +45,18 @@ def _files(folder: Path) -> dict[str, bytes]:
 
 
 def test_ray_tasks_write_the_local_workers_episodes_byte_for_byte(tmp_path: Path) -> None:
-    local = collect(_config(tmp_path / "local"))
-    on_ray = collect(_config(tmp_path / "ray", backend="ray"))
+    local = collect(_config(tmp_path / "local", workers=1))
+    on_ray = collect(_config(tmp_path / "ray", backend=RAY))
     assert _files(tmp_path / "ray") == _files(tmp_path / "local") and len(_files(tmp_path / "ray")) == 4
     assert (on_ray.picks, on_ray.successes, on_ray.outcomes) == (local.picks, local.successes, local.outcomes)
     assert on_ray.retried == 0
-    # Probe-only collection, the heaviest job, too.
-    probes = ProbeConfig(points=20)
-    collect(_config(tmp_path / "p-local", policy="probe-oracle", probes=probes))
-    collect(_config(tmp_path / "p-ray", policy="probe-oracle", probes=probes, backend="ray"))
-    assert _files(tmp_path / "p-ray") == _files(tmp_path / "p-local")
+    # Probe-only collection, the heaviest job, too, on bins small enough to be emptied: the
+    # shortfall's later waves run as tasks of their own.
+    kw: dict[str, object] = dict(policy="probe-oracle", probes=ProbeConfig(points=20), scene=SceneConfig(objects=(2, 3)),
+                                 rearrange_every=3)  # fmt: skip
+    collect(_config(tmp_path / "p-local", workers=1, **kw))
+    collect(_config(tmp_path / "p-ray", backend=RAY, **kw))
+    assert _files(tmp_path / "p-ray") == _files(tmp_path / "p-local") and len(_files(tmp_path / "p-ray")) > 3
 
 
 class DiesOnce:
@@ -74,7 +78,7 @@ class DiesOnce:
 
 def test_a_killed_workers_task_is_retried_without_a_duplicate_or_a_missing_attempt(tmp_path: Path) -> None:
     collect(_config(tmp_path / "local"))
-    result = collect(_config(tmp_path / "ray", backend="ray"), policy=DiesOnce(tmp_path / "marker"))
+    result = collect(_config(tmp_path / "ray", backend=RAY), policy=DiesOnce(tmp_path / "marker"))
     assert (tmp_path / "marker").exists() and result.retried == 1
     assert _files(tmp_path / "ray") == _files(tmp_path / "local")
     assert not list((tmp_path / "ray").glob("*.partial"))
@@ -83,7 +87,26 @@ def test_a_killed_workers_task_is_retried_without_a_duplicate_or_a_missing_attem
 
 
 def test_backend_options_are_checked(tmp_path: Path) -> None:
-    with pytest.raises(ConfigError, match="backend"):
-        _config(tmp_path / "x", backend="slurm")
     with pytest.raises(ConfigError, match="GUI"):
-        _config(tmp_path / "x", backend="ray", gui=True, workers=1)
+        _config(tmp_path / "x", backend=RAY, gui=True, workers=1)
+
+
+def test_a_dataset_built_by_ray_tasks_is_the_one_process_build(tmp_path: Path) -> None:
+    from suction_data.dataset import build_dataset
+    from suction_data.dataset.manifest import read_manifest
+
+    collect(_config(tmp_path / "episodes", workers=1, probes=ProbeConfig(points=10)))
+    episodes = sorted((tmp_path / "episodes").glob("*.mcap"))
+    build_dataset(episodes, tmp_path / "one")
+    build_dataset(list(reversed(episodes)), tmp_path / "ray", mapper=RAY.map)
+
+    def shards(root: Path) -> dict[str, bytes]:
+        return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*.parquet"))}
+
+    def stable(root: Path) -> dict:
+        m = read_manifest(root)
+        return {k: v for k, v in m.items() if k not in ("created", "updated", "lineage")}
+
+    assert shards(tmp_path / "ray") == shards(tmp_path / "one") and shards(tmp_path / "one")
+    assert stable(tmp_path / "ray") == stable(tmp_path / "one")
+    assert (tmp_path / "ray" / "README.md").read_text() == (tmp_path / "one" / "README.md").read_text()

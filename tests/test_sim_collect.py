@@ -11,13 +11,23 @@ import pytest
 
 from helpers import cube_stl
 from sim_collect import seal
-from sim_collect.collector import COLLECTION_FILE, CollectConfig, collect, episode_finished, worker_budget
+from sim_collect.collector import (
+    COLLECTION_FILE,
+    CollectConfig,
+    collect,
+    episode_finished,
+    plan_wave,
+    worker_budget,
+)
 from sim_collect.cup import CupConfig
 from sim_collect.errors import CatalogError, SimulationError
+from sim_collect.policies import FlattestPolicy, RandomPolicy
+from sim_collect.probe import ProbeConfig
 from sim_collect.scene import SceneConfig
 from sim_collect.seal import SealParams
 from suction_data.episode import read_episode
 from suction_data.errors import ConfigError, SuctionError
+from suction_loop.policies import MixedPolicy
 
 CREATED = "2026-01-01T00:00:00+00:00"
 
@@ -234,9 +244,58 @@ def test_two_workers_write_separate_episodes(tmp_path):
     names = sorted(f.name for f in tmp_path.glob("*.mcap"))
     assert names == ["episode-00000.mcap", "episode-00001.mcap"]  # one arrangement per worker
     assert result.picks == 8
-    # Episode 0 is made by worker 0 either way: the same seed gives the same first episode.
+    # Episode 0 is the same whoever plays it and however many picks follow it.
     one = collect(small(tmp_path / "one", picks=4))
     assert (tmp_path / "episode-00000.mcap").read_bytes() == one.episodes[0].read_bytes()
+
+
+def test_waves_plan_the_picks_without_the_workers():
+    assert plan_wave(10, 4, 0, 0) == [(0, 4, 0), (1, 4, 4), (2, 2, 8)]
+    assert plan_wave(3, 4, 5, 7) == [(5, 3, 7)]
+
+
+def _greedy_after_four(n: int) -> float:
+    return 1.0 if n >= 4 else 0.0
+
+
+def test_any_number_of_workers_writes_the_same_episodes(tmp_path):
+    # Small bins that a probe-picking policy empties: episodes end early, so the shortfall is
+    # planned as a second and third wave, whose episodes must not depend on who played the first.
+    kw = dict(picks=9, rearrange_every=4, scene=SceneConfig(objects=(2, 3)), policy="probe-oracle",
+              probes=ProbeConfig(points=24))  # fmt: skip
+    results = {w: collect(small(tmp_path / f"w{w}", workers=w, **kw)) for w in (1, 2, 3)}
+    one = files(tmp_path / "w1")
+    assert len(one) > 3  # more episodes than the first wave's three: a bin was emptied early
+    assert files(tmp_path / "w2") == one and files(tmp_path / "w3") == one
+    assert {r.picks for r in results.values()} == {9}
+    # A policy that counts the collection's picks (the loop's greedy schedule) too: it is told
+    # each episode's planned first pick, whichever worker plays it.
+    mixed = MixedPolicy(FlattestPolicy(), RandomPolicy(), _greedy_after_four)
+    for w in (1, 2):
+        collect(small(tmp_path / f"m{w}", workers=w, picks=10, rearrange_every=3), policy=mixed)
+    assert files(tmp_path / "m2") == files(tmp_path / "m1")
+    kinds = {a.action.policy for p in sorted((tmp_path / "m1").glob("*.mcap")) for a in read_episode(p).attempts}
+    assert len(kinds) == 2  # both the exploring and the greedy policy picked
+    # And a collection started with one number of workers resumes with another.
+    (tmp_path / "w3" / "episode-00001.mcap").unlink()
+    collect(small(tmp_path / "w3", workers=2, resume=True, **kw))
+    assert files(tmp_path / "w3") == one
+
+
+def test_a_collection_planned_per_worker_resumes_as_it_was_planned(tmp_path):
+    out = tmp_path / "old"
+    collect(small(out, picks=7, rearrange_every=3, workers=2))
+    before = files(out)
+    manifest = json.loads((out / COLLECTION_FILE).read_text())
+    del manifest["plan"]  # as format 1.0 wrote it, with the workers in its configuration
+    manifest["format_version"], manifest["config"]["workers"] = "1.0", 2
+    (out / COLLECTION_FILE).write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match="with 2 workers"):
+        collect(small(out, picks=7, rearrange_every=3, workers=3, resume=True))
+    (out / "episode-00002.mcap").unlink()
+    result = collect(small(out, picks=7, rearrange_every=3, workers=2, resume=True))
+    # Worker 0's share of 4 was episodes 0 (3 picks) and 2 (1): collected again, the same.
+    assert files(out) == before and result.picks == 7 and result.resumed_picks == 6
 
 
 class _Leaves:

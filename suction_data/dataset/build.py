@@ -53,6 +53,8 @@ from suction_data.geometry import PixelBox, region_candidates
 from suction_data.settings import apply_sets
 
 Progress = Callable[[int, int, str], None]
+#: Runs ``fn(*job)`` for every job somewhere (a cluster's tasks) and returns the results in order.
+Mapper = Callable[[Callable[..., Any], list[tuple[Any, ...]]], list[Any]]
 
 #: What a stopped first build left in its folder before first builds were staged: such a folder
 #: holds only this toolkit's files, so a rerun may clear it.
@@ -464,6 +466,7 @@ def build_dataset(
     strict: bool = False,
     license: str = "cc-by-4.0",
     progress: Progress | None = None,
+    mapper: Mapper | None = None,
 ) -> BuildReport:
     """Build a dataset from episodes, or add new episodes to an existing one.
 
@@ -472,6 +475,11 @@ def build_dataset(
     used up to its last complete attempt; an unreadable one is reported and skipped; with
     ``strict`` either is an error. With a ``scorer``, FRE regions are labelled; frames labelled
     by another model are labelled again, so the labels always come from one model.
+
+    The episodes are processed ``workers`` at a time in this machine's processes, or by
+    ``mapper`` (``mapper(process_episode, jobs)`` returns their results in order; the simulation's
+    Ray backend passes its own, ``sim_collect.backend.Backend.map``): the shards are the same bytes
+    however they were processed, each episode's named by its content.
     """
     root = Path(out)
     if workers < 1:
@@ -505,12 +513,12 @@ def build_dataset(
             shutil.rmtree(root)
         with staged_folder(root, DatasetError) as tmp:
             report = _build(tmp, _new_manifest(), episodes, config or BuildConfig(), strict, workers, scorer,
-                            license, progress, shown=root)  # fmt: skip
+                            license, progress, mapper, shown=root)  # fmt: skip
             sweep_unlisted(tmp, report.manifest)  # the shards of cut copies it superseded
         report.root = root
         return report
     try:
-        report = _build(root, manifest, episodes, config, strict, workers, scorer, license, progress)
+        report = _build(root, manifest, episodes, config, strict, workers, scorer, license, progress, mapper)
     except BaseException:
         # An error, Ctrl-C or a worker's crash: the folder goes back to what its manifest says.
         sweep_unlisted(root, on_disk)
@@ -533,6 +541,7 @@ def _build(
     scorer: PatchScorer | None,
     license: str,
     progress: Progress | None,
+    mapper: Mapper | None = None,
     shown: Path | None = None,
 ) -> BuildReport:
     shown = shown or root  # the folder as the user named it, for messages
@@ -558,7 +567,14 @@ def _build(
 
     entries: list[dict[str, Any]] = []
     args = [(path, sha, config.to_json(), str(root), strict) for path, sha in todo]
-    if workers == 1 or len(args) <= 1:
+    if mapper is not None:
+        entries = list(mapper(process_episode, args))
+        if len(entries) != len(args):
+            raise DatasetError(f"the build's mapper returned {len(entries)} results for {len(args)} episodes")
+        if progress:
+            for i, a in enumerate(args):
+                progress(i + 1, len(args), Path(a[0]).name)
+    elif workers == 1 or len(args) <= 1:
         for i, a in enumerate(args):
             entries.append(process_episode(*a))
             if progress:
