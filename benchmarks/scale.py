@@ -1,6 +1,8 @@
-"""Collection throughput by backend and workers: picks per second (random policy) and probe points
-per second (probe-only collection), with 1 and 2 workers, local processes against Ray tasks, in one
-run; and Ray's own cost per task.
+"""Throughput by backend and workers: picks per second (random policy) and probe points per second
+(probe-only collection), with 1 and 2 workers, local processes against Ray tasks; picks per second
+into a folder's URL (each episode committed by fsspec) against a local folder; episodes built into
+a dataset per second, one process, 2 processes and Ray tasks; all in one run; and Ray's own cost per
+task.
 
     .venv/bin/python benchmarks/scale.py [--picks 60] [--probe-frames 24] [--probe-points 64]
         [--repeats 3] [--out FILE]
@@ -31,25 +33,43 @@ from sim_collect.backend import Backend
 from sim_collect.collector import CollectConfig, collect
 from sim_collect.probe import ProbeConfig
 from sim_collect.ray_backend import connect
+from suction_data.dataset import build_dataset
 from suction_data.episode import read_episode
 
 CREATED = "2026-01-01T00:00:00+00:00"
 
 
-def _run(root: Path, backend: str, workers: int, picks: int, probes: ProbeConfig | None) -> tuple[float, int]:
-    """(seconds, picks or probe points) of one fresh collection."""
+def _run(
+    root: Path, backend: str, workers: int, picks: int, probes: ProbeConfig | None, *, url: bool = False
+) -> tuple[float, int]:
+    """(seconds, picks or probe points) of one fresh collection; with ``url``, committed to a
+    ``file://`` URL (a folder beside the staging one)."""
     out = Path(tempfile.mkdtemp(dir=root))
-    extra = {"policy": "probe-oracle", "probes": probes} if probes else {}
+    extra: dict[str, Any] = {"policy": "probe-oracle", "probes": probes} if probes else {}
+    if url:
+        extra["remote"] = (out / "committed").as_uri()
+        out = out / "staging"
     config = CollectConfig(out=out, picks=picks, objects="seen", seed=3, workers=workers, rearrange_every=10,
-                           created=CREATED, backend=Backend(backend), **extra)  # type: ignore[arg-type]  # fmt: skip
+                           created=CREATED, backend=Backend(backend), **extra)  # fmt: skip
     t0 = time.perf_counter()
     result = collect(config)
     seconds = time.perf_counter() - t0
     count = result.picks
     if probes:
         count = sum(len(a.probes or ()) for p in result.episodes for a in read_episode(p).attempts)
-    shutil.rmtree(out)
+    shutil.rmtree(out.parent if url else out)
     return seconds, count
+
+
+def _build(root: Path, episodes: list[Path], backend: str, workers: int) -> tuple[float, int]:
+    """(seconds, episodes) of one fresh dataset build of ``episodes``."""
+    out = Path(tempfile.mkdtemp(dir=root)) / "dataset"
+    mapper = Backend(backend).map if backend == "ray" else None
+    t0 = time.perf_counter()
+    build_dataset(episodes, out, workers=workers, mapper=mapper)
+    seconds = time.perf_counter() - t0
+    shutil.rmtree(out.parent)
+    return seconds, len(episodes)
 
 
 def _ray_task_cost(ray, repeats: int = 20) -> dict[str, float]:  # type: ignore[no-untyped-def]
@@ -94,6 +114,20 @@ def main() -> None:
                     rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
                                  "runs_per_s": rates, "seconds": [s for s, _ in runs]})  # fmt: skip
                     print(f"{job} {backend} x{workers}: {statistics.median(rates):.1f}/s", flush=True)
+        extra = [("picks", "local (to a file:// URL)", 1, lambda: _run(root, "local", 1, args.picks, None, url=True))]
+        source = root / "episodes"
+        collect(CollectConfig(out=source, picks=args.picks, objects="seen", seed=3, rearrange_every=10, created=CREATED,
+                              workers=2))  # fmt: skip
+        episodes = sorted(source.glob("*.mcap"))
+        for backend, workers in (("local", 1), ("local", 2), ("ray", 2)):
+            extra.append(("episodes built", backend, workers,
+                          lambda b=backend, w=workers: _build(root, episodes, b, w)))  # type: ignore[misc]  # fmt: skip
+        for job, backend, workers, once in extra:
+            runs = [once() for _ in range(args.repeats)]
+            rates = [n / s for s, n in runs]
+            rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
+                         "runs_per_s": rates, "seconds": [s for s, _ in runs]})  # fmt: skip
+            print(f"{job} {backend} x{workers}: {statistics.median(rates):.2f}/s", flush=True)
     cost = _ray_task_cost(ray)
     doc = {"cpu": cpu_model(), "args": vars(args) | {"out": str(args.out)}, "rows": rows, "ray_task": cost,
            "ray_version": ray.__version__}  # fmt: skip
@@ -101,7 +135,7 @@ def main() -> None:
     print("| job | backend | workers | per second | x local 1 worker |\n|---|---|---|---|---|")
     for r in rows:
         base = next(x for x in rows if x["job"] == r["job"] and x["backend"] == "local" and x["workers"] == 1)
-        print(f"| {r['job']} | {r['backend']} | {r['workers']} | {r['per_s']:.1f} | {r['per_s'] / base['per_s']:.2f} |")
+        print(f"| {r['job']} | {r['backend']} | {r['workers']} | {r['per_s']:.2f} | {r['per_s'] / base['per_s']:.2f} |")
     print(f"\nRay task round trip: {cost['warm_task_ms']:.1f} ms on a warm worker, "
           f"{cost['fresh_worker_task_ms']:.0f} ms on a fresh worker process")
     if args.out:

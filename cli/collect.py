@@ -16,14 +16,16 @@ from cli.dataset import episode_files
 from cli.settings import BackendOpt, RayAddressOpt, backend_of
 from sim_collect.camera import CAMERA_PRESETS
 from sim_collect.policies import POLICIES
+from sim_collect.remote import is_url, staging_folder
 
 if TYPE_CHECKING:
     from sim_collect.collector import CollectResult, Progress
 
 
 def collect(
-    out_dir: Annotated[Path, typer.Option("--out", help="Folder for the episodes (one MCAP file per bin arrangement).",
-                                          file_okay=False)],
+    out_dir: Annotated[str, typer.Option("--out", help=(
+        "Folder for the episodes (one MCAP file per bin arrangement), or a folder's URL (s3://bucket/probes, "
+        "file:///shared/probes): every finished file is committed there whole."))],
     picks: Annotated[int, typer.Option(min=1, help="Pick attempts to make, over all workers.")] = 100,
     objects: Annotated[str, typer.Option(
         help="Object catalog: seen, unseen (YCB), primitives, primitives-unseen, or a folder of URDF/OBJ/STL.")] = "seen",
@@ -51,6 +53,9 @@ def collect(
     gui: Annotated[bool, typer.Option("--gui", help="Show the simulator (one worker only).")] = False,
     backend: BackendOpt = "local",
     ray_address: RayAddressOpt = None,
+    stage_dir: Annotated[Path | None, typer.Option(
+        help="With an --out URL: this machine's folder for the files before their commit (default: one per "
+             "URL under the cache).", file_okay=False)] = None,
     cache_dir: Annotated[Path | None, typer.Option(
         help="Cache for processed meshes (default $SUCTION_CACHE_DIR, else $XDG_CACHE_HOME/suction-toolkit, "
              "else ~/.cache/suction-toolkit).")] = None,
@@ -63,9 +68,19 @@ def collect(
     from sim_collect.probe import ProbeConfig
     from sim_collect.scene import SceneConfig
     from sim_collect.seal import SealParams
+    from suction_data.errors import ConfigError
 
+    remote, folder = None, Path(out_dir)
+    if is_url(out_dir):
+        from sim_collect.catalog import default_cache_dir
+
+        remote, folder = out_dir, stage_dir or staging_folder(out_dir, cache_dir or default_cache_dir())
+    elif stage_dir is not None:
+        raise ConfigError("--stage-dir is the staging folder of an --out URL; --out is a local folder here")
+    if folder.is_file():
+        raise ConfigError(f"--out {folder} is a file, not a folder")
     config = CollectConfig(
-        out=out_dir, picks=picks, objects=objects, seed=seed, workers=workers, policy=policy, camera=camera,
+        out=folder, remote=remote, picks=picks, objects=objects, seed=seed, workers=workers, policy=policy, camera=camera,
         rearrange_every=rearrange_every, scene=SceneConfig(objects=(min_objects, max_objects)),
         cup=replace(CupConfig(), diameter_mm=cup_diameter_mm, vacuum_kpa=vacuum_kpa,
                     seal=SealParams(surface=seal_surface)), created=created,

@@ -17,10 +17,20 @@ app = typer.Typer(
 )
 
 
-def episode_files(paths: list[Path]) -> list[Path]:
-    """Files as given; folders expand to the ``*.mcap`` files inside them, sorted."""
+def episode_files(paths: list[Path] | list[str], cache_dir: Path | None = None) -> list[Path]:
+    """Files as given; folders expand to the ``*.mcap`` files inside them, sorted; a folder's URL
+    (``s3://bucket/probes``) to its episodes, fetched into a folder of the cache."""
     files: list[Path] = []
-    for path in paths:
+    for given in paths:
+        if isinstance(given, str) and "://" in given:
+            from sim_collect.catalog import default_cache_dir
+            from sim_collect.remote import fetch_episodes, staging_folder
+
+            files.extend(fetch_episodes(given, staging_folder(given, cache_dir or default_cache_dir(), "fetched")))
+            continue
+        path = Path(given)
+        if not path.exists():
+            raise DatasetError(f"{path} does not exist")
         if path.is_dir():
             found = sorted(path.rglob("*.mcap"))
             if not found:
@@ -42,8 +52,9 @@ def _held_out(paths: list[Path] | None) -> tuple[str, ...] | None:
 
 def build(
     episodes: Annotated[
-        list[Path] | None,
-        typer.Argument(help="Episode files, or folders of them (none: relabel only).", exists=True),
+        list[str] | None,
+        typer.Argument(help="Episode files, folders of them, or folders' URLs (s3://..., file://...; fetched "
+                            "into the cache); none: relabel only."),
     ] = None,
     out_dir: Annotated[Path, typer.Option("--out", help="Dataset folder (created, or extended).")] = Path(
         "dataset"

@@ -51,6 +51,7 @@ from sim_collect.cup import CupConfig, PickResult, attempt_pick
 from sim_collect.errors import SimulationError
 from sim_collect.policies import Policy, make_policy
 from sim_collect.probe import ProbeConfig, draw_pixels, probe_pixels, probe_rng
+from sim_collect.remote import Remote
 from sim_collect.robot import (
     HELD,
     LOOP_KEYS,
@@ -128,6 +129,9 @@ class CollectConfig:
     #: Where the workers run: local processes, or Ray tasks (``ray_backend``); the episodes are
     #: the same either way, so a collection may be resumed on the other.
     backend: Backend = field(default_factory=Backend)
+    #: A filesystem URL (``s3://bucket/probes``, ``file:///shared/probes``) that every finished
+    #: file is committed to (``sim_collect.remote``); ``out`` is then this machine's staging folder.
+    remote: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -141,6 +145,8 @@ class CollectConfig:
             raise ConfigError(f"rearrange_every must be at least 1, got {self.rearrange_every}")
         if self.gui and self.workers > 1:
             raise ConfigError("the GUI shows one simulator; use workers=1 with gui")
+        if self.remote is not None:
+            Remote(self.remote)  # a URL, or an error now
         if self.gui and self.backend.remote:
             raise ConfigError("the GUI shows a local simulator; use backend local with gui")
         if self.depth_unit not in ("mm", "m"):
@@ -294,6 +300,7 @@ class _Plan:
     workers: int = 1
     layout: str = "waves"
     budgets: tuple[int, ...] | None = None
+    remote: Remote | None = None
 
 
 def _episode_meta(info: EpisodeInfo, plan: _Plan, k: int, planned: int) -> EpisodeMeta:
@@ -411,22 +418,37 @@ def _kept(path: Path, cell: Cell) -> int | None:
 
 def _play(cell: Cell, policy: Policy, plan: _Plan, k: int, budget: int, first_pick: int, report: Report) -> int | None:
     """Episode ``k`` with up to ``budget`` attempts, kept when a resumed collection finished it;
-    returns its attempts, or None when the cell has no episode ``k``."""
+    returns its attempts, or None when the cell has no episode ``k``. Its report carries the
+    episode's outcomes, so the collection adds up its episodes, not its (retried) events. With a
+    remote folder, a resume fetches the episode from it when this machine lacks it, and a finished
+    episode is committed to it."""
     path = plan.out / EPISODE_PATTERN.format(k)
+    marker = _ended_marker(path)
+    remote = plan.remote
+    if remote is not None and plan.resume and not path.exists() and remote.fetch(path.name, path):
+        remote.fetch(marker.name, marker)
     done = _kept(path, cell) if plan.resume else None
     if done is not None:
-        report("kept", (path, done))
+        if remote is not None and not remote.has(path.name):
+            _commit(remote, path, marker)  # finished here, then cut before its commit
+        report("kept", (path, done, dict(_outcomes(path))))
         return done
     start = getattr(policy, "start_episode", None)
     if start is not None:
         start(first_pick)
-    marker = _ended_marker(path)
     marker.unlink(missing_ok=True)
     # Written under a temporary name and renamed when finished, so that a worker lost
     # mid-episode leaves no file that looks whole; a real bin's cut episode is kept as it
     # is (it cannot be collected again), so it is written in place.
     tmp = path.with_suffix(".mcap.partial") if path.exists() or cell.repeatable else path
-    outcome = run_episode(cell, policy, plan, k, budget, tmp, report)
+    outcomes: Counter[str] = Counter()
+
+    def tally(kind: str, data: object) -> None:
+        if kind == "attempt":
+            outcomes[str(data)] += 1
+        report(kind, data)
+
+    outcome = run_episode(cell, policy, plan, k, budget, tmp, tally)
     if outcome is None:
         return None
     done, ended = outcome
@@ -436,8 +458,18 @@ def _play(cell: Cell, policy: Policy, plan: _Plan, k: int, budget: int, first_pi
         body = {"format": ENDED_FORMAT, "version": "1.0", "attempts": done}
         marker.with_suffix(".tmp").write_text(json.dumps(body) + "\n")
         os.replace(marker.with_suffix(".tmp"), marker)
-    report("episode", (path, done))
+    if remote is not None:
+        _commit(remote, path, marker)
+    report("episode", (path, done, dict(outcomes)))
     return done
+
+
+def _commit(remote: Remote, path: Path, marker: Path) -> None:
+    # The episode first: a marker without its episode is never read, an episode without its
+    # marker is at worst collected again, the same.
+    remote.commit(path)
+    if marker.exists():
+        remote.commit(marker)
 
 
 def play_share(cell: Cell, policy: Policy, plan: _Plan, share: Share, report: Report) -> None:
@@ -506,7 +538,7 @@ def _run_wave(
             exhausted = True
             return
         if kind in ("kept", "episode"):
-            path, n = cast(tuple[Path, int], data)
+            path, n, _ = cast(tuple[Path, int, dict], data)
             done[path] = n  # a retried Ray task reports its kept episodes again
         report(kind, data)
 
@@ -726,9 +758,19 @@ def plan_of(manifest: dict) -> str:
     return str(manifest.get("plan", "strided" if manifest.get("format_version") == "1.0" else "waves"))
 
 
-def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None, workers: int = 1) -> dict:
+def _prepare_out(
+    out: Path, identity: dict, *, resume: bool, created: str | None, workers: int = 1, remote: Remote | None = None
+) -> dict:
     """Check the output folder and write (or, resuming, check) ``collection.json``. A collection
-    planned per worker (format 1.0) resumes only with the workers it was made with."""
+    planned per worker (format 1.0) resumes only with the workers it was made with. With a
+    ``remote`` folder, ``out`` is the staging folder: the remote one's manifest is fetched into it
+    to resume, and a new manifest is committed to it."""
+    if remote is not None:
+        _prepare_remote(out, remote, resume=resume)
+        manifest = _prepare_out(out, identity, resume=resume, created=created, workers=workers)
+        if not remote.has(COLLECTION_FILE):
+            remote.commit(out / COLLECTION_FILE)
+        return manifest
     manifest_path = out / COLLECTION_FILE
     if resume and not manifest_path.exists() and not (out.is_dir() and any(out.glob("*.mcap"))):
         resume = False  # stopped before it wrote anything: resuming it is starting it
@@ -798,34 +840,55 @@ def _prepare_out(out: Path, identity: dict, *, resume: bool, created: str | None
     return manifest
 
 
+def _prepare_remote(out: Path, remote: Remote, *, resume: bool) -> None:
+    """Ready the staging folder ``out`` of a collection at ``remote``: refuse to start a new one
+    over another's files; to resume, fetch the remote folder's manifest."""
+    names = remote.names()
+    held = COLLECTION_FILE in names or any(n.endswith(".mcap") for n in names)
+    staged = out.is_dir() and (any(out.glob("*.mcap")) or (out / COLLECTION_FILE).exists())
+    if not resume:
+        if held:
+            raise ConfigError(f"{remote.url} already holds a collection; pass --resume to continue it, or choose another --out")
+        if staged:
+            raise ConfigError(f"the staging folder {out} holds another collection's files; empty it, or pass another --stage-dir")
+    elif COLLECTION_FILE in names:
+        remote.fetch(COLLECTION_FILE, out / COLLECTION_FILE)
+
+
 def _gather(plan: _Plan, progress: ProgressCallback | None, run: Callable[[Report], None]) -> CollectResult:
-    """Run a collection (``run`` gets the event sink) and add up what it made."""
+    """Run a collection (``run`` gets the event sink) and add up what it made: its episodes, each
+    counted once as it was first reported (a retried Ray task reports its own episodes again, as
+    kept, and the cut one's attempts twice, which only the progress shows)."""
     result = CollectResult(plan.out)
+    episodes: dict[Path, tuple[int, dict[str, int], bool]] = {}
+    live = Counter[str]()
     start = time.perf_counter()
 
     def handle(kind: str, data: object) -> None:
         if kind == "attempt":
-            result.picks += 1
-            result.successes += int(data == HELD)
-            result.outcomes[str(data)] += 1
+            live["picks"] += 1
+            live["successes"] += int(data == HELD)
         elif kind == "unanswered":
             result.unanswered += 1
         elif kind in ("kept", "episode"):
-            path, n = cast(tuple[Path, int], data)
-            result.episodes.append(path)
-            if kind == "kept":
-                result.picks += n
-                result.resumed_picks += n
-                outcomes = _outcomes(path)
-                result.successes += outcomes[HELD]
-                result.outcomes.update(outcomes)
+            path, n, outcomes = cast(tuple[Path, int, dict[str, int]], data)
+            if kind == "kept" and path not in episodes:
+                live["picks"] += n
+                live["successes"] += outcomes.get(HELD, 0)
+            episodes.setdefault(path, (n, outcomes, kind == "kept"))
         if progress is not None and kind in ("attempt", "kept", "unanswered"):
-            progress(Progress(result.picks, plan.picks, result.successes, time.perf_counter() - start,
+            progress(Progress(live["picks"], plan.picks, live["successes"], time.perf_counter() - start,
                               result.unanswered))  # fmt: skip
 
     run(handle)
     result.elapsed_s = time.perf_counter() - start
-    result.episodes.sort()
+    for path in sorted(episodes):
+        n, outcomes, kept = episodes[path]
+        result.episodes.append(path)
+        result.picks += n
+        result.resumed_picks += n if kept else 0
+        result.successes += outcomes.get(HELD, 0)
+        result.outcomes.update(outcomes)
     return result
 
 
@@ -839,12 +902,13 @@ def collect(
     BinScene(-1, config.scene, _placeholder_catalog(), camera)  # checks the camera sees the bin
     chosen = policy if policy is not None else make_policy(config.policy)
     catalog = load_catalog(config.objects, cache_dir=config.cache_dir)
+    remote = Remote(config.remote) if config.remote is not None else None
     manifest = _prepare_out(config.out, config.identity(), resume=config.resume, created=config.created,
-                            workers=config.workers)  # fmt: skip
+                            workers=config.workers, remote=remote)  # fmt: skip
     created = config.created if config.created and not config.resume else manifest["created"]
     plan = _Plan(config.out, config.picks, config.rearrange_every, config.seed, created,
                  getattr(chosen, "name", config.policy), config.resume, config.fsync, config.workers,
-                 plan_of(manifest))  # fmt: skip
+                 plan_of(manifest), remote=remote)  # fmt: skip
     setup = _SimSetup(config, catalog, camera, _parse_created(created))
     if config.backend.remote:
         return _collect_on_ray(config, setup, plan, chosen, progress)
@@ -859,8 +923,6 @@ def _collect_on_ray(
 ) -> CollectResult:
     from sim_collect.ray_backend import run_tasks
 
-    out = config.out
-    before = sum(episode_finished(p) or 0 for p in sorted(out.glob("episode-*.mcap"))) if config.resume else 0
     retried = 0
 
     def wave(shares: list[Share], track: Report) -> None:
@@ -870,17 +932,8 @@ def _collect_on_ray(
     def run(handle: Report) -> None:
         run_plan(plan, wave, handle)
 
-    gathered = _gather(plan, progress, run)
-    # Counted again from the files: a retried task reports its kept episodes and its cut one's
-    # attempts a second time.
-    result = CollectResult(out, elapsed_s=gathered.elapsed_s, resumed_picks=before, unanswered=gathered.unanswered,
-                           retried=retried)  # fmt: skip
-    for path in sorted(out.glob("episode-*.mcap")):
-        outcomes = _outcomes(path)
-        result.episodes.append(path)
-        result.picks += sum(outcomes.values())
-        result.successes += outcomes[HELD]
-        result.outcomes.update(outcomes)
+    result = _gather(plan, progress, run)
+    result.retried = retried
     return result
 
 

@@ -25,10 +25,11 @@ FORMAT_LIBS = {
 }
 #: Per package: the packages of ours and the third-party ones it may import (the standard library
 #: is always allowed). ``huggingface_hub`` is imported lazily, only by ``suction dataset push``;
-#: ``ray`` lazily, only by the Ray backend of the simulation stages.
+#: ``ray`` lazily, only by the Ray backend of the simulation stages; ``fsspec`` lazily, only for a
+#: collection's folder at a URL.
 ALLOWED = {
     "suction_data": {"suction_data", *FORMAT_LIBS, "huggingface_hub"},
-    "sim_collect": {"sim_collect", "suction_data", "pybullet", "numpy", "cv2", "ray"},
+    "sim_collect": {"sim_collect", "suction_data", "pybullet", "numpy", "cv2", "ray", "fsspec"},
     "suction_train": {"suction_train", "suction_data", "torch", "torchvision", "safetensors", "numpy", "cv2", "pyarrow"},
     "suction_loop": {*OURS - {"cli"}, "numpy", "cv2", "matplotlib"},
     "cli": {*OURS, "numpy", "typer", "rich"},

@@ -38,6 +38,11 @@ from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 
 
+def episodes(root: Path) -> dict[str, bytes]:
+    """Every episode under ``root``, by its path there."""
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*.mcap"))}
+
+
 def test_schedule_matches_equation_one() -> None:
     a_e, a_s, a_d = 0.05, 0.8, 2000
     for n in (0, 100, 1000, 5000, 50_000):
@@ -220,7 +225,8 @@ def test_a_run_starts_from_given_networks_and_collects_probes(smoke_run: Path, t
     config = learn_preset("smoke", ["loop.budget=6", f"loop.init={smoke_run}", "collect.probe_points=8",
                                     "sgpa.probe_weight=0.5"])  # fmt: skip
     run = tmp_path / "tuned"
-    summary = learn(config, run)
+    # Two simulator processes: the given networks' policy goes to each (it pickles).
+    summary = learn(config, run, workers=2)
     assert from_toml(run / "learn.toml") == config
     # The given run's last round starts the first round's trainings, and its networks pick.
     for task in ("sgpa", "fre"):
@@ -927,7 +933,7 @@ def test_the_point_level_auc_counts_ties_as_half_and_needs_both_classes() -> Non
     assert auc(np.ones(3), np.array([True, True, True])) is None
 
 
-def test_on_ray_the_loop_the_benchmark_and_evaluate_give_the_local_results(smoke_run: Path, tmp_path: Path) -> None:
+def test_on_ray_the_benchmark_and_evaluate_give_the_local_results(smoke_run: Path, tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     from cli.main import main
     from sim_collect.backend import Backend
@@ -949,13 +955,8 @@ def test_on_ray_the_loop_the_benchmark_and_evaluate_give_the_local_results(smoke
         with pytest.raises(SystemExit) as e:
             main([*argv, "--out", str(tmp_path / "eval-ray"), "--backend", "ray"])
         assert e.value.code in (0, None)
-        # The loop: its collections with two simulators as Ray tasks, its tests as tasks too.
-        learn(learn_preset("smoke"), tmp_path / "loop", backend=Backend("ray"), workers=2)
     finally:
         ray.shutdown()
-
-    def episodes(root: Path) -> dict[str, bytes]:
-        return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*.mcap"))}
 
     assert episodes(tmp_path / "eval-ray") == episodes(tmp_path / "eval-local") and episodes(tmp_path / "eval-local")
     unclocked = ("decision_ms", "picks_per_hour", "episodes")
@@ -965,10 +966,6 @@ def test_on_ray_the_loop_the_benchmark_and_evaluate_give_the_local_results(smoke
     assert evaluated["ray"] == evaluated["local"] and len(evaluated["local"]) == 4
     points = {side: json.loads((tmp_path / f"eval-{side}" / "points.json").read_text()) for side in ("local", "ray")}
     assert points["ray"] == points["local"]
-    loop, alone = episodes(tmp_path / "loop"), episodes(smoke_run)
-    assert loop == {k: v for k, v in alone.items() if k in loop} and any(k.startswith("final/") for k in loop)
-    assert {k for k in loop if "/collect/" in k} == {k for k in alone if "/collect/" in k}
-
     assert episodes(tmp_path / "ray") == episodes(tmp_path / "local") and episodes(tmp_path / "local")
     unclocked = [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")} for x in local["summary"]]
     assert [{k: v for k, v in x.items() if k not in ("decision_ms_median", "picks_per_hour")}
@@ -979,6 +976,24 @@ def test_on_ray_the_loop_the_benchmark_and_evaluate_give_the_local_results(smoke
         Backend("slurm")
     with pytest.raises(ConfigError, match="needs the ray backend"):
         Backend("local", "auto")
+
+
+@pytest.mark.slow
+def test_on_ray_the_loop_writes_the_local_loops_episodes(smoke_run: Path, tmp_path: Path) -> None:
+    """The smoke loop with its collections as two Ray tasks, its dataset builds and its tests as
+    tasks too, writes the episodes of the same loop run locally with one worker."""
+    ray = pytest.importorskip("ray")
+    from sim_collect.backend import Backend
+
+    ray.init(num_cpus=2, _node_ip_address="127.0.0.1", include_dashboard=False, log_to_driver=False,
+             configure_logging=False)  # fmt: skip
+    try:
+        learn(learn_preset("smoke"), tmp_path / "loop", backend=Backend("ray"), workers=2)
+    finally:
+        ray.shutdown()
+    loop, alone = episodes(tmp_path / "loop"), episodes(smoke_run)
+    assert loop == {k: v for k, v in alone.items() if k in loop} and any(k.startswith("final/") for k in loop)
+    assert {k for k in loop if "/collect/" in k} == {k for k in alone if "/collect/" in k}
 
 
 def test_a_clustered_interval_widens_when_picks_cluster() -> None:

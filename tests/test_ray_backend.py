@@ -50,6 +50,10 @@ def test_ray_tasks_write_the_local_workers_episodes_byte_for_byte(tmp_path: Path
     assert _files(tmp_path / "ray") == _files(tmp_path / "local") and len(_files(tmp_path / "ray")) == 4
     assert (on_ray.picks, on_ray.successes, on_ray.outcomes) == (local.picks, local.successes, local.outcomes)
     assert on_ray.retried == 0
+    # Committed by the tasks to a folder's URL (a shared filesystem here; an object store alike).
+    url = (tmp_path / "shared").as_uri()
+    collect(_config(tmp_path / "stage", backend=RAY, remote=url))
+    assert _files(tmp_path / "shared") == _files(tmp_path / "local")
     # Probe-only collection, the heaviest job, too, on bins small enough to be emptied: the
     # shortfall's later waves run as tasks of their own.
     kw: dict[str, object] = dict(policy="probe-oracle", probes=ProbeConfig(points=20), scene=SceneConfig(objects=(2, 3)),
