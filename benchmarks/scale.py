@@ -1,17 +1,18 @@
 """Throughput by backend and workers: picks per second (random policy) and probe points per second
 (probe-only collection), with 1 and 2 workers, local processes against Ray tasks; picks per second
 into a folder's URL (each episode committed by fsspec) against a local folder; episodes built into
-a dataset per second, one process, 2 processes and Ray tasks; all in one run; and Ray's own cost per
-task.
+a dataset per second, one process, 2 processes and Ray tasks; and Ray's own cost per task.
 
-    .venv/bin/python benchmarks/scale.py [--picks 60] [--probe-frames 24] [--probe-points 64]
-        [--repeats 3] [--out FILE]
+    .venv/bin/python benchmarks/scale.py [--jobs picks,probes,url,build] [--picks 60]
+        [--probe-frames 24] [--probe-points 64] [--build-picks 240] [--repeats 3] [--out FILE]
 
 Each configuration collects into a fresh folder (the seen YCB objects, default scene and camera,
 a new arrangement every 10 picks), timed from the call to its return: the workers' start (a
 process, or a Ray task on a local Ray instance started once before timing) is included, as a
-user pays it. Medians over ``--repeats``; ratios against local with 1 worker measured in the same
-run. Ray's cost per task: the median round trip of an empty task on a warm worker, and of the first
+user pays it. The configurations a ratio compares are run in turn within each repeat (local with
+1 worker first), so that a change in the machine's load falls on all of them; the dataset builds
+of ``--build-picks`` picks' episodes start after one untimed build. Medians over ``--repeats``.
+Ray's cost per task: the median round trip of an empty task on a warm worker, and of the first
 task on a fresh worker process. Prints Markdown and, with ``--out``, writes JSON beside the CPU
 model.
 """
@@ -24,6 +25,7 @@ import shutil
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -92,42 +94,56 @@ def _ray_task_cost(ray, repeats: int = 20) -> dict[str, float]:  # type: ignore[
     return {"warm_task_ms": 1000 * statistics.median(warm), "fresh_worker_task_ms": 1000 * statistics.median(fresh)}
 
 
+def _interleaved(job: str, configs: list[tuple[str, int, Callable[[], tuple[float, int]]]], repeats: int,
+                 rows: list[dict[str, Any]]) -> None:
+    """Each of ``configs`` (backend, workers, one timed run) once per repeat, in turn."""
+    runs: list[list[tuple[float, int]]] = [[] for _ in configs]
+    for _ in range(repeats):
+        for i, (_, _, once) in enumerate(configs):
+            runs[i].append(once())
+    for (backend, workers, _), done in zip(configs, runs, strict=True):
+        rates = [n / s for s, n in done]
+        rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
+                     "runs_per_s": rates, "seconds": [s for s, _ in done]})  # fmt: skip
+        print(f"{job} {backend} x{workers}: {statistics.median(rates):.2f}/s", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--jobs", default="picks,probes,url,build")
     ap.add_argument("--picks", type=int, default=60)
     ap.add_argument("--probe-frames", type=int, default=24)
     ap.add_argument("--probe-points", type=int, default=64)
+    ap.add_argument("--build-picks", type=int, default=240)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
+    jobs = set(args.jobs.split(","))
+    if unknown := jobs - {"picks", "probes", "url", "build"}:
+        ap.error(f"unknown jobs: {', '.join(sorted(unknown))}")
     ray = connect(None)
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         _run(root, "local", 1, 4, None)  # meshes processed and cached before timing
-        for job, picks, probes in (("picks", args.picks, None),
-                                   ("probe points", args.probe_frames, ProbeConfig(points=args.probe_points))):  # fmt: skip
-            for backend in ("local", "ray"):
-                for workers in (1, 2):
-                    runs = [_run(root, backend, workers, picks, probes) for _ in range(args.repeats)]
-                    rates = [n / s for s, n in runs]
-                    rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
-                                 "runs_per_s": rates, "seconds": [s for s, _ in runs]})  # fmt: skip
-                    print(f"{job} {backend} x{workers}: {statistics.median(rates):.1f}/s", flush=True)
-        extra = [("picks", "local (to a file:// URL)", 1, lambda: _run(root, "local", 1, args.picks, None, url=True))]
-        source = root / "episodes"
-        collect(CollectConfig(out=source, picks=args.picks, objects="seen", seed=3, rearrange_every=10, created=CREATED,
-                              workers=2))  # fmt: skip
-        episodes = sorted(source.glob("*.mcap"))
-        for backend, workers in (("local", 1), ("local", 2), ("ray", 2)):
-            extra.append(("episodes built", backend, workers,
-                          lambda b=backend, w=workers: _build(root, episodes, b, w)))  # type: ignore[misc]  # fmt: skip
-        for job, backend, workers, once in extra:
-            runs = [once() for _ in range(args.repeats)]
-            rates = [n / s for s, n in runs]
-            rows.append({"job": job, "backend": backend, "workers": workers, "per_s": statistics.median(rates),
-                         "runs_per_s": rates, "seconds": [s for s, _ in runs]})  # fmt: skip
-            print(f"{job} {backend} x{workers}: {statistics.median(rates):.2f}/s", flush=True)
+        probes = ProbeConfig(points=args.probe_points)
+        for job, picks, probing in (("picks", args.picks, None), ("probe points", args.probe_frames, probes)):
+            if ("picks" if probing is None else "probes") in jobs:
+                _interleaved(job, [(b, w, lambda b=b, w=w, n=picks, q=probing: _run(root, b, w, n, q))  # type: ignore[misc]
+                                   for b in ("local", "ray") for w in (1, 2)], args.repeats, rows)  # fmt: skip
+        if "url" in jobs:
+            _interleaved("picks, local folder against a file:// URL",
+                         [("local", 1, lambda: _run(root, "local", 1, args.picks, None)),
+                          ("local, to the URL", 1, lambda: _run(root, "local", 1, args.picks, None, url=True))],
+                         args.repeats, rows)  # fmt: skip
+        if "build" in jobs:
+            source = root / "episodes"
+            collect(CollectConfig(out=source, picks=args.build_picks, objects="seen", seed=3, rearrange_every=10,
+                                  created=CREATED, workers=2))  # fmt: skip
+            episodes = sorted(source.glob("*.mcap"))
+            _build(root, episodes, "local", 1)  # untimed: the first build pays the imports
+            _interleaved("episodes built", [(b, w, lambda b=b, w=w: _build(root, episodes, b, w))  # type: ignore[misc]
+                                            for b, w in (("local", 1), ("local", 2), ("ray", 2))], args.repeats, rows)  # fmt: skip
     cost = _ray_task_cost(ray)
     doc = {"cpu": cpu_model(), "args": vars(args) | {"out": str(args.out)}, "rows": rows, "ray_task": cost,
            "ray_version": ray.__version__}  # fmt: skip

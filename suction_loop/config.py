@@ -188,6 +188,11 @@ class FRESettings:
     #: Which frames: "recent" (every frame of the newest episodes) or "spread" (every Nth frame of
     #: every episode so far, within ``max_frames``).
     frames: str = "recent"
+    #: A frame that repeats the one before it in its episode byte for byte (a pick that failed
+    #: before touching anything, on a camera without noise): "keep" (labelled and trained on
+    #: again, as the paper's loop) or "skip" (``BuildConfig.fre_skip_repeats``; the labelling it
+    #: saves is each repeat's 3,468 SGPA patches).
+    repeats: str = "keep"
     #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): "best-point", the
     #: probability at its best point, which is what the detector picks there; or the paper's
     #: "good-fraction", the share of good points; ...
@@ -210,6 +215,7 @@ class FRESettings:
             "keep": (self.keep in ("best", "best-region", "last"), self.keep),
             "max_frames": (self.max_frames is None or self.max_frames >= 1, self.max_frames),
             "frames": (self.frames in ("recent", "spread"), self.frames),
+            "repeats": (self.repeats in ("keep", "skip"), self.repeats),
             "label": (self.label in FRE_LABELS, self.label),
         })  # fmt: skip
 

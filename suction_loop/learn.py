@@ -26,7 +26,7 @@ from sim_collect.probe import ProbeConfig
 from suction_data.dataset import BuildConfig, build_dataset
 from suction_data.dataset.manifest import sha256_file, write_atomic
 from suction_data.episode import read_episode
-from suction_data.episode.summary import attempt_count
+from suction_data.episode.summary import attempt_count, distinct_frames
 from suction_data.settings import to_table
 from suction_loop.config import LearnConfig, differences, from_toml, to_toml
 from suction_loop.evaluate import PolicyResult, evaluate_policy, make_eval_policy, write_results
@@ -144,11 +144,13 @@ def fre_frame_plan(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
     With ``fre_val = "episode"``, one episode shows other bin arrangements than the training
     ones: the newest one older than those, or where there is none, the oldest of them (when
     there are two or more); with "spread", the oldest episode. None: the validation split is
-    then cut by attempt."""
+    then cut by attempt. With ``fre.repeats = "skip"`` an episode's frames are those that do not
+    repeat the frame before them, which is what its build then keeps."""
+    count = distinct_frames if config.fre.repeats == "skip" else attempt_count
     if config.fre.frames == "recent":
-        train, every = recent_episodes(run, r, config.fre.max_frames), 1
+        train, every = recent_episodes(run, r, config.fre.max_frames, count), 1
     else:
-        counts = {p: attempt_count(p) for p in recent_episodes(run, r, None)}
+        counts = {p: count(p) for p in recent_episodes(run, r, None)}
         train = [p for p, n in counts.items() if n > 0] or list(counts)[:1]
     held: list[Path] = []
     if config.fre.val == "episode":
@@ -181,14 +183,17 @@ def fre_round_data(run: Path, r: int, config: LearnConfig) -> tuple[list[Path], 
     return train + held, fre_val_config(replace(cfg, fre_frame_every=every), held), held
 
 
-def recent_episodes(run: Path, r: int, max_frames: int | None) -> list[Path]:
+def recent_episodes(
+    run: Path, r: int, max_frames: int | None, count: Callable[[Path], int] = attempt_count
+) -> list[Path]:
     """The episodes whose frames round ``r`` labels for FRE-Net: the most recent, newest first,
-    up to ``max_frames`` frames (at least one episode; None: all)."""
+    up to ``max_frames`` frames, as ``count`` counts an episode's (at least one episode; None:
+    all)."""
     eps: list[Path] = []
     frames = 0
     for rr in range(r, 0, -1):
         for path in reversed(_episodes(run / "rounds" / f"r{rr:02d}" / "collect")):
-            n = attempt_count(path)
+            n = count(path) if max_frames is not None else 0
             if max_frames is not None and frames + n > max_frames and eps:
                 return eps  # not just this round's: an older, smaller episode would leave a gap
             eps.append(path)
@@ -353,7 +358,8 @@ def build_config(config: LearnConfig) -> BuildConfig:
     test is the greedy test in unseen scenes). FRE labels count the points the run's detector may
     take (``fre.point_rules``)."""
     rules = config.detector.rules if config.fre.point_rules else None
-    return BuildConfig(split_by="attempt", fre_label=config.fre.label, fre_rules=rules)
+    return BuildConfig(split_by="attempt", fre_label=config.fre.label, fre_rules=rules,
+                       fre_skip_repeats=config.fre.repeats == "skip")  # fmt: skip
 
 
 def loop_cup(config: LearnConfig) -> CupConfig:

@@ -472,3 +472,41 @@ def test_missing_depth_is_stored_as_zero_in_either_unit() -> None:
     for unit in ("m", "mm"):
         stored = stored_depth(attempt, unit)
         assert stored[3, 4] == 0 and np.isfinite(stored).all(), unit
+
+
+def test_fre_frames_that_repeat_the_one_before_can_be_left_out(tmp_path: Path, episodes: list[Path]) -> None:
+    from dataclasses import replace
+
+    from suction_data.episode import EpisodeWriter, read_episode
+
+    # Attempts 2 and 3 see the frame of attempt 1 (picks that failed before touching the bin);
+    # attempt 5 sees attempt 3's again, but after another frame: not a repeat.
+    source = read_episode(episodes[0])
+    frames = []
+    for a in source.attempts:  # the synthetic bin looks the same after every pick: make it change
+        rgb = a.frame.rgb.copy()
+        rgb[0, 0, 0] = a.index
+        frames.append(replace(a.frame, rgb=rgb))
+    seen = [frames[0], frames[1], frames[1], frames[1], frames[4], frames[1]]
+    path = tmp_path / "repeats.mcap"
+    with EpisodeWriter(path, source.meta) as writer:
+        for attempt, shown in zip(source.attempts, seen, strict=True):
+            writer.write(replace(attempt, frame=replace(attempt.frame, rgb=shown.rgb, depth=shown.depth)))
+    skip = BuildConfig(fre_skip_repeats=True, val_fraction=0.0)
+    report = build_dataset([path], tmp_path / "skip", skip)
+    fre = pq.read_table(tmp_path / "skip" / "fre").to_pandas()
+    assert sorted(fre.attempt) == [0, 1, 4, 5]
+    assert len(pq.read_table(tmp_path / "skip" / "sgpa").to_pandas()) == 6 * ROT  # every attempt's
+    assert report.manifest["episodes"][0]["fre_repeats"] == 2 and "2 FRE frames left out" in report.summary()
+    assert report.manifest["counts"]["per_split"]["train"]["fre_frames"] == 4 and validate_dataset(tmp_path / "skip").ok
+    assert BuildConfig.from_json(report.manifest["build_config"]) == skip
+    kept = build_dataset([path], tmp_path / "kept", BuildConfig(val_fraction=0.0))
+    assert len(pq.read_table(tmp_path / "kept" / "fre")) == 6 and "fre_repeats" not in kept.manifest["episodes"][0]
+    # Off, the default, leaves the config and its digest as they were before the setting.
+    assert "fre_skip_repeats" not in BuildConfig().to_json()
+    # The stride counts the frames that are not repeats: 0, 1, 4, 5 -> 0 and 4.
+    strided = build_dataset([path], tmp_path / "strided", replace(skip, fre_frame_every=2))
+    assert sorted(pq.read_table(tmp_path / "strided" / "fre").to_pandas().attempt) == [0, 4]
+    assert strided.manifest["episodes"][0]["fre_repeats"] == 2
+    with pytest.raises(SuctionError, match="fre_skip_repeats"):
+        BuildConfig(fre_skip_repeats="yes")  # type: ignore[arg-type]

@@ -171,6 +171,36 @@ def test_results_of_several_seeds_are_told_apart(tmp_path: Path) -> None:
     assert (tmp_path / "chart.png").stat().st_size > 0
 
 
+def test_fre_frames_that_repeat_the_one_before_are_not_counted_when_left_out(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from helpers import tiny_attempt, tiny_meta
+    from suction_data.episode import EpisodeWriter
+    from suction_data.episode.summary import distinct_frames
+
+    rng = np.random.default_rng(0)
+
+    def episode(rd: str, shown: list[int]) -> Path:
+        """Attempt i sees the frame of attempt shown[i]."""
+        attempts = [tiny_attempt(rng, i) for i in range(len(shown))]
+        path = tmp_path / "rounds" / rd / "collect" / "ep-0.mcap"
+        path.parent.mkdir(parents=True)
+        with EpisodeWriter(path, tiny_meta()) as writer:
+            for a, j in zip(attempts, shown, strict=True):
+                writer.write(replace(a, frame=replace(a.frame, rgb=attempts[j].frame.rgb, depth=attempts[j].frame.depth)))
+        return path
+
+    old, new = episode("r01", [0, 1, 2]), episode("r02", [0, 0, 0, 1])
+    assert (distinct_frames(old), distinct_frames(new)) == (3, 2)
+    keep = learn_preset("cpu", ["fre.max_frames=5"])
+    skip = apply_sets(keep, ["fre.repeats=skip"])
+    assert fre_frame_plan(tmp_path, 2, keep)[0] == [new]  # 4 attempts, and 3 more would pass 5
+    assert fre_frame_plan(tmp_path, 2, skip)[0] == [new, old]  # 2 frames that are not repeats, then 3
+    assert fre_round_data(tmp_path, 2, skip)[1].fre_skip_repeats
+    spread = apply_sets(skip, ["fre.frames=spread", "fre.max_frames=3"])
+    assert fre_frame_plan(tmp_path, 2, spread)[2] == 2  # 2 + 3 frames: every 2nd, 1 + 2
+
+
 def test_fre_labels_take_the_newest_episodes_without_a_gap(tmp_path: Path) -> None:
     sizes = {"r01": [1], "r02": [3], "r03": [2, 3]}
     for rd, ns in sizes.items():

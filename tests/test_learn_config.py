@@ -83,6 +83,7 @@ def test_bad_values_name_their_key(tmp_path: Path) -> None:
         (["fre.init=imagenet"], "fre.init"),
         (["collect.seal_surface=hull"], "collect.seal_surface"),
         (["detector.rules.max_obstacle_mm=0"], "max_obstacle_mm"),
+        (["fre.repeats=drop"], "fre.repeats"),
     ):
         with pytest.raises(SuctionError, match=message):
             demo(*sets)
@@ -106,6 +107,13 @@ def test_set_lists_the_valid_keys_on_a_typo() -> None:
     # Values are TOML's: numbers, booleans, lists; a bare word is a string.
     c = demo("loop.baselines=[\"random\"]", "detector.rules.ring_pits=false", "fre.frames=spread", "loop.budget=300")
     assert (c.loop.baselines, c.detector.rules.ring_pits, c.fre.frames, c.loop.budget) == (("random",), False, "spread", 300)
+
+
+def test_the_loop_leaves_out_repeated_fre_frames_when_asked() -> None:
+    from suction_loop.learn import build_config
+
+    assert build_config(demo("fre.repeats=skip")).fre_skip_repeats
+    assert not build_config(demo()).fre_skip_repeats and demo().fre.repeats == "keep"
 
 
 def test_config_and_set_reproduce_and_change_a_run(tmp_path: Path) -> None:

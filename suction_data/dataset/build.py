@@ -48,6 +48,7 @@ from suction_data.dataset.stats import complete, empty_counts
 from suction_data.dataset.versions import check_writable
 from suction_data.episode import Attempt, EpisodeMeta, EpisodeReader
 from suction_data.episode.records import utc_now
+from suction_data.episode.summary import frame_digest
 from suction_data.errors import SuctionError, TruncatedEpisodeWarning
 from suction_data.geometry import PixelBox, region_candidates
 from suction_data.settings import apply_sets
@@ -194,10 +195,17 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
                 regions = _regions(meta, cfg, entry)
                 calibrations = set()
                 in_split: Counter[str] = Counter()
+                if cfg.fre_skip_repeats:
+                    entry["fre_repeats"] = 0
+                previous: bytes | None = None
                 for attempt in reader:
                     entry["attempts"] += 1
                     calibrations.add(_calibration_key(attempt))
-                    _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions, in_split)
+                    repeat = False
+                    if cfg.fre_skip_repeats:
+                        digest = frame_digest(attempt)
+                        repeat, previous = digest == previous, digest
+                    _add_attempt(attempt, meta, sha, cfg, cols, entry, angles, side, lo, regions, in_split, repeat)
                 entry["calibration"] = _calibration(calibrations, entry)
                 entry["complete"] = reader.report.complete
                 entry["problem"] = reader.report.problem
@@ -282,10 +290,12 @@ def _add_attempt(
     lo: int,
     regions: list[PixelBox] | None,
     in_split: Counter[str],
+    repeat: bool = False,
 ) -> None:
-    """``in_split``: the episode's attempts so far in each split; FRE frames take every
-    ``fre_frame_every``-th of them, so that with a split by attempt the validation split keeps its
-    share of frames (every Nth attempt of the episode may fall in training only)."""
+    """``in_split``: the episode's attempts so far in each split, a ``repeat`` of the previous
+    frame left out; FRE frames take every ``fre_frame_every``-th of them, so that with a split by
+    attempt the validation split keeps its share of frames (every Nth attempt of the episode may
+    fall in training only)."""
     frame = attempt.frame
     k = frame.intrinsics
     key = sha if cfg.split_by == "episode" else f"{sha}:{attempt.index}"
@@ -295,8 +305,13 @@ def _add_attempt(
     base = {**_provenance(meta, sha), "attempt": attempt.index, "split": split}
     # Held-out episodes give every frame: few arrangements already, they are what validation has.
     every = 1 if sha in cfg.val_episodes else cfg.fre_frame_every
-    nth, in_split[split] = in_split[split], in_split[split] + 1
-    if regions is not None and meta.bin_roi is not None and nth % every == 0:
+    framed = False
+    if repeat:
+        entry["fre_repeats"] += 1
+    else:
+        nth, in_split[split] = in_split[split], in_split[split] + 1
+        framed = nth % every == 0
+    if regions is not None and meta.bin_roi is not None and framed:
         crop = cut_frame(frame.rgb, raw, meta.bin_roi, cfg.patch_size)
         cols.add(
             "fre",
@@ -437,6 +452,8 @@ class BuildReport:
             + (f"{probes} probed points, " if (probes := sum(s["probe_points"] for s in c["per_split"].values())) else "")
             + f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
             + (f"; {self.fre_relabelled_frames} FRE frames labelled by {scorer_id}" if scorer_id else "")
+            + (f"; {repeats} FRE frames left out as repeats of the one before"
+               if (repeats := sum(e.get("fre_repeats", 0) for e in self.manifest["episodes"])) else "")
         )
 
 

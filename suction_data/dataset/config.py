@@ -36,6 +36,7 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "fre_max_ring_gap_mm": None,
     "fre_ring_pits": False,
     "fre_clearance_mm": PointRules.clearance_mm,
+    "fre_skip_repeats": False,
 }
 
 #: How ``fre_rules`` is stored: one key per rule, named as the point rules were before they were
@@ -103,6 +104,12 @@ class BuildConfig:
     #: labelling budget over more arrangements. SGPA samples, and the FRE frames of
     #: ``val_episodes``, come from every attempt whatever this says.
     fre_frame_every: int = 1
+    #: Leave out an FRE frame that repeats its episode's previous attempt's frame byte for byte: a
+    #: pick that failed before it touched anything (the seal or wrench checks) leaves the bin as it
+    #: was, and on a camera without noise the next frame is the same, to be labelled again for the
+    #: same label. Such a frame does not count towards ``fre_frame_every``; its SGPA samples are
+    #: kept (another point was tried). A real camera's frames always differ: it changes nothing there.
+    fre_skip_repeats: bool = False
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
 
@@ -143,6 +150,8 @@ class BuildConfig:
             raise bad("fre_rules", "must be point rules, or none")
         if not (isinstance(self.fre_frame_every, int) and self.fre_frame_every >= 1):
             raise bad("fre_frame_every", "must be an integer, at least 1")
+        if not isinstance(self.fre_skip_repeats, bool):
+            raise bad("fre_skip_repeats", "must be true or false")
         if self.row_group_rows < 1:
             raise bad("row_group_rows", "must be at least 1")
 

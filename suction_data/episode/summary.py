@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from suction_data.episode.reader import EpisodeReader
+from suction_data.episode.records import Attempt
 
 
 @dataclass
@@ -66,6 +70,25 @@ def attempt_count(path: str | os.PathLike[str]) -> int:
         pass
     with EpisodeReader(path) as reader:
         return sum(1 for _ in reader)
+
+
+def frame_digest(attempt: Attempt) -> bytes:
+    """The sha256 of an attempt's frame as seen: its colour image and its depth."""
+    h = hashlib.sha256(np.ascontiguousarray(attempt.frame.rgb).tobytes())
+    h.update(np.ascontiguousarray(attempt.frame.depth.data).tobytes())
+    return h.digest()
+
+
+def distinct_frames(path: str | os.PathLike[str]) -> int:
+    """The attempts of an episode whose frame is not a byte-for-byte repeat of the frame before
+    it (the FRE frames ``BuildConfig.fre_skip_repeats`` keeps); decodes every frame."""
+    n, previous = 0, None
+    with EpisodeReader(path) as reader:
+        for attempt in reader:
+            digest = frame_digest(attempt)
+            n += digest != previous
+            previous = digest
+    return n
 
 
 def summarize(path: str | os.PathLike[str]) -> EpisodeSummary:
