@@ -20,9 +20,11 @@ app = typer.Typer(
 def episode_files(paths: list[Path] | list[str], cache_dir: Path | None = None) -> list[Path]:
     """Files as given; folders expand to the ``*.mcap`` files inside them, sorted; a folder's URL
     (``s3://bucket/probes``) to its episodes, fetched into a folder of the cache."""
+    from sim_collect.remote import is_url
+
     files: list[Path] = []
     for given in paths:
-        if isinstance(given, str) and "://" in given:
+        if is_url(given):
             from sim_collect.catalog import default_cache_dir
             from sim_collect.remote import fetch_episodes, staging_folder
 

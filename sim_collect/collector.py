@@ -35,7 +35,8 @@ import queue
 import time
 import traceback
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
@@ -270,7 +271,11 @@ def plan_wave(picks: int, rearrange_every: int, first_episode: int, picks_before
     """The episodes of a wave that makes ``picks`` more picks: numbered from ``first_episode``,
     ``rearrange_every`` attempts each and the last one the rest."""
     full, rest = divmod(picks, rearrange_every)
-    budgets = [rearrange_every] * full + ([rest] if rest else [])
+    return _numbered([rearrange_every] * full + ([rest] if rest else []), first_episode, picks_before)
+
+
+def _numbered(budgets: Sequence[int], first_episode: int, picks_before: int) -> list[Planned]:
+    """Episodes of these budgets, numbered from ``first_episode``, with the picks planned before each."""
     before = picks_before + np.cumsum([0, *budgets[:-1]])
     return [(first_episode + i, b, int(p)) for i, (b, p) in enumerate(zip(budgets, before, strict=True))]
 
@@ -509,8 +514,7 @@ def run_plan(plan: _Plan, run_wave: Callable[[list[Share], Report], None], repor
     made = first = 0
     while made < plan.picks:
         if plan.budgets is not None:
-            before = np.cumsum([0, *plan.budgets[:-1]])
-            wave = [(k, b, int(p)) for k, (b, p) in enumerate(zip(plan.budgets, before, strict=True))]
+            wave = _numbered(plan.budgets, 0, 0)
         else:
             wave = plan_wave(plan.picks - made, plan.rearrange_every, first, made)
         done, exhausted = _run_wave(plan, wave, run_wave, report)
@@ -689,39 +693,31 @@ class _SimSetup:
     base_ns: int
 
 
-def _open_cell(setup: _SimSetup) -> tuple[int, BinScene, SimCell]:
-    client = connect(setup.config.gui)
-    try:
-        scene = BinScene(client, setup.config.scene, setup.catalog, setup.camera)
-    except BaseException:
-        _close(client, None)
-        raise
-    return client, scene, SimCell(scene, setup.config, base_ns=setup.base_ns)
-
-
-def _close(client: int, scene: BinScene | None) -> None:
+@contextmanager
+def _sim_cell(setup: _SimSetup) -> Iterator[SimCell]:
+    """A simulator of its own and the bin in it, closed when done."""
     import pybullet as p
 
-    if scene is not None:
-        scene.close()
-    p.disconnect(physicsClientId=client)
+    client = connect(setup.config.gui)
+    scene = None
+    try:
+        scene = BinScene(client, setup.config.scene, setup.catalog, setup.camera)
+        yield SimCell(scene, setup.config, base_ns=setup.base_ns)
+    finally:
+        if scene is not None:
+            scene.close()
+        p.disconnect(physicsClientId=client)
 
 
 def _sim_worker(setup: _SimSetup, plan: _Plan, policy: Policy, share: Share, report: Report) -> None:
-    client, scene, cell = _open_cell(setup)
-    try:
+    with _sim_cell(setup) as cell:
         play_share(cell, policy, plan, share, report)
-    finally:
-        _close(client, scene)
 
 
 def _in_process(setup: _SimSetup, plan: _Plan, policy: Policy, report: Report) -> None:
     """One worker: every wave in this process, on one simulator."""
-    client, scene, cell = _open_cell(setup)
-    try:
+    with _sim_cell(setup) as cell:
         run_cell(cell, policy, plan, report)
-    finally:
-        _close(client, scene)
 
 
 def _worker_process(setup: _SimSetup, plan: _Plan, policy: Policy, share: Share, events: mp.Queue) -> None:

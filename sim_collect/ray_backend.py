@@ -73,7 +73,7 @@ def run_tasks(
 ) -> int:
     """Run a wave's shares as Ray tasks, feeding their events to ``handle``; returns the number of
     retried tasks. Progress counts during a retry may run ahead (the cut episode's
-    attempts are counted again); ``collect`` recounts the result from the files."""
+    attempts are counted again); ``collect`` adds up each episode once, as first reported."""
     ray = connect(address)
     from ray.util.queue import Empty, Queue
 

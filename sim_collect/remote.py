@@ -17,7 +17,7 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from sim_collect.errors import SimulationError
 from suction_data.errors import ConfigError
@@ -29,7 +29,7 @@ _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 
 
-def is_url(text: str | os.PathLike[str]) -> bool:
+def is_url(text: str | os.PathLike[str]) -> TypeGuard[str]:
     """Whether ``text`` names a filesystem URL (``scheme://...``) rather than a local path."""
     return isinstance(text, str) and _URL.match(text) is not None
 

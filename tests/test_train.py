@@ -478,7 +478,7 @@ stop = {{"stop": 1, "all": None}}[sys.argv[1]]  # a stop after epoch 1 is what a
 result = train({str(dataset)!r}, {str(tmp_path / "ddp-run")!r}, preset("smoke", "sgpa", epochs=2), stop_after=stop)
 state = {{k: v.contiguous() for k, v in result.model.state_dict().items()}}
 save_file(state, os.path.join({str(tmp_path)!r}, "rank-" + os.environ["RANK"] + ".safetensors"))
-print("resumed_from", result.resumed_from)
+os.write(1, f"resumed_from {{result.resumed_from}}\\n".encode())  # one write: the ranks share stdout
 """
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
