@@ -1,8 +1,12 @@
 """Detection latency per stage: the two-step detector against fully covered SGPA, on CPU (and on
 CUDA where there is one), for VGG-16 and the compact trunk.
 
-    .venv/bin/python benchmarks/detect.py [--frames 20] [--trunks compact vgg16]
+    .venv/bin/python benchmarks/detect.py [--frames 20] [--trunks compact vgg16 dense]
         [--precisions fp32 "bf16 autocast" "bf16 one batch" bf16 "bf16 compiled"]
+
+``dense`` is the compact FRE-Net with the fully convolutional SGPA-Net (``sgpa-dense``) at its own
+spacing, ``detector.grid = 25``: 625 points a region, each region one pass; its full coverage is
+the bin at that spacing too. The other trunks score the paper's 289 points a region as patches.
 
 Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is
 set so that the first region always has a good point, which is the common case of a trained
@@ -21,6 +25,7 @@ import time
 
 import numpy as np
 import torch
+from machine import cpu_model
 
 from suction_data.geometry import PixelBox
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene
@@ -61,7 +66,7 @@ def p(values: list[float], q: float) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=20)
-    parser.add_argument("--trunks", nargs="+", default=["compact", "vgg16"])
+    parser.add_argument("--trunks", nargs="+", default=["compact", "vgg16"], choices=["compact", "vgg16", "dense"])
     parser.add_argument("--precisions", nargs="+", default=list(PRECISIONS))
     args = parser.parse_args()
     unknown = set(args.precisions) - set(PRECISIONS)
@@ -70,13 +75,12 @@ def main() -> None:
     rng = np.random.default_rng(0)
     frames = [synthetic_scene(rng)[:2] for _ in range(4)]
     roi = PixelBox(*BIN_BOX)
-    pts, shape = full_coverage_points(roi)
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    print(f"{args.frames} frames; bin {roi.width}x{roi.height} px; full coverage = {len(pts)} points "
-          f"({shape[0]}x{shape[1]}), two-step = 12 regions + 289 points\n")  # fmt: skip
-    print("| device | trunk | precision | FRE ms | SGPA ms | select ms | two-step total ms (median / p95) | "
-          "full coverage ms (median) | speed-up |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(f"{cpu_model()}; {args.frames} frames; bin {roi.width}x{roi.height} px; two-step = 12 regions "
+          "+ one region's points\n")  # fmt: skip
+    print("| device | trunk | precision | points (region / full) | FRE ms | SGPA ms | select ms | "
+          "two-step total ms (median / p95) | full coverage ms (median) | speed-up |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for device in devices:
         for trunk in args.trunks:
             for precision in args.precisions:
@@ -85,8 +89,11 @@ def main() -> None:
                 runtime = RuntimeConfig(device=device, precision=precision.split()[0],
                                         compile=precision.endswith("compiled"),
                                         max_batch=1 << 30 if precision == "bf16 one batch" else None)  # fmt: skip
-                det = TwoStepDetector(create_model(f"fre-{trunk}"), create_model(f"sgpa-{trunk}"),
-                                      DetectorConfig(selection="kernel"), runtime=runtime)  # fmt: skip
+                grid = 25 if trunk == "dense" else 17
+                pts, shape = full_coverage_points(roi, grid)
+                fre = create_model("fre-compact" if trunk == "dense" else f"fre-{trunk}")
+                det = TwoStepDetector(fre, create_model(f"sgpa-{trunk}"), DetectorConfig(selection="kernel", grid=grid),
+                                      runtime=runtime)  # fmt: skip
                 # Every point good (``DetectorConfig`` checks that a threshold is in (0, 1); the
                 # detector reads its own attribute).
                 det.good_threshold = -1.0
@@ -109,7 +116,8 @@ def main() -> None:
                     select_point((prob > 0.5).astype(np.uint8), prob)
                     full.append(time.perf_counter() - t0)
                 two = statistics.median(stages["total"])
-                print(f"| {device} | {trunk} | {precision} | {p(stages['fre'], 50):.1f} | {p(stages['sgpa'], 50):.1f} | "
+                print(f"| {device} | {trunk} | {precision} | {grid * grid} / {len(pts)} | "
+                      f"{p(stages['fre'], 50):.1f} | {p(stages['sgpa'], 50):.1f} | "
                       f"{p(stages['select'], 50):.2f} | {two * 1e3:.1f} / {p(stages['total'], 95):.1f} | "
                       f"{statistics.median(full) * 1e3:.1f} | {statistics.median(full) / two:.1f}x |")  # fmt: skip
 

@@ -45,6 +45,13 @@ def _check(section: str, checks: dict[str, tuple[bool, Any]]) -> None:
             raise TrainError(f"learn config {section}.{name} = {value!r} is not valid")
 
 
+def _is_model(name: str, task: str) -> bool:
+    # Imported here: the models bring torch, which the CLI's start need not load.
+    from suction_train.models import list_models, model_spec
+
+    return name in list_models() and model_spec(name).task == task
+
+
 @dataclass(frozen=True)
 class LoopSettings:
     """``[loop]``: how many picks, in which rounds, and the tests."""
@@ -134,6 +141,9 @@ class SGPASettings:
 
     #: The training preset (``suction_train.config.PRESETS``).
     preset: str = "cpu"
+    #: The registered model it trains (none: the preset's). "sgpa-dense" is fully convolutional:
+    #: with ``detector.grid = 25`` it scores a region's points in one pass.
+    model: str | None = None
     #: Epochs (none: the preset's).
     epochs: int | None = None
     #: From round 2 on, start from the previous round's SGPA-Net and train this many epochs over
@@ -157,6 +167,7 @@ class SGPASettings:
             "probe_weight": (0 <= self.probe_weight <= 100 and self.pick_weight + self.probe_weight > 0,
                              self.probe_weight),
             "preset": (self.preset in TRAIN_PRESETS, self.preset),
+            "model": (self.model is None or _is_model(self.model, "sgpa"), self.model),
             "epochs": (self.epochs is None or self.epochs >= 1, self.epochs),
             "warm_epochs": (self.warm_epochs is None or self.warm_epochs >= 1, self.warm_epochs),
             "keep": (self.keep in ("best", "last"), self.keep),
@@ -235,8 +246,9 @@ class LearnConfig:
             from suction_train.config import preset as train_preset
 
             # Registered models are named TASK-TRUNK; the SGPA-Net's trunk must be the FRE-Net's.
-            trunks = [train_preset(name, task).model.split("-", 1)[1]  # type: ignore[arg-type]
-                      for name, task in ((self.sgpa.preset, "sgpa"), (self.fre.preset, "fre"))]  # fmt: skip
+            models = [self.sgpa.model or train_preset(self.sgpa.preset, "sgpa").model,
+                      train_preset(self.fre.preset, "fre").model]  # fmt: skip
+            trunks = [m.split("-", 1)[1] for m in models]
             if trunks[0] != trunks[1]:
                 raise TrainError(
                     f"learn config fre.init = 'sgpa' starts FRE-Net from SGPA-Net, which needs one trunk: "

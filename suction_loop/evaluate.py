@@ -26,7 +26,7 @@ from sim_collect.policies import AvoidRepeats, Policy, make_policy
 from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS
 from suction_data.episode import read_episode
 from suction_data.episode.records import Frame, PickAction
-from suction_data.geometry import PixelBox
+from suction_data.geometry import GRID_SIZE, PixelBox
 from suction_loop.config import POLICY_NAMES
 from suction_loop.files import DECISIONS, RESULTS, read_json, write_json
 from suction_loop.seeds import dev_seed
@@ -186,6 +186,9 @@ def policy_identity(policy: Policy, name: str) -> str:
         if name == "full-coverage" and selection in CENTRING:
             recorded = "surface-centre"
         parts.append(f"selection={recorded}")
+    grid = getattr(inner, "grid", GRID_SIZE)
+    if grid != GRID_SIZE:
+        parts.append(f"grid={grid}")
     top_regions = getattr(inner, "top_regions", 1)
     if name in FRE_POLICIES and top_regions != 1:
         parts.append(f"top_regions={top_regions}")

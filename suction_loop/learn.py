@@ -379,7 +379,7 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
     if task == "sgpa":
         t = config.sgpa
         extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment,
-                 "pick_weight": t.pick_weight, "probe_weight": t.probe_weight}  # fmt: skip
+                 "pick_weight": t.pick_weight, "probe_weight": t.probe_weight, "model": config.sgpa.model}  # fmt: skip
     else:
         t = config.fre  # type: ignore[assignment]
         loss = config.fre.loss

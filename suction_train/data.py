@@ -22,7 +22,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 from suction_data.dataset import read_manifest
 from suction_data.dataset.manifest import sha256_file
-from suction_data.dataset.normalize import depth_input, depth_to_metres, region_input, rgb_input
+from suction_data.dataset.normalize import depth_to_metres, patch_input, region_input
 from suction_data.dataset.stats import probe_mask
 from suction_train.errors import TrainError
 
@@ -126,6 +126,7 @@ class ShardStream(IterableDataset):
         cache: bool = True,
         augment: str = "none",
         weights: tuple[float, float] = (1.0, 1.0),
+        depth_input: str = "relative",
     ) -> None:
         self.root = Path(root)
         manifest = read_manifest(self.root)
@@ -140,6 +141,8 @@ class ShardStream(IterableDataset):
         self.shuffle_buffer, self.cache, self.augment = shuffle_buffer, cache, augment
         #: (pick, probe): rows shown per epoch by label source (``TrainConfig.pick_weight``).
         self.weights = weights
+        #: SGPA only: how its network takes depth (``ModelSpec.depth_input``).
+        self.depth_input = depth_input
         self._counts = manifest["counts"]["per_split"][split]
         self._rotations = manifest["build_config"]["rotations"]
         self.groups = row_groups(self.root, kind, split)
@@ -183,7 +186,7 @@ class ShardStream(IterableDataset):
 
     def _to_batch(self, rgb: np.ndarray, depth: np.ndarray, target: np.ndarray) -> Batch:
         if self.kind == "sgpa":
-            x_rgb, x_depth = rgb_input(rgb), depth_input(depth)
+            x_rgb, x_depth = patch_input(rgb, depth, self.depth_input)
         else:
             x_rgb, x_depth = region_input(rgb, depth, self.input_size)
         return torch.from_numpy(x_rgb), torch.from_numpy(x_depth), torch.from_numpy(target)

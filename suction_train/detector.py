@@ -3,8 +3,9 @@ points, the kernel E picks the point.
 
 Given one RGB-D frame and the bin's region of interest, ``TwoStepDetector.detect`` scores the 12
 region candidates with FRE-Net in one call and tries them best first: the region's 17 x 17
-points that the slope and floor rules allow go to SGPA-Net in one call (``InferenceNet`` splits
-it into chunks on the CPU); if any is good, the kernel E chooses one, and the pixel
+points (``DetectorConfig.grid``) that the slope and floor rules allow go to SGPA-Net in one call
+(``InferenceNet`` splits it into chunks on the CPU; a fully convolutional SGPA-Net scores a
+region's points that lie on its stride in one pass instead); if any is good, the kernel E chooses one, and the pixel
 becomes a 3-D point and a surface normal. A region without a good point hands over to the next
 best region; when no region has one, the detection reports the bin as empty (nothing pickable
 seen). It is also a collector policy (``__call__``), which is how the self-supervised loop uses it.
@@ -19,7 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from suction_data.dataset.fre import cut_frame, patches_at
-from suction_data.dataset.normalize import depth_input, region_input, rgb_input
+from suction_data.dataset.normalize import DEPTH_INPUTS, patch_input, region_input, rgb_input
 from suction_data.dataset.point_rules import Pinhole
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction, Pose
@@ -37,7 +38,7 @@ from suction_train.checkpoint import load_run
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
-from suction_train.models import TwoStreamNet
+from suction_train.models import DENSE_PATCH, TwoStreamNet
 from suction_train.selection import (
     CENTRING,
     covered_edge,
@@ -133,6 +134,10 @@ class TwoStepDetector:
         self.fre_size = fre.spec.input_size if fre is not None else 0
         #: SGPA-Net sees the patches it was trained on (the dataset's ``patch_size``, in its run).
         self.patch_size = sgpa.spec.input_size
+        self.depth_input = sgpa.spec.depth_input
+        #: A fully convolutional SGPA-Net's step between points (None: a patch network).
+        self.stride = sgpa.spec.stride
+        self.grid = config.grid
         self.model_id = model_id
         self.last: Detection | None = None
         rules = config.rules
@@ -173,12 +178,31 @@ class TwoStepDetector:
         return self.fre(x_rgb, x_depth)
 
     def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
-        """SGPA-Net on its patches (``patch_size``, 32 px by default) around points (N, 2) of (u, v), one call."""
+        """SGPA-Net's P(good) (N,) at points (N, 2) of (u, v): each point's patch (``patch_size``,
+        32 px by default), one call; for a fully convolutional SGPA-Net, the points that lie on one
+        lattice of its stride from one pass over the window that holds them (``dense_windows``),
+        which gives each point what its patch would."""
         m = self.patch_size // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
-        p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points + m, self.patch_size)
-        return self.sgpa(rgb_input(p_rgb), depth_input(p_depth))
+        points = points + m
+        out = np.empty(len(points), np.float32)
+        by_patch = np.ones(len(points), bool)
+        if self.stride is not None:
+            for index, (v0, u0), shape in dense_windows(points, self.stride):
+                half = DENSE_PATCH // 2
+                rows = slice(v0 - half, v0 - half + self.stride * (shape[0] - 1) + DENSE_PATCH)
+                cols = slice(u0 - half, u0 - half + self.stride * (shape[1] - 1) + DENSE_PATCH)
+                x_rgb = rgb_input(padded_rgb[None, rows, cols])
+                x_depth = DEPTH_INPUTS[self.depth_input](padded_depth[None, rows, cols])
+                prob = self.sgpa.map(x_rgb, x_depth)[0]
+                at = points[index]
+                out[index] = prob[(at[:, 1] - v0) // self.stride, (at[:, 0] - u0) // self.stride]
+                by_patch[index] = False
+        if by_patch.any():
+            p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points[by_patch], self.patch_size)
+            out[by_patch] = self.sgpa(*patch_input(p_rgb, p_depth, self.depth_input))
+        return out
 
     def score_allowed(
         self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray
@@ -337,9 +361,9 @@ class TwoStepDetector:
 
         def scored_region(index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             if index not in scored:
-                points = grid_points(regions[index])
+                points = grid_points(regions[index], self.grid)
                 blocked = self.blocked(depth_m, k, extrinsics, points, slope)
-                prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(GRID_SIZE, GRID_SIZE)
+                prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(self.grid, self.grid)
                 scored[index] = points, blocked, prob
             return scored[index]
 
@@ -365,7 +389,7 @@ class TwoStepDetector:
             sgpa_time, select_time = sgpa_time + (tm - ts), select_time + (time.perf_counter() - tm)
             if choice is None:
                 continue  # no good point here: fall back to the next best region
-            u, v = (int(x) for x in points[choice[0] * GRID_SIZE + choice[1]])
+            u, v = (int(x) for x in points[choice[0] * self.grid + choice[1]])
             score, scores = float(prob[choice]), {}
             if self.selection == "surface-centre":
                 ts = time.perf_counter()
@@ -407,7 +431,7 @@ class TwoStepDetector:
         if found is None:
             return None
         surface, (cu, cv) = found
-        pts, _ = full_coverage_points(roi)
+        pts, _ = full_coverage_points(roi, self.grid)
         dist = np.hypot(pts[:, 0] - cu, pts[:, 1] - cv)
         u, v = pts[:, 0], pts[:, 1]
         inside = (u >= region.u0) & (u < region.u1) & (v >= region.v0) & (v < region.v1)
@@ -426,7 +450,7 @@ class TwoStepDetector:
     def _full_coverage(self, rgb, depth_m, k, roi, regions, exclude, extrinsics, t0) -> Detection:  # type: ignore[no-untyped-def]
         """SGPA-Net over the whole bin at the two-step grid's spacing, one call; the kernel E
         then chooses over the whole map (the paper's Table II, third column)."""
-        points, shape = full_coverage_points(roi)
+        points, shape = full_coverage_points(roi, self.grid)
         blocked = self.blocked(depth_m, k, extrinsics, points, None)
         prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(shape)
         t1 = time.perf_counter()
@@ -556,14 +580,36 @@ def _matrix(pose: Pose | None) -> np.ndarray | None:
     return None if pose is None else pose.matrix
 
 
-def full_coverage_points(roi: PixelBox) -> tuple[np.ndarray, tuple[int, int]]:
-    """Every point of the bin at the two-step grid's spacing (region size / 17), row-major, and
-    the (rows, cols) of that grid."""
-    step = REGION_SIZE / GRID_SIZE
+def full_coverage_points(roi: PixelBox, grid: int = GRID_SIZE) -> tuple[np.ndarray, tuple[int, int]]:
+    """Every point of the bin at the two-step grid's spacing (region size / ``grid``), row-major,
+    and the (rows, cols) of that grid."""
+    step = REGION_SIZE / grid
     us = np.floor(np.arange(roi.u0 + step / 2, roi.u1, step)).astype(int)
     vs = np.floor(np.arange(roi.v0 + step / 2, roi.v1, step)).astype(int)
     vv, uu = np.meshgrid(vs, us, indexing="ij")
     return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
+
+
+#: A lattice's window is scored in one pass only where that costs at most this share of its
+#: points' patches (in pixels seen): sparse points are cheaper as patches.
+DENSE_BREAK_EVEN = 0.5
+
+
+def dense_windows(points: np.ndarray, stride: int) -> list[tuple[np.ndarray, tuple[int, int], tuple[int, int]]]:
+    """The windows a fully convolutional network scores ``points`` (N, 2) of (u, v) in: for each
+    lattice of ``stride`` (points alike modulo it) where one pass is cheaper than the patches,
+    (the points' indices, the (v, u) of its first point, its (rows, cols) of points)."""
+    out = []
+    phase = (points[:, 1] % stride) * stride + points[:, 0] % stride
+    for key in np.unique(phase):
+        index = np.flatnonzero(phase == key)
+        at = points[index]
+        u0, v0 = int(at[:, 0].min()), int(at[:, 1].min())
+        shape = (int(at[:, 1].max() - v0) // stride + 1, int(at[:, 0].max() - u0) // stride + 1)
+        window = (stride * (shape[0] - 1) + DENSE_PATCH) * (stride * (shape[1] - 1) + DENSE_PATCH)
+        if window <= DENSE_BREAK_EVEN * len(index) * DENSE_PATCH**2:
+            out.append((index, (v0, u0), shape))
+    return out
 
 
 class RulesOnlyDetector(TwoStepDetector):

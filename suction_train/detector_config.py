@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from suction_data.dataset.point_rules import PointRules
-from suction_data.geometry import REGION_COLS, REGION_ROWS
+from suction_data.geometry import GRID_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 from suction_train.errors import TrainError
 from suction_train.selection import KERNELS, SELECTIONS
 
@@ -33,6 +33,11 @@ class DetectorConfig:
     #: SGPA-Net scores FRE-Net's best K regions and picks in the one with the best kernel score;
     #: the rest follow in FRE-Net's order as fallbacks. 1 is the paper's.
     top_regions: int = 1
+    #: Candidate points a region side: 17 is the paper's 289. At 25 they lie 4 px apart, the
+    #: fully convolutional SGPA-Net's stride (``sgpa.model = "sgpa-dense"``), which then scores all
+    #: 625 in one pass over the region; with a patch network each point is a patch. Full coverage
+    #: and the search past a region's edge use the same spacing.
+    grid: int = GRID_SIZE
     #: The selection kernel: "symmetric" (the paper's E made symmetric) or "printed" (as printed).
     kernel: str = "symmetric"
     #: SGPA-Net's P(good) above which a point is good (at or below 0 every allowed point is good:
@@ -55,6 +60,7 @@ class DetectorConfig:
                 f"a whole number from 1 to {regions}",
             ),
             "kernel": (self.kernel in KERNELS, f"one of {', '.join(KERNELS)}"),
+            "grid": (isinstance(self.grid, int) and 3 <= self.grid <= REGION_SIZE, f"a whole number from 3 to {REGION_SIZE}"),
             "good_threshold": (self.good_threshold < 1, "below 1"),
             "max_covered_edge": (
                 self.max_covered_edge is None or 0 < self.max_covered_edge <= 1,

@@ -93,6 +93,17 @@ class InferenceNet:
             torch.cuda.synchronize()
         return out.cpu().numpy()
 
+    def map(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
+        """A fully convolutional network's P(good) over windows (``DenseSGPANet.score_map``):
+        (N, h, w). Eager, whatever ``compile`` says: every window has its own size."""
+        with torch.inference_mode():
+            r = torch.from_numpy(np.ascontiguousarray(x_rgb)).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
+            d = torch.from_numpy(np.ascontiguousarray(x_depth)).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
+            out = self.model.probability_map(r, d).float()  # type: ignore[operator]
+        if self.rt.device.type == "cuda":
+            torch.cuda.synchronize()
+        return out.cpu().numpy()
+
 
 def compiled_batch(n: int, max_batch: int) -> int:
     """The batch a compiled network runs ``n`` patches in: the next power of two from 16 up,

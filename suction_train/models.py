@@ -68,6 +68,13 @@ class ModelSpec:
     #: Side of the network's input; None: ``input_size(task, trunk)``. An SGPA-Net's is the patch
     #: size of the dataset it trains on, recorded in its run, so the detector cuts the same patches.
     size: int | None = None
+    #: How depth reaches the network (``suction_data.dataset.normalize.DEPTH_INPUTS``): "relative"
+    #: to the patch's middle (the paper's DDD), or "gradient" (the surface's slope per pixel and
+    #: where depth is missing), which does not depend on where a patch was cut.
+    depth_input: str = "relative"
+    #: A fully convolutional SGPA-Net (``DenseSGPANet``) scores every point of a window in one pass,
+    #: one point per ``stride`` pixels; None: a patch network, one point per patch.
+    stride: int | None = None
 
     @property
     def input_size(self) -> int:
@@ -139,6 +146,76 @@ class TwoStreamNet(nn.Module):
         return out.float().softmax(dim=1)[:, 1] if self.spec.task == "sgpa" else torch.sigmoid(out.float())
 
 
+#: The fully convolutional SGPA-Net: the compact trunk's widths without its last pooling, every
+#: convolution unpadded, so that its output at a point depends on that point's window alone. It
+#: sees ``DENSE_FIELD`` px around a point (the patch's rows and columns c - 15 to c + 14 about its
+#: centre index c) and steps ``DENSE_STRIDE`` px between outputs.
+DENSE_TRUNK: list[int | str] = [32, "M", 64, "M", 128, 128]
+DENSE_STRIDE = 4
+DENSE_FIELD = 30
+#: The smallest patch it can be trained on: the slope at its window's last row looks one row on.
+DENSE_PATCH = 32
+
+
+def _unpadded_layers(cfg: list[int | str], in_channels: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for c in cfg:
+        if c == "M":
+            layers.append(nn.MaxPool2d(2, 2))
+        else:
+            layers += [nn.Conv2d(in_channels, int(c), 3), nn.BatchNorm2d(int(c)), nn.ReLU(inplace=True)]
+            in_channels = int(c)
+    return nn.Sequential(*layers)
+
+
+class DenseSGPANet(TwoStreamNet):
+    """SGPA-Net as one fully convolutional function of a window: on a 32 px patch it gives that
+    patch's logits, and on a larger window (``score_map``) the logits of every point
+    ``DENSE_STRIDE`` px apart, each equal to what its own patch would give. Nothing in it is
+    padded and its depth input (slopes, missing pixels) does not depend on where a patch was cut,
+    which is what makes the two equal. A region's 25 x 25 points cost one pass over a 128 px window
+    instead of 625 patches."""
+
+    def __init__(self, spec: ModelSpec) -> None:
+        nn.Module.__init__(self)
+        self.spec = spec
+        width = _width(DENSE_TRUNK)
+        self.rgb = _unpadded_layers(DENSE_TRUNK, 3)
+        self.depth = _unpadded_layers(DENSE_TRUNK, 3)
+        # The fusing convolution covers the trunks' last 2 x 2 cells, and the head is the
+        # patch network's fully connected layers as 1 x 1 convolutions.
+        self.fuse = nn.Sequential(nn.Conv2d(2 * width, spec.fuse_channels, kernel_size=2), nn.ReLU(inplace=True))
+        layers: list[nn.Module] = []
+        prev = spec.fuse_channels
+        for h in spec.hidden:
+            layers += [nn.Conv2d(prev, h, 1), nn.ReLU(inplace=True), nn.Dropout(spec.dropout)]
+            prev = h
+        layers.append(nn.Conv2d(prev, 2, 1))
+        self.head = nn.Sequential(*layers)
+        self._init()
+        for m in self.head.modules():  # as the patch network's fully connected layers start
+            if isinstance(m, nn.Conv2d) and m.bias is not None:
+                nn.init.normal_(m.weight, 0, 0.01)
+                nn.init.zeros_(m.bias)
+
+    def score_map(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """Logits (N, 2, h, w) of a window's points. Point (i, j) is the patch centred at row
+        ``15 + 4 i + 1`` and column ``15 + 4 j + 1`` of the window; a window of side
+        ``4 (n - 1) + 32`` has n points a side."""
+        return self.head(self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1)))
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """Logits (N, 2) of patches (N, C, S, S), S >= 32: the window about each centre."""
+        c = rgb.shape[-1] // 2
+        window = slice(c - 16, c + 16)
+        out = self.score_map(rgb[..., window, window], depth[..., window, window])
+        return out[..., 0, 0]
+
+    def probability_map(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """P(good) (N, h, w) of a window's points (``score_map``)."""
+        return self.score_map(rgb, depth).float().softmax(dim=1)[:, 1]
+
+
 _REGISTRY: dict[str, Callable[[], ModelSpec]] = {}
 
 
@@ -154,6 +231,9 @@ for _task in ("sgpa", "fre"):
             f"{_task}-{_trunk}",
             lambda task=_task, trunk=_trunk: ModelSpec(f"{task}-{trunk}", task, trunk),  # type: ignore[misc]
         )
+register_model(
+    "sgpa-dense", lambda: ModelSpec("sgpa-dense", "sgpa", "dense", depth_input="gradient", stride=DENSE_STRIDE)
+)
 
 
 def list_models() -> list[str]:
@@ -175,6 +255,13 @@ def create_model(name: str, *, input_size: int | None = None) -> TwoStreamNet:
         if not (isinstance(input_size, int) and 8 <= input_size <= 1024):
             raise TrainError(f"model {name}: input size {input_size!r} is not a side in pixels (8-1024)")
         spec = replace(spec, size=input_size)
+    if spec.stride is not None:
+        if spec.input_size < DENSE_PATCH:
+            raise TrainError(
+                f"model {name} sees {DENSE_FIELD} px around a point and needs patches of at least "
+                f"{DENSE_PATCH} px; this dataset's are {spec.input_size}"
+            )
+        return DenseSGPANet(spec)
     return TwoStreamNet(spec)
 
 

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from suction_data.dataset.normalize import depth_input, rgb_input
+from suction_data.dataset.normalize import patch_input
 from suction_train.checkpoint import load_run
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
@@ -31,6 +31,7 @@ class SGPAScorer:
         # batch_size bounds the memory of one normalised input; max_batch is what the network
         # sees at a time (InferenceNet's default: 128 on the CPU).
         self.net = InferenceNet(model, self.rt, max_batch=max_batch)
+        self.depth_input = model.spec.depth_input
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 
@@ -38,5 +39,5 @@ class SGPAScorer:
         out = np.empty(len(rgb), np.float32)
         for s in range(0, len(rgb), self.batch_size):
             batch = slice(s, s + self.batch_size)
-            out[batch] = self.net(rgb_input(rgb[batch]), depth_input(depth_m[batch]))
+            out[batch] = self.net(*patch_input(rgb[batch], depth_m[batch], self.depth_input))
         return out

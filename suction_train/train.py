@@ -270,13 +270,15 @@ def train(
         dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
         start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
         augment=config.augment, weights=(config.pick_weight, config.probe_weight),
+        depth_input=model.spec.depth_input,
     )  # fmt: skip
     if rt.world > 1:
         train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
     val_stream = None
     if row_groups(dataset, config.task, "val"):
         val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False,
-                                 weights=(config.pick_weight, config.probe_weight))  # fmt: skip
+                                 weights=(config.pick_weight, config.probe_weight),
+                                 depth_input=model.spec.depth_input)  # fmt: skip
     else:
         # A small dataset split by hash can leave validation empty (a loop's first round of a few
         # picks): it trains all the same, and says so.

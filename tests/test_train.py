@@ -17,6 +17,7 @@ import torch
 from safetensors.torch import load_file
 
 from suction_data.dataset import BuildConfig, build_dataset
+from suction_data.dataset.normalize import DEPTH_CHANNELS
 from suction_data.synthetic import write_synthetic_episode
 from suction_train.checkpoint import load_run
 from suction_train.config import preset
@@ -38,12 +39,12 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.parametrize("name", [n for n in list_models() if "vgg16" not in n])
 def test_every_small_model_runs_forward_and_backward(name: str) -> None:
     model = create_model(name)
-    s = model.spec.input_size
-    out = model(torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    s, c = model.spec.input_size, DEPTH_CHANNELS[model.spec.depth_input]
+    out = model(torch.randn(3, 3, s, s), torch.randn(3, c, s, s))
     assert out.shape == ((3, 2) if model.spec.task == "sgpa" else (3,))
     out.float().sum().backward()
     assert all(p.grad is not None for p in model.parameters())
-    x = (torch.randn(3, 3, s, s), torch.randn(3, 1, s, s))
+    x = (torch.randn(3, 3, s, s), torch.randn(3, c, s, s))
     p = model.eval().probability(*x)
     assert p.shape == (3,) and ((p >= 0) & (p <= 1)).all()
     with torch.no_grad():  # forward gives logits (training's losses take them), probability maps them

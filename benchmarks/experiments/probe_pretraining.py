@@ -3,6 +3,7 @@ the point-level score (``suction_loop/points.py``) on development scenes, never 
 
     .venv/bin/python benchmarks/experiments/probe_pretraining.py --out DIR [--frames 300]
         [--probe-points 48] [--rotations 4] [--epochs 6] [--truth-frames 20] [--compare NAME=SGPA_RUN ...]
+        [--model sgpa-compact --model sgpa-dense]
 
 Steps, each kept in ``DIR`` and skipped when rerun:
 
@@ -12,6 +13,7 @@ Steps, each kept in ``DIR`` and skipped when rerun:
 2. ``dataset/``: built with ``--rotations`` rotations (16 rows per probed point would make a
    dataset this machine cannot train on in minutes);
 3. ``sgpa/``: the ``cpu`` training preset's SGPA-Net on the probe rows alone, colour jitter on;
+   each other ``--model`` the same way in ``sgpa-MODEL/`` (row ``probes MODEL``);
 4. ``truth/``: truth frames of development scenes (``seeds.dev_seed``), seen and unseen objects;
 5. the point-level score of the probe-trained SGPA-Net and of every ``--compare`` run, with the
    detector's rules (``default``) and without (``learned``: only the floor ruled out).
@@ -66,7 +68,9 @@ def main() -> None:
     ap.add_argument("--truth-frames", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--compare", action="append", default=[], help="NAME=SGPA_RUN_FOLDER")
+    ap.add_argument("--model", action="append", default=[], help="SGPA models to train (default: sgpa-compact)")
     args = ap.parse_args()
+    trained = args.model or ["sgpa-compact"]
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
@@ -80,12 +84,18 @@ def main() -> None:
     if not (out / "dataset" / "manifest.json").is_file():
         build_dataset(result.episodes, out / "dataset", BuildConfig(rotations=args.rotations, val_fraction=0.2))
     timings["build_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    config = replace(preset("cpu", "sgpa", epochs=args.epochs, augment="colour", keep="best"),
-                     pick_weight=0.0, precision="fp32")  # fmt: skip
-    train(out / "dataset", out / "sgpa", config, preset="cpu")
-    timings["train_s"] = time.perf_counter() - t0
-    models = {"probes": out / "sgpa", **{k: Path(v) for k, v in (c.split("=", 1) for c in args.compare)}}
+    models: dict[str, Path] = {}
+    for model in trained:
+        t0 = time.perf_counter()
+        config = replace(preset("cpu", "sgpa", epochs=args.epochs, augment="colour", keep="best", model=model),
+                         pick_weight=0.0, precision="fp32")  # fmt: skip
+        # The cpu preset's own model keeps the folder and row name it had before there was a choice.
+        own = model == preset("cpu", "sgpa").model
+        name, folder = ("probes", "sgpa") if own else (f"probes {model}", f"sgpa-{model}")
+        train(out / "dataset", out / folder, config, preset="cpu")
+        timings[f"train_s {model}"] = time.perf_counter() - t0
+        models[name] = out / folder
+    models.update({k: Path(v) for k, v in (c.split("=", 1) for c in args.compare)})
     rows, lines = [], []
     for objects in ("seen", "unseen"):
         frames = truth_frames(out / "truth" / objects, objects=objects, camera="d435-overhead",

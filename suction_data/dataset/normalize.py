@@ -11,6 +11,12 @@ see is derived here:
   patch's middle is positive, the absolute distance to the camera (which differs between rigs)
   drops out, and a 5 cm step spans the full range. Missing readings become 0 (the median).
   The paper feeds depth as (depth, depth, depth); the model repeats this one channel three times.
+- Depth as slopes (``depth_gradient_input``, the fully convolutional SGPA-Net's): how much nearer
+  the camera the next pixel to the right and the next one down are, divided by
+  ``GRADIENT_SCALE_M`` and clipped to [-1, 1], 0 where either reading is missing; and a third
+  channel that is 1 where the pixel's own reading is missing. Each value depends on two
+  neighbouring pixels only, not on the rest of the patch, so a patch's input is the same cut from
+  a frame's input as computed on its own (the median above is not).
 """
 
 from __future__ import annotations
@@ -20,6 +26,9 @@ import numpy as np
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 DEPTH_SCALE_M = 0.05
+#: A step of this much between neighbouring pixels is the slope input's full range: at a metre a
+#: pixel spans about 1.6 mm, so a 45 degree face is about 0.3 and an edge saturates.
+GRADIENT_SCALE_M = 0.005
 
 
 # Standardising a uint8 is a table look-up: (256 values x 3 channels), laid out channel-first.
@@ -49,6 +58,36 @@ def depth_input(depth_m: np.ndarray) -> np.ndarray:
     rel = (ref[:, None, None] - d) / np.float32(DEPTH_SCALE_M)
     rel = np.clip(np.nan_to_num(rel, nan=0.0), -1.0, 1.0)
     return rel[:, None].astype(np.float32)
+
+
+def depth_gradient_input(depth_m: np.ndarray) -> np.ndarray:
+    """(N, H, W) depth in metres (NaN or 0 = missing) to (N, 3, H, W) float32: the slope to the
+    right, the slope down (both in [-1, 1], 0 in the last column and row) and the missing mask."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    missing = ~(d > 0)
+    n, h, w = d.shape
+    out = np.zeros((n, 3, h, w), np.float32)
+    scale = np.float32(1 / GRADIENT_SCALE_M)
+    with np.errstate(invalid="ignore"):
+        # Nearer the camera is positive, as in ``depth_input``.
+        du = (d[:, :, :-1] - d[:, :, 1:]) * scale
+        dv = (d[:, :-1, :] - d[:, 1:, :]) * scale
+    du[missing[:, :, :-1] | missing[:, :, 1:]] = 0
+    dv[missing[:, :-1, :] | missing[:, 1:, :]] = 0
+    out[:, 0, :, :-1] = np.clip(du, -1, 1)
+    out[:, 1, :-1, :] = np.clip(dv, -1, 1)
+    out[:, 2] = missing
+    return out
+
+
+#: Depth inputs by name (``ModelSpec.depth_input``), and the channels of each.
+DEPTH_INPUTS = {"relative": depth_input, "gradient": depth_gradient_input}
+DEPTH_CHANNELS = {"relative": 1, "gradient": 3}
+
+
+def patch_input(rgb: np.ndarray, depth_m: np.ndarray, depth_kind: str = "relative") -> tuple[np.ndarray, np.ndarray]:
+    """SGPA-Net's input from (N, S, S, 3) RGB patches and (N, S, S) depth in metres."""
+    return rgb_input(rgb), DEPTH_INPUTS[depth_kind](depth_m)
 
 
 def region_input(rgb: np.ndarray, depth_m: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
