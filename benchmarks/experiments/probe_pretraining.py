@@ -3,7 +3,7 @@ the point-level score (``suction_loop/points.py``) on development scenes, never 
 
     .venv/bin/python benchmarks/experiments/probe_pretraining.py --out DIR [--frames 300]
         [--probe-points 48] [--rotations 4] [--epochs 6] [--truth-frames 20] [--compare NAME=SGPA_RUN ...]
-        [--model sgpa-compact --model sgpa-dense]
+        [--model sgpa-compact --model sgpa-dense] [--camera d435-overhead-noisy]
 
 Steps, each kept in ``DIR`` and skipped when rerun:
 
@@ -17,6 +17,9 @@ Steps, each kept in ``DIR`` and skipped when rerun:
 4. ``truth/``: truth frames of development scenes (``seeds.dev_seed``), seen and unseen objects;
 5. the point-level score of the probe-trained SGPA-Net and of every ``--compare`` run, with the
    detector's rules (``default``) and without (``learned``: only the floor ruled out).
+
+``--camera``: the camera of the probe collection and of the truth frames (``d435-overhead``,
+perfect depth, by default).
 
 Writes ``DIR/scores.json`` and prints Markdown, with the CPU model.
 """
@@ -68,6 +71,7 @@ def main() -> None:
     ap.add_argument("--truth-frames", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--compare", action="append", default=[], help="NAME=SGPA_RUN_FOLDER")
+    ap.add_argument("--camera", default="d435-overhead")
     ap.add_argument("--model", action="append", default=[], help="SGPA models to train (default: sgpa-compact)")
     args = ap.parse_args()
     trained = args.model or ["sgpa-compact"]
@@ -76,7 +80,7 @@ def main() -> None:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     result = collect(CollectConfig(out=out / "collect", picks=args.frames, objects="seen", seed=COLLECT_SEED,
-                                   workers=args.workers, policy="probe-oracle", rearrange_every=25,
+                                   workers=args.workers, policy="probe-oracle", rearrange_every=25, camera=args.camera,
                                    probes=ProbeConfig(points=args.probe_points), created="2026-01-01T00:00:00+00:00",
                                    resume=(out / "collect").exists()))  # fmt: skip
     timings["collect_s"] = time.perf_counter() - t0
@@ -98,7 +102,7 @@ def main() -> None:
     models.update({k: Path(v) for k, v in (c.split("=", 1) for c in args.compare)})
     rows, lines = [], []
     for objects in ("seen", "unseen"):
-        frames = truth_frames(out / "truth" / objects, objects=objects, camera="d435-overhead",
+        frames = truth_frames(out / "truth" / objects, objects=objects, camera=args.camera,
                               scenes=dev_seed(DEV_SCENES), frames=args.truth_frames, cup=CupConfig(),
                               rearrange_every=5)  # fmt: skip
         for name, run in models.items():

@@ -1,0 +1,127 @@
+"""How probe-trained SGPA-Nets pick with the learned detector (no hand-written rule): the patch
+network (``sgpa-compact``) against the fully convolutional one (``sgpa-dense``), one FRE-Net for
+both, on development scenes only, clean and noisy depth. Every stage is the CLI a user would run.
+
+    .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
+        [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
+
+``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
+(its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``). Steps, each kept in ``--out`` and
+skipped when rerun:
+
+1. ``dataset/``: ``suction build-dataset`` of the probe collection, its FRE regions labelled by
+   the dense SGPA-Net, counting every point (``--no-point-rules``: the learned detector has none);
+2. ``fre/``: ``suction train fre`` with the ``cpu`` preset;
+3. ``eval/CAMERA/OBJECTS/ROW[-no-guess]/``: ``suction evaluate`` of the two-step detector with
+   the learned detector's settings (``points.learned_detector``: only the floor ruled out, kernel
+   E), ``compact-g17`` (the patch network, the paper's 17 x 17 points), ``dense-g25`` (the dense
+   network at its stride, 25 x 25) and ``dense-g17``; with the best guess (a pick at the most
+   probable point when none is good) and, for ``--best-guess false``, without it (the detector
+   declines, and the bin is rearranged).
+
+Writes ``OUT/picks.json`` and prints Markdown: success pooled over the seeds (Wilson 95 %
+interval over picks: the seeds' scenes are independent, picks within a scene are not, so the
+interval is narrower than it should be), best guesses, declined arrangements, picks that touched
+no object, and the decision time of every pick pooled (median and 95th percentile), with the CPU
+model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from machine import cpu_model
+
+from suction_loop.config import learn_preset, to_toml
+from suction_loop.evaluate import wilson
+from suction_loop.points import learned_detector
+
+CAMERAS = ("d435-overhead", "d435-overhead-noisy")
+OBJECTS = ("seen", "unseen")
+#: Row: (the probe folder's SGPA run, the detector's grid).
+ROWS = {"compact-g17": ("sgpa", 17), "dense-g25": ("sgpa-sgpa-dense", 25), "dense-g17": ("sgpa-sgpa-dense", 17)}
+
+
+def suction(*args: str) -> None:
+    subprocess.run([str(Path(sys.executable).parent / "suction"), *args], check=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--probes", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--picks", type=int, default=50)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
+    ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
+    args = ap.parse_args()
+    probes, out = args.probes, args.out
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "dataset" / "manifest.json").is_file():
+        suction("build-dataset", str(probes / "collect"), "--out", str(out / "dataset"),
+                "--sgpa-model", str(probes / "sgpa-sgpa-dense"), "--no-point-rules", "--set", "rotations=1",
+                "--workers", "2")  # fmt: skip
+    if not (out / "fre" / "model.safetensors").is_file():
+        suction("train", "fre", str(out / "dataset"), "--out", str(out / "fre"), "--preset", "cpu")
+    rows = []
+    for camera in args.cameras:
+        for objects in OBJECTS:
+            for row, (sgpa, grid) in ROWS.items():
+                for guess in args.best_guess:
+                    name = row if guess == "true" else f"{row}-no-guess"
+                    config = out / f"learned-grid{grid}-guess-{guess}.toml"
+                    learned = replace(learned_detector(), grid=grid, best_guess=guess == "true")
+                    config.write_text(to_toml(replace(learn_preset("cpu"), detector=learned)))
+                    folder = out / "eval" / camera / objects / name
+                    if not (folder / "results.json").is_file():
+                        seeds = [x for s in args.seeds for x in ("--seeds", str(s))]
+                        suction("evaluate", "--model", str(probes / sgpa), "--model", str(out / "fre"),
+                                "--policy", "two-step", "--objects", objects, "--picks", str(args.picks), *seeds,
+                                "--camera", camera, "--config", str(config), "--out", str(folder))  # fmt: skip
+                    rows.append(summarise(folder, name, camera, objects))
+    doc = {"cpu": cpu_model(), "args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}
+    (out / "picks.json").write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"{doc['cpu']}; {args.picks} picks per seed, dev seeds {args.seeds}\n")
+    print("| row | camera | objects | picks | success (95 % CI) | best guesses (held) | declined | no object | "
+          "decision ms (median / p95) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        lo, hi = r["ci95"]
+        print(f"| {r['row']} | {r['camera']} | {r['objects']} | {r['picks']} | {r['success']:.1%} ({lo:.1%} - {hi:.1%}) | "
+              f"{r['best_guesses']} ({r['best_guess_held']}) | {r['declined']} | {r['no_object']} | "
+              f"{r['decision_ms'][0]:.0f} / {r['decision_ms'][1]:.0f} |")  # fmt: skip
+
+
+def summarise(folder: Path, row: str, camera: str, objects: str) -> dict:
+    results = json.loads((folder / "results.json").read_text())["results"]
+    picks = sum(r["picks"] for r in results)
+    held = sum(r["successes"] for r in results)
+    seconds = []
+    for r in results:
+        seconds += json.loads((Path(r["episodes"]) / "decisions.json").read_text())["seconds"]
+    ms = np.asarray(seconds) * 1e3
+    return {
+        "row": row, "camera": camera, "objects": objects, "picks": picks, "held": held,
+        "success": held / picks if picks else float("nan"), "ci95": list(wilson(held, picks)),
+        "best_guesses": sum(r["best_guesses"] for r in results),
+        "best_guess_held": sum(r["best_guess_successes"] for r in results),
+        # Arrangements the detector ended before their picks were made (it saw nothing good).
+        "declined": sum(len(list(Path(r["episodes"]).glob("*.ended.json"))) for r in results),
+        "no_object": sum(r["outcomes"].get("no_object", 0) for r in results),
+        "decision_ms": [statistics.median(ms), float(np.percentile(ms, 95))],
+        "per_seed": [{k: r[k] for k in ("seed", "picks", "successes", "best_guesses", "arrangements")} for r in results],
+    }  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
