@@ -8,7 +8,7 @@ CUDA where there is one), for VGG-16 and the compact trunk.
 spacing, ``detector.grid = 25``: 625 points a region, each region one pass; its full coverage is
 the bin at that spacing too. The other trunks score the paper's 289 points a region as patches.
 ``--rules``: ``default``, the detector's geometric rules (they run before SGPA-Net, and their time
-is in its stage), or ``learned``, the networks alone (only the floor ruled out, kernel E: the
+is in its stage), or ``learned``, the networks alone (only the bin's floor and walls ruled out, kernel E: the
 sealed benchmark's ``learned`` row); each is a row.
 
 Models are randomly initialised (latency does not depend on the weights); the SGPA threshold is

@@ -47,6 +47,8 @@ def describe(tp: Any) -> str:
     allows_none, inner = _optional(tp)
     if get_origin(inner) is Literal:
         text = "one of " + ", ".join(str(a) for a in get_args(inner))
+    elif get_origin(inner) is tuple and _numbers(inner):
+        text = f"a list of {len(get_args(inner))} numbers"
     elif get_origin(inner) is tuple:
         text = "a list of names"
     elif inner is bool:
@@ -83,6 +85,12 @@ def coerce(tp: Any, value: Any, where: str) -> Any:
         if value not in get_args(inner):
             raise bad
         return value
+    if get_origin(inner) is tuple and _numbers(inner):
+        if not isinstance(value, list | tuple) or len(value) != len(get_args(inner)):
+            raise bad
+        if any(isinstance(v, bool) or not isinstance(v, int | float) for v in value):
+            raise bad
+        return tuple(float(v) for v in value)
     if get_origin(inner) is tuple:
         if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
             raise bad
@@ -108,6 +116,12 @@ def coerce(tp: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: a string of {len(value)} characters is too long")
         return value
     return value
+
+
+def _numbers(tp: Any) -> bool:
+    """A fixed-length tuple of floats (a box's corners), as against a list of names."""
+    args = get_args(tp)
+    return bool(args) and Ellipsis not in args and all(a is float for a in args)
 
 
 def _short(value: Any) -> str:

@@ -9,7 +9,7 @@ hand-written geometric rules add:
 - ``paper``: the paper's method as printed: FRE-Net's first region, the kernel E as printed, no
   geometric rule;
 - ``learned``: the two networks without hand-written rules (two-step with region fallback,
-  kernel E; only the bin's known floor is ruled out);
+  kernel E; only the bin's known floor and walls are ruled out);
 - ``default``: the run's own detector (today's defaults, unless the run set others);
 - ``rules-only``: the run's rules with SGPA-Net's score replaced by a constant, over the whole
   bin: what the rules do without the networks;
@@ -82,7 +82,8 @@ def _own(config: DetectorConfig) -> DetectorConfig:
 
 ROWS: dict[str, Row] = {r.name: r for r in (
     Row("paper", "first-region", _paper, what="FRE-Net's first region, kernel E as printed, no geometric rule"),
-    Row("learned", "two-step", _learned, what="both networks, region fallback, kernel E; only the floor ruled out"),
+    Row("learned", "two-step", _learned,
+        what="both networks, region fallback, kernel E; only the bin's floor and walls ruled out (suite v2: the floor)"),
     Row("default", "two-step", _own, what="the run's own detector: networks and geometric rules"),
     Row("rules-only", "full-coverage", _own, rules_only=True, what="the run's rules, SGPA-Net replaced by a constant"),
     Row("full-coverage", "full-coverage", _own, what="SGPA-Net over the whole bin, with the rules"),
@@ -117,11 +118,12 @@ class Suite:
 
 ALL_OBJECTS = ("seen", "unseen", "warehouse")
 SUITES: dict[str, Suite] = {s.name: s for s in (
-    Suite("smoke", 2, ("primitives",), (DEFAULT_CAMERA,), picks=4, rearrange_every=2,
+    Suite("smoke", 3, ("primitives",), (DEFAULT_CAMERA,), picks=4, rearrange_every=2,
           rows=("default", "rules-only", "learned", "heuristic"), point_frames=2),
-    # Version 2 added the point-level score; the pick rows play what version 1 played.
-    Suite("demo", 2, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=20, rearrange_every=5, point_frames=10),
-    Suite("standard", 2, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=150, rearrange_every=10,
+    # Version 2 added the point-level score; the pick rows play what version 1 played. Version 3:
+    # the learned row rules out the bin's walls besides its floor.
+    Suite("demo", 3, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=20, rearrange_every=5, point_frames=10),
+    Suite("standard", 3, ALL_OBJECTS, (DEFAULT_CAMERA, NOISY_CAMERA), picks=150, rearrange_every=10,
           point_frames=50),
 )}  # fmt: skip
 SPLITS = ("dev", "test")

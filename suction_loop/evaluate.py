@@ -206,6 +206,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         parts.append("max_slope=none" if rules.max_slope_deg is None else f"max_slope={rules.max_slope_deg:g}")
     if rules is not None and rules.floor_z is None:
         parts.append("floor=none")
+    if rules is not None and rules.bin_walls_m is not None:
+        parts.append("walls=" + ",".join(f"{x:g}" for x in rules.bin_walls_m))
     note = getattr(inner, "identity_note", None)
     if note:
         parts.append(str(note))

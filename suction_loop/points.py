@@ -38,7 +38,7 @@ from sim_collect.collector import CollectConfig, SimCell, episode_rng
 from sim_collect.cup import CupConfig
 from sim_collect.probe import ProbeOracle, probe_pixels, probe_rng
 from sim_collect.robot import PickTarget
-from sim_collect.scene import BinScene, connect, disconnect
+from sim_collect.scene import BinScene, SceneConfig, connect, disconnect
 from suction_data.atomic import write_atomic
 from suction_data.dataset.point_rules import PointRules
 from suction_data.episode.records import CameraIntrinsics, Pose
@@ -237,8 +237,11 @@ EVALUATE_REARRANGE = 10
 
 
 def learned_detector() -> DetectorConfig:
-    """The networks without hand-written rules: only the bin's known floor is ruled out."""
-    return DetectorConfig(rules=PointRules.off(floor_z=0.0), selection="kernel", max_covered_edge=None)
+    """The networks without hand-written rules: only the bin's known floor and walls (the
+    simulated bin's, ``SceneConfig.bin_size_m``) are ruled out."""
+    lx, ly, _ = (s / 2 for s in SceneConfig().bin_size_m)
+    rules = PointRules.off(floor_z=0.0, bin_walls_m=(-lx, -ly, lx, ly))
+    return DetectorConfig(rules=rules, selection="kernel", max_covered_edge=None)
 
 
 def evaluate_points(

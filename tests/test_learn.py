@@ -699,6 +699,13 @@ def test_an_evaluation_resumes_only_for_the_same_models(tmp_path: Path) -> None:
     wide.top_regions = 3
     assert policy_identity(wide, "two-step") == "two-step m top_regions=3"
     assert policy_identity(Detector("m", best_guess=False), "two-step") == "two-step m no-best-guess"
+    # The learned row's detector knows the simulated bin's walls, and its folders say so.
+    from suction_loop.points import learned_detector
+
+    walled = Detector("m")
+    walled.rules = learned_detector().rules
+    assert walled.rules.bin_walls_m == (-0.25, -0.15, 0.25, 0.15)
+    assert "walls=-0.25,-0.15,0.25,0.15" in policy_identity(walled, "two-step").split()
     # Folders of before learn.toml version 5 recorded the in-region centre as "surface-centre".
     centred = Detector("m")
     for selection, recorded in (("surface-centre-in-region", "surface-centre"),
@@ -905,7 +912,7 @@ def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
     assert all(x["picks"] == suite.picks for x in doc["summary"])
     seeds = {json.loads(f.read_text())["config"]["seed"] for f in out.rglob("collection.json")}
     assert seeds == {suite_seed("dev", 0)}  # every row of the run on the same scenes
-    assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v2, dev scenes")
+    assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v3, dev scenes")
     assert (out / "success.png").stat().st_size > 1000
     # The point-level score: every point row on the same truth frames of the run's scenes.
     points = doc["points_summary"]
@@ -925,7 +932,7 @@ def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
     assert read_benchmark(out)["points_summary"] == json.loads(json.dumps(points))
     with pytest.raises(SystemExit) as refused:
         main([*argv[:-4], "--split", "test", "--out", str(out)])
-    assert refused.value.code == 1 and "not smoke v2 (test)" in capsys.readouterr().err
+    assert refused.value.code == 1 and "not smoke v3 (test)" in capsys.readouterr().err
 
 
 def test_evaluate_scores_the_sgpa_run_at_every_point_of_its_scenes(

@@ -394,3 +394,31 @@ def test_fre_labels_use_the_ring_rule_only_when_the_build_asks() -> None:
     for config, blocked in ((on, False), (pits, True)):
         rule_out = point_rules_for(config, entry)
         assert rule_out is not None and rule_out(_pitted(), on_pit, (0, 0)).tolist() == [blocked]
+
+
+def test_the_walls_rule_keeps_the_cup_a_radius_inside_the_bins_known_box() -> None:
+    """With the bin's inner box (bin frame) and the camera's pose, a point whose x or y lies
+    nearer a wall than the cup's radius, or beyond it, is ruled out; without the box or the pose,
+    or without depth at the point, none is. The box is a setting (a list of four numbers)."""
+    from suction_data.settings import apply_sets
+
+    # Camera 0.6 m above the floor looking straight down: the bin frame's x, y are the camera's
+    # x, -y; z is height.
+    pose = np.array([[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, Z], [0, 0, 0, 1]], float)
+    depth = np.full((480, 640), Z, np.float32)
+    depth[240, 330] = np.nan
+    rules = PointRules.off(bin_walls_m=(-0.1, -0.1, 0.1, 0.1))  # 1 mm a pixel: walls at 100 px
+    # u 320 + 95: x = 95 mm, 5 mm from the wall, inside the cup's 10 mm radius; 85 mm is clear.
+    points = np.array([[320, 240], [415, 240], [405, 240], [320, 145], [320, 152], [500, 240], [330, 240]])
+    near = rules.near_walls(depth, CAMERA, pose, points)
+    assert near.tolist() == [False, True, False, True, False, True, False]
+    assert rules.blocked(depth, CAMERA, pose, points).tolist() == near.tolist()
+    assert not rules.near_walls(depth, CAMERA, None, points).any()
+    assert not PointRules.off().near_walls(depth, CAMERA, pose, points).any()
+    with pytest.raises(ConfigError, match="min < max"):
+        PointRules.off(bin_walls_m=(0.1, -0.1, -0.1, 0.1))
+    set_rules = apply_sets(PointRules.off(), ["bin_walls_m=[-0.1, -0.1, 0.1, 0.1]"])
+    assert set_rules.bin_walls_m == (-0.1, -0.1, 0.1, 0.1)
+    for bad in ("bin_walls_m=[0.1, 0.2]", 'bin_walls_m=["a", "b", "c", "d"]', "bin_walls_m=0.1"):
+        with pytest.raises(ConfigError, match="list of 4 numbers"):
+            apply_sets(PointRules.off(), [bad])

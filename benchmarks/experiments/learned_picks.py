@@ -4,6 +4,7 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
 
     .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
         [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
+        [--rows compact-g17 dense-g25 dense-g17]
 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
 (its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``). Steps, each kept in ``--out`` and
@@ -13,8 +14,8 @@ skipped when rerun:
    the dense SGPA-Net, counting every point (``--no-point-rules``: the learned detector has none);
 2. ``fre/``: ``suction train fre`` with the ``cpu`` preset;
 3. ``eval/CAMERA/OBJECTS/ROW[-no-guess]/``: ``suction evaluate`` of the two-step detector with
-   the learned detector's settings (``points.learned_detector``: only the floor ruled out, kernel
-   E), ``compact-g17`` (the patch network, the paper's 17 x 17 points), ``dense-g25`` (the dense
+   the learned detector's settings (``points.learned_detector``: only the bin's floor and walls
+   ruled out, kernel E), ``compact-g17`` (the patch network, the paper's 17 x 17 points), ``dense-g25`` (the dense
    network at its stride, 25 x 25) and ``dense-g17``; with the best guess (a pick at the most
    probable point when none is good) and, for ``--best-guess false``, without it (the detector
    declines, and the bin is rearranged).
@@ -62,6 +63,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--picks", type=int, default=50)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
     ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
     args = ap.parse_args()
@@ -76,7 +78,8 @@ def main() -> None:
     rows = []
     for camera in args.cameras:
         for objects in OBJECTS:
-            for row, (sgpa, grid) in ROWS.items():
+            for row in args.rows:
+                sgpa, grid = ROWS[row]
                 for guess in args.best_guess:
                     name = row if guess == "true" else f"{row}-no-guess"
                     config = out / f"learned-grid{grid}-guess-{guess}.toml"

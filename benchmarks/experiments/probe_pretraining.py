@@ -16,7 +16,7 @@ Steps, each kept in ``DIR`` and skipped when rerun:
    each other ``--model`` the same way in ``sgpa-MODEL/`` (row ``probes MODEL``);
 4. ``truth/``: truth frames of development scenes (``seeds.dev_seed``), seen and unseen objects;
 5. the point-level score of the probe-trained SGPA-Net and of every ``--compare`` run, with the
-   detector's rules (``default``) and without (``learned``: only the floor ruled out).
+   detector's rules (``default``) and without (``learned``: only the bin's floor and walls ruled out).
 
 ``--camera``: the camera of the probe collection and of the truth frames (``d435-overhead``,
 perfect depth, by default).
@@ -43,8 +43,7 @@ from sim_collect.collector import CollectConfig, collect
 from sim_collect.cup import CupConfig
 from sim_collect.probe import ProbeConfig
 from suction_data.dataset import BuildConfig, build_dataset
-from suction_data.dataset.point_rules import PointRules
-from suction_loop.points import score_frame, summarise, table, truth_frames
+from suction_loop.points import learned_detector, score_frame, summarise, table, truth_frames
 from suction_loop.seeds import dev_seed
 from suction_train.config import preset
 from suction_train.detector import TwoStepDetector
@@ -56,7 +55,7 @@ COLLECT_SEED = 31
 #: The development scenes the models are scored on.
 DEV_SCENES = 7
 CONFIGS = {
-    "learned": DetectorConfig(rules=PointRules.off(floor_z=0.0), selection="kernel", max_covered_edge=None),
+    "learned": learned_detector(),
     "default": DetectorConfig(),
 }
 

@@ -1,6 +1,6 @@
 """Geometric rules that rule a candidate suction point out before any network has its say.
 
-Four rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
+Five rules, shared by the detector (which never chooses a ruled-out point) and the FRE labeller
 (which does not count one as good or as a region's best, so that a region's label is made only of
 points the detector could take there):
 
@@ -16,6 +16,9 @@ points the detector could take there):
   and a few hundred labelled picks do not resolve the 1-2 mm this takes (docs/benchmarks.md).
   A second measure reads the depth on the lip's circle itself, less the depth's noise: it sees
   grooves a few pixels wide that the quadric smooths away (a Rubik's cube's).
+- **walls**: the point lies within the cup's radius of the bin's inner walls, or outside them,
+  where the bin's box is known (``bin_walls_m``, off by default). Seen from above, the inner wall
+  faces lie inside the bin's region of interest, and no network was shown them as a pick.
 - **obstructed**: something seen within the cup's reach (the lip's radius and a margin) stands
   higher than a limit above the point, measured in 3-D along the cup's approach. The cup comes
   down on that neighbour first and its lip lands on two objects.
@@ -79,6 +82,10 @@ class PointRules:
     #: The floor's height in the bin frame (the episode format puts it at z = 0 in simulation).
     floor_z: float | None = 0.0
     floor_margin_m: float = 0.01
+    #: The bin's inner walls in the bin frame, (x_min, y_min, x_max, y_max) in metres: a point
+    #: whose x or y lies nearer a wall than the cup's radius, or beyond it, is ruled out. None:
+    #: off (the default detector's slope rule already sees the walls' faces).
+    bin_walls_m: tuple[float, float, float, float] | None = None
     #: The slope measure is this percentile of the slopes within the cup's footprint.
     percentile: float = 95.0
     #: Curved: the lip's largest predicted distance from a plane on a quadric fitted to the depth
@@ -118,6 +125,10 @@ class PointRules:
             raise ConfigError(f"max_ring_gap_mm must be positive, got {self.max_ring_gap_mm}")
         if self.max_slope_deg is not None and not 0 < self.max_slope_deg < 90:
             raise ConfigError(f"max_slope_deg must be in (0, 90), got {self.max_slope_deg}")
+        if self.bin_walls_m is not None:
+            x0, y0, x1, y1 = self.bin_walls_m
+            if not (x0 < x1 and y0 < y1):
+                raise ConfigError(f"bin_walls_m must be (x_min, y_min, x_max, y_max) with min < max, got {self.bin_walls_m}")
         if self.floor_margin_m < 0:
             raise ConfigError(f"floor_margin_m must be >= 0, got {self.floor_margin_m}")
         if self.cup_diameter_mm <= 0:
@@ -284,13 +295,24 @@ class PointRules:
         None) nothing is on the floor. A point without depth is left to the network."""
         if self.floor_z is None or extrinsics is None or not len(points):
             return np.zeros(len(points), bool)
-        u, v = points[:, 0].astype(np.float64), points[:, 1].astype(np.float64)
-        z = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
-        xyz = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=1)
-        m = np.asarray(extrinsics, np.float64)
-        height = xyz @ m[2, :3] + m[2, 3]
+        height = _in_bin_frame(depth_m, camera, extrinsics, points)[:, 2]
         with np.errstate(invalid="ignore"):
             return height < self.floor_z + self.floor_margin_m
+
+    def near_walls(
+        self, depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray | None, points: np.ndarray
+    ) -> np.ndarray:
+        """(N,) True where the point lies nearer the bin's inner walls (``bin_walls_m``) than the
+        cup's radius, or outside them. Without the walls or ``extrinsics``, none is; a point
+        without depth is left to the network."""
+        if self.bin_walls_m is None or extrinsics is None or not len(points):
+            return np.zeros(len(points), bool)
+        xyz = _in_bin_frame(depth_m, camera, extrinsics, points)
+        x0, y0, x1, y1 = self.bin_walls_m
+        r = self.cup_diameter_mm / 2000
+        x, y = xyz[:, 0], xyz[:, 1]
+        with np.errstate(invalid="ignore"):
+            return (x < x0 + r) | (x > x1 - r) | (y < y0 + r) | (y > y1 - r)
 
     def blocked(
         self,
@@ -303,6 +325,7 @@ class PointRules:
         """(N,) True where any rule rules the point out; the clearance and curvature rules only
         where the cheaper ones have not."""
         out = self.steep(depth_m, camera, points, slope) | self.on_floor(depth_m, camera, extrinsics, points)
+        out |= self.near_walls(depth_m, camera, extrinsics, points)
         if self.max_obstacle_mm is not None and not out.all():
             out[~out] = self.obstructed(depth_m, camera, extrinsics, points[~out])
         if (self.max_planarity_mm is not None or self.max_ring_gap_mm is not None) and not out.all():
@@ -483,3 +506,12 @@ def row_nanpercentile(values: np.ndarray, q: float) -> np.ndarray:
 
 
 __all__ = ["Pinhole", "PointRules", "row_nanpercentile"]
+
+
+def _in_bin_frame(depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 3) the points (u, v) with their depth, in the bin frame (NaN where there is no depth)."""
+    u, v = points[:, 0].astype(np.float64), points[:, 1].astype(np.float64)
+    z = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
+    xyz = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=1)
+    m = np.asarray(extrinsics, np.float64)
+    return xyz @ m[:3, :3].T + m[:3, 3]
