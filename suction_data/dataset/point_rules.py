@@ -128,7 +128,9 @@ class PointRules:
         if self.bin_walls_m is not None:
             x0, y0, x1, y1 = self.bin_walls_m
             if not (x0 < x1 and y0 < y1):
-                raise ConfigError(f"bin_walls_m must be (x_min, y_min, x_max, y_max) with min < max, got {self.bin_walls_m}")
+                raise ConfigError(
+                    f"bin_walls_m must be (x_min, y_min, x_max, y_max) with min < max, got {self.bin_walls_m}"
+                )
         if self.floor_margin_m < 0:
             raise ConfigError(f"floor_margin_m must be >= 0, got {self.floor_margin_m}")
         if self.cup_diameter_mm <= 0:
@@ -505,13 +507,15 @@ def row_nanpercentile(values: np.ndarray, q: float) -> np.ndarray:
     return a + (b - a) * (pos - lo)
 
 
-__all__ = ["Pinhole", "PointRules", "row_nanpercentile"]
-
-
-def _in_bin_frame(depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray, points: np.ndarray) -> np.ndarray:
+def _in_bin_frame(
+    depth_m: np.ndarray, camera: Pinhole, extrinsics: np.ndarray, points: np.ndarray
+) -> np.ndarray:
     """(N, 3) the points (u, v) with their depth, in the bin frame (NaN where there is no depth)."""
     u, v = points[:, 0].astype(np.float64), points[:, 1].astype(np.float64)
     z = depth_m[points[:, 1], points[:, 0]].astype(np.float64)
     xyz = np.stack([(u - camera.cx) * z / camera.fx, (v - camera.cy) * z / camera.fy, z], axis=1)
     m = np.asarray(extrinsics, np.float64)
     return xyz @ m[:3, :3].T + m[:3, 3]
+
+
+__all__ = ["Pinhole", "PointRules", "row_nanpercentile"]
