@@ -6,7 +6,8 @@ applying the rules afterwards (what it did before dataset format 1.3), in the sa
 
 FRE_DATASET is a built dataset with FRE frames and camera calibrations (a `suction learn`
 round's ``fre-data``, or any ``suction build-dataset`` output); SGPA_RUN the SGPA training run
-that labels them. Prints a Markdown table of medians over the repeats, the share of points the
+that labels them. For a fully convolutional SGPA-Net (``sgpa-dense``) a third row scores the
+allowed points as patches, against the windows its scorer uses (``dense_scoring``). Prints a Markdown table of medians over the repeats, the share of points the
 rules rule out, and the largest label difference between the two ways (0 unless the network's
 float rounding depends on the batch).
 """
@@ -84,17 +85,32 @@ def main() -> None:
             labels.append(region_labels(scores, allowed, 0.5, "best-point")[0])
         return labels
 
-    times: dict[str, list[float]] = {"all points, rules after (before 1.3)": [], "allowed points only": []}
+    class Patches:
+        """The same network given patches only (no ``at_points``)."""
+
+        id = scorer.id
+
+        def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+            return scorer(rgb, depth_m)
+
+    def as_patches() -> list[np.ndarray]:
+        return [score_regions(c, d, r, Patches(), rule_out=ro, **kw)[0] for c, d, r, ro in todo]
+
+    ways: list[tuple[str, Callable[[], list[np.ndarray]]]] = [
+        ("all points, rules after (before 1.3)", everything),
+        ("allowed points only", allowed_only),
+    ]
+    if scorer.stride is not None:
+        ways[1] = ("allowed points only, in windows", allowed_only)
+        ways.append(("allowed points only, as patches", as_patches))
+    times: dict[str, list[float]] = {name: [] for name, _ in ways}
     results = {}
     for _ in range(args.repeats):
-        for name, fn in (
-            ("all points, rules after (before 1.3)", everything),
-            ("allowed points only", allowed_only),
-        ):
+        for name, fn in ways:
             t0 = time.perf_counter()
             results[name] = fn()
             times[name].append(time.perf_counter() - t0)
-    diff = max(float(np.abs(a - b).max()) for a, b in zip(*results.values(), strict=True))
+    diff = max(float(np.abs(a - b).max()) for labels in zip(*results.values(), strict=True) for a in labels for b in labels)
     base = statistics.median(times["all points, rules after (before 1.3)"])
     print(f"{len(todo)} frames, {args.repeats} repeats, torch threads {torch.get_num_threads()}, "
           f"precision {'bf16' if scorer.rt.bf16 else 'fp32'}; points ruled out: {np.mean(ruled):.1%} "

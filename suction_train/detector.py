@@ -19,8 +19,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from suction_data.dataset.fre import cut_frame, patches_at
-from suction_data.dataset.normalize import DEPTH_INPUTS, patch_input, region_input, rgb_input
+from suction_data.dataset.fre import cut_frame
+from suction_data.dataset.normalize import region_input
 from suction_data.dataset.point_rules import Pinhole
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Frame, PickAction, Pose
@@ -35,10 +35,11 @@ from suction_data.geometry import (
 )
 from suction_data.surface import pick_point, surface_normal, without_depth
 from suction_train.checkpoint import load_run
+from suction_train.dense_scoring import score_at
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
-from suction_train.models import DENSE_PATCH, TwoStreamNet
+from suction_train.models import TwoStreamNet
 from suction_train.selection import (
     CENTRING,
     covered_edge,
@@ -185,24 +186,8 @@ class TwoStepDetector:
         m = self.patch_size // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
-        points = points + m
-        out = np.empty(len(points), np.float32)
-        by_patch = np.ones(len(points), bool)
-        if self.stride is not None:
-            for index, (v0, u0), shape in dense_windows(points, self.stride):
-                half = DENSE_PATCH // 2
-                rows = slice(v0 - half, v0 - half + self.stride * (shape[0] - 1) + DENSE_PATCH)
-                cols = slice(u0 - half, u0 - half + self.stride * (shape[1] - 1) + DENSE_PATCH)
-                x_rgb = rgb_input(padded_rgb[None, rows, cols])
-                x_depth = DEPTH_INPUTS[self.depth_input](padded_depth[None, rows, cols])
-                prob = self.sgpa.map(x_rgb, x_depth)[0]
-                at = points[index]
-                out[index] = prob[(at[:, 1] - v0) // self.stride, (at[:, 0] - u0) // self.stride]
-                by_patch[index] = False
-        if by_patch.any():
-            p_rgb, p_depth = patches_at(padded_rgb, padded_depth, points[by_patch], self.patch_size)
-            out[by_patch] = self.sgpa(*patch_input(p_rgb, p_depth, self.depth_input))
-        return out
+        return score_at(self.sgpa, padded_rgb, padded_depth, points + m, patch=self.patch_size,
+                        stride=self.stride, depth_input=self.depth_input)  # fmt: skip
 
     def score_allowed(
         self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray
@@ -588,28 +573,6 @@ def full_coverage_points(roi: PixelBox, grid: int = GRID_SIZE) -> tuple[np.ndarr
     vs = np.floor(np.arange(roi.v0 + step / 2, roi.v1, step)).astype(int)
     vv, uu = np.meshgrid(vs, us, indexing="ij")
     return np.stack([uu.ravel(), vv.ravel()], axis=1), (len(vs), len(us))
-
-
-#: A lattice's window is scored in one pass only where that costs at most this share of its
-#: points' patches (in pixels seen): sparse points are cheaper as patches.
-DENSE_BREAK_EVEN = 0.5
-
-
-def dense_windows(points: np.ndarray, stride: int) -> list[tuple[np.ndarray, tuple[int, int], tuple[int, int]]]:
-    """The windows a fully convolutional network scores ``points`` (N, 2) of (u, v) in: for each
-    lattice of ``stride`` (points alike modulo it) where one pass is cheaper than the patches,
-    (the points' indices, the (v, u) of its first point, its (rows, cols) of points)."""
-    out = []
-    phase = (points[:, 1] % stride) * stride + points[:, 0] % stride
-    for key in np.unique(phase):
-        index = np.flatnonzero(phase == key)
-        at = points[index]
-        u0, v0 = int(at[:, 0].min()), int(at[:, 1].min())
-        shape = (int(at[:, 1].max() - v0) // stride + 1, int(at[:, 0].max() - u0) // stride + 1)
-        window = (stride * (shape[0] - 1) + DENSE_PATCH) * (stride * (shape[1] - 1) + DENSE_PATCH)
-        if window <= DENSE_BREAK_EVEN * len(index) * DENSE_PATCH**2:
-            out.append((index, (v0, u0), shape))
-    return out
 
 
 class RulesOnlyDetector(TwoStepDetector):

@@ -1,4 +1,4 @@
-"""A trained SGPA-Net as a ``PatchScorer``: what the dataset build uses to label FRE regions."""
+"""A trained SGPA-Net as a ``PointScorer``: what the dataset build uses to label FRE regions."""
 
 from __future__ import annotations
 
@@ -6,8 +6,10 @@ import os
 
 import numpy as np
 
+from suction_data.dataset.fre import patches_at
 from suction_data.dataset.normalize import patch_input
 from suction_train.checkpoint import load_run
+from suction_train.dense_scoring import score_at
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
 from suction_train.train import runtime
@@ -32,6 +34,7 @@ class SGPAScorer:
         # sees at a time (InferenceNet's default: 128 on the CPU).
         self.net = InferenceNet(model, self.rt, max_batch=max_batch)
         self.depth_input = model.spec.depth_input
+        self.stride = model.spec.stride
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 
@@ -41,3 +44,11 @@ class SGPAScorer:
             batch = slice(s, s + self.batch_size)
             out[batch] = self.net(*patch_input(rgb[batch], depth_m[batch], self.depth_input))
         return out
+
+    def at_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, patch: int) -> np.ndarray:
+        """P(good) at points (N, 2) of (u, v) of a crop that holds each point's patch whole: a
+        fully convolutional network scores the windows of their lattices (``dense_scoring``),
+        any other the points' patches, in batches."""
+        if self.stride is None:
+            return self(*patches_at(rgb, depth_m, points, patch))
+        return score_at(self.net, rgb, depth_m, points, patch=patch, stride=self.stride, depth_input=self.depth_input)

@@ -17,7 +17,7 @@ from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.synthetic import BIN_BOX, synthetic_scene, write_synthetic_episode
 from suction_train.checkpoint import load_run
 from suction_train.config import preset
-from suction_train.detector import dense_windows
+from suction_train.dense_scoring import dense_windows
 from suction_train.errors import TrainError
 from suction_train.models import DENSE_STRIDE, DenseSGPANet, create_model
 from suction_train.train import train
@@ -138,6 +138,27 @@ def test_it_trains_from_a_dataset_and_loads_back(tmp_path: Path) -> None:
     rgb, depth = _scene_with_holes()
     p = det.score_points(rgb, depth, grid_points(region_candidates(PixelBox(*BIN_BOX))[3], 25))
     assert p.shape == (625,) and ((p >= 0) & (p <= 1)).all()
+    # The FRE labeller's scorer gives the crop's points in windows what their patches give, and
+    # labels regions through them: the same labels as from the patches.
+    from suction_data.dataset.fre import PointScorer, cut_frame, score_regions
+    from suction_train.scorer import SGPAScorer
+
+    scorer = SGPAScorer(tmp_path / "run", precision="fp32")
+    assert isinstance(scorer, PointScorer)
+    roi = PixelBox(*BIN_BOX)
+    crop = cut_frame(rgb, depth, roi, 32)
+    regions = region_candidates(roi)
+    labelled = score_regions(crop, crop.depth, regions, scorer, grid=25, patch=32, good_threshold=0.5)
+
+    class Patches:  # the same network, given patches only
+        id = scorer.id
+
+        def __call__(self, r: np.ndarray, d: np.ndarray) -> np.ndarray:
+            return scorer(r, d)
+
+    by_patch = score_regions(crop, crop.depth, regions, Patches(), grid=25, patch=32, good_threshold=0.5)
+    for a, b in zip(labelled, by_patch, strict=True):
+        assert np.allclose(a, b, atol=1e-4, equal_nan=True)
 
 
 def test_an_evaluation_records_the_grid() -> None:

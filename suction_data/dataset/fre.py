@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -42,6 +42,16 @@ class PatchScorer(Protocol):
     id: str
 
     def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class PointScorer(PatchScorer, Protocol):
+    """A scorer that is given the crop and its points instead of their patches (a fully
+    convolutional SGPA-Net scores a window once for many points): ``(N,)`` probabilities at
+    ``points`` (N, 2) of (u, v) of an (H, W, 3) RGB and (H, W) metres crop in which each point's
+    ``patch`` lies whole."""
+
+    def at_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, patch: int) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -115,7 +125,9 @@ def score_regions(
     # Every label counts a ruled-out point as 0 whatever its score, so it is not scored: in a
     # cluttered bin that is about three points in four, and scoring is the cost of labelling.
     scores = np.full(len(points), np.nan, np.float32)
-    if allowed.any():
+    if allowed.any() and isinstance(scorer, PointScorer):
+        scores[allowed] = np.asarray(scorer.at_points(crop.rgb, depth_m, points[allowed], patch), dtype=np.float32)
+    elif allowed.any():
         rgb_p, depth_p = patches_at(crop.rgb, depth_m, points[allowed], patch)
         scores[allowed] = np.asarray(scorer(rgb_p, depth_p), dtype=np.float32)
     shape = (len(regions), grid, grid)
