@@ -4,7 +4,7 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
 
     .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
         [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
-        [--rows compact-g17 dense-g25 dense-g17]
+        [--rows compact-g17 dense-g25 dense-g17] [--precision auto|fp32|bf16]
 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
 (its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``). Steps, each kept in ``--out`` and
@@ -19,6 +19,10 @@ skipped when rerun:
    network at its stride, 25 x 25) and ``dense-g17``; with the best guess (a pick at the most
    probable point when none is good) and, for ``--best-guess false``, without it (the detector
    declines, and the bin is rearranged).
+
+``--precision``: the detector's (``runtime.precision``; ``auto`` is bf16 on a CPU with bf16
+matrix instructions). An evaluation folder does not record it: give each precision its own
+``--out``.
 
 Writes ``OUT/picks.json`` and prints Markdown: success pooled over the seeds (Wilson 95 %
 interval over picks: the seeds' scenes are independent, picks within a scene are not, so the
@@ -63,6 +67,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--picks", type=int, default=50)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"])
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
     ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
@@ -90,7 +95,8 @@ def main() -> None:
                         seeds = [x for s in args.seeds for x in ("--seeds", str(s))]
                         suction("evaluate", "--model", str(probes / sgpa), "--model", str(out / "fre"),
                                 "--policy", "two-step", "--objects", objects, "--picks", str(args.picks), *seeds,
-                                "--camera", camera, "--config", str(config), "--out", str(folder))  # fmt: skip
+                                "--camera", camera, "--config", str(config), "--out", str(folder),
+                                "--set", f"runtime.precision={args.precision}")  # fmt: skip
                     rows.append(summarise(folder, name, camera, objects))
     doc = {"cpu": cpu_model(), "args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}
     (out / "picks.json").write_text(json.dumps(doc, indent=1) + "\n")
