@@ -181,7 +181,7 @@ class TwoStepDetector:
     def score_points(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> np.ndarray:
         """SGPA-Net's P(good) (N,) at points (N, 2) of (u, v): each point's patch (``patch_size``,
         32 px by default), one call; for a fully convolutional SGPA-Net, the points that lie on one
-        lattice of its stride from one pass over the window that holds them (``dense_windows``),
+        lattice of its stride from one pass over the window that holds them (``dense_scoring``),
         which gives each point what its patch would."""
         m = self.patch_size // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))

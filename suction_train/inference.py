@@ -65,12 +65,7 @@ class InferenceNet:
 
     def _batch(self, x_rgb: np.ndarray, x_depth: np.ndarray) -> np.ndarray:
         with torch.inference_mode():
-            r = torch.from_numpy(np.ascontiguousarray(x_rgb)).to(
-                self.rt.device, dtype=self.dtype, memory_format=self.fmt
-            )
-            d = torch.from_numpy(np.ascontiguousarray(x_depth)).to(
-                self.rt.device, dtype=self.dtype, memory_format=self.fmt
-            )
+            r, d = self._tensor(x_rgb), self._tensor(x_depth)
             n = len(r)
             if self._compiled:
                 # A compiled network is specialised to each batch size it sees, and the detector's
@@ -97,12 +92,14 @@ class InferenceNet:
         """A fully convolutional network's P(good) over windows (``DenseSGPANet.score_map``):
         (N, h, w). Eager, whatever ``compile`` says: every window has its own size."""
         with torch.inference_mode():
-            r = torch.from_numpy(np.ascontiguousarray(x_rgb)).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
-            d = torch.from_numpy(np.ascontiguousarray(x_depth)).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
-            out = self.model.probability_map(r, d).float()  # type: ignore[operator]
+            out = self.model.probability_map(self._tensor(x_rgb), self._tensor(x_depth)).float()  # type: ignore[operator]
         if self.rt.device.type == "cuda":
             torch.cuda.synchronize()
         return out.cpu().numpy()
+
+    def _tensor(self, x: np.ndarray) -> torch.Tensor:
+        """A network input on the runtime's device, dtype and memory layout."""
+        return torch.from_numpy(np.ascontiguousarray(x)).to(self.rt.device, dtype=self.dtype, memory_format=self.fmt)
 
 
 def compiled_batch(n: int, max_batch: int) -> int:
