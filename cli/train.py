@@ -51,7 +51,7 @@ InitOpt = Annotated[
 ]
 AugmentOpt = Annotated[
     str | None,
-    typer.Option(help="none; dihedral (each sample in one of its 8 flips and quarter turns, per epoch); colour (a random hue turn, saturation and brightness); or dihedral+colour."),
+    typer.Option(help="none; dihedral (each sample in one of its 8 flips and quarter turns, per epoch); colour (a random hue turn, saturation and brightness); depth-noise (a depth camera's noise and holes); or parts joined by + in that order (dihedral+colour, colour+depth-noise)."),
 ]
 PretrainedOpt = Annotated[
     str | None,

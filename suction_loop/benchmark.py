@@ -72,8 +72,10 @@ def _paper(_: DetectorConfig) -> DetectorConfig:
     return from_table(DetectorConfig, PAPER_DETECTOR, "the paper's detector")
 
 
-def _learned(_: DetectorConfig) -> DetectorConfig:
-    return learned_detector()
+def _learned(config: DetectorConfig) -> DetectorConfig:
+    # The grid (25 for the dense network's stride) and the kernel are how the run reads its
+    # SGPA-Net's map, not rules about the scene.
+    return replace(learned_detector(), grid=config.grid, kernel=config.kernel)
 
 
 def _own(config: DetectorConfig) -> DetectorConfig:
@@ -83,7 +85,7 @@ def _own(config: DetectorConfig) -> DetectorConfig:
 ROWS: dict[str, Row] = {r.name: r for r in (
     Row("paper", "first-region", _paper, what="FRE-Net's first region, kernel E as printed, no geometric rule"),
     Row("learned", "two-step", _learned,
-        what="both networks, region fallback, kernel E; only the bin's floor and walls ruled out (suite v2: the floor)"),
+        what="both networks, region fallback, the run's grid and kernel; only the bin's floor and walls ruled out"),
     Row("default", "two-step", _own, what="the run's own detector: networks and geometric rules"),
     Row("rules-only", "full-coverage", _own, rules_only=True, what="the run's rules, SGPA-Net replaced by a constant"),
     Row("full-coverage", "full-coverage", _own, what="SGPA-Net over the whole bin, with the rules"),

@@ -155,7 +155,8 @@ class SGPASettings:
     #: Which epoch to keep: "last", or "best" on the round's validation split (a few dozen picks).
     keep: str = "last"
     #: Training augmentation (``TrainConfig.augment``): "colour" turns each patch's hue at random
-    #: (in simulation one colour is one object, which SGPA-Net must not learn).
+    #: (in simulation one colour is one object, which SGPA-Net must not learn); "+depth-noise"
+    #: adds a depth camera's noise and holes.
     augment: str = "colour"
     #: How often each pick row and each probe row is shown per epoch (``TrainConfig.pick_weight``).
     pick_weight: float = 1.0

@@ -186,6 +186,11 @@ def policy_identity(policy: Policy, name: str) -> str:
         if name == "full-coverage" and selection in CENTRING:
             recorded = "surface-centre"
         parts.append(f"selection={recorded}")
+    kernel_name = getattr(inner, "kernel_name", "symmetric")
+    if kernel_name not in ("symmetric", "printed"):
+        # The two kernels there were before the kernel was recorded stay unnamed, so their folders
+        # keep matching (the paper's printed E comes with its own no-fallback policy).
+        parts.append(f"kernel={kernel_name}")
     grid = getattr(inner, "grid", GRID_SIZE)
     if grid != GRID_SIZE:
         parts.append(f"grid={grid}")

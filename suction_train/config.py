@@ -11,8 +11,10 @@ if TYPE_CHECKING:
     from suction_train.models import Task
 
 Precision = Literal["auto", "fp32", "bf16"]
-#: ``TrainConfig.augment``'s values.
-AUGMENTS = ("none", "dihedral", "colour", "dihedral+colour")
+#: ``TrainConfig.augment``'s parts, joined by "+" in this order ("dihedral+colour+depth-noise").
+AUGMENT_PARTS = ("dihedral", "colour", "depth-noise")
+#: ``TrainConfig.augment``'s values: "none", or any of the parts in their order.
+AUGMENTS = ("none", *("+".join(p for i, p in enumerate(AUGMENT_PARTS) if mask >> i & 1) for mask in range(1, 8)))
 
 
 @dataclass(frozen=True)
@@ -49,9 +51,11 @@ class TrainConfig:
     #: turns, drawn per sample and epoch (a region's pickability does not change when the overhead
     #: view is turned or mirrored); "colour" turns each sample's hue by a random angle and scales
     #: its saturation and brightness (``data.colour_jitter``: a face's colour does not decide whether
-    #: it holds); "dihedral+colour" both; "none", the paper's. SGPA's dataset already holds 16
+    #: it holds); "depth-noise" adds a depth camera's noise and holes to each patch
+    #: (``data.depth_noise``: a network trained on perfect simulated depth meets a real camera's);
+    #: parts join with "+" ("dihedral+colour"); "none", the paper's. SGPA's dataset already holds 16
     #: rotations.
-    augment: Literal["none", "dihedral", "colour", "dihedral+colour"] = "none"
+    augment: str = "none"
     #: FRE-Net's loss against its soft labels: "bce", cross-entropy on the logit (its gradient
     #: never vanishes), or "mse", the paper's squared error of the sigmoid output.
     fre_loss: Literal["bce", "mse"] = "bce"

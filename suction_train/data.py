@@ -234,6 +234,8 @@ class ShardStream(IterableDataset):
                 rgb, depth = dihedral(rgb, depth, rng)
             if "colour" in self.augment.split("+"):
                 rgb = colour_jitter(rgb, rng)
+            if "depth-noise" in self.augment.split("+"):
+                depth = depth_noise(depth, rng)
             full = len(target) // self.batch_size * self.batch_size
             cut = len(target) if last else full
             for s in range(0, cut, self.batch_size):
@@ -289,6 +291,61 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     chroma = np.einsum("nij,nhwj->nhwi", rot.astype(np.float32), x - grey)
     out = gain[:, None, None, None] * (grey + sat[:, None, None, None] * chroma)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+#: ``depth_noise``'s settings: the largest standard deviation of the noise (a D435's at 1 m,
+#: ``sim_collect.noise``: z^2 * 0.08 px / (f * 50 mm), 2.6 mm at the simulated camera's focal
+#: length), a depth jump that makes an edge, how far from it pixels may go missing and the largest
+#: share that does, and the share of isolated missing pixels.
+NOISE_SIGMA_M = 0.003
+NOISE_EDGE_JUMP_M = 0.008
+NOISE_EDGE_WIDTH_PX = 2
+NOISE_EDGE_DROPOUT = 0.6
+NOISE_SPECKLE = 0.002
+
+
+def depth_noise(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Each sample of ``depth`` (N, H, W, float32 metres, NaN missing) as an active stereo camera
+    might have seen it: Gaussian noise of a standard deviation drawn from [0, ``NOISE_SIGMA_M``],
+    pixels within ``NOISE_EDGE_WIDTH_PX`` of a jump of more than ``NOISE_EDGE_JUMP_M`` missing with a
+    probability drawn from [0, ``NOISE_EDGE_DROPOUT``], both per sample, and isolated missing
+    pixels.
+
+    Why: a network trained on perfect depth learns the millimetre-true surfaces of a renderer.
+    The fully convolutional SGPA-Net reads depth as slopes between neighbouring pixels, which
+    per-pixel noise reaches undamped: trained on perfect depth it held 0-2 % of picks on the
+    noisy camera (docs/experiments/dense-sgpa.md). Each sample's own strength, from none up,
+    keeps the clean case in training too."""
+    n = len(depth)
+    sigma = rng.uniform(0.0, NOISE_SIGMA_M, n).astype(np.float32)
+    out = depth + sigma[:, None, None] * rng.standard_normal(depth.shape, dtype=np.float32)
+    with np.errstate(invalid="ignore"):  # a missing neighbour is no edge
+        jump_u = np.abs(np.diff(depth, axis=2)) > NOISE_EDGE_JUMP_M
+        jump_v = np.abs(np.diff(depth, axis=1)) > NOISE_EDGE_JUMP_M
+    edge = np.zeros(depth.shape, bool)
+    edge[:, :, 1:] |= jump_u
+    edge[:, :, :-1] |= jump_u
+    edge[:, 1:] |= jump_v
+    edge[:, :-1] |= jump_v
+    edge = _dilate(edge, NOISE_EDGE_WIDTH_PX)
+    p_edge = rng.uniform(0.0, NOISE_EDGE_DROPOUT, n).astype(np.float32)
+    drop = edge & (rng.random(depth.shape, dtype=np.float32) < p_edge[:, None, None])
+    drop |= rng.random(depth.shape, dtype=np.float32) < NOISE_SPECKLE
+    out[drop] = np.nan
+    return out
+
+
+def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    """``mask`` (N, H, W) grown by ``r`` pixels in each direction of each sample (a square)."""
+    wide = mask.copy()
+    for s in range(1, r + 1):
+        wide[:, :, s:] |= mask[:, :, :-s]
+        wide[:, :, :-s] |= mask[:, :, s:]
+    out = wide.copy()
+    for s in range(1, r + 1):
+        out[:, s:] |= wide[:, :-s]
+        out[:, :-s] |= wide[:, s:]
+    return out
 
 
 def dihedral(rgb: np.ndarray, depth: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -39,7 +39,7 @@ from suction_train.dense_scoring import score_at
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
-from suction_train.models import TwoStreamNet
+from suction_train.models import TwoStreamNet, dense_window
 from suction_train.selection import (
     CENTRING,
     covered_edge,
@@ -127,6 +127,7 @@ class TwoStepDetector:
         self.best_guess = config.best_guess
         self.good_threshold = config.good_threshold
         self.kernel = kernel(config.kernel)
+        self.kernel_name = config.kernel
         rt = runtime_for(runtime.precision, runtime.device)
         self.fre = (
             InferenceNet(fre, rt, compile=runtime.compile, max_batch=runtime.max_batch) if fre is not None else None
@@ -138,6 +139,7 @@ class TwoStepDetector:
         self.depth_input = sgpa.spec.depth_input
         #: A fully convolutional SGPA-Net's step between points (None: a patch network).
         self.stride = sgpa.spec.stride
+        self.window = dense_window(sgpa.spec)
         self.grid = config.grid
         self.model_id = model_id
         self.last: Detection | None = None
@@ -187,7 +189,7 @@ class TwoStepDetector:
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
         return score_at(self.sgpa, padded_rgb, padded_depth, points + m, patch=self.patch_size,
-                        stride=self.stride, depth_input=self.depth_input)  # fmt: skip
+                        stride=self.stride, depth_input=self.depth_input, window=self.window)  # fmt: skip
 
     def score_allowed(
         self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray

@@ -75,6 +75,9 @@ class ModelSpec:
     #: A fully convolutional SGPA-Net (``DenseSGPANet``) scores every point of a window in one pass,
     #: one point per ``stride`` pixels; None: a patch network, one point per patch.
     stride: int | None = None
+    #: A fully convolutional SGPA-Net's window: the side of the patch one output sees (its
+    #: field and one row and column for the slopes); None: ``DENSE_PATCH``.
+    window: int | None = None
 
     @property
     def input_size(self) -> int:
@@ -147,21 +150,33 @@ class TwoStreamNet(nn.Module):
 
 
 #: The fully convolutional SGPA-Net: the compact trunk's widths without its last pooling, every
-#: convolution unpadded, so that its output at a point depends on that point's window alone. It
-#: sees ``DENSE_FIELD`` px around a point (the patch's rows and columns c - 15 to c + 14 about its
-#: centre index c) and steps ``DENSE_STRIDE`` px between outputs.
-DENSE_TRUNK: list[int | str] = [32, "M", 64, "M", 128, 128]
+#: convolution unpadded, so that its output at a point depends on that point's window alone. With
+#: the default window it sees 30 px around a point (the patch's rows and columns c - 15 to c + 14
+#: about its centre index c) and steps ``DENSE_STRIDE`` px between outputs.
+DENSE_TRUNK: list[int | str | tuple[str, int]] = [32, "M", 64, "M", 128, 128]
 DENSE_STRIDE = 4
-DENSE_FIELD = 30
-#: The smallest patch it can be trained on: the slope at its window's last row looks one row on.
+#: The default window, the smallest patch it trains on: the slope at its window's last row looks
+#: one row on.
 DENSE_PATCH = 32
 
 
-def _unpadded_layers(cfg: list[int | str], in_channels: int) -> nn.Sequential:
+#: How much a wider window adds per dilated convolution.
+DENSE_CONTEXT_STEP = 16
+
+
+def dense_window(spec: ModelSpec) -> int:
+    """The side of the patch one output of a fully convolutional SGPA-Net sees."""
+    return spec.window if spec.window is not None else DENSE_PATCH
+
+
+def _unpadded_layers(cfg: list[int | str | tuple[str, int]], in_channels: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     for c in cfg:
         if c == "M":
             layers.append(nn.MaxPool2d(2, 2))
+        elif isinstance(c, tuple):  # ("D", channels): dilated by 2
+            layers += [nn.Conv2d(in_channels, c[1], 3, dilation=2), nn.BatchNorm2d(c[1]), nn.ReLU(inplace=True)]
+            in_channels = c[1]
         else:
             layers += [nn.Conv2d(in_channels, int(c), 3), nn.BatchNorm2d(int(c)), nn.ReLU(inplace=True)]
             in_channels = int(c)
@@ -179,9 +194,13 @@ class DenseSGPANet(TwoStreamNet):
     def __init__(self, spec: ModelSpec) -> None:
         nn.Module.__init__(self)
         self.spec = spec
+        self.window = dense_window(spec)
         width = _width(DENSE_TRUNK)
-        self.rgb = _unpadded_layers(DENSE_TRUNK, 3)
-        self.depth = _unpadded_layers(DENSE_TRUNK, 3)
+        # A wider window adds 3 x 3 convolutions dilated by 2 at the trunk's stride of 4 (16 px of
+        # field each): still unpadded, still one output per 4 px.
+        context = [("D", width)] * ((self.window - DENSE_PATCH) // DENSE_CONTEXT_STEP)
+        self.rgb = _unpadded_layers([*DENSE_TRUNK, *context], 3)
+        self.depth = _unpadded_layers([*DENSE_TRUNK, *context], 3)
         # The fusing convolution covers the trunks' last 2 x 2 cells, and the head is the
         # patch network's fully connected layers as 1 x 1 convolutions.
         self.fuse = nn.Sequential(nn.Conv2d(2 * width, spec.fuse_channels, kernel_size=2), nn.ReLU(inplace=True))
@@ -200,14 +219,15 @@ class DenseSGPANet(TwoStreamNet):
 
     def score_map(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Logits (N, 2, h, w) of a window's points. Point (i, j) is the patch centred at row
-        ``15 + 4 i + 1`` and column ``15 + 4 j + 1`` of the window; a window of side
-        ``4 (n - 1) + 32`` has n points a side."""
+        ``W / 2 + 4 i`` and column ``W / 2 + 4 j`` of the window, W the network's window
+        (``dense_window``, 32 for ``sgpa-dense``); a window of side ``4 (n - 1) + W`` has n points a
+        side."""
         return self.head(self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1)))
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Logits (N, 2) of patches (N, C, S, S), S >= 32: the window about each centre."""
-        c = rgb.shape[-1] // 2
-        window = slice(c - 16, c + 16)
+        c, half = rgb.shape[-1] // 2, self.window // 2
+        window = slice(c - half, c + half)
         out = self.score_map(rgb[..., window, window], depth[..., window, window])
         return out[..., 0, 0]
 
@@ -234,6 +254,13 @@ for _task in ("sgpa", "fre"):
 register_model(
     "sgpa-dense", lambda: ModelSpec("sgpa-dense", "sgpa", "dense", depth_input="gradient", stride=DENSE_STRIDE)
 )
+# Its 64 px window (about 10 cm at 1 m) sees the ends of a box's face from its middle: where the
+# weight's moment will break the seal, which a 32 px window cannot tell from the face's middle.
+register_model(
+    "sgpa-dense-wide",
+    lambda: ModelSpec("sgpa-dense-wide", "sgpa", "dense", size=64, depth_input="gradient", stride=DENSE_STRIDE,
+                      window=64),
+)
 
 
 def list_models() -> list[str]:
@@ -256,10 +283,11 @@ def create_model(name: str, *, input_size: int | None = None) -> TwoStreamNet:
             raise TrainError(f"model {name}: input size {input_size!r} is not a side in pixels (8-1024)")
         spec = replace(spec, size=input_size)
     if spec.stride is not None:
-        if spec.input_size < DENSE_PATCH:
+        if spec.input_size < dense_window(spec):
             raise TrainError(
-                f"model {name} sees {DENSE_FIELD} px around a point and needs patches of at least "
-                f"{DENSE_PATCH} px; this dataset's are {spec.input_size}"
+                f"model {name} sees {dense_window(spec) - 2} px around a point and needs patches of at least "
+                f"{dense_window(spec)} px; this dataset's are {spec.input_size} (build it with --set "
+                f"patch_size={dense_window(spec)})"
             )
         return DenseSGPANet(spec)
     return TwoStreamNet(spec)

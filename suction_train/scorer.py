@@ -12,6 +12,7 @@ from suction_train.checkpoint import load_run
 from suction_train.dense_scoring import score_at
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
+from suction_train.models import dense_window
 from suction_train.train import runtime
 
 
@@ -35,6 +36,7 @@ class SGPAScorer:
         self.net = InferenceNet(model, self.rt, max_batch=max_batch)
         self.depth_input = model.spec.depth_input
         self.stride = model.spec.stride
+        self.window = dense_window(model.spec)
         self.id = f"{self.config['model']['name']}:{self.config['model_id']}"
         self.batch_size = batch_size
 
@@ -51,4 +53,5 @@ class SGPAScorer:
         any other the points' patches, in batches."""
         if self.stride is None:
             return self(*patches_at(rgb, depth_m, points, patch))
-        return score_at(self.net, rgb, depth_m, points, patch=patch, stride=self.stride, depth_input=self.depth_input)
+        return score_at(self.net, rgb, depth_m, points, patch=patch, stride=self.stride, depth_input=self.depth_input,
+                        window=self.window)  # fmt: skip

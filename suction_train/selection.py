@@ -20,36 +20,60 @@ from suction_train.errors import TrainError
 KERNEL_SYMMETRIC = KERNEL_E
 KERNEL_PRINTED = KERNEL_SYMMETRIC.copy()
 KERNEL_PRINTED[4] = [0.1, 0.5, 0.8, 0.3, 0.1]
-KERNELS = {"symmetric": KERNEL_SYMMETRIC, "printed": KERNEL_PRINTED}
+#: "point": no neighbourhood at all, so the most probable good point wins (the ties' rule).
+KERNEL_POINT = np.ones((1, 1), np.float32)
 
 
-def kernel(name: str) -> np.ndarray:
+class DistanceKernel:
+    """Not a kernel but the same preference at every scale: a good point scores its distance, in
+    grid steps, to the nearest point that is not good (outside the map counts as not good), so the
+    deepest point of a good area wins however large the area. E spans 5 x 5 points (16 px at the
+    paper's grid); the face of a box spans 100 px or more, and a point E finds central on it can
+    sit far from the object's centre of mass, where the weight's moment breaks the seal."""
+
+
+KERNEL_DISTANCE = DistanceKernel()
+Kernel = np.ndarray | DistanceKernel
+KERNELS: dict[str, Kernel] = {"symmetric": KERNEL_SYMMETRIC, "printed": KERNEL_PRINTED, "point": KERNEL_POINT,
+                              "distance": KERNEL_DISTANCE}  # fmt: skip
+
+
+def kernel(name: str) -> Kernel:
     try:
         return KERNELS[name]
     except KeyError:
         raise TrainError(f"unknown selection kernel {name!r}; known: {', '.join(KERNELS)}") from None
 
 
-def selection_map(good: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC) -> np.ndarray:
+def selection_map(good: np.ndarray, e: Kernel = KERNEL_SYMMETRIC) -> np.ndarray:
     """The good map (1 = good) convolved with E; points outside the map count as not good.
 
     Only good points may win, so the map is masked to them.
     """
+    if isinstance(e, DistanceKernel):
+        padded = np.pad((good > 0).astype(np.uint8), 1)
+        depth = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
+        return np.where(good > 0, depth, 0.0).astype(np.float32)
     flipped = cv2.flip(e, -1)  # filter2D correlates; flipping makes it a true convolution
     conv = cv2.filter2D(good.astype(np.float32), -1, flipped, borderType=cv2.BORDER_CONSTANT)
     return np.where(good > 0, conv, 0.0).astype(np.float32)
 
 
 def select_point(
-    good: np.ndarray, prob: np.ndarray, e: np.ndarray = KERNEL_SYMMETRIC
+    good: np.ndarray, prob: np.ndarray, e: Kernel = KERNEL_SYMMETRIC
 ) -> tuple[int, int] | None:
     """(row, col) of the chosen point, or None when no point is good. Ties in the convolved map go
-    to the higher SGPA probability, then to the first in row-major order."""
+    (for the distance kernel, first to the tied point nearest their mean) to the higher SGPA
+    probability, then to the first in row-major order."""
     if not good.any():
         return None
     scores = selection_map(good, e)
     best = scores.max()
     tied = np.argwhere(np.isclose(scores, best) & (good > 0))
+    if isinstance(e, DistanceKernel) and len(tied) > 1:
+        # The deepest points of a long face form a ridge along its middle: take the ridge's middle.
+        off = np.hypot(*(tied - tied.mean(axis=0)).T)
+        tied = tied[np.isclose(off, off.min())]
     row, col = max(tied, key=lambda rc: (prob[rc[0], rc[1]], -rc[0], -rc[1]))
     return int(row), int(col)
 

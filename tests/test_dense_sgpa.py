@@ -65,30 +65,32 @@ def test_slope_input_reads_neighbours_only() -> None:
     assert np.array_equal(patch[:, :-1, :-1], whole[:, 110:141, 220:251])
 
 
-def test_one_pass_over_a_window_gives_every_point_its_patch_score() -> None:
-    model = _trained_looking(create_model("sgpa-dense"))
-    assert isinstance(model, DenseSGPANet)
+@pytest.mark.parametrize(("name", "w"), [("sgpa-dense", 32), ("sgpa-dense-wide", 64)])
+def test_one_pass_over_a_window_gives_every_point_its_patch_score(name: str, w: int) -> None:
+    model = _trained_looking(create_model(name))
+    assert isinstance(model, DenseSGPANet) and model.window == w
     rgb, depth = _scene_with_holes()
     n = 6
-    side = DENSE_STRIDE * (n - 1) + 32
-    v0, u0 = 100, 210  # the window's corner
+    side = DENSE_STRIDE * (n - 1) + w
+    v0, u0 = 100 - w // 2 + 16, 210 - w // 2 + 16  # the window's corner: the same points for both
     with torch.inference_mode():
         window = model.score_map(
             torch.from_numpy(rgb_input(rgb[None, v0 : v0 + side, u0 : u0 + side])),
             torch.from_numpy(depth_gradient_input(depth[None, v0 : v0 + side, u0 : u0 + side])),
         )[0].numpy()
         assert window.shape == (2, n, n)
-        centres = np.array([(u0 + 16 + DENSE_STRIDE * j, v0 + 16 + DENSE_STRIDE * i) for i in range(n) for j in range(n)])
-        p_rgb, p_depth = patches_at(rgb, depth, centres, 32)
+        centres = np.array([(u0 + w // 2 + DENSE_STRIDE * j, v0 + w // 2 + DENSE_STRIDE * i)
+                            for i in range(n) for j in range(n)])  # fmt: skip
+        p_rgb, p_depth = patches_at(rgb, depth, centres, w)
         patches = model(torch.from_numpy(rgb_input(p_rgb)), torch.from_numpy(depth_gradient_input(p_depth)))
     logits = window.reshape(2, -1).T
     assert logits.std(axis=0).min() > 0.01  # the outputs differ from point to point, by far more than atol
     np.testing.assert_allclose(logits, patches.numpy(), rtol=1e-4, atol=1e-4)
 
 
-@pytest.mark.parametrize("grid", [25, 17])
-def test_dense_scoring_in_the_detector_equals_scoring_patches(grid: int) -> None:
-    sgpa = _trained_looking(create_model("sgpa-dense"))
+@pytest.mark.parametrize(("grid", "name"), [(25, "sgpa-dense"), (17, "sgpa-dense"), (25, "sgpa-dense-wide")])
+def test_dense_scoring_in_the_detector_equals_scoring_patches(grid: int, name: str) -> None:
+    sgpa = _trained_looking(create_model(name))
     det = make_detector(create_model("fre-tiny"), sgpa, grid=grid, precision="fp32")
     rgb, depth = _scene_with_holes()
     regions = region_candidates(PixelBox(*BIN_BOX))
@@ -120,10 +122,20 @@ def test_a_dense_detector_picks_where_its_patches_say(tmp_path: Path) -> None:
     assert found.sgpa_maps[index].shape == (25, 25)
 
 
-def test_the_dense_network_needs_32_px_patches() -> None:
+def test_the_dense_network_needs_patches_of_its_window() -> None:
     with pytest.raises(TrainError, match="at least 32 px"):
         create_model("sgpa-dense", input_size=24)
     assert create_model("sgpa-dense", input_size=48)(torch.zeros(2, 3, 48, 48), torch.zeros(2, 3, 48, 48)).shape == (2, 2)
+    with pytest.raises(TrainError, match="patch_size=64"):
+        create_model("sgpa-dense-wide", input_size=32)
+    from suction_train.dense_scoring import score_at
+    from suction_train.inference import InferenceNet
+    from suction_train.train import runtime
+
+    net = InferenceNet(create_model("sgpa-dense-wide").eval(), runtime("fp32"))
+    rgb, depth = _scene_with_holes()
+    with pytest.raises(TrainError, match="64 px patches, and these are 32 px"):
+        score_at(net, rgb, depth, np.array([[300, 200]]), patch=32, stride=4, depth_input="gradient", window=64)
 
 
 @pytest.mark.filterwarnings("ignore::suction_train.train.NoValidationWarning")
@@ -161,9 +173,12 @@ def test_it_trains_from_a_dataset_and_loads_back(tmp_path: Path) -> None:
         assert np.allclose(a, b, atol=1e-4, equal_nan=True)
 
 
-def test_an_evaluation_records_the_grid() -> None:
+def test_an_evaluation_records_the_grid_and_kernel() -> None:
     from suction_loop.evaluate import policy_identity
 
     sgpa = create_model("sgpa-dense")
     assert "grid=25" in policy_identity(make_detector(create_model("fre-tiny"), sgpa, grid=25), "two-step").split()
     assert "grid=" not in policy_identity(make_detector(create_model("fre-tiny"), sgpa), "two-step")
+    point = make_detector(create_model("fre-tiny"), sgpa, kernel="point")
+    assert "kernel=point" in policy_identity(point, "two-step").split()
+    assert "kernel=" not in policy_identity(make_detector(create_model("fre-tiny"), sgpa), "two-step")

@@ -40,6 +40,33 @@ def test_kernel_prefers_the_centre_of_a_good_area() -> None:
     assert select_point(np.zeros((17, 17), np.uint8), prob) is None
 
 
+def test_the_point_kernel_takes_the_most_probable_good_point() -> None:
+    good = np.zeros((17, 17), np.uint8)
+    good[3:8, 3:8] = 1
+    good[14, 14] = 1
+    prob = np.full((17, 17), 0.6, np.float32)
+    prob[14, 14] = 0.99
+    prob[0, 0] = 1.0  # not good (ruled out): never chosen
+    assert select_point(good, prob, kernel("point")) == (14, 14)
+    assert np.array_equal(selection_map(good, kernel("point")), good.astype(np.float32))
+
+
+def test_the_distance_kernel_takes_the_deepest_point_of_a_large_good_area() -> None:
+    """E saturates inside any good area of its own size, so on a large face the probability picks
+    among many "central" points; the distance to the nearest point that is not good does not."""
+    good = np.zeros((25, 25), np.uint8)
+    good[2:23, 2:15] = 1  # a large face: 21 x 13 points, its centre (12, 8)
+    prob = np.full((25, 25), 0.7, np.float32)
+    prob[4, 4] = 0.95  # 3 points in from two of its edges: central enough for E
+    assert select_point(good, prob, kernel("symmetric")) == (4, 4)
+    assert select_point(good, prob, kernel("distance")) == (12, 8)
+    depth = selection_map(good, kernel("distance"))
+    assert depth[2, 2] == 1 and depth[12, 8] == 7 and depth[0, 0] == 0
+    edge = np.ones((5, 5), np.uint8)  # the map's edge counts as not good
+    assert select_point(edge, np.full((5, 5), 0.7, np.float32), kernel("distance")) == (2, 2)
+    assert select_point(np.zeros((5, 5), np.uint8), prob[:5, :5], kernel("distance")) is None
+
+
 def test_printed_kernel_breaks_the_symmetry() -> None:
     good = (np.random.default_rng(0).random((17, 17)) < 0.3).astype(np.uint8)
     sym = selection_map(good, KERNEL_SYMMETRIC)

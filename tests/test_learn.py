@@ -1044,6 +1044,19 @@ def test_a_clustered_interval_widens_when_picks_cluster() -> None:
     assert lo_s == hi_s == 0.5 and lo_c < 0.35 and hi_c > 0.65
 
 
+def test_the_learned_row_keeps_the_runs_grid_and_kernel_and_none_of_its_rules() -> None:
+    from suction_loop.benchmark import ROWS
+    from suction_loop.points import learned_detector
+    from suction_train.detector_config import DetectorConfig
+
+    run = DetectorConfig(grid=25, kernel="point")
+    learned = ROWS["learned"].detector(run)  # type: ignore[misc]
+    assert (learned.grid, learned.kernel) == (25, "point")
+    assert learned.rules == learned_detector().rules != run.rules
+    paper = ROWS["paper"].detector(run)  # type: ignore[misc]
+    assert (paper.grid, paper.kernel) == (17, "printed")  # the paper's 289 points and its E
+
+
 def test_the_test_scenes_are_read_by_the_benchmark_alone() -> None:
     import re
 

@@ -166,6 +166,40 @@ def test_colour_batches_keep_depth_and_targets(dataset: Path) -> None:
         preset("smoke", "sgpa", augment="hue")
 
 
+def test_depth_noise_is_a_camera_s_noise_and_holes_of_a_strength_drawn_per_sample() -> None:
+    """Noise of a standard deviation from none up to a D435's at 1 m, drawn per sample; pixels by a
+    depth step go missing, pixels far from one almost never; the same generator, the same noise."""
+    from suction_train.data import NOISE_EDGE_WIDTH_PX, NOISE_SIGMA_M, depth_noise
+
+    step = np.full((300, 32, 32), 0.95, np.float32)
+    step[:, :, 16:] = 0.93  # a 2 cm step at column 16
+    step[:, 0, 0] = np.nan  # missing stays missing
+    out = depth_noise(step, np.random.default_rng(0))
+    assert np.array_equal(out, depth_noise(step, np.random.default_rng(0)), equal_nan=True)
+    assert np.isnan(out[:, 0, 0]).all()
+    flat = out[:, 4:28, 2:12]  # on the upper face, away from the step
+    sd = np.nanstd(flat - 0.95, axis=(1, 2))
+    assert sd.max() < NOISE_SIGMA_M * 1.1 and sd.min() < NOISE_SIGMA_M * 0.2
+    assert 0.3 * NOISE_SIGMA_M < np.median(sd) < 0.7 * NOISE_SIGMA_M  # a uniform draw's median
+    near = np.isnan(out[:, 1:, 16 - NOISE_EDGE_WIDTH_PX - 1 : 16 + NOISE_EDGE_WIDTH_PX + 1])
+    assert 0.2 < near.mean() < 0.4  # a share up to 0.6 drawn per sample: 0.3 on average
+    assert np.isnan(out[:, 1:, 2:12]).mean() < 0.01
+    assert np.isnan(out[:, 1:, : 16 - NOISE_EDGE_WIDTH_PX - 1]).mean() < 0.01
+    assert np.ptp(near.mean(axis=(1, 2))) > 0.3  # each sample its own share
+
+
+def test_depth_noise_batches_keep_images_and_targets(dataset: Path) -> None:
+    kw = dict(input_size=32, seed=3, shuffle_buffer=10**6)
+    plain = next(iter(ShardStream(dataset, "sgpa", "train", 64, **kw)))
+    noisy = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="colour+depth-noise", **kw)))
+    coloured = next(iter(ShardStream(dataset, "sgpa", "train", 64, augment="colour", **kw)))
+    assert torch.equal(plain[2], noisy[2]) and torch.equal(coloured[0], noisy[0])
+    assert not torch.equal(plain[1], noisy[1])
+    assert preset("smoke", "sgpa", augment="dihedral+colour+depth-noise").augment.endswith("depth-noise")
+    with pytest.raises(TrainError, match="augment"):
+        preset("smoke", "sgpa", augment="depth-noise+colour")  # the parts keep their order
+
+
 def test_augmented_batches_are_views_of_the_same_samples(dataset: Path) -> None:
     kw = dict(input_size=32, seed=3, shuffle_buffer=10**6)
     plain = next(iter(ShardStream(dataset, "sgpa", "train", 64, **kw)))

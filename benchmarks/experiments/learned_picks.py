@@ -4,21 +4,24 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
 
     .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
         [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
-        [--rows compact-g17 dense-g25 dense-g17] [--precision auto|fp32|bf16]
+        [--rows compact-g17 dense-g25 dense-g17] [--precision auto|fp32|bf16] [--kernels symmetric point]
 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
-(its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``). Steps, each kept in ``--out`` and
-skipped when rerun:
+(its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``), and for the ``wide-g25`` row a
+``sgpa-sgpa-dense-wide/`` SGPA run beside them (``suction train sgpa`` on the same probes built with
+``--set patch_size=64``). Steps, each kept in ``--out`` and skipped when rerun:
 
 1. ``dataset/``: ``suction build-dataset`` of the probe collection, its FRE regions labelled by
    the dense SGPA-Net, counting every point (``--no-point-rules``: the learned detector has none);
 2. ``fre/``: ``suction train fre`` with the ``cpu`` preset;
 3. ``eval/CAMERA/OBJECTS/ROW[-no-guess]/``: ``suction evaluate`` of the two-step detector with
    the learned detector's settings (``points.learned_detector``: only the bin's floor and walls
-   ruled out, kernel E), ``compact-g17`` (the patch network, the paper's 17 x 17 points), ``dense-g25`` (the dense
-   network at its stride, 25 x 25) and ``dense-g17``; with the best guess (a pick at the most
+   ruled out, kernel E), ``compact-g17`` (the patch network, the paper's 17 x 17 points),
+   ``dense-g25`` (the dense network at its stride, 25 x 25), ``dense-g17`` and ``wide-g25`` (the
+   dense network with a 64 px window, ``sgpa-dense-wide``); with the best guess (a pick at the most
    probable point when none is good) and, for ``--best-guess false``, without it (the detector
-   declines, and the bin is rearranged).
+   declines, and the bin is rearranged); for each of ``--kernels`` (``symmetric``, the kernel E,
+   by default; ``point``: the most probable good point, row suffix ``-kpoint``; ``distance``).
 
 ``--precision``: the detector's (``runtime.precision``; ``auto`` is bf16 on a CPU with bf16
 matrix instructions). An evaluation folder does not record it: give each precision its own
@@ -50,11 +53,13 @@ from machine import cpu_model
 from suction_loop.config import learn_preset, to_toml
 from suction_loop.evaluate import wilson
 from suction_loop.points import learned_detector
+from suction_train.selection import KERNELS
 
 CAMERAS = ("d435-overhead", "d435-overhead-noisy")
 OBJECTS = ("seen", "unseen")
 #: Row: (the probe folder's SGPA run, the detector's grid).
-ROWS = {"compact-g17": ("sgpa", 17), "dense-g25": ("sgpa-sgpa-dense", 25), "dense-g17": ("sgpa-sgpa-dense", 17)}
+ROWS = {"compact-g17": ("sgpa", 17), "dense-g25": ("sgpa-sgpa-dense", 25), "dense-g17": ("sgpa-sgpa-dense", 17),
+        "wide-g25": ("sgpa-sgpa-dense-wide", 25)}  # fmt: skip
 
 
 def suction(*args: str) -> None:
@@ -71,6 +76,7 @@ def main() -> None:
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
     ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
     ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
+    ap.add_argument("--kernels", nargs="+", default=["symmetric"], choices=list(KERNELS))
     args = ap.parse_args()
     probes, out = args.probes, args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -85,10 +91,11 @@ def main() -> None:
         for objects in OBJECTS:
             for row in args.rows:
                 sgpa, grid = ROWS[row]
-                for guess in args.best_guess:
-                    name = row if guess == "true" else f"{row}-no-guess"
-                    config = out / f"learned-grid{grid}-guess-{guess}.toml"
-                    learned = replace(learned_detector(), grid=grid, best_guess=guess == "true")
+                for guess, kern in ((g, k) for g in args.best_guess for k in args.kernels):
+                    name = row + ("" if kern == "symmetric" else f"-k{kern}") + ("" if guess == "true" else "-no-guess")
+                    config = out / (f"learned-grid{grid}-guess-{guess}" + ("" if kern == "symmetric" else f"-{kern}")
+                                    + ".toml")  # fmt: skip
+                    learned = replace(learned_detector(), grid=grid, best_guess=guess == "true", kernel=kern)
                     config.write_text(to_toml(replace(learn_preset("cpu"), detector=learned)))
                     folder = out / "eval" / camera / objects / name
                     if not (folder / "results.json").is_file():

@@ -4,6 +4,7 @@ the point-level score (``suction_loop/points.py``) on development scenes, never 
     .venv/bin/python benchmarks/experiments/probe_pretraining.py --out DIR [--frames 300]
         [--probe-points 48] [--rotations 4] [--epochs 6] [--truth-frames 20] [--compare NAME=SGPA_RUN ...]
         [--model sgpa-compact --model sgpa-dense] [--camera d435-overhead-noisy]
+        [--augment colour+depth-noise] [--truth-camera d435-overhead-noisy] [--kernel point]
 
 Steps, each kept in ``DIR`` and skipped when rerun:
 
@@ -16,12 +17,14 @@ Steps, each kept in ``DIR`` and skipped when rerun:
    each other ``--model`` the same way in ``sgpa-MODEL/`` (row ``probes MODEL``);
 4. ``truth/``: truth frames of development scenes (``seeds.dev_seed``), seen and unseen objects;
 5. the point-level score of the probe-trained SGPA-Net and of every ``--compare`` run, with the
-   detector's rules (``default``) and without (``learned``: only the bin's floor and walls ruled out).
+   detector's rules (``default``) and without (``learned``: only the bin's floor and walls ruled
+   out; ``--kernel K`` adds the learned detector with the selection kernel K, ``learned K``).
 
-``--camera``: the camera of the probe collection and of the truth frames (``d435-overhead``,
-perfect depth, by default).
+``--camera``: the camera of the probe collection and, unless ``--truth-camera`` names another
+(its frames then in ``truth-CAMERA/``), of the truth frames (``d435-overhead``, perfect depth, by
+default). ``--augment``: the SGPA-Nets' training augmentation (``colour``, the loop's default).
 
-Writes ``DIR/scores.json`` and prints Markdown, with the CPU model.
+Writes ``DIR/scores.json`` (``scores-CAMERA.json`` for another truth camera) and prints Markdown, with the CPU model.
 """
 
 from __future__ import annotations
@@ -45,9 +48,10 @@ from sim_collect.probe import ProbeConfig
 from suction_data.dataset import BuildConfig, build_dataset
 from suction_loop.points import learned_detector, score_frame, summarise, table, truth_frames
 from suction_loop.seeds import dev_seed
-from suction_train.config import preset
+from suction_train.config import AUGMENTS, preset
 from suction_train.detector import TwoStepDetector
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
+from suction_train.selection import KERNELS
 from suction_train.train import train
 
 #: Training seeds of the probe collection (any seed below the dev range is a training seed).
@@ -72,7 +76,14 @@ def main() -> None:
     ap.add_argument("--compare", action="append", default=[], help="NAME=SGPA_RUN_FOLDER")
     ap.add_argument("--camera", default="d435-overhead")
     ap.add_argument("--model", action="append", default=[], help="SGPA models to train (default: sgpa-compact)")
+    ap.add_argument("--augment", default="colour", choices=AUGMENTS)
+    ap.add_argument("--truth-camera", default=None)
+    ap.add_argument("--kernel", action="append", default=[], choices=list(KERNELS),
+                    help="further learned rows with this selection kernel (row 'learned KERNEL')")
     args = ap.parse_args()
+    configs = {**CONFIGS, **{f"learned {k}": replace(CONFIGS["learned"], kernel=k) for k in args.kernel}}
+    truth_camera = args.truth_camera or args.camera
+    truth_dir = args.out / ("truth" if truth_camera == args.camera else f"truth-{truth_camera}")
     trained = args.model or ["sgpa-compact"]
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -90,7 +101,7 @@ def main() -> None:
     models: dict[str, Path] = {}
     for model in trained:
         t0 = time.perf_counter()
-        config = replace(preset("cpu", "sgpa", epochs=args.epochs, augment="colour", keep="best", model=model),
+        config = replace(preset("cpu", "sgpa", epochs=args.epochs, augment=args.augment, keep="best", model=model),
                          pick_weight=0.0, precision="fp32")  # fmt: skip
         # The cpu preset's own model keeps the folder and row name it had before there was a choice.
         own = model == preset("cpu", "sgpa").model
@@ -101,11 +112,11 @@ def main() -> None:
     models.update({k: Path(v) for k, v in (c.split("=", 1) for c in args.compare)})
     rows, lines = [], []
     for objects in ("seen", "unseen"):
-        frames = truth_frames(out / "truth" / objects, objects=objects, camera=args.camera,
+        frames = truth_frames(truth_dir / objects, objects=objects, camera=truth_camera,
                               scenes=dev_seed(DEV_SCENES), frames=args.truth_frames, cup=CupConfig(),
                               rearrange_every=5)  # fmt: skip
         for name, run in models.items():
-            for rules, det_config in CONFIGS.items():
+            for rules, det_config in configs.items():
                 det = TwoStepDetector.from_runs(None, run, det_config, mode="full-coverage",
                                                 runtime=RuntimeConfig(precision="fp32"))  # fmt: skip
                 scored = [score_frame(det, f) for f in frames]
@@ -116,9 +127,11 @@ def main() -> None:
     manifest = json.loads((out / "dataset" / "manifest.json").read_text())
     doc = {"cpu": cpu_model(), "args": {k: str(v) for k, v in vars(args).items()}, "timings": timings,
            "dataset_counts": manifest["counts"]["per_split"], "rows": rows}  # fmt: skip
-    (out / "scores.json").write_text(json.dumps(doc, indent=1) + "\n")
+    scores = "scores.json" if truth_camera == args.camera else f"scores-{truth_camera}.json"
+    (out / scores).write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{doc['cpu']}; {args.frames} probe-only frames x {args.probe_points} probes, {args.rotations} rotations; "
-          f"{args.truth_frames} truth frames of dev scenes per object set\n")  # fmt: skip
+          f"{args.truth_frames} truth frames of dev scenes per object set; probes on {args.camera}, truth on "
+          f"{truth_camera}; augment {args.augment}\n")  # fmt: skip
     print("\n".join(table(lines)))
     print(f"\ntimings: {json.dumps({k: round(v) for k, v in timings.items()})}")
 
