@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
@@ -84,7 +84,7 @@ class ModelSpec:
         return self.size if self.size is not None else input_size(self.task, self.trunk)
 
 
-def _width(cfg: list[int | str]) -> int:
+def _width(cfg: Sequence[int | str | tuple[str, int]]) -> int:
     return [c for c in cfg if c != "M"][-1]  # type: ignore[return-value]
 
 
