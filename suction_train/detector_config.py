@@ -38,8 +38,9 @@ class DetectorConfig:
     #: 625 in one pass over the region; with a patch network each point is a patch. Full coverage
     #: and the search past a region's edge use the same spacing.
     grid: int = GRID_SIZE
-    #: The selection kernel: "symmetric" (the paper's E made symmetric), "printed" (as printed), or
-    #: "point" (none: the most probable good point).
+    #: The selection kernel: "symmetric" (the paper's E made symmetric), "printed" (as printed),
+    #: "point" (none: the most probable good point), or "distance" (the good point farthest from
+    #: any that is not: ``selection.DistanceKernel``).
     kernel: str = "symmetric"
     #: SGPA-Net's P(good) above which a point is good (at or below 0 every allowed point is good:
     #: the detector's cost with every point searched).

@@ -27,7 +27,7 @@ KERNEL_POINT = np.ones((1, 1), np.float32)
 class DistanceKernel:
     """Not a kernel but the same preference at every scale: a good point scores its distance, in
     grid steps, to the nearest point that is not good (outside the map counts as not good), so the
-    deepest point of a good area wins however large the area. E spans 5 x 5 points (16 px at the
+    deepest point of a good area wins however large the area. E spans 5 x 5 points (25 px at the
     paper's grid); the face of a box spans 100 px or more, and a point E finds central on it can
     sit far from the object's centre of mass, where the weight's moment breaks the seal."""
 
