@@ -171,6 +171,7 @@ def score_frame(detector: TwoStepDetector, f: TruthFrame) -> dict[str, Any]:
     if not cand.any():
         return {"declined": True, "chosen": False, "auc": None, "top1": None, "precision_at_10": None,
                 "random": None, "candidates": 0}  # fmt: skip
+    detector.frame(f.rgb, f.depth_m, f.roi)
     prob = detector.score_allowed(f.rgb, f.depth_m, f.points, ~cand)
     idx = np.flatnonzero(cand)
     ranked = idx[np.argsort(-prob[idx], kind="stable")]

@@ -1,9 +1,12 @@
 """SGPA-Net's P(good) at given points of an image: each point's patch, or, for a fully
 convolutional SGPA-Net (``DenseSGPANet``), one pass over a window for the points that lie on
 one lattice of its stride, which gives each point what its patch would. The detector and the FRE
-labeller both score this way."""
+labeller both score this way. A context SGPA-Net (``ContextSGPANet``) scores a box of the frame
+instead (``FrameScores``)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -77,4 +80,83 @@ def score_at(
     return out
 
 
-__all__ = ["DENSE_BREAK_EVEN", "dense_windows", "score_at"]
+#: How far beyond the points asked for a context SGPA-Net's box reaches: about what its context
+#: branch spans to either side, so that the bin's walls are in it for the points beside them.
+CONTEXT_MARGIN = 64
+
+
+def frame_box(points: np.ndarray, margin: int = CONTEXT_MARGIN) -> tuple[int, int, int, int]:
+    """The box (u0, v0, u1, v1) a context SGPA-Net scores for ``points`` (N, 2) of (u, v): theirs
+    and ``margin`` px about it, so that it trains and scores on the same view of a bin (its ROI's
+    points and the margin)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return int(lo[0]) - margin, int(lo[1]) - margin, int(hi[0]) + margin + 1, int(hi[1]) + margin + 1
+
+
+def crop_frame(rgb: np.ndarray, depth_m: np.ndarray, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The (h, w, 3) RGB and (h, w) depth of ``box`` in an image, black and NaN beyond it."""
+    u0, v0, u1, v1 = box
+    h, w = depth_m.shape
+    pad = max(0, -u0, -v0, u1 - w, v1 - h)
+    if pad:
+        rgb = np.pad(rgb, ((pad, pad), (pad, pad), (0, 0)))
+        depth_m = np.pad(depth_m, ((pad, pad), (pad, pad)), constant_values=np.nan)
+    return rgb[v0 + pad : v1 + pad, u0 + pad : u1 + pad], depth_m[v0 + pad : v1 + pad, u0 + pad : u1 + pad]
+
+
+def map_coordinates(points: np.ndarray, box: tuple[int, int, int, int], window: int, stride: int) -> np.ndarray:
+    """(N, 2) fractional (row, col) of ``points`` (u, v) in the output of a fully convolutional
+    network run over ``box``: output (i, j) is the window centred at pixel (u0 + W/2 + stride j,
+    v0 + W/2 + stride i)."""
+    return np.stack([(points[:, 1] - box[1] - window // 2) / stride, (points[:, 0] - box[0] - window // 2) / stride], 1)
+
+
+def bilinear(values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values`` (h, w) read at fractional (row, col) ``at`` (N, 2), clamped to its edge."""
+    h, w = values.shape
+    r = np.clip(at[:, 0], 0, h - 1)
+    c = np.clip(at[:, 1], 0, w - 1)
+    r0, c0 = np.minimum(r.astype(np.int64), max(h - 2, 0)), np.minimum(c.astype(np.int64), max(w - 2, 0))
+    r1, c1 = np.minimum(r0 + 1, h - 1), np.minimum(c0 + 1, w - 1)
+    fr, fc = (r - r0).astype(np.float32), (c - c0).astype(np.float32)
+    top = values[r0, c0] * (1 - fc) + values[r0, c1] * fc
+    bottom = values[r1, c0] * (1 - fc) + values[r1, c1] * fc
+    return (top * (1 - fr) + bottom * fr).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class FrameScores:
+    """A context SGPA-Net's P(good) over a box of one frame, read at any of its pixels between
+    the network's outputs (bilinear, as it trains). Keeps the frame's arrays, so that a detector
+    reuses it for every region of the same frame and no other."""
+
+    rgb: np.ndarray
+    depth_m: np.ndarray
+    box: tuple[int, int, int, int]
+    prob: np.ndarray
+    window: int
+    stride: int
+
+    @classmethod
+    def of(cls, net: InferenceNet, rgb: np.ndarray, depth_m: np.ndarray, box: tuple[int, int, int, int], *,
+           depth_input: str, window: int, stride: int) -> FrameScores:  # fmt: skip
+        c_rgb, c_depth = crop_frame(rgb, depth_m, box)
+        prob = net.map(rgb_input(c_rgb[None]), DEPTH_INPUTS[depth_input](c_depth[None]))[0]
+        return cls(rgb, depth_m, box, prob, window, stride)
+
+    def covers(self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray) -> bool:
+        u0, v0, u1, v1 = self.box
+        half = self.window // 2
+        return (
+            rgb is self.rgb
+            and depth_m is self.depth_m
+            and bool((points[:, 0] >= u0 + half).all() and (points[:, 0] < u1 - half).all())
+            and bool((points[:, 1] >= v0 + half).all() and (points[:, 1] < v1 - half).all())
+        )
+
+    def at(self, points: np.ndarray) -> np.ndarray:
+        return bilinear(self.prob, map_coordinates(points, self.box, self.window, self.stride))
+
+
+__all__ = ["CONTEXT_MARGIN", "DENSE_BREAK_EVEN", "FrameScores", "bilinear", "crop_frame", "dense_windows",
+           "frame_box", "map_coordinates", "score_at"]

@@ -35,7 +35,7 @@ from suction_data.geometry import (
 )
 from suction_data.surface import pick_point, surface_normal, without_depth
 from suction_train.checkpoint import load_run
-from suction_train.dense_scoring import score_at
+from suction_train.dense_scoring import FrameScores, frame_box, score_at
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
@@ -140,6 +140,9 @@ class TwoStepDetector:
         #: A fully convolutional SGPA-Net's step between points (None: a patch network).
         self.stride = sgpa.spec.stride
         self.window = dense_window(sgpa.spec)
+        #: A context SGPA-Net scores a box of the frame once (``FrameScores``), kept for the frame.
+        self.context = sgpa.spec.context is not None
+        self._frame: FrameScores | None = None
         self.grid = config.grid
         self.model_id = model_id
         self.last: Detection | None = None
@@ -184,12 +187,26 @@ class TwoStepDetector:
         """SGPA-Net's P(good) (N,) at points (N, 2) of (u, v): each point's patch (``patch_size``,
         32 px by default), one call; for a fully convolutional SGPA-Net, the points that lie on one
         lattice of its stride from one pass over the window that holds them (``dense_scoring``),
-        which gives each point what its patch would."""
+        which gives each point what its patch would; for a context SGPA-Net, a box of the frame
+        around them (``FrameScores``), once per frame."""
+        if self.context:
+            assert self.stride is not None
+            if self._frame is None or not self._frame.covers(rgb, depth_m, points):
+                self._frame = FrameScores.of(self.sgpa, rgb, depth_m, frame_box(points), depth_input=self.depth_input,
+                                             window=self.window, stride=self.stride)  # fmt: skip
+            return self._frame.at(points)
         m = self.patch_size // 2
         padded_rgb = np.pad(rgb, ((m, m), (m, m), (0, 0)))
         padded_depth = np.pad(depth_m, ((m, m), (m, m)), constant_values=np.nan)
         return score_at(self.sgpa, padded_rgb, padded_depth, points + m, patch=self.patch_size,
                         stride=self.stride, depth_input=self.depth_input, window=self.window)  # fmt: skip
+
+    def frame(self, rgb: np.ndarray, depth_m: np.ndarray, roi: PixelBox) -> None:
+        """Score a frame's bin in one go where the SGPA-Net scores frames (a context network), so
+        that every region's points, whichever the rules allow, read one box: the one it trained on
+        (``dense_scoring.frame_box`` of the bin). Nothing for other networks."""
+        if self.context:
+            self.score_points(rgb, depth_m, np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]))
 
     def score_allowed(
         self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray
@@ -321,6 +338,7 @@ class TwoStepDetector:
         camera's pose in the bin frame) lets the detector rule out the bare floor."""
         t0 = time.perf_counter()
         regions = region_candidates(roi)
+        self.frame(rgb, depth_m, roi)
         if self.mode == "full-coverage":
             return self._full_coverage(rgb, depth_m, k, roi, regions, exclude, extrinsics, t0)
         if self.mode == "two-step":

@@ -78,6 +78,9 @@ class ModelSpec:
     #: A fully convolutional SGPA-Net's window: the side of the patch one output sees (its
     #: field and one row and column for the slopes); None: ``DENSE_PATCH``.
     window: int | None = None
+    #: A fully convolutional SGPA-Net's context branch (``ContextSGPANet``): its channels; None:
+    #: none, each output sees its window alone.
+    context: int | None = None
 
     @property
     def input_size(self) -> int:
@@ -236,6 +239,91 @@ class DenseSGPANet(TwoStreamNet):
         return self.score_map(rgb, depth).float().softmax(dim=1)[:, 1]
 
 
+#: The context branch's halvings of its input (the frame's depth input averaged over 4 x 4 px, one
+#: cell per output of the dense network): to 64 px, where a 3 x 3 convolution spans 192 px (30 cm at
+#: 1 m), a large box's face and its ends.
+CONTEXT_LEVELS = 4
+#: The context branch's channels in the registry's ``sgpa-dense-context``.
+CONTEXT_CHANNELS = 64
+
+
+class ContextSGPANet(DenseSGPANet):
+    """``DenseSGPANet`` with a context branch: the frame's surface slopes averaged over the dense
+    network's 4 px cells, through strided convolutions to 64 px cells and brought back, so that each
+    point's score also sees the shape of the object it lies on (how far a face runs on, where its
+    weight pulls), which no window of a few centimetres shows. The context reads depth alone: from
+    colour it would learn which of the training objects a point lies on, which does not carry to
+    objects it has not seen. The head reads the local features and the context together; the
+    context's share of it starts at zero (``from_dense``), so a context network starts as the dense
+    network it grows from. Its outputs depend on the whole input, not on each point's window alone:
+    it scores a box of a frame (``dense_scoring.FrameScores``), not patches."""
+
+    def __init__(self, spec: ModelSpec) -> None:
+        super().__init__(spec)
+        assert spec.context is not None
+        c, fused = spec.context, spec.fuse_channels
+        down: list[nn.Module] = [nn.Conv2d(3, c, 3, padding=1), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
+        for _ in range(CONTEXT_LEVELS):
+            down += [nn.Conv2d(c, c, 3, stride=2, padding=1), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
+        self.context = nn.Sequential(*down)
+        # Mixed at the coarsest level, where it is cheap, then brought back by interpolation: what
+        # it says is the object's, and changes across an object, not from pixel to pixel.
+        self.lift = nn.Sequential(nn.Conv2d(c, c, 3, padding=1), nn.ReLU(inplace=True))
+        first = self.head[0]
+        assert isinstance(first, nn.Conv2d)
+        widened = nn.Conv2d(fused + c, first.out_channels, 1)
+        nn.init.normal_(widened.weight, 0, 0.01)
+        self.head[0] = widened
+        for m in [widened, *self.context.modules(), *self.lift.modules()]:
+            if isinstance(m, nn.Conv2d) and m is not widened:
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            if isinstance(m, nn.Conv2d) and m.bias is not None:
+                nn.init.zeros_(m.bias)
+        #: The 4 px cell of the context's input under the dense network's first output.
+        self.offset = (self.window // 2 - 3) // DENSE_STRIDE
+
+    def local(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The fused local features (N, C, h, w): the dense network's, one per point."""
+        return self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1))
+
+    @staticmethod
+    def context_cells(depth: torch.Tensor) -> torch.Tensor:
+        """The context branch's input (N, 3, H', W'): the depth input (N, 3, H, W) averaged over the
+        dense network's 4 px cells."""
+        return nn.functional.avg_pool2d(depth[..., 1:, 1:], DENSE_STRIDE)
+
+    def context_map(self, cells: torch.Tensor, size: Sequence[int]) -> torch.Tensor:
+        """The context features (N, c, h, w) at the ``size`` = (h, w) outputs of the dense network
+        over the window whose ``context_cells`` are ``cells``."""
+        coarse = self.lift(self.context(cells))
+        ctx = nn.functional.interpolate(coarse, size=cells.shape[-2:], mode="bilinear", align_corners=False)
+        return ctx[..., self.offset : self.offset + size[0], self.offset : self.offset + size[1]]
+
+    def head_of(self, local: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """Logits (N, 2, h, w) from the fused local features and the depth input of a frame."""
+        return self.head(torch.cat([local, self.context_map(self.context_cells(depth), local.shape[-2:])], dim=1))
+
+    def score_map(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        return self.head_of(self.local(rgb, depth), depth)
+
+    @staticmethod
+    def from_dense(state: dict[str, torch.Tensor], model: ContextSGPANet) -> dict[str, torch.Tensor]:
+        """A dense SGPA-Net's weights as this network's: its trunks, fusion and head as they are,
+        the head's context inputs at zero, the context branch as ``model`` has it."""
+        out = dict(model.state_dict())
+        for k, v in state.items():
+            if k not in out:
+                raise CheckpointError(f"a dense SGPA-Net's weight {k!r} has no place in {model.spec.name}")
+            if k == "head.0.weight":
+                w = torch.zeros_like(out[k])
+                w[:, : v.shape[1]] = v
+                v = w
+            if out[k].shape != v.shape:
+                raise CheckpointError(f"weight {k!r} is {tuple(v.shape)}, {model.spec.name} needs {tuple(out[k].shape)}")
+            out[k] = v
+        return out
+
+
 _REGISTRY: dict[str, Callable[[], ModelSpec]] = {}
 
 
@@ -260,6 +348,13 @@ register_model(
     "sgpa-dense-wide",
     lambda: ModelSpec("sgpa-dense-wide", "sgpa", "dense", size=64, depth_input="gradient", stride=DENSE_STRIDE,
                       window=64),
+)
+
+
+register_model(
+    "sgpa-dense-context",
+    lambda: ModelSpec("sgpa-dense-context", "sgpa", "dense", depth_input="gradient", stride=DENSE_STRIDE,
+                      context=CONTEXT_CHANNELS),
 )
 
 
@@ -289,7 +384,7 @@ def create_model(name: str, *, input_size: int | None = None) -> TwoStreamNet:
                 f"{dense_window(spec)} px; this dataset's are {spec.input_size} (build it with --set "
                 f"patch_size={dense_window(spec)})"
             )
-        return DenseSGPANet(spec)
+        return ContextSGPANet(spec) if spec.context is not None else DenseSGPANet(spec)
     return TwoStreamNet(spec)
 
 

@@ -31,6 +31,12 @@ class SGPAScorer:
         model, self.config = load_run(run, self.rt.device)
         if self.config["task"] != "sgpa":
             raise TrainError(f"{run} is a {self.config['task']} run; FRE labels need an SGPA run")
+        if model.spec.context is not None:
+            # The FRE labeller scores a region's crop, which is not the box the context trained on.
+            raise TrainError(
+                f"{run} is a {model.spec.name} run, which scores whole bins, not region crops: label FRE "
+                "regions with the sgpa-dense run it was grown from"
+            )
         # batch_size bounds the memory of one normalised input; max_batch is what the network
         # sees at a time (InferenceNet's default: 128 on the CPU).
         self.net = InferenceNet(model, self.rt, max_batch=max_batch)

@@ -241,6 +241,12 @@ def train(
     torch.manual_seed(config.seed)
     size = read_manifest(dataset)["build_config"]["patch_size"] if config.task == "sgpa" else None
     model = create_model(config.model, input_size=size)
+    if model.spec.context is not None:
+        # Its scores depend on the whole frame: a dataset's patches cannot teach it.
+        raise TrainError(
+            f"{config.model} trains on whole probed frames, not on a dataset's patches: grow it from a "
+            "trained sgpa-dense run with benchmarks/experiments/context_sgpa.py (docs/training.md)"
+        )
     weights = load_pretrained(model, config.pretrained)
     doc = _config_doc(config, preset, dataset, model, rt)
     doc["pretrained"] = {"loaded": weights is not None, "sha256": weights}

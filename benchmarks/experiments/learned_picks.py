@@ -9,7 +9,8 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
 (its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``), and for the ``wide-g25`` row a
 ``sgpa-sgpa-dense-wide/`` SGPA run beside them (``suction train sgpa`` on the same probes built with
-``--set patch_size=64``). Steps, each kept in ``--out`` and skipped when rerun:
+``--set patch_size=64``), and for ``context-g25`` a ``sgpa-sgpa-dense-context/`` one
+(``context_sgpa.py``). Steps, each kept in ``--out`` and skipped when rerun:
 
 1. ``dataset/``: ``suction build-dataset`` of the probe collection, its FRE regions labelled by
    the dense SGPA-Net, counting every point (``--no-point-rules``: the learned detector has none);
@@ -18,7 +19,8 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
    the learned detector's settings (``points.learned_detector``: only the bin's floor and walls
    ruled out, kernel E), ``compact-g17`` (the patch network, the paper's 17 x 17 points),
    ``dense-g25`` (the dense network at its stride, 25 x 25), ``dense-g17`` and ``wide-g25`` (the
-   dense network with a 64 px window, ``sgpa-dense-wide``); with the best guess (a pick at the most
+   dense network with a 64 px window, ``sgpa-dense-wide``) and ``context-g25`` (the dense network
+   with a context branch over the whole bin, ``sgpa-dense-context``); with the best guess (a pick at the most
    probable point when none is good) and, for ``--best-guess false``, without it (the detector
    declines, and the bin is rearranged); for each of ``--kernels`` (``symmetric``, the kernel E,
    by default; ``point``: the most probable good point, row suffix ``-kpoint``; ``distance``).
@@ -59,7 +61,7 @@ CAMERAS = ("d435-overhead", "d435-overhead-noisy")
 OBJECTS = ("seen", "unseen")
 #: Row: (the probe folder's SGPA run, the detector's grid).
 ROWS = {"compact-g17": ("sgpa", 17), "dense-g25": ("sgpa-sgpa-dense", 25), "dense-g17": ("sgpa-sgpa-dense", 17),
-        "wide-g25": ("sgpa-sgpa-dense-wide", 25)}  # fmt: skip
+        "wide-g25": ("sgpa-sgpa-dense-wide", 25), "context-g25": ("sgpa-sgpa-dense-context", 25)}  # fmt: skip
 
 
 def suction(*args: str) -> None:
