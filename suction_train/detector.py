@@ -338,7 +338,6 @@ class TwoStepDetector:
         camera's pose in the bin frame) lets the detector rule out the bare floor."""
         t0 = time.perf_counter()
         regions = region_candidates(roi)
-        self.frame(rgb, depth_m, roi)
         if self.mode == "full-coverage":
             return self._full_coverage(rgb, depth_m, k, roi, regions, exclude, extrinsics, t0)
         if self.mode == "two-step":
@@ -360,7 +359,9 @@ class TwoStepDetector:
             fre_scores,
             timings={"fre": time.perf_counter() - t0 if self.mode == "two-step" else 0.0},
         )
-        sgpa_time = select_time = 0.0
+        ts = time.perf_counter()
+        self.frame(rgb, depth_m, roi)
+        sgpa_time, select_time = time.perf_counter() - ts, 0.0
         slope = None if self.rules.max_slope_deg is None else slope_degrees(depth_m, (k.fx + k.fy) / 2)
         scored: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
@@ -457,6 +458,7 @@ class TwoStepDetector:
         then chooses over the whole map (the paper's Table II, third column)."""
         points, shape = full_coverage_points(roi, self.grid)
         blocked = self.blocked(depth_m, k, extrinsics, points, None)
+        self.frame(rgb, depth_m, roi)
         prob = self.score_allowed(rgb, depth_m, points, blocked).reshape(shape)
         t1 = time.perf_counter()
         good, choice, covered = self._choose(prob, points, exclude, blocked, depth_m)

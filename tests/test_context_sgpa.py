@@ -107,6 +107,13 @@ def test_the_detector_scores_a_frame_once_for_all_its_regions() -> None:
     np.testing.assert_allclose(found.sgpa_maps[index][~blocked], expect[~blocked], atol=1e-6)
     det.detect(rgb.copy(), depth, INTRINSICS, roi)  # a new frame: scored again
     assert len(calls) == 2
+    # Over the whole bin, whichever points the rules allow, the box is the bin's too.
+    full = make_detector(None, sgpa, mode="full-coverage", grid=17, precision="fp32")
+    shapes = []
+    inner = full.sgpa.map
+    full.sgpa.map = lambda *a: shapes.append(a[0].shape) or inner(*a)  # type: ignore[method-assign]
+    full.detect(rgb, depth, INTRINSICS, roi)
+    assert shapes == [calls[0]]
 
 
 def test_training_it_on_patches_is_refused(tmp_path: Path) -> None:

@@ -5,7 +5,7 @@ on development scenes (never test ones).
 
     .venv/bin/python benchmarks/experiments/context_sgpa.py --collect DIR [--collect DIR ...]
         --init DENSE_RUN --out RUN [--epochs 12] [--frames-per-step 8] [--lr 1e-3]
-        [--features DIR] [--truth DIR --truth-frames 12]
+        [--features DIR] [--truth DIR --truth-frames 12] [--diagnose PROBES_DIR ...]
 
 The dense network it grows from (``--init``, a ``sgpa-dense`` run trained on probes) keeps its
 trunks and fusion as they are (frozen): their features are computed once per frame (and kept in
@@ -18,7 +18,10 @@ The network with the lowest validation loss is kept in ``RUN`` (``config.json`` 
 
 ``--truth DIR``: a ``probe_pretraining.py`` folder's ``truth/`` (seen and unseen development
 frames); the point-level score of ``RUN`` and of ``--init`` with the learned detector (floor and
-walls only), kernels E and point, goes to ``RUN/scores.json`` and is printed, with the CPU model.
+walls only), kernels E and point, goes to ``RUN/scores.json`` and is printed, with the CPU model,
+and so does the mean P(good) of each by the probe's outcome on the validation episodes.
+``--diagnose DIR``: the same by outcome for every probe of another collection (objects the
+networks did not train on, say), in ``RUN/probes-NAME.json``.
 """
 
 from __future__ import annotations
@@ -158,6 +161,8 @@ def main() -> None:
     ap.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"],
                     help="of the features and the training (auto: bf16 on a CPU with bf16 matrix instructions)")
     ap.add_argument("--features", type=Path, default=None, help="a folder that keeps the frames' dense features")
+    ap.add_argument("--diagnose", type=Path, action="append", default=[],
+                    help="a probe collection whose every probe is scored by outcome (RUN/probes-NAME.json)")
     ap.add_argument("--truth", type=Path, default=None)
     ap.add_argument("--truth-frames", type=int, default=12)
     args = ap.parse_args()
@@ -209,6 +214,12 @@ def main() -> None:
         config["context_training"]["precision"] = "bf16" if bf16 else "fp32"
         (out / ck.CONFIG).write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
         ck.save_weights(out / ck.WEIGHTS, model, {"model": MODEL, "format": ck.RUN_FORMAT})
+    for folder in args.diagnose:
+        found = val_probe_scores([folder], {"context": out, "dense": args.init}, every=True)
+        report = {"cpu": cpu_model(), "episodes": str(folder), "probes": found}
+        (out / f"probes-{folder.name}.json").write_text(json.dumps(report, indent=1) + "\n")
+        print(f"\nProbes of {folder}, mean P(good) by outcome (the detector's scoring):\n")
+        print("\n".join(outcome_table(found)))
     if args.truth is None:
         return
     by_outcome = val_probe_scores(args.collect, {"context": out, "dense": args.init})
@@ -232,18 +243,24 @@ def main() -> None:
     print(f"{doc['cpu']}; truth: {args.truth_frames} frames of dev scenes per object set\n")
     print("\n".join(table(lines)))
     print("\nValidation probes, mean P(good) by outcome (the detector's scoring):\n")
+    print("\n".join(outcome_table(by_outcome)))
+
+
+def outcome_table(by_outcome: dict[str, dict]) -> list[str]:
     names = list(by_outcome)
-    print("| outcome | probes | " + " | ".join(names) + " |")
-    print("|---|---|" + "---|" * len(names))
+    lines = ["| outcome | probes | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
     for outcome, n in by_outcome[names[0]]["count"].items():
-        print(f"| {outcome} | {n} | " + " | ".join(f"{by_outcome[k]['mean'][outcome]:.3f}" for k in names) + " |")
-    print("| AP (held) | | " + " | ".join(f"{by_outcome[k]['ap']:.3f}" for k in names) + " |")
+        lines.append(f"| {outcome} | {n} | " + " | ".join(f"{by_outcome[k]['mean'][outcome]:.3f}" for k in names) + " |")
+    lines.append("| AP (held) | | " + " | ".join(f"{by_outcome[k]['ap']:.3f}" for k in names) + " |")
+    return lines
 
 
-def val_probe_scores(folders: list[Path], runs: dict[str, Path]) -> dict[str, dict]:
-    """Each run's P(good) at the validation episodes' probes (``is_val``), through the detector's own scoring (``score_points``): mean by the probe's outcome,
-    and the average precision of ``held``."""
-    paths = [p for e, p in enumerate(sorted(p for f in folders for p in f.glob("episode-*.mcap"))) if is_val(e)]
+def val_probe_scores(folders: list[Path], runs: dict[str, Path], *, every: bool = False) -> dict[str, dict]:
+    """Each run's P(good) at the validation episodes' probes (``is_val``; ``every``: all the
+    episodes'), through the detector's own scoring (``score_points``): mean by the probe's
+    outcome, and the average precision of ``held``."""
+    paths = sorted(p for f in folders for p in f.glob("episode-*.mcap"))
+    paths = [p for e, p in enumerate(paths) if every or is_val(e)]
     dets = {name: TwoStepDetector.from_runs(None, run, learned_detector(), mode="full-coverage",
                                             runtime=RuntimeConfig(precision="fp32")) for name, run in runs.items()}  # fmt: skip
     probs: dict[str, list[np.ndarray]] = {name: [] for name in runs}
