@@ -5,6 +5,7 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
     .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
         [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
         [--rows compact-g17 dense-g25 dense-g17] [--precision auto|fp32|bf16] [--kernels symmetric point]
+        [--good-threshold 0.5]
 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
 (its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``), and for the ``wide-g25`` row a
@@ -79,6 +80,8 @@ def main() -> None:
     ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
     ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
     ap.add_argument("--kernels", nargs="+", default=["symmetric"], choices=list(KERNELS))
+    ap.add_argument("--good-threshold", type=float, default=0.5,
+                    help="the detector's good_threshold (rows and files suffixed -tVALUE where not 0.5)")
     args = ap.parse_args()
     probes, out = args.probes, args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -94,10 +97,12 @@ def main() -> None:
             for row in args.rows:
                 sgpa, grid = ROWS[row]
                 for guess, kern in ((g, k) for g in args.best_guess for k in args.kernels):
-                    name = row + ("" if kern == "symmetric" else f"-k{kern}") + ("" if guess == "true" else "-no-guess")
+                    t = "" if args.good_threshold == 0.5 else f"-t{args.good_threshold:g}"
+                    name = row + ("" if kern == "symmetric" else f"-k{kern}") + ("" if guess == "true" else "-no-guess") + t
                     config = out / (f"learned-grid{grid}-guess-{guess}" + ("" if kern == "symmetric" else f"-{kern}")
-                                    + ".toml")  # fmt: skip
-                    learned = replace(learned_detector(), grid=grid, best_guess=guess == "true", kernel=kern)
+                                    + t + ".toml")  # fmt: skip
+                    learned = replace(learned_detector(), grid=grid, best_guess=guess == "true", kernel=kern,
+                                      good_threshold=args.good_threshold)  # fmt: skip
                     config.write_text(to_toml(replace(learn_preset("cpu"), detector=learned)))
                     folder = out / "eval" / camera / objects / name
                     if not (folder / "results.json").is_file():
