@@ -225,7 +225,11 @@ class DenseSGPANet(TwoStreamNet):
         ``W / 2 + 4 i`` and column ``W / 2 + 4 j`` of the window, W the network's window
         (``dense_window``, 32 for ``sgpa-dense``); a window of side ``4 (n - 1) + W`` has n points a
         side."""
-        return self.head(self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1)))
+        return self.head(self.local(rgb, depth))
+
+    def local(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        """The fused features (N, C, h, w) of a window's points, before the head."""
+        return self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1))
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Logits (N, 2) of patches (N, C, S, S), S >= 32: the window about each centre."""
@@ -251,9 +255,10 @@ class ContextSGPANet(DenseSGPANet):
     """``DenseSGPANet`` with a context branch: the frame's surface slopes averaged over the dense
     network's 4 px cells, through strided convolutions to 64 px cells and brought back, so that each
     point's score also sees the shape of the object it lies on (how far a face runs on, where its
-    weight pulls), which no window of a few centimetres shows. The context reads depth alone: from
-    colour it would learn which of the training objects a point lies on, which does not carry to
-    objects it has not seen. The head reads the local features and the context together; the
+    weight pulls), which no window of a few centimetres shows. The context reads depth alone, so that
+    colour cannot tell it which training object a point lies on; what it learns of an object's
+    weight from its shape carries to other objects only where the training masses vary
+    (docs/experiments/context-sgpa.md). The head reads the local features and the context together; the
     context's share of it starts at zero (``from_dense``), so a context network starts as the dense
     network it grows from. Its outputs depend on the whole input, not on each point's window alone:
     it scores a box of a frame (``dense_scoring.FrameScores``), not patches."""
@@ -281,10 +286,6 @@ class ContextSGPANet(DenseSGPANet):
                 nn.init.zeros_(m.bias)
         #: The 4 px cell of the context's input under the dense network's first output.
         self.offset = (self.window // 2 - 3) // DENSE_STRIDE
-
-    def local(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
-        """The fused local features (N, C, h, w): the dense network's, one per point."""
-        return self.fuse(torch.cat([self.rgb(rgb[..., 1:, 1:]), self.depth(depth[..., 1:, 1:])], dim=1))
 
     @staticmethod
     def context_cells(depth: torch.Tensor) -> torch.Tensor:
