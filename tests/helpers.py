@@ -127,3 +127,19 @@ def make_detector(fre, sgpa, *, mode: str = "two-step", cup_diameter_mm: float |
     config = replace(config, rules=replace(config.rules, **rules))
     return TwoStepDetector(fre, sgpa, config, mode=mode, runtime=RuntimeConfig(**runtime),
                            cup_diameter_mm=cup_diameter_mm)  # fmt: skip
+
+
+def trained_looking(model, seed: int = 0):  # type: ignore[no-untyped-def]
+    """A fully convolutional SGPA-Net in eval mode with random weights, batch-norm statistics and
+    a head that spread its outputs, so that a wrong window or a wrong box shows."""
+    import torch
+
+    torch.manual_seed(seed)
+    for m in model.modules():
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.uniform_(-0.3, 0.3)
+            m.running_var.uniform_(0.5, 1.5)
+    for m in model.head.modules():
+        if isinstance(m, torch.nn.Conv2d):
+            torch.nn.init.normal_(m.weight, 0, 0.1)
+    return model.eval()

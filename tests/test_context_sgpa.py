@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from helpers import make_detector
+from helpers import make_detector, trained_looking
 from suction_data.dataset import build_dataset
 from suction_data.dataset.normalize import depth_gradient_input, rgb_input
 from suction_data.geometry import PixelBox, grid_points, region_candidates
@@ -22,25 +22,13 @@ from suction_train.models import DENSE_STRIDE, ContextSGPANet, create_model
 from suction_train.train import runtime, train
 
 
-def _trained_looking(model: torch.nn.Module) -> torch.nn.Module:
-    torch.manual_seed(0)
-    for m in model.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.3, 0.3)
-            m.running_var.uniform_(0.5, 1.5)
-    for m in model.head.modules():
-        if isinstance(m, torch.nn.Conv2d):
-            torch.nn.init.normal_(m.weight, 0, 0.1)
-    return model.eval()
-
-
 def _frame() -> tuple[np.ndarray, np.ndarray]:
     rgb, depth = synthetic_scene(np.random.default_rng(3))[:2]
     return rgb, depth.astype(np.float32)
 
 
 def test_a_context_network_starts_as_its_dense_network_and_then_sees_further() -> None:
-    dense = _trained_looking(create_model("sgpa-dense"))
+    dense = trained_looking(create_model("sgpa-dense"))
     model = create_model("sgpa-dense-context").eval()
     assert isinstance(model, ContextSGPANet)
     model.load_state_dict(ContextSGPANet.from_dense(dense.state_dict(), model))
@@ -76,7 +64,7 @@ def test_frame_scores_are_read_between_the_outputs() -> None:
     c_rgb, c_depth = crop_frame(rgb, depth, (-10, -5, 50, 40))  # beyond the image: black, no depth
     assert c_rgb.shape == (45, 60, 3) and np.isnan(c_depth[:5]).all() and (c_rgb[:, :10] == 0).all()
     assert np.array_equal(c_depth[5:, 10:], depth[:40, :50])
-    net = InferenceNet(_trained_looking(create_model("sgpa-dense-context")), runtime("fp32"))
+    net = InferenceNet(trained_looking(create_model("sgpa-dense-context")), runtime("fp32"))
     scores = FrameScores.of(net, rgb, depth, box, depth_input="gradient", window=32, stride=DENSE_STRIDE)
     # The output (i, j) is the point (u0 + 16 + 4 j, v0 + 16 + 4 i).
     on_lattice = np.array([[box[0] + 16 + 4 * 3, box[1] + 16 + 4 * 2]])
@@ -87,7 +75,7 @@ def test_frame_scores_are_read_between_the_outputs() -> None:
 
 
 def test_the_detector_scores_a_frame_once_for_all_its_regions() -> None:
-    sgpa = _trained_looking(create_model("sgpa-dense-context"))
+    sgpa = trained_looking(create_model("sgpa-dense-context"))
     det = make_detector(create_model("fre-tiny"), sgpa, grid=17, precision="fp32", good_threshold=0.999)
     calls = []
     original = det.sgpa.map

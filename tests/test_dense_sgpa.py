@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from helpers import make_detector
+from helpers import make_detector, trained_looking
 from suction_data.dataset import build_dataset
 from suction_data.dataset.fre import patches_at
 from suction_data.dataset.normalize import GRADIENT_SCALE_M, depth_gradient_input, rgb_input
@@ -21,20 +21,6 @@ from suction_train.dense_scoring import dense_windows
 from suction_train.errors import TrainError
 from suction_train.models import DENSE_STRIDE, DenseSGPANet, create_model
 from suction_train.train import train
-
-
-def _trained_looking(model: torch.nn.Module, seed: int = 0) -> torch.nn.Module:
-    """Random weights with batch-norm statistics and a head that spread the outputs, so that a
-    wrong window shows."""
-    torch.manual_seed(seed)
-    for m in model.modules():
-        if isinstance(m, torch.nn.BatchNorm2d):
-            m.running_mean.uniform_(-0.3, 0.3)
-            m.running_var.uniform_(0.5, 1.5)
-    for m in model.head.modules():
-        if isinstance(m, torch.nn.Conv2d):
-            torch.nn.init.normal_(m.weight, 0, 0.1)
-    return model.eval()
 
 
 def _scene_with_holes(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +53,7 @@ def test_slope_input_reads_neighbours_only() -> None:
 
 @pytest.mark.parametrize(("name", "w"), [("sgpa-dense", 32), ("sgpa-dense-wide", 64)])
 def test_one_pass_over_a_window_gives_every_point_its_patch_score(name: str, w: int) -> None:
-    model = _trained_looking(create_model(name))
+    model = trained_looking(create_model(name))
     assert isinstance(model, DenseSGPANet) and model.window == w
     rgb, depth = _scene_with_holes()
     n = 6
@@ -90,7 +76,7 @@ def test_one_pass_over_a_window_gives_every_point_its_patch_score(name: str, w: 
 
 @pytest.mark.parametrize(("grid", "name"), [(25, "sgpa-dense"), (17, "sgpa-dense"), (25, "sgpa-dense-wide")])
 def test_dense_scoring_in_the_detector_equals_scoring_patches(grid: int, name: str) -> None:
-    sgpa = _trained_looking(create_model(name))
+    sgpa = trained_looking(create_model(name))
     det = make_detector(create_model("fre-tiny"), sgpa, grid=grid, precision="fp32")
     rgb, depth = _scene_with_holes()
     regions = region_candidates(PixelBox(*BIN_BOX))
@@ -109,7 +95,7 @@ def test_dense_scoring_in_the_detector_equals_scoring_patches(grid: int, name: s
 
 
 def test_a_dense_detector_picks_where_its_patches_say(tmp_path: Path) -> None:
-    sgpa = _trained_looking(create_model("sgpa-dense"))
+    sgpa = trained_looking(create_model("sgpa-dense"))
     rgb, depth = _scene_with_holes()
     from suction_data.synthetic import INTRINSICS
 
