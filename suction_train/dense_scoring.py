@@ -12,6 +12,7 @@ import numpy as np
 
 from suction_data.dataset.fre import patches_at
 from suction_data.dataset.normalize import DEPTH_INPUTS, patch_input, rgb_input
+from suction_data.geometry import PixelBox
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
 from suction_train.models import DENSE_PATCH
@@ -93,6 +94,11 @@ def frame_box(points: np.ndarray, margin: int = CONTEXT_MARGIN) -> tuple[int, in
     return int(lo[0]) - margin, int(lo[1]) - margin, int(hi[0]) + margin + 1, int(hi[1]) + margin + 1
 
 
+def bin_box(roi: PixelBox, margin: int = CONTEXT_MARGIN) -> tuple[int, int, int, int]:
+    """The box a context SGPA-Net trains and scores a bin's frame on: ``frame_box`` of the ROI."""
+    return frame_box(np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]), margin)
+
+
 def crop_frame(rgb: np.ndarray, depth_m: np.ndarray, box: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
     """The (h, w, 3) RGB and (h, w) depth of ``box`` in an image, black and NaN beyond it."""
     u0, v0, u1, v1 = box
@@ -158,5 +164,5 @@ class FrameScores:
         return bilinear(self.prob, map_coordinates(points, self.box, self.window, self.stride))
 
 
-__all__ = ["CONTEXT_MARGIN", "DENSE_BREAK_EVEN", "FrameScores", "bilinear", "crop_frame", "dense_windows",
+__all__ = ["CONTEXT_MARGIN", "DENSE_BREAK_EVEN", "FrameScores", "bilinear", "bin_box", "crop_frame", "dense_windows",
            "frame_box", "map_coordinates", "score_at"]

@@ -35,7 +35,7 @@ from suction_data.geometry import (
 )
 from suction_data.surface import pick_point, surface_normal, without_depth
 from suction_train.checkpoint import load_run
-from suction_train.dense_scoring import FrameScores, frame_box, score_at
+from suction_train.dense_scoring import FrameScores, bin_box, frame_box, score_at
 from suction_train.detector_config import DetectorConfig, RuntimeConfig
 from suction_train.errors import TrainError
 from suction_train.inference import InferenceNet
@@ -204,9 +204,11 @@ class TwoStepDetector:
     def frame(self, rgb: np.ndarray, depth_m: np.ndarray, roi: PixelBox) -> None:
         """Score a frame's bin in one go where the SGPA-Net scores frames (a context network), so
         that every region's points, whichever the rules allow, read one box: the one it trained on
-        (``dense_scoring.frame_box`` of the bin). Nothing for other networks."""
+        (``dense_scoring.bin_box``). Nothing for other networks."""
         if self.context:
-            self.score_points(rgb, depth_m, np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]))
+            assert self.stride is not None
+            self._frame = FrameScores.of(self.sgpa, rgb, depth_m, bin_box(roi), depth_input=self.depth_input,
+                                         window=self.window, stride=self.stride)  # fmt: skip
 
     def score_allowed(
         self, rgb: np.ndarray, depth_m: np.ndarray, points: np.ndarray, blocked: np.ndarray

@@ -15,7 +15,7 @@ from suction_data.dataset.normalize import depth_gradient_input, rgb_input
 from suction_data.geometry import PixelBox, grid_points, region_candidates
 from suction_data.synthetic import BIN_BOX, INTRINSICS, synthetic_scene, write_synthetic_episode
 from suction_train.config import preset
-from suction_train.dense_scoring import CONTEXT_MARGIN, FrameScores, bilinear, crop_frame, frame_box
+from suction_train.dense_scoring import CONTEXT_MARGIN, FrameScores, bilinear, bin_box, crop_frame, frame_box
 from suction_train.errors import CheckpointError, TrainError
 from suction_train.inference import InferenceNet
 from suction_train.models import DENSE_STRIDE, ContextSGPANet, create_model
@@ -84,7 +84,8 @@ def test_the_detector_scores_a_frame_once_for_all_its_regions() -> None:
     roi = PixelBox(*BIN_BOX)
     found = det.detect(rgb, depth, INTRINSICS, roi)
     assert len(calls) == 1 and len(found.sgpa_maps) == len(region_candidates(roi))  # nothing good: every region tried
-    u0, v0, u1, v1 = frame_box(np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]))
+    u0, v0, u1, v1 = bin_box(roi)
+    assert (u0, v0, u1, v1) == frame_box(np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]))
     assert calls[0][-2:] == (v1 - v0, u1 - u0)
     # The scores the detector kept are the frame's, read at the region's points.
     index = next(iter(found.sgpa_maps))

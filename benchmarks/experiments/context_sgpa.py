@@ -10,7 +10,7 @@ on development scenes (never test ones).
 The dense network it grows from (``--init``, a ``sgpa-dense`` run trained on probes) keeps its
 trunks and fusion as they are (frozen): their features are computed once per frame (and kept in
 ``--features DIR`` for the next run), over the box
-the detector scores (``dense_scoring.frame_box``: the bin's ROI and 64 px about it), and only the
+the detector scores (``dense_scoring.bin_box``: the bin's ROI and 64 px about it), and only the
 context branch and the head train, on every probe of every frame (bilinear between the outputs, as
 ``FrameScores`` reads them). Every fifth episode (by its index among all the folders' episodes) validates; the rest train.
 The network with the lowest validation loss is kept in ``RUN`` (``config.json`` and
@@ -47,7 +47,7 @@ from suction_data.episode import EpisodeReader
 from suction_loop.points import learned_detector, score_frame, summarise, table, truth_frames
 from suction_loop.seeds import dev_seed
 from suction_train import checkpoint as ck
-from suction_train.dense_scoring import crop_frame, frame_box, map_coordinates
+from suction_train.dense_scoring import bin_box, crop_frame, map_coordinates
 from suction_train.detector import TwoStepDetector
 from suction_train.detector_config import RuntimeConfig
 from suction_train.metrics import average_precision
@@ -74,7 +74,7 @@ def frames_of(folders: list[Path], model: ContextSGPANet, bf16: bool, cache: Pat
             roi = reader.meta.bin_roi
             if roi is None:
                 raise SystemExit(f"{path} records no bin_roi: its frames have no box to score")
-            box = frame_box(np.array([[roi.u0, roi.v0], [roi.u1 - 1, roi.v1 - 1]]))
+            box = bin_box(roi)
             for i, attempt in enumerate(reader):
                 if attempt.probes is None or not len(attempt.probes):
                     continue
