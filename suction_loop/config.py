@@ -192,7 +192,8 @@ class FRESettings:
     #: Validation frames: "attempt" (from the training episodes) or "episode" (a further episode:
     #: other bin arrangements).
     val: str = "attempt"
-    #: Which epoch to keep: "best" (least validation MSE), "best-region" or "last".
+    #: Which epoch to keep: "best" (least validation MSE; least validation loss with ``loss =
+    #: "rank"``), "best-region" or "last".
     keep: str = "best"
     #: Label and train on at most this many frames a round (none: all, as the paper), besides a
     #: validation episode's; a frame's label costs 3,468 SGPA patches.
@@ -211,13 +212,14 @@ class FRESettings:
     label: str = "best-point"
     #: The labels count only points the detector's rules allow (``[detector.rules]``).
     point_rules: bool = True
-    #: FRE-Net's loss: "bce" (cross-entropy on the logit) or "mse" (the paper's squared error of
-    #: the sigmoid); none: the training preset's ("mse" in ``paper``, else "bce").
+    #: FRE-Net's loss: "bce" (cross-entropy on the logit), "mse" (the paper's squared error of
+    #: the sigmoid) or "rank" (listwise over each frame's regions, ``TrainConfig.fre_loss``);
+    #: none: the training preset's ("mse" in ``paper``, else "bce").
     loss: str | None = None
 
     def __post_init__(self) -> None:
         _check("fre", {
-            "loss": (self.loss in (None, "bce", "mse"), self.loss),
+            "loss": (self.loss in (None, "bce", "mse", "rank"), self.loss),
             "preset": (self.preset in TRAIN_PRESETS, self.preset),
             "epochs": (self.epochs is None or self.epochs >= 1, self.epochs),
             "warm_epochs": (self.warm_epochs is None or self.warm_epochs >= 1, self.warm_epochs),

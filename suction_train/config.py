@@ -37,7 +37,7 @@ class TrainConfig:
     balance_classes: bool = False
     shuffle_buffer: int = 4096
     #: Which epoch the run keeps as its model: the best on the validation split (AP for SGPA-Net,
-    #: MSE for FRE-Net), or the last. A validation split of a few dozen picks can rank an
+    #: MSE for FRE-Net, its loss for a ranking FRE-Net), or the last. A validation split of a few dozen picks can rank an
     #: undertrained epoch first (docs/training.md). "best-region" (FRE only): the epoch whose
     #: first-ranked regions of the validation frames hold the best labels, which is what the
     #: detector uses; meant for validation frames that show other bins than training's.
@@ -57,8 +57,10 @@ class TrainConfig:
     #: rotations.
     augment: str = "none"
     #: FRE-Net's loss against its soft labels: "bce", cross-entropy on the logit (its gradient
-    #: never vanishes), or "mse", the paper's squared error of the sigmoid output.
-    fre_loss: Literal["bce", "mse"] = "bce"
+    #: never vanishes); "mse", the paper's squared error of the sigmoid output; or "rank", a
+    #: listwise loss over each frame's regions (``train.FrameRankLoss``): only their order counts,
+    #: which is all the detector reads of FRE-Net, and batches hold whole frames.
+    fre_loss: Literal["bce", "mse", "rank"] = "bce"
     #: SGPA only: how often each training row is shown per epoch, by where its label comes from
     #: (``label_source``): a pick's vacuum reading or a probe's verdict (simulation's checks at a
     #: pixel, without a pick). A weight w shows a row floor(w) times plus once more with
@@ -85,7 +87,7 @@ class TrainConfig:
             "balance_classes": not (self.balance_classes and self.task == "fre"),
             "keep": self.keep in ("best", "last") or (self.keep == "best-region" and self.task == "fre"),
             "augment": self.augment in AUGMENTS,
-            "fre_loss": self.fre_loss == "bce" or (self.fre_loss == "mse" and self.task == "fre"),
+            "fre_loss": self.fre_loss == "bce" or (self.fre_loss in ("mse", "rank") and self.task == "fre"),
             "pick_weight": 0 <= self.pick_weight <= 100 and (self.pick_weight == 1 or self.task == "sgpa"),
             "probe_weight": 0 <= self.probe_weight <= 100 and (self.probe_weight == 1 or self.task == "sgpa"),
         }
@@ -99,7 +101,7 @@ class TrainConfig:
     def loss(self) -> str:
         if self.task == "sgpa":
             return "CrossEntropyLoss"
-        return "MSELoss(sigmoid)" if self.fre_loss == "mse" else "BCEWithLogitsLoss"
+        return {"mse": "MSELoss(sigmoid)", "rank": "FrameRankLoss"}.get(self.fre_loss, "BCEWithLogitsLoss")
 
     def to_json(self) -> dict[str, Any]:
         doc = {**asdict(self), "loss": self.loss}

@@ -127,6 +127,7 @@ class ShardStream(IterableDataset):
         augment: str = "none",
         weights: tuple[float, float] = (1.0, 1.0),
         depth_input: str = "relative",
+        frames: bool = False,
     ) -> None:
         self.root = Path(root)
         manifest = read_manifest(self.root)
@@ -143,6 +144,14 @@ class ShardStream(IterableDataset):
         self.weights = weights
         #: SGPA only: how its network takes depth (``ModelSpec.depth_input``).
         self.depth_input = depth_input
+        #: FRE only: keep each frame's regions together, in their order, and batch whole frames
+        #: (``batch_size`` rounded down to a multiple of the regions per frame), as a loss over a
+        #: frame's regions needs.
+        self.frames = frames
+        if frames:
+            if kind != "fre":
+                raise TrainError("only FRE samples come in frames")
+            self.batch_size = max(1, batch_size // self.regions_per_frame) * self.regions_per_frame
         self._counts = manifest["counts"]["per_split"][split]
         self._rotations = manifest["build_config"]["rotations"]
         self.groups = row_groups(self.root, kind, split)
@@ -174,6 +183,8 @@ class ShardStream(IterableDataset):
         arrays = (
             decode_sgpa(table, self.patch, self.unit) if self.kind == "sgpa" else decode_fre(table, self.unit)
         )
+        if self.frames and any(len(r) != self.regions_per_frame for r in table.column("regions").to_pylist()):
+            raise _shard_error(self.root, group.path, f"has frames without {self.regions_per_frame} regions")
         if self.kind == "sgpa" and self.weights != (1.0, 1.0):
             # The weights' repeats are drawn per epoch (``_weigh``); a source weighted 0 is dropped here.
             probe = np.asarray(probe_mask(table), dtype=bool)
@@ -228,7 +239,11 @@ class ShardStream(IterableDataset):
                 shown = self._weigh(np.concatenate([b[3] for b in buf]), rng)  # type: ignore[misc]
                 rgb, depth, target = rgb[shown], depth[shown], target[shown]
             if self.shuffle:
-                perm = rng.permutation(len(target))
+                if self.frames:
+                    r = self.regions_per_frame
+                    perm = (rng.permutation(len(target) // r)[:, None] * r + np.arange(r)).ravel()
+                else:
+                    perm = rng.permutation(len(target))
                 rgb, depth, target = rgb[perm], depth[perm], target[perm]
             if "dihedral" in self.augment.split("+"):
                 rgb, depth = dihedral(rgb, depth, rng)

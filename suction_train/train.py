@@ -148,9 +148,45 @@ class SigmoidMSE(nn.Module):
         return nn.functional.mse_loss(torch.sigmoid(logits), target)
 
 
+#: ``FrameRankLoss``'s temperature on the labels: two regions 0.1 apart in label are e times
+#: apart in the target's share of the frame.
+RANK_TEMPERATURE = 0.1
+
+
+class FrameRankLoss(nn.Module):
+    """A listwise loss over each frame's regions (ListNet's top-one form): the cross-entropy of the
+    softmax of a frame's logits against the softmax of its labels over ``RANK_TEMPERATURE``.
+
+    Why: the detector reads FRE-Net only through the order of a frame's regions (it searches the
+    first), where a per-region loss spends itself on matching every region's level, a frame's
+    weak regions as much as its best. ``logits`` and ``target`` hold ``per_frame`` regions of
+    each frame in turn (``ShardStream(frames=True)``); a shift of a frame's logits changes
+    nothing, so the outputs rank regions within a frame, not across frames."""
+
+    def __init__(self, per_frame: int) -> None:
+        super().__init__()
+        if per_frame < 2:
+            raise TrainError("fre_loss = 'rank' needs FRE frames of at least 2 regions")
+        self.per_frame = per_frame
+
+    def forward(self, logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        if logits.numel() % self.per_frame:
+            raise TrainError(f"a batch of {logits.numel()} regions is not whole frames of {self.per_frame}")
+        scores = logits.reshape(-1, self.per_frame)
+        wanted = torch.softmax(target.reshape(-1, self.per_frame) / RANK_TEMPERATURE, dim=1)
+        return -(wanted * torch.log_softmax(scores, dim=1)).sum(dim=1).mean()
+
+
+def _regions_per_frame(dataset: Path) -> int:
+    cfg = read_manifest(dataset)["build_config"]
+    return int(cfg["region_rows"]) * int(cfg["region_cols"])
+
+
 def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module:
     if config.task == "fre" and config.fre_loss == "mse":
         return SigmoidMSE()
+    if config.task == "fre" and config.fre_loss == "rank":
+        return FrameRankLoss(_regions_per_frame(dataset))
     if config.task == "fre":
         # Cross-entropy against the soft label, on the logit: its gradient (sigmoid - label) never
         # vanishes, where a squared error through the sigmoid does once the output saturates; an
@@ -217,7 +253,9 @@ def _better(config: TrainConfig, new: dict[str, Any], best: dict[str, Any] | Non
     if best is None:
         return True
     if config.task == "fre":
-        return new["val_mse"] < best["val_mse"]
+        # A ranking loss leaves each frame's level free, so its outputs' MSE means nothing.
+        key = "val_loss" if config.fre_loss == "rank" else "val_mse"
+        return new[key] < best[key]
     # Average precision, not accuracy: with 20 % positives, "always fail" is 80 % accurate, and
     # the detector uses the ranking of points, which is what AP measures.
     a, b = new["val_average_precision"] or 0.0, best["val_average_precision"] or 0.0
@@ -271,12 +309,13 @@ def train(
     if rt.world > 1:
         net = nn.parallel.DistributedDataParallel(model, device_ids=[rt.device.index] if rt.device.type == "cuda" else None)
     loss_fn = _loss(config, dataset, rt.device)
+    ranked = config.task == "fre" and config.fre_loss == "rank"
     size = model.spec.input_size
     train_stream = ShardStream(
         dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
         start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
         augment=config.augment, weights=(config.pick_weight, config.probe_weight),
-        depth_input=model.spec.depth_input,
+        depth_input=model.spec.depth_input, frames=ranked,
     )  # fmt: skip
     if rt.world > 1:
         train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
@@ -284,7 +323,7 @@ def train(
     if row_groups(dataset, config.task, "val"):
         val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False,
                                  weights=(config.pick_weight, config.probe_weight),
-                                 depth_input=model.spec.depth_input)  # fmt: skip
+                                 depth_input=model.spec.depth_input, frames=ranked)  # fmt: skip
     else:
         # A small dataset split by hash can leave validation empty (a loop's first round of a few
         # picks): it trains all the same, and says so.

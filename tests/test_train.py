@@ -497,6 +497,77 @@ def test_the_papers_fre_loss_is_the_squared_error_of_the_sigmoid() -> None:
         preset("smoke", "sgpa", fre_loss="mse")
 
 
+def test_the_ranking_fre_loss_compares_a_frames_regions_only() -> None:
+    """``fre_loss = "rank"``: the cross-entropy of each frame's softmax of logits against the
+    softmax of its labels over the temperature; a frame's level is free, and a batch that is not
+    whole frames is refused."""
+    from suction_train.train import RANK_TEMPERATURE, FrameRankLoss
+
+    config = preset("smoke", "fre", fre_loss="rank")
+    assert config.loss == "FrameRankLoss" and config.to_json()["fre_loss"] == "rank"
+    loss = FrameRankLoss(3)
+    logits = torch.tensor([0.0, 1.0, -1.0, 2.0, 2.0, 0.5], requires_grad=True)
+    labels = torch.tensor([0.2, 0.9, 0.4, 1.0, 0.0, 0.5])
+    want = 0.0
+    for f in range(2):
+        p = np.exp(labels[3 * f : 3 * f + 3].numpy() / RANK_TEMPERATURE)
+        p /= p.sum()
+        z = logits[3 * f : 3 * f + 3].detach().numpy()
+        want += -(p * (z - np.log(np.exp(z).sum()))).sum() / 2
+    value = loss(logits, labels)
+    assert float(value.detach()) == pytest.approx(want, rel=1e-5)
+    shifted = logits.detach() + torch.tensor([5.0, 5.0, 5.0, -3.0, -3.0, -3.0])
+    assert float(loss(shifted, labels)) == pytest.approx(float(value.detach()), rel=1e-5)
+    value.backward()
+    grad = logits.grad.numpy()
+    assert grad[1] < 0 < grad[2] and grad[3] < 0 < grad[4]  # pulls each frame's best region up, its worst down
+    assert grad[:3].sum() == pytest.approx(0.0, abs=1e-6)
+    with pytest.raises(TrainError, match="not whole frames of 3"):
+        loss(logits[:4], labels[:4])
+    with pytest.raises(TrainError, match="at least 2 regions"):
+        FrameRankLoss(1)
+    with pytest.raises(TrainError, match="fre_loss"):
+        preset("smoke", "sgpa", fre_loss="rank")
+
+
+class _PatchHashScorer:
+    """Labels that differ from region to region: a patch's mean depth, folded into [0, 1)."""
+
+    id = "test-patch-hash"
+
+    def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        return (np.nanmean(depth_m, axis=(1, 2)) * 997.0 % 1.0).astype(np.float32)
+
+
+def test_ranking_fre_trains_on_batches_of_whole_frames(tmp_path: Path) -> None:
+    # A synthetic episode shows one arrangement: six episodes, six frames that differ.
+    eps = [write_synthetic_episode(tmp_path / f"ep-{i}.mcap", 2, seed=300 + i) for i in range(6)]
+    ds = tmp_path / "ds"
+    cfg = BuildConfig(split_by="attempt", val_fraction=0.5, row_group_rows=1, fre_rules=None, fre_label="good-fraction")
+    build_dataset(eps, ds, cfg, scorer=_PatchHashScorer())
+    frames = {tuple(np.asarray(f, np.float32)) for f in pq.read_table(ds / "fre").column("labels").to_pylist()}
+    per_frame = len(next(iter(frames)))
+    assert per_frame == 12 and len(frames) == 6
+    stream = ShardStream(ds, "fre", "train", 30, input_size=32, seed=3, frames=True, shuffle_buffer=1)
+    assert stream.batch_size == 24
+    seen = []
+    for _rgb, _depth, target in stream:
+        assert len(target) % per_frame == 0
+        seen += [tuple(t) for t in target.numpy().reshape(-1, per_frame)]
+    assert set(seen) <= frames and len(seen) == stream.rows // per_frame
+    # The same stream without frames mixes regions of different frames in its order.
+    mixed = [tuple(t) for _r, _d, target in ShardStream(ds, "fre", "train", 24, input_size=32, seed=3)
+             for t in target.numpy().reshape(-1, per_frame)]  # fmt: skip
+    assert not set(mixed) <= frames
+    with pytest.raises(TrainError, match="only FRE"):
+        ShardStream(ds, "sgpa", "train", 24, input_size=32, frames=True)
+    result = train(ds, tmp_path / "fre", preset("smoke", "fre", fre_loss="rank", epochs=3))
+    assert result.complete
+    epochs = [json.loads(line) for line in (tmp_path / "fre" / "metrics.jsonl").read_text().splitlines()]
+    assert result.best["epoch"] == min(epochs, key=lambda e: e["val_loss"])["epoch"]  # its own loss, not the MSE
+    assert json.loads((tmp_path / "fre" / "config.json").read_text())["train"]["loss"] == "FrameRankLoss"
+
+
 @pytest.mark.skipif(sys.platform != "linux", reason="gloo over loopback")
 def test_ddp_two_processes_agree_and_resume(tmp_path: Path, dataset: Path) -> None:
     """torchrun with 2 CPU processes (gloo): both ranks end with the same weights, and the same

@@ -80,18 +80,25 @@ def _counts(folder: Path) -> tuple[int, int]:
 
 
 def trained(
-    run: Path, r: int, variant: str, data: Path, out: Path, seed: int, init: str | None = None
+    run: Path, r: int, variant: str, data: Path, out: Path, seed: int, init: str | None = None,
+    loss: str | None = None,
 ) -> Path:
     """FRE-Net trained on ``data`` with the run's settings and training ``seed`` (resumes); with
-    ``init``, started as ``LearnConfig.fre.init`` says instead of as the run's were."""
+    ``init``, started as ``LearnConfig.fre.init`` says instead of as the run's were; with ``loss``,
+    trained with that ``TrainConfig.fre_loss``."""
     ran = from_toml(run / "learn.toml")
     config = ran if init is None else replace(ran, fre=replace(ran.fre, init=init))
-    if variant == ran.fre.frames and seed == 0 and config.fre.init == ran.fre.init:
+    own_loss = round_train_config(ran, run, r, "fre").fre_loss
+    if variant == ran.fre.frames and seed == 0 and config.fre.init == ran.fre.init and loss in (None, own_loss):
         return run / "rounds" / f"r{r:02d}" / "fre"
-    folder = out / f"r{r:02d}" / (variant if init is None else f"{variant}-{init}") / f"seed-{seed}"
-    train(
-        data, folder, replace(round_train_config(config, run, r, "fre"), seed=seed), preset=config.fre.preset
-    )
+    name = variant if init is None else f"{variant}-{init}"
+    if loss not in (None, own_loss):
+        name += f"-{loss}"
+    folder = out / f"r{r:02d}" / name / f"seed-{seed}"
+    settings = replace(round_train_config(config, run, r, "fre"), seed=seed)
+    if loss is not None:
+        settings = replace(settings, fre_loss=loss)
+    train(data, folder, settings, preset=config.fre.preset)
     return folder
 
 

@@ -2,14 +2,16 @@
 the region it ranks first holds a point the detector may take.
 
     .venv/bin/python benchmarks/experiments/fre_start.py RUN [RUN ...] --out DIR [--round R]
-        [--frames recent spread] [--init scratch sgpa] [--seeds 0 1 2] [--objects seen unseen]
+        [--frames recent spread] [--init scratch sgpa] [--loss bce rank] [--seeds 0 1 2]
+        [--objects seen unseen]
 
 For each run, FRE-Net is trained again on round R's frames (the last trained round by default),
 chosen as the loop's ``fre.frames`` would choose them (the run's own FRE data for its own
 ``fre.frames``, the other labelled by the round's SGPA-Net in DIR: ``fre_frames.py``'s variants), from random
 weights or from the round's SGPA-Net (``fre.init``; ``suction_train.checkpoint.sgpa_to_fre``),
-with each training seed and the run's other settings (training seed 0 in the run's own frames and
-start is the run's own FRE-Net). Each FRE-Net then ranks the 12 regions of
+with FRE-Net's loss (``TrainConfig.fre_loss``; the run's own by default), with each training seed
+and the run's other settings (training seed 0 in the run's own frames, start and loss is the run's
+own FRE-Net). Each FRE-Net then ranks the 12 regions of
 every frame of the run's final two-step test (seed ``FINAL_SEED``'s scenes, never trained on),
 whose exact labels (the run's label and the detector's point rules, by the round's SGPA-Net) are
 computed once and cached in DIR as ``fre_transfer.py`` does. A region *holds a point* when its
@@ -23,6 +25,7 @@ variants pooled over runs. Reruns resume: trained FRE-Nets are read back from DI
 from __future__ import annotations
 
 import argparse
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +53,7 @@ def main() -> None:
     parser.add_argument("--round", type=int, help="the last trained round by default")
     parser.add_argument("--frames", nargs="+", choices=("recent", "spread"), default=["recent", "spread"])
     parser.add_argument("--init", nargs="+", choices=("scratch", "sgpa"), default=["scratch", "sgpa"])
+    parser.add_argument("--loss", nargs="+", choices=("bce", "mse", "rank"), help="the run's own by default")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen", "unseen"])
     args = parser.parse_args()
@@ -70,8 +74,8 @@ def main() -> None:
             sides[side] = (frames, exact_labels(run, rd, cache, f"final-{side}", frames))
         for choice in args.frames:
             data = variant_data(run, r, choice, cache)[0]
-            for init in args.init:
-                nets = [trained(run, r, choice, data, cache, s, init) for s in args.seeds]
+            for init, loss in itertools.product(args.init, args.loss or [None]):
+                nets = [trained(run, r, choice, data, cache, s, init, loss) for s in args.seeds]
                 for side, (frames, labels) in sides.items():
                     holds = labels > good_threshold
                     rows = np.arange(len(frames))
@@ -83,10 +87,11 @@ def main() -> None:
                         misses += int(miss.sum())
                         empty += int((labels[rows, first][miss] <= 1e-6).sum())
                     mean = float(np.mean(per_seed))
-                    pooled.setdefault((side, choice, init), []).append(mean)
+                    start = init if loss is None else f"{init}, {loss}"
+                    pooled.setdefault((side, choice, start), []).append(mean)
                     seeds = ", ".join(f"{v:.1%}" for v in per_seed)
                     print(f"| {run.name if run.name.startswith('seed') else run} | {side} | {len(frames)} | "
-                          f"{choice}, {init} | {mean:.1%} ({seeds}) | {holds.mean():.1%} | "
+                          f"{choice}, {start} | {mean:.1%} ({seeds}) | {holds.mean():.1%} | "
                           f"{holds.any(axis=1).mean():.1%} | {empty}/{misses} |", flush=True)  # fmt: skip
     print(
         "\n| objects | FRE-Net's frames, start | first region holds a point, mean over runs |\n|---|---|---|"
