@@ -91,7 +91,8 @@ def build(
     ] = None,
     fre_label: Annotated[
         str | None,
-        typer.Option(help="FRE label: best-point (default), best-logit, kernel-area or good-fraction (the paper's)."),
+        typer.Option(help="FRE label: best-point (default), best-logit, kernel-area, good-fraction (the paper's) or "
+                    "probe-fraction (the share of the frame's probes in a region that held; no --sgpa-model)."),
     ] = None,
     point_rules: Annotated[
         bool | None,

@@ -59,6 +59,9 @@ PretrainedOpt = Annotated[
 ]
 
 
+LossOpt = Annotated[str | None, typer.Option(
+    "--loss", help="FRE: bce (cross-entropy on the logit), mse (the paper's squared error of the sigmoid) or "
+    "rank (listwise over each frame's regions; docs/training.md). Default: the preset's.")]
 PickWeightOpt = Annotated[float | None, typer.Option(
     min=0.0, max=100.0, help="SGPA: times each pick row is shown per epoch (fractions drawn; 0: no pick rows).")]
 ProbeWeightOpt = Annotated[float | None, typer.Option(
@@ -74,7 +77,7 @@ def _run(task: Task, dataset: Path, out_dir: Path, preset_name: str, **overrides
     )
     if no_weights:
         config = replace(config, pretrained=None)
-    metric = "val_average_precision" if task == "sgpa" else "val_mse"
+    metric = "val_average_precision" if task == "sgpa" else "val_loss" if config.fre_loss == "rank" else "val_mse"
     with progress(TextColumn("{task.fields[stats]}")) as bar:
         bars: dict[int, Any] = {}
 
@@ -108,11 +111,11 @@ def _command(task: Task, doc: str):  # type: ignore[no-untyped-def]
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
                 balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None,
                 augment: AugmentOpt = None, pick_weight: PickWeightOpt = None,
-                probe_weight: ProbeWeightOpt = None) -> None:  # fmt: skip
+                probe_weight: ProbeWeightOpt = None, loss: LossOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
              balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from),
-             augment=augment, pick_weight=pick_weight, probe_weight=probe_weight)  # fmt: skip
+             augment=augment, pick_weight=pick_weight, probe_weight=probe_weight, fre_loss=loss)  # fmt: skip
 
     command.__doc__ = doc
     return command

@@ -18,7 +18,7 @@ from typing import Any
 
 from sim_collect.camera import CAMERA_PRESETS, DEFAULT_CAMERA
 from sim_collect.seal import SURFACES as SEAL_SURFACES
-from suction_data.dataset.fre import FRE_LABELS
+from suction_data.dataset.fre import FRE_LABELS, TRUTH_LABELS
 from suction_data.documents import Chain, Document, parse_version
 from suction_data.errors import SuctionError
 from suction_data.settings import apply_sets, dump_toml, from_table, to_table
@@ -208,7 +208,8 @@ class FRESettings:
     repeats: str = "keep"
     #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): "best-point", the
     #: probability at its best point, which is what the detector picks there; or the paper's
-    #: "good-fraction", the share of good points; ...
+    #: "good-fraction", the share of good points; "probe-fraction", the share of the frame's probes
+    #: in it that held (no model; needs ``collect.probe_points``); ...
     label: str = "best-point"
     #: The labels count only points the detector's rules allow (``[detector.rules]``).
     point_rules: bool = True
@@ -257,6 +258,11 @@ class LearnConfig:
                     f"learn config fre.init = 'sgpa' starts FRE-Net from SGPA-Net, which needs one trunk: "
                     f"sgpa.preset {self.sgpa.preset!r} trains {trunks[0]}, fre.preset {self.fre.preset!r} {trunks[1]}"
                 )
+        if self.fre.label in TRUTH_LABELS and self.collect.probe_points == 0:
+            raise TrainError(
+                f"learn config fre.label = {self.fre.label!r} labels FRE frames by their probes: set "
+                "collect.probe_points (only frames with probes become FRE samples)"
+            )
         if self.fre.val == "episode" and self.fre.warm_epochs is not None:
             raise TrainError(
                 "learn config fre.val = 'episode' cannot be used with fre.warm_epochs: a warm-started FRE-Net "

@@ -134,6 +134,8 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     args = ["train", "sgpa", str(ds), "--preset", "smoke", "--keep", "best-region", "--out", str(tmp_path / "r")]
     code, _, err = run(args, capsys)
     assert code == 1 and "keep='best-region'" in err and not (tmp_path / "r").exists()
+    code, _, err = run([*args[:5], "--loss", "rank", "--out", str(tmp_path / "r")], capsys)
+    assert code == 1 and "fre_loss='rank'" in err and not (tmp_path / "r").exists()
     next(ds.glob("sgpa/*/*.parquet")).write_bytes(b"tampered")
     code, _, err = run(["dataset", "validate", str(ds)], capsys)
     assert code == 1 and "problem: sgpa/" in err and err.strip().endswith("1 problem(s) found")

@@ -91,6 +91,9 @@ def test_bad_values_name_their_key(tmp_path: Path) -> None:
         learn_preset("turbo")
     with pytest.raises(TrainError, match=r"sgpa.preset 'smoke' trains tiny, fre.preset 'cpu' compact"):
         demo("fre.init=sgpa", "sgpa.preset=smoke")
+    with pytest.raises(TrainError, match="labels FRE frames by their probes: set collect.probe_points"):
+        demo("fre.label=probe-fraction")
+    assert demo("fre.label=probe-fraction", "collect.probe_points=64").fre.label == "probe-fraction"
 
 
 def test_set_lists_the_valid_keys_on_a_typo() -> None:

@@ -191,6 +191,74 @@ def test_probes_become_sgpa_rows_marked_and_counted_apart(probed: Path) -> None:
     assert "do not add up" in " ".join(consistency_problems(m))
 
 
+def test_probe_fraction_is_the_share_of_a_regions_probes_that_held() -> None:
+    from suction_data.dataset.fre import probe_labels
+    from suction_data.geometry import PixelBox
+
+    regions = [PixelBox(0, 0, 10, 10), PixelBox(5, 0, 15, 10)]  # overlapping, as FRE's regions do
+    pixels = np.array([[1, 1], [6, 2], [9, 9], [12, 3], [20, 20]])
+    outcomes = (seal.HELD, seal.GAP, seal.HELD, seal.HELD, seal.HELD)
+    assert probe_labels(regions, pixels, outcomes).tolist() == pytest.approx([2 / 3, 2 / 3])
+    assert probe_labels(regions, pixels[:3], outcomes[:3]).tolist() == pytest.approx([2 / 3, 1 / 2])
+    assert probe_labels([*regions, PixelBox(30, 30, 40, 40)], pixels, outcomes) is None  # unknown, not 0
+
+
+def _episode_probing_the_bin(path: Path, seed: int, probes: int) -> Path:
+    """A synthetic episode whose frames hold ``probes`` probes over the whole bin (0: none)."""
+    from suction_data.synthetic import BIN_BOX
+
+    rng = np.random.default_rng(seed)
+    with EpisodeWriter(path, synthetic_meta(seed)) as w:
+        for a in synthetic_attempts(rng, 3):
+            if probes:
+                pixels = np.stack([rng.integers(BIN_BOX[0], BIN_BOX[2], probes),
+                                   rng.integers(BIN_BOX[1], BIN_BOX[3], probes)], axis=1)  # fmt: skip
+                outcomes = tuple(seal.HELD if x < 0.4 else seal.TORQUE for x in rng.random(probes))
+                a = dataclasses.replace(a, probes=Probes(pixels, outcomes))
+            w.write(a)
+    return path
+
+
+def test_fre_frames_labelled_by_their_probes_need_no_model(tmp_path: Path) -> None:
+    from suction_data.dataset.build import decode_fre_frame
+    from suction_data.dataset.fre import PROBE_TRUTH, probe_labels
+    from suction_train.config import preset
+    from suction_train.train import train
+
+    eps = [_episode_probing_the_bin(tmp_path / f"ep{i}.mcap", 60 + i, 600) for i in range(4)]
+    bare = _episode_probing_the_bin(tmp_path / "bare.mcap", 70, 0)
+    cfg = BuildConfig(fre_label="probe-fraction", split_by="attempt", val_fraction=0.4, rotations=2)
+    report = build_dataset([*eps, bare], tmp_path / "ds", cfg)
+    m = report.manifest
+    assert validate_dataset(tmp_path / "ds").ok
+    assert m["fre_label_model"]["id"] == PROBE_TRUTH and m["fre_unlabelled_frames"] == 0
+    assert m["fre_label_model"]["rule"] == "probe-fraction, the frame's probes"
+    assert sum(s["fre_frames"] for s in m["counts"]["per_split"].values()) == 4 * 3
+    assert next(e for e in m["episodes"] if e["name"] == "bare.mcap")["fre_without_probes"] == 3
+    assert "the share of the frame's probes in the region that held" in (tmp_path / "ds" / "README.md").read_text()
+    # Each frame's labels are its own probes' shares, in its regions' order.
+    by_attempt = {(p.name, a.index): a for p in eps for a in read_episode(p).attempts}
+    names = {e["sha256"]: e["name"] for e in m["episodes"]}
+    for shard in (s for s in m["shards"] if s["kind"] == "fre"):
+        cols = pq.read_table(tmp_path / "ds" / shard["path"]).to_pydict()
+        for j in range(len(cols["labels"])):
+            _crop, _depth, regions = decode_fre_frame(cols, j, cfg.depth_unit)
+            a = by_attempt[(names[cols["episode_sha256"][j]], cols["attempt"][j])]
+            want = probe_labels(regions, a.probes.pixels, a.probes.outcomes)
+            assert cols["labels"][j] == pytest.approx(want.tolist()) and cols["label_model"][j] == PROBE_TRUTH
+            assert 0 < np.mean(cols["labels"][j]) < 1
+    # A scorer given to a later build labels nothing: the truth stays.
+    class Everything:
+        id = "everything"
+
+        def __call__(self, rgb: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+            return np.ones(len(rgb), np.float32)
+
+    assert build_dataset([], tmp_path / "ds", scorer=Everything()).fre_relabelled_frames == 0
+    assert read_manifest(tmp_path / "ds")["fre_label_model"]["id"] == PROBE_TRUTH
+    assert train(tmp_path / "ds", tmp_path / "fre", preset("smoke", "fre", epochs=1)).complete
+
+
 def test_a_format_1_3_dataset_reads_as_picks_and_filtering_it_writes_the_column(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -38,7 +38,15 @@ from suction_data.dataset.format import (
     DatasetError,
     parquet_metadata,
 )
-from suction_data.dataset.fre import FrameCrop, PatchScorer, cut_frame, score_regions
+from suction_data.dataset.fre import (
+    PROBE_TRUTH,
+    TRUTH_LABELS,
+    FrameCrop,
+    PatchScorer,
+    cut_frame,
+    probe_labels,
+    score_regions,
+)
 from suction_data.dataset.manifest import read_manifest, sha256_file, write_atomic, write_manifest
 from suction_data.dataset.normalize import depth_to_metres
 from suction_data.dataset.patches import crop_centred, fits, rotate_patches, rotation_angles
@@ -222,6 +230,8 @@ def process_episode(path: str, sha: str, cfg_json: dict[str, Any], root: str, st
             rel = SHARD_TEMPLATE.format(kind=kind, split=split, episode=sha[:16])
             shard = write_shard(out, rel, kind, columns, cfg)
             shard.update(split=split, episode_sha256=sha)
+            if kind == "fre" and cfg.fre_label in TRUTH_LABELS:
+                shard.update(label_model=PROBE_TRUTH, label_rule=cfg.fre_label_rule)
             entry["shards"].append(shard)
     return entry
 
@@ -311,6 +321,14 @@ def _add_attempt(
     else:
         nth, in_split[split] = in_split[split], in_split[split] + 1
         framed = nth % every == 0
+    truth = None
+    if regions is not None and framed and cfg.fre_label in TRUTH_LABELS:
+        if attempt.probes is not None:
+            truth = probe_labels(regions, attempt.probes.pixels, attempt.probes.outcomes)
+        if truth is None:
+            # A frame without probes, or with a region none fell in, has no label to give.
+            framed = False
+            entry["fre_without_probes"] = entry.get("fre_without_probes", 0) + 1
     if regions is not None and meta.bin_roi is not None and framed:
         crop = cut_frame(frame.rgb, raw, meta.bin_roi, cfg.patch_size)
         cols.add(
@@ -326,10 +344,10 @@ def _add_attempt(
                 "rgb": crop.rgb.tobytes(),
                 "depth": crop.depth.astype(_dtype(cfg.depth_unit)).tobytes(),
                 "regions": [list(r.as_tuple()) for r in regions],
-                "labels": None,
+                "labels": None if truth is None else truth.tolist(),
                 "good_maps": None,
                 "score_maps": None,
-                "label_model": None,
+                "label_model": None if truth is None else PROBE_TRUTH,
             },
         )
         counts["fre_frames"] += 1
@@ -731,7 +749,11 @@ def label_fre_shards(
 
     The labelling settings (good threshold, grid) are ``config``'s for every frame, so that one
     model and one rule label them all; each shard keeps the build config digest of its episode.
+    Frames labelled by their probes (``TRUTH_LABELS``) were labelled when they were built: none is
+    labelled here.
     """
+    if config.fre_label in TRUTH_LABELS:
+        return 0
     todo = [
         (e, s)
         for e in manifest["episodes"]

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from suction_data.dataset.format import CARD, DATASET_FORMAT_VERSION
+from suction_data.dataset.fre import PROBE_TRUTH
 from suction_data.dataset.manifest import write_atomic
 
 CITATION = """@article{han2019suction,
@@ -84,6 +85,25 @@ _FRE_LABEL_WORDS = {
     "kernel-area": "its probabilities convolved with the paper's kernel E, at the region's best point",
     "best-logit": "its probability at the region's best point, on the logit scale (clipped to +-8, mapped to 0-1)",
 }
+#: Labels that no SGPA-Net gives, in the card's words for the whole sentence.
+_FRE_TRUTH_WORDS = {
+    "probe-fraction": "labelled by the simulator: the share of the frame's probes in the region that held",
+}
+
+
+def _fre_label_words(cfg: dict[str, Any]) -> str:
+    label = cfg.get("fre_label", "good-fraction")
+    if label in _FRE_TRUTH_WORDS:
+        return _FRE_TRUTH_WORDS[label]
+    return f"labelled by an SGPA-Net's scores of their 17 x 17 points: {_FRE_LABEL_WORDS.get(label, label)}"
+
+
+def _fre_labeller(fre_model: dict[str, Any] | None) -> str:
+    if fre_model is None:
+        return "not (all) labelled yet"
+    if fre_model["id"] == PROBE_TRUTH:
+        return "the frames' probes"
+    return f"SGPA model `{fre_model['id']}`"
 
 
 def held_out(cfg: dict[str, Any]) -> str:
@@ -120,7 +140,7 @@ def render_card(manifest: dict[str, Any]) -> str:
 Pick attempts of a vacuum suction cup in dense clutter, turned into training samples for the two
 networks of Han et al. (2019): **SGPA** samples (32 x 32 px RGB-D patches around a pick point,
 labelled by the vacuum sensor) and **FRE** samples (the bin's 12 candidate regions of 100 x 100 px,
-labelled by an SGPA-Net's scores of their 17 x 17 points: {_FRE_LABEL_WORDS.get(cfg.get("fre_label", "good-fraction"), cfg.get("fre_label"))}). Built with
+{_fre_label_words(cfg)}). Built with
 suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VERSION}.
 
 ## Where it came from
@@ -143,7 +163,7 @@ suction-toolkit {manifest["toolkit_version"]}, dataset format {DATASET_FORMAT_VE
 Class balance: {pct(before["positive_fraction"])} held before relabelling, {pct(after["positive_fraction"])}
 positive after ({balance["all"]["relabelled"]} held samples relabelled negative on steep or broken
 surfaces). {counts["border_skipped"]} attempts were too close to the image border for a patch.
-FRE labels: {("SGPA model `" + fre_model["id"] + "`") if fre_model else "not (all) labelled yet"}.
+FRE labels: {_fre_labeller(fre_model)}.
 
 ## How it was built
 

@@ -8,7 +8,7 @@ import re
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any, Literal
 
-from suction_data.dataset.fre import FRE_LABELS
+from suction_data.dataset.fre import FRE_LABELS, TRUTH_LABELS
 from suction_data.dataset.point_rules import OBSTACLE_PIXELS, RING_NOISE_SIGMAS, PointRules
 from suction_data.errors import ConfigError
 from suction_data.geometry import GRID_SIZE, PATCH_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
@@ -96,7 +96,9 @@ class BuildConfig:
     fre_rules: PointRules | None = field(default_factory=PointRules)
     #: What a region's label measures (``suction_data.dataset.fre.FRE_LABELS``): the probability
     #: at the region's best point, which is what the detector picks there; the kernel-weighted
-    #: probability of its best area; or the paper's share of good points.
+    #: probability of its best area; the paper's share of good points; or "probe-fraction", the
+    #: share of the frame's probes in the region that held (simulation's truth, no model: only
+    #: frames with probes in every region become FRE samples).
     fre_label: str = "best-point"
     #: FRE frames come from every this-many-th attempt of each episode in each split (its attempts
     #: 0, N, 2N, ... there; 1: every attempt). The frames of one bin arrangement differ by a picked
@@ -159,6 +161,8 @@ class BuildConfig:
     def fre_label_rule(self) -> str:
         """What an FRE label means under this config, as recorded with each labelled shard:
         frames labelled by one model under another rule are labelled again."""
+        if self.fre_label in TRUTH_LABELS:
+            return f"{self.fre_label}, the frame's probes"  # no threshold, no point rule
         rules, r = "", self.fre_rules
         if r is not None:
             rules = ", point rules"

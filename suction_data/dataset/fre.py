@@ -28,7 +28,12 @@ from suction_data.geometry import KERNEL_E, PixelBox, grid_points
 #: ``L = BEST_LOGIT_RANGE``. Best-point labels put about half a frame's regions within 0.05 of its
 #: best (docs/benchmarks.md), so FRE-Net has nothing to rank them by; on this scale 0.95 and
 #: 0.999 lie 0.25 apart. The order of the regions is best-point's.
-FRE_LABELS = ("good-fraction", "best-point", "kernel-area", "best-logit")
+FRE_LABELS = ("good-fraction", "best-point", "kernel-area", "best-logit", "probe-fraction")
+#: The labels that come from a frame's probes (``probe_labels``) when the dataset is built, not
+#: from a model's scores: no scorer labels them, and a frame without probes gives no FRE sample.
+TRUTH_LABELS = ("probe-fraction",)
+#: The ``label_model`` of frames labelled by their probes.
+PROBE_TRUTH = "probe-truth"
 #: ``best-logit``'s logits beyond +-8 (p above 0.99966) count as 8: float32 probabilities of 1 have
 #: no finite logit, and SGPA-Net's confidence beyond that says little more about a pick.
 BEST_LOGIT_RANGE = 8.0
@@ -135,6 +140,23 @@ def score_regions(
     return labels, good, scores.reshape(shape)
 
 
+def probe_labels(regions: list[PixelBox], pixels: np.ndarray, outcomes: tuple[str, ...]) -> np.ndarray | None:
+    """The ``probe-fraction`` label of each region (R,) float32: the share of the frame's probes
+    inside it (``pixels`` (N, 2) u, v) whose verdict is ``held``, the simulator's truth where a
+    model's labels are its guesses. Probes are drawn three in four on objects
+    (``sim_collect.probe.ProbeConfig.on_objects``), so the share is of pixels so drawn, not of a
+    grid's points. None when a region holds no probe: its label would be unknown, not 0."""
+    pixels = np.asarray(pixels).reshape(-1, 2)
+    held = np.asarray([o == "held" for o in outcomes], bool)
+    labels = np.empty(len(regions), np.float32)
+    for i, r in enumerate(regions):
+        inside = (pixels[:, 0] >= r.u0) & (pixels[:, 0] < r.u1) & (pixels[:, 1] >= r.v0) & (pixels[:, 1] < r.v1)
+        if not inside.any():
+            return None
+        labels[i] = held[inside].mean()
+    return labels
+
+
 def region_labels(
     scores: np.ndarray, allowed: np.ndarray, good_threshold: float, label: str
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -153,7 +175,8 @@ def region_labels(
             logit = np.log(best) - np.log1p(-best)
         labels = (np.clip(logit, -BEST_LOGIT_RANGE, BEST_LOGIT_RANGE) + BEST_LOGIT_RANGE) / (2 * BEST_LOGIT_RANGE)
     else:
-        raise ValueError(f"unknown FRE label {label!r}; known: {', '.join(FRE_LABELS)}")
+        known = ", ".join(x for x in FRE_LABELS if x not in TRUTH_LABELS)
+        raise ValueError(f"FRE label {label!r} does not come from scores; those that do: {known}")
     return labels.astype(np.float32), good
 
 
