@@ -245,7 +245,12 @@ class LearnConfig:
     fre: FRESettings = field(default_factory=FRESettings)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
-    def __post_init__(self) -> None:
+    def checked(self) -> LearnConfig:
+        """This config, once its settings agree with each other; else a ``TrainError`` naming them.
+
+        Checked when the whole config is known (a preset or file with every ``--set`` applied),
+        not as each is applied: ``--set fre.label=probe-fraction --set collect.probe_points=64``
+        must not fail on the first for want of the second."""
         if self.fre.init == "sgpa":
             from suction_train.config import preset as train_preset
 
@@ -268,6 +273,7 @@ class LearnConfig:
                 "learn config fre.val = 'episode' cannot be used with fre.warm_epochs: a warm-started FRE-Net "
                 "has trained on the older episode it would validate on"
             )
+        return self
 
     @property
     def rounds(self) -> int:
@@ -325,7 +331,7 @@ def learn_preset(name: str, sets: list[str] | tuple[str, ...] = ()) -> LearnConf
         tables = LEARN_PRESETS[name]()
     except KeyError:
         raise TrainError(f"unknown learn preset {name!r}; known: {', '.join(LEARN_PRESETS)}") from None
-    return apply_sets(from_table(LearnConfig, tables, f"preset {name}"), sets)
+    return apply_sets(from_table(LearnConfig, tables, f"preset {name}"), sets).checked()
 
 
 def flat(config: Any, prefix: str = "") -> dict[str, Any]:
@@ -377,7 +383,7 @@ def from_toml(path: Path) -> LearnConfig:
                 if m and m.group(1) not in data:
                     data[m.group(1)] = None
         LEARN_TOML.upgrade(data, version, str(path))
-        return from_table(LearnConfig, data, str(path))
+        return from_table(LearnConfig, data, str(path)).checked()
     except SuctionError as exc:
         raise TrainError(str(exc)) from None
 

@@ -241,6 +241,7 @@ def learn(
     tests there too (on the ray backend as Ray tasks, the final ones side by side); neither changes
     a result, so a run may be resumed with others."""
     run = Path(out)
+    config.checked()
     prepare_run(run, config)
     state = _State(run / "state.json", config)
     # Given networks pick the first round's greedy picks; without them the first round explores.
