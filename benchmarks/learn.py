@@ -14,7 +14,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from suction_data.dataset.fre import FRE_LABELS
+from suction_data.dataset.fre import SCORED_LABELS
 from suction_loop.config import learn_preset
 from suction_loop.evaluate import wilson
 from suction_loop.learn import learn, prepare_run
@@ -26,7 +26,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--budget", type=int)
     parser.add_argument("--final-picks", type=int)
-    parser.add_argument("--fre-label", choices=FRE_LABELS, help="the preset's FRE label otherwise")
+    parser.add_argument("--fre-label", choices=SCORED_LABELS, help="the preset's FRE label otherwise")
     parser.add_argument("--out", type=Path, default=Path("runs/bench-learn"))
     args = parser.parse_args()
     pooled: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0])

@@ -11,8 +11,8 @@ BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
 def cpu_model(cpuinfo: str | None = None) -> str:
-    """The CPU's model name (``/proc/cpuinfo``) with its family, model, bf16 instructions and core
-    count, or what the platform says elsewhere. A virtual machine may name its CPU only "AMD EPYC",
+    """The CPU's model name (``/proc/cpuinfo``) with its family, model, bf16 instructions and
+    logical CPU count, or what the platform says elsewhere. A virtual machine may name its CPU only "AMD EPYC",
     which covers chips from AVX2-only (fp32 the fast path) to AVX-512 BF16: figures are comparable
     only where all of it agrees."""
     try:
@@ -31,4 +31,4 @@ def cpu_model(cpuinfo: str | None = None) -> str:
     bf16 = "+".join(f for f in BF16_FLAGS if f in flags) or "no bf16"
     cores = text.count("processor\t:") or os.cpu_count() or 0
     family = f"family {fields['cpu family']} model {fields['model']}, " if "cpu family" in fields and "model" in fields else ""
-    return f"{name} ({family}{bf16}, {cores} cores)"
+    return f"{name} ({family}{bf16}, {cores} CPUs)"

@@ -368,8 +368,10 @@ CONFIG_VERSION = 18
 _NONE_LINE = re.compile(r"# (\w+) = \(none\)")
 
 
-def from_toml(path: Path) -> LearnConfig:
-    """A ``learn.toml`` of any version this toolkit reads, as the current ``LearnConfig``."""
+def from_toml(path: Path, check: bool = True) -> LearnConfig:
+    """A ``learn.toml`` of any version this toolkit reads, as the current ``LearnConfig``; with
+    ``check = False`` its settings are not yet checked against each other (``LearnConfig.checked``),
+    for a caller that changes some first."""
     try:
         text = path.read_text()
         data = tomllib.loads(text)
@@ -383,7 +385,8 @@ def from_toml(path: Path) -> LearnConfig:
                 if m and m.group(1) not in data:
                     data[m.group(1)] = None
         LEARN_TOML.upgrade(data, version, str(path))
-        return from_table(LearnConfig, data, str(path)).checked()
+        config = from_table(LearnConfig, data, str(path))
+        return config.checked() if check else config
     except SuctionError as exc:
         raise TrainError(str(exc)) from None
 

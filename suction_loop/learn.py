@@ -24,6 +24,7 @@ from sim_collect.catalog import check_catalog_name
 from sim_collect.policies import AvoidRepeats, RandomPolicy
 from sim_collect.probe import ProbeConfig
 from suction_data.dataset import BuildConfig, build_dataset
+from suction_data.dataset.fre import TRUTH_LABELS
 from suction_data.dataset.manifest import sha256_file, write_atomic
 from suction_data.episode import read_episode
 from suction_data.episode.summary import attempt_count, distinct_frames
@@ -318,6 +319,11 @@ def _round(
         episodes, cfg, held = fre_round_data(run, r, config)
         report = build_dataset(episodes, _fresh(rd / "fre-data"), cfg, scorer=SGPAScorer(rd / "sgpa"))
         per_split = report.manifest["counts"]["per_split"]
+        if config.fre.label in TRUTH_LABELS and not per_split["train"]["fre_frames"]:
+            raise TrainError(
+                f"round {r}: no frame has a probe in each of its regions, so fre.label = {config.fre.label!r} "
+                f"gives FRE-Net nothing to learn; raise collect.probe_points (now {config.collect.probe_points})"
+            )
         return {
             "frames": sum(s["fre_frames"] for s in per_split.values()),
             "frame_every": cfg.fre_frame_every,

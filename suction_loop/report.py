@@ -111,11 +111,13 @@ def write_report(run: str | Path) -> Path:
         axes[0].set_title("SGPA-Net, last round")
         axes[0].legend(fontsize=7)
     if fre:
-        # The training loss is cross-entropy (about 0.3 at best on labels near 0.9), MSE is near 0:
-        # each on its own axis.
-        axes[1].plot([m["epoch"] for m in fre], [m["train_loss"] for m in fre], label="train loss (BCE)")
+        # The training loss (cross-entropy, squared error or a ranking loss, as the run's) and the
+        # label of the validation frames' first-ranked regions, which every loss serves, on their
+        # own axes.
+        axes[1].plot([m["epoch"] for m in fre], [m["train_loss"] for m in fre], label="train loss")
         twin = axes[1].twinx()
-        twin.plot([m["epoch"] for m in fre], [m.get("val_mse") for m in fre], "C1", label="val MSE")
+        twin.plot([m["epoch"] for m in fre], [m.get("val_first_label") for m in fre], "C1",
+                  label="val first region's label")  # fmt: skip
         twin.legend(fontsize=7, loc="upper center")
         axes[1].set_title("FRE-Net, last round")
         axes[1].legend(fontsize=7)
@@ -126,7 +128,8 @@ def write_report(run: str | Path) -> Path:
         label="SGPA val AP",
     )
     axes[2].plot(
-        xs, [(r["fre"]["best"] or {}).get("val_mae") or 0 for r in rounds], "s--", label="FRE val MAE"
+        xs, [(r["fre"]["best"] or {}).get("val_first_label") or 0 for r in rounds], "s--",
+        label="FRE val first region's label",
     )
     axes[2].set_xlabel("training picks")
     axes[2].set_title("Kept epoch's validation per round")

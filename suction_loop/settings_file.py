@@ -48,7 +48,7 @@ def learn_config(
         raise TrainError("--preset and --config both name where the settings start: give one")
     if config_file is None:
         return learn_preset(preset or "cpu", sets)
-    return apply_sets(from_toml(config_file), sets).checked()
+    return apply_sets(from_toml(config_file, check=False), sets).checked()
 
 
 __all__ = ["DetectorSettings", "detector_settings", "learn_config"]

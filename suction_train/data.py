@@ -145,8 +145,8 @@ class ShardStream(IterableDataset):
         #: SGPA only: how its network takes depth (``ModelSpec.depth_input``).
         self.depth_input = depth_input
         #: FRE only: keep each frame's regions together, in their order, and batch whole frames
-        #: (``batch_size`` rounded down to a multiple of the regions per frame), as a loss over a
-        #: frame's regions needs.
+        #: (``batch_size`` rounded down to a multiple of the regions per frame, one frame at least),
+        #: as a loss over a frame's regions needs.
         self.frames = frames
         if frames:
             if kind != "fre":

@@ -243,13 +243,15 @@ class NoValidationWarning(UserWarning):
 def _better(config: TrainConfig, new: dict[str, Any], best: dict[str, Any] | None) -> bool:
     if config.keep == "best-region":
         # The detector searches FRE-Net's first region only: the epoch whose first regions hold
-        # the best labels, then the lower MSE.
+        # the best labels, then the lower MSE (the lower loss for a ranking loss, which leaves the
+        # MSE meaningless).
         if new.get("val_first_label") is None:
             raise TrainError("keep = 'best-region' needs FRE validation frames with all their regions")
         if best is None:
             return True
         a, b = new["val_first_label"], best["val_first_label"]
-        return a > b or (a == b and new["val_mse"] < best["val_mse"])
+        tie = "val_loss" if config.fre_loss == "rank" else "val_mse"
+        return a > b or (a == b and new[tie] < best[tie])
     if best is None:
         return True
     if config.task == "fre":
@@ -318,7 +320,7 @@ def train(
         depth_input=model.spec.depth_input, frames=ranked,
     )  # fmt: skip
     if rt.world > 1:
-        train_stream.steps = max(1, train_stream.rows // (rt.world * config.batch_size))
+        train_stream.steps = max(1, train_stream.rows // (rt.world * train_stream.batch_size))
     val_stream = None
     if row_groups(dataset, config.task, "val"):
         val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False,
@@ -334,7 +336,7 @@ def train(
         raise TrainError("keep = 'best-region' needs FRE frames of at least 2 regions to rank")
     loader = DataLoader(train_stream, batch_size=None, num_workers=config.num_workers,
                         persistent_workers=config.num_workers > 0)  # fmt: skip
-    steps = train_stream.steps or -(-train_stream.rows // config.batch_size)
+    steps = train_stream.steps or -(-train_stream.rows // train_stream.batch_size)
     # Written once the inputs are known good: a start refused for its dataset leaves no run folder
     # behind that would refuse the corrected command as "another dataset".
     if rt.rank == 0:

@@ -753,7 +753,7 @@ def test_the_loop_picks_with_its_selection(tmp_path: Path) -> None:
     assert round_train_config(warm_sgpa, run, 1, "fre").init_from == str(run / "rounds" / "r01" / "sgpa")
     assert round_train_config(warm_sgpa, run, 2, "fre").init_from == str(run / "rounds" / "r01" / "fre")
     with pytest.raises(TrainError, match=r"fre.val = 'episode' cannot be used with fre.warm_epochs"):
-        apply_sets(config, ["fre.warm_epochs=1"])
+        apply_sets(config, ["fre.warm_epochs=1"]).checked()
     # Round 1 has one episode, validated by attempt; round 2 validates on round 1's bins.
     held = [entry["fre_data"]["val_episodes"] for entry in summary["rounds"]]
     assert held == [[], [next((run / "rounds" / "r01" / "collect").glob("*.mcap")).relative_to(run).as_posix()]]

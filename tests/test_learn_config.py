@@ -91,7 +91,7 @@ def test_bad_values_name_their_key(tmp_path: Path) -> None:
         learn_preset("turbo")
     with pytest.raises(TrainError, match=r"sgpa.preset 'smoke' trains tiny, fre.preset 'cpu' compact"):
         demo("fre.init=sgpa", "sgpa.preset=smoke")
-    with pytest.raises(TrainError, match="labels FRE frames by their probes: set collect.probe_points"):
+    with pytest.raises(TrainError, match=r"labels FRE frames by their probes: set collect.probe_points"):
         demo("fre.label=probe-fraction")
     assert demo("fre.label=probe-fraction", "collect.probe_points=64").fre.label == "probe-fraction"
 
@@ -126,6 +126,12 @@ def test_config_and_set_reproduce_and_change_a_run(tmp_path: Path) -> None:
     assert learn_config("smoke", None, ["loop.seed=2"]) == learn_preset("smoke", ["loop.seed=2"])
     with pytest.raises(TrainError, match="--preset and --config"):
         learn_config("demo", stored)
+    # Settings that depend on each other are checked once the --set over the file are applied.
+    (tmp_path / "half").mkdir()
+    half = _write(tmp_path / "half", to_toml(dataclasses.replace(demo(), fre=dataclasses.replace(demo().fre, label="probe-fraction"))))
+    with pytest.raises(TrainError, match="set collect.probe_points"):
+        learn_config(None, half)
+    assert learn_config(None, half, ["collect.probe_points=64"]).collect.probe_points == 64
     # suction evaluate and detect read the detector of a run's learn.toml, or a file of the tables.
     assert detector_settings(stored).detector == demo().detector
     tables = tmp_path / "detector.toml"

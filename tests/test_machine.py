@@ -25,7 +25,7 @@ def test_two_chips_of_one_name_are_told_apart() -> None:
     """A virtual machine names AVX2-only and AVX-512 BF16 chips alike "AMD EPYC"; their figures
     must not read as one machine's."""
     cpu_model = _machine().cpu_model
-    assert cpu_model(_cpuinfo(26, "avx2 avx512f avx512_bf16")) == "AMD EPYC (family 26 model 2, avx512_bf16, 2 cores)"
-    assert cpu_model(_cpuinfo(25, "avx2", cores=4)) == "AMD EPYC (family 25 model 2, no bf16, 4 cores)"
+    assert cpu_model(_cpuinfo(26, "avx2 avx512f avx512_bf16")) == "AMD EPYC (family 26 model 2, avx512_bf16, 2 CPUs)"
+    assert cpu_model(_cpuinfo(25, "avx2", cores=4)) == "AMD EPYC (family 25 model 2, no bf16, 4 CPUs)"
     assert "amx_bf16+avx512_bf16" in cpu_model(_cpuinfo(6, "amx_bf16 avx512_bf16"))
     assert cpu_model("")  # elsewhere: what the platform says

@@ -16,7 +16,9 @@ from sim_collect.collector import CollectConfig, collect
 from sim_collect.probe import ProbeConfig
 from sim_collect.scene import SceneConfig
 from suction_data.dataset import BuildConfig, build_dataset, read_manifest
+from suction_data.dataset.format import DatasetError
 from suction_data.dataset.schema import consistency_problems
+from suction_data.dataset.share import merge_datasets
 from suction_data.dataset.stats import shard_counts
 from suction_data.dataset.validate import validate_dataset
 from suction_data.episode import EpisodeWriter, Probes, codec, read_episode
@@ -235,6 +237,8 @@ def test_fre_frames_labelled_by_their_probes_need_no_model(tmp_path: Path) -> No
     assert m["fre_label_model"]["rule"] == "probe-fraction, the frame's probes"
     assert sum(s["fre_frames"] for s in m["counts"]["per_split"].values()) == 4 * 3
     assert next(e for e in m["episodes"] if e["name"] == "bare.mcap")["fre_without_probes"] == 3
+    assert report.summary().endswith("; 3 FRE frames left out for want of a probe in every region; "
+                                     "12 FRE frames labelled by their probes")  # fmt: skip
     assert "the share of the frame's probes in the region that held" in (tmp_path / "ds" / "README.md").read_text()
     # Each frame's labels are its own probes' shares, in its regions' order.
     by_attempt = {(p.name, a.index): a for p in eps for a in read_episode(p).attempts}
@@ -257,6 +261,12 @@ def test_fre_frames_labelled_by_their_probes_need_no_model(tmp_path: Path) -> No
     assert build_dataset([], tmp_path / "ds", scorer=Everything()).fre_relabelled_frames == 0
     assert read_manifest(tmp_path / "ds")["fre_label_model"]["id"] == PROBE_TRUTH
     assert train(tmp_path / "ds", tmp_path / "fre", preset("smoke", "fre", epochs=1)).complete
+    # Frames without probes cannot be labelled by them: such datasets do not merge.
+    build_dataset([bare], tmp_path / "scored", BuildConfig(split_by="attempt", val_fraction=0.4, rotations=2),
+                  scorer=Everything())  # fmt: skip
+    with pytest.raises(DatasetError, match=r"labels FRE frames by a model .'best-point'., .* by their probes"):
+        merge_datasets([tmp_path / "ds", tmp_path / "scored"], tmp_path / "merged")
+    assert not (tmp_path / "merged").exists()
 
 
 def test_a_format_1_3_dataset_reads_as_picks_and_filtering_it_writes_the_column(

@@ -530,6 +530,19 @@ def test_the_ranking_fre_loss_compares_a_frames_regions_only() -> None:
         preset("smoke", "sgpa", fre_loss="rank")
 
 
+def test_a_ranking_fre_net_keeps_its_epoch_by_its_own_loss() -> None:
+    """Its outputs' level is free, so their MSE says nothing of it: the epoch of least validation
+    loss is kept, and the loss breaks a tie of ``best-region``."""
+    from suction_train.train import _better
+
+    old = {"val_loss": 2.0, "val_mse": 0.01, "val_first_label": 0.8}
+    new = {"val_loss": 1.5, "val_mse": 0.30, "val_first_label": 0.8}
+    assert _better(preset("smoke", "fre", fre_loss="rank"), new, old)
+    assert not _better(preset("smoke", "fre"), new, old)
+    assert _better(preset("smoke", "fre", fre_loss="rank", keep="best-region"), new, old)
+    assert not _better(preset("smoke", "fre", keep="best-region"), new, old)
+
+
 class _PatchHashScorer:
     """Labels that differ from region to region: a patch's mean depth, folded into [0, 1)."""
 

@@ -87,7 +87,7 @@ def trained(
     ``init``, started as ``LearnConfig.fre.init`` says instead of as the run's were; with ``loss``,
     trained with that ``TrainConfig.fre_loss``."""
     ran = from_toml(run / "learn.toml")
-    config = ran if init is None else replace(ran, fre=replace(ran.fre, init=init))
+    config = ran if init is None else replace(ran, fre=replace(ran.fre, init=init)).checked()
     own_loss = round_train_config(ran, run, r, "fre").fre_loss
     if variant == ran.fre.frames and seed == 0 and config.fre.init == ran.fre.init and loss in (None, own_loss):
         return run / "rounds" / f"r{r:02d}" / "fre"

@@ -66,7 +66,7 @@ def ranked(fre: Path, truth: Path, splits: tuple[str, ...]) -> tuple[np.ndarray,
     """(frames, 12) FRE-Net's logits and the truth of the regions of ``truth``'s frames in ``splits``."""
     net, _ = load_run(fre)
     net.eval()
-    scores, labels = [], []
+    scores, labels, per = [], [], 12
     for split in splits:
         if not row_groups(truth, "fre", split):
             continue
@@ -76,6 +76,8 @@ def ranked(fre: Path, truth: Path, splits: tuple[str, ...]) -> tuple[np.ndarray,
                 scores.append(net(rgb, depth).float().numpy())
                 labels.append(target.numpy())
         per = stream.regions_per_frame
+    if not scores:
+        raise SystemExit(f"{truth} has no FRE frames in {', '.join(splits)}")
     return np.concatenate(scores).reshape(-1, per), np.concatenate(labels).reshape(-1, per)
 
 

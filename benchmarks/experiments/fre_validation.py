@@ -37,7 +37,7 @@ from suction_train.train import train
 def episode_data(run: Path, r: int, out: Path) -> tuple[Path, list[str]]:
     """Round ``r``'s FRE frames with a validation episode of other arrangements, labelled by its SGPA-Net."""
     ran = from_toml(run / "learn.toml")
-    config = replace(ran, fre=replace(ran.fre, val="episode"))
+    config = replace(ran, fre=replace(ran.fre, val="episode")).checked()
     folder = out / f"r{r:02d}" / "fre-data"
     episodes, cfg, held = fre_round_data(run, r, config)
     # Every time: a build adds only what the folder lacks, and so finishes one stopped part way.

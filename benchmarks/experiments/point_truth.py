@@ -51,7 +51,7 @@ from sim_collect.collector import CollectConfig, SimCell, episode_rng
 from sim_collect.cup import static_check
 from sim_collect.robot import PickTarget
 from sim_collect.scene import BinScene, connect
-from suction_data.dataset.fre import FRE_LABELS, region_labels
+from suction_data.dataset.fre import SCORED_LABELS, region_labels
 from suction_data.dataset.point_rules import PointRules
 from suction_data.episode.records import CameraIntrinsics, PickAction, Pose
 from suction_data.geometry import GRID_SIZE, PixelBox, grid_points, region_candidates
@@ -436,7 +436,7 @@ def main() -> None:
     dt.add_argument("--name", default="", help="a label for the JSON file")
     dt.add_argument("--top-regions", type=int, nargs="+", default=[1],
                     help="the two-step detector's regions searched, once per value")  # fmt: skip
-    dt.add_argument("--exact-labels", nargs="*", default=[], choices=FRE_LABELS,
+    dt.add_argument("--exact-labels", nargs="*", default=[], choices=SCORED_LABELS,
                     help="also rank regions by these FRE labels computed exactly by SGPA-Net")  # fmt: skip
     args = ap.parse_args()
     if args.step == "detect":

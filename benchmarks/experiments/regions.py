@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sim_collect.policies import AvoidRepeats
-from suction_data.dataset.fre import FRE_LABELS, region_labels
+from suction_data.dataset.fre import SCORED_LABELS, region_labels
 from suction_data.dataset.manifest import write_atomic
 from suction_data.dataset.relabel import slope_degrees
 from suction_data.episode.records import CameraIntrinsics, Pose
@@ -119,7 +119,7 @@ def main() -> None:
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--picks", type=int, help="the run's loop.final_picks otherwise")
-    parser.add_argument("--labels", nargs="+", choices=FRE_LABELS, default=list(FRE_LABELS))
+    parser.add_argument("--labels", nargs="+", choices=SCORED_LABELS, default=list(SCORED_LABELS))
     parser.add_argument("--objects", nargs="+", choices=("seen", "unseen"), default=["seen"])
     args = parser.parse_args()
     pooled: dict[tuple[str, str], list] = {}

@@ -472,6 +472,10 @@ class BuildReport:
             + (f"; {self.fre_relabelled_frames} FRE frames labelled by {scorer_id}" if scorer_id else "")
             + (f"; {repeats} FRE frames left out as repeats of the one before"
                if (repeats := sum(e.get("fre_repeats", 0) for e in self.manifest["episodes"])) else "")
+            + (f"; {unprobed} FRE frames left out for want of a probe in every region"
+               if (unprobed := sum(e.get("fre_without_probes", 0) for e in self.manifest["episodes"])) else "")
+            + (f"; {c['per_split']['train']['fre_frames'] + c['per_split']['val']['fre_frames']} FRE frames labelled "
+               "by their probes" if self.manifest["build_config"].get("fre_label") in TRUTH_LABELS else "")
         )
 
 

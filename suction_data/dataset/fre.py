@@ -32,6 +32,8 @@ FRE_LABELS = ("good-fraction", "best-point", "kernel-area", "best-logit", "probe
 #: The labels that come from a frame's probes (``probe_labels``) when the dataset is built, not
 #: from a model's scores: no scorer labels them, and a frame without probes gives no FRE sample.
 TRUTH_LABELS = ("probe-fraction",)
+#: The labels an SGPA-Net's scores give (``region_labels``).
+SCORED_LABELS = tuple(x for x in FRE_LABELS if x not in TRUTH_LABELS)
 #: The ``label_model`` of frames labelled by their probes.
 PROBE_TRUTH = "probe-truth"
 #: ``best-logit``'s logits beyond +-8 (p above 0.99966) count as 8: float32 probabilities of 1 have
@@ -175,8 +177,7 @@ def region_labels(
             logit = np.log(best) - np.log1p(-best)
         labels = (np.clip(logit, -BEST_LOGIT_RANGE, BEST_LOGIT_RANGE) + BEST_LOGIT_RANGE) / (2 * BEST_LOGIT_RANGE)
     else:
-        known = ", ".join(x for x in FRE_LABELS if x not in TRUTH_LABELS)
-        raise ValueError(f"FRE label {label!r} does not come from scores; those that do: {known}")
+        raise ValueError(f"FRE label {label!r} does not come from scores; those that do: {', '.join(SCORED_LABELS)}")
     return labels.astype(np.float32), good
 
 

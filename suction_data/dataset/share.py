@@ -32,6 +32,7 @@ from suction_data.dataset.build import same_recording, write_table
 from suction_data.dataset.card import write_card
 from suction_data.dataset.config import BuildConfig
 from suction_data.dataset.format import KINDS, SPLITS, DatasetError, geometry_differences
+from suction_data.dataset.fre import TRUTH_LABELS
 from suction_data.dataset.manifest import digest_of, sha256_file, unsound, write_manifest
 from suction_data.dataset.stats import PROVENANCE_KEYS, complete, empty_counts, episode_counts
 from suction_data.dataset.validate import validate_dataset
@@ -151,6 +152,15 @@ def check_combinable(reference: Manifest, ref_name: str, other: Manifest, name: 
     check_writable(other, name)
     base = reference["build_config"]
     for digest, config in other["build_configs"].items():
+        truth = [c.get("fre_label") in TRUTH_LABELS for c in (config, base)]
+        if truth[0] != truth[1]:
+            # A model can relabel a model's frames, never a frame without probes by its probes.
+            raise DatasetError(
+                f"cannot combine {name} with {ref_name}: build config {digest} labels FRE frames "
+                f"{'by their probes' if truth[0] else 'by a model'} ({config.get('fre_label')!r}), {ref_name} "
+                f"{'by their probes' if truth[1] else 'by a model'} ({base.get('fre_label')!r}); rebuild one "
+                "from its episodes with the other's --fre-label"
+            )
         differs = geometry_differences(config, base)
         if not differs:
             continue
