@@ -129,7 +129,7 @@ def test_config_and_set_reproduce_and_change_a_run(tmp_path: Path) -> None:
     # Settings that depend on each other are checked once the --set over the file are applied.
     (tmp_path / "half").mkdir()
     half = _write(tmp_path / "half", to_toml(dataclasses.replace(demo(), fre=dataclasses.replace(demo().fre, label="probe-fraction"))))
-    with pytest.raises(TrainError, match="set collect.probe_points"):
+    with pytest.raises(TrainError, match=r"set collect\.probe_points"):
         learn_config(None, half)
     assert learn_config(None, half, ["collect.probe_points=64"]).collect.probe_points == 64
     # suction evaluate and detect read the detector of a run's learn.toml, or a file of the tables.

@@ -97,7 +97,7 @@ def trained(
     folder = out / f"r{r:02d}" / name / f"seed-{seed}"
     settings = replace(round_train_config(config, run, r, "fre"), seed=seed)
     if loss is not None:
-        settings = replace(settings, fre_loss=loss)
+        settings = replace(settings, fre_loss=loss)  # type: ignore[arg-type]  # argparse's choices
     train(data, folder, settings, preset=config.fre.preset)
     return folder
 

@@ -111,7 +111,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     data = {label: build(args.train, out / f"train-{label}", label, args.sgpa) for label in args.labels}
     truth_of_train = build(args.train, out / "train-probe-fraction", "probe-fraction", None)
-    sets = {"val": (truth_of_train, ("val",))}
+    sets: dict[str, tuple[Path, tuple[str, ...]]] = {"val": (truth_of_train, ("val",))}
     for spec in args.eval:
         name, _, collect = spec.partition("=")
         sets[name] = (build(Path(collect), out / f"eval-{name}", "probe-fraction", None), ("train", "val"))
