@@ -248,6 +248,8 @@ def test_best_point_label_and_ruled_out_points() -> None:
     assert fraction == pytest.approx(good.reshape(12, -1).mean(axis=1))
     with pytest.raises(ValueError, match="unknown FRE label"):
         score_regions(crop, depth_m, regions, ColumnScorer(), label="mean", **kw)
+    with pytest.raises(ValueError, match="comes from probes, not scores"):
+        score_regions(crop, depth_m, regions, ColumnScorer(), label="probe-fraction", **kw)
 
 
 def test_kernel_area_label_prefers_a_face_to_a_lone_point() -> None:

@@ -177,7 +177,8 @@ def region_labels(
             logit = np.log(best) - np.log1p(-best)
         labels = (np.clip(logit, -BEST_LOGIT_RANGE, BEST_LOGIT_RANGE) + BEST_LOGIT_RANGE) / (2 * BEST_LOGIT_RANGE)
     else:
-        raise ValueError(f"FRE label {label!r} does not come from scores; those that do: {', '.join(SCORED_LABELS)}")
+        what = "comes from probes, not scores" if label in TRUTH_LABELS else "is an unknown FRE label"
+        raise ValueError(f"{label!r} {what}; the labels of scores: {', '.join(SCORED_LABELS)}")
     return labels.astype(np.float32), good
 
 
