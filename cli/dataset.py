@@ -109,6 +109,14 @@ def build(
             "arrangement differ little, and each costs an SGPA-Net labelling.",
         ),
     ] = None,
+    spread_radius: Annotated[
+        int | None,
+        typer.Option(
+            min=0, max=16,
+            help="A pick's label also labels the training points this many pixels from it, eight about a "
+            "circle, on the same surface (default 0: none).",
+        ),
+    ] = None,
     license: Annotated[str, typer.Option(help="Licence written into the dataset card.")] = "cc-by-4.0",
     sets: SetOpt = None,
     backend: BackendOpt = "local",
@@ -122,7 +130,7 @@ def build(
     config = resolve_build_config(out_dir, {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label,
-        "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every,
+        "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every, "spread_radius_px": spread_radius,
     }, point_rules, sets or [])  # fmt: skip
     files = episode_files(episodes or [])
     # A held-out episode is built whether or not it is also among the episodes given.
@@ -173,6 +181,12 @@ def _info_text(root: Path, m: dict[str, Any]) -> str:
             [f"  probes        {probes} points ({sum(per[s]['probe_passing'] for s in per)} pass), "
              f"train {per['train']['probe_points']}  val {per['val']['probe_points']}: rows labelled by the simulator"]
             if (probes := sum(per[s]["probe_points"] for s in per)) else []
+        ),
+        *(
+            [f"  spread        {spread} points ({sum(per[s]['spread_positive'] for s in per)} positive), "
+             f"train {per['train']['spread_points']}  val {per['val']['spread_points']}: rows labelled by a pick "
+             f"{m['build_config'].get('spread_radius_px')} px away on the same surface"]
+            if (spread := sum(per[s].get("spread_points", 0) for s in per)) else []
         ),
         f"  fre frames    train {per['train']['fre_frames']}  val {per['val']['fre_frames']}  "
         f"labels: {fre['id'] if fre else 'not labelled'}",

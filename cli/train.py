@@ -66,6 +66,8 @@ PickWeightOpt = Annotated[float | None, typer.Option(
     min=0.0, max=100.0, help="SGPA: times each pick row is shown per epoch (fractions drawn; 0: no pick rows).")]
 ProbeWeightOpt = Annotated[float | None, typer.Option(
     min=0.0, max=100.0, help="SGPA: times each probe row (simulation's labels) is shown per epoch; 0: none.")]
+SpreadWeightOpt = Annotated[float | None, typer.Option(
+    min=0.0, max=100.0, help="SGPA: times each spread row (a pick's label beside it) is shown per epoch; 0: none.")]
 
 
 def _run(task: Task, dataset: Path, out_dir: Path, preset_name: str, **overrides: Any) -> None:
@@ -111,11 +113,13 @@ def _command(task: Task, doc: str):  # type: ignore[no-untyped-def]
                 workers: WorkersOpt = None, precision: PrecisionOpt = None, pretrained: PretrainedOpt = None,
                 balance_classes: BalanceOpt = None, keep: KeepOpt = None, init_from: InitOpt = None,
                 augment: AugmentOpt = None, pick_weight: PickWeightOpt = None,
-                probe_weight: ProbeWeightOpt = None, loss: LossOpt = None) -> None:  # fmt: skip
+                probe_weight: ProbeWeightOpt = None, spread_weight: SpreadWeightOpt = None,
+                loss: LossOpt = None) -> None:  # fmt: skip
         _run(task, dataset, out_dir, preset_name, epochs=epochs, batch_size=batch_size, lr=lr, model=model,
              seed=seed, num_workers=workers, precision=precision, pretrained=pretrained,
              balance_classes=balance_classes, keep=keep, init_from=None if init_from is None else str(init_from),
-             augment=augment, pick_weight=pick_weight, probe_weight=probe_weight, fre_loss=loss)  # fmt: skip
+             augment=augment, pick_weight=pick_weight, probe_weight=probe_weight,
+             spread_weight=spread_weight, fre_loss=loss)  # fmt: skip
 
     command.__doc__ = doc
     return command

@@ -161,9 +161,17 @@ class SGPASettings:
     #: How often each pick row and each probe row is shown per epoch (``TrainConfig.pick_weight``).
     pick_weight: float = 1.0
     probe_weight: float = 1.0
+    #: A pick's label also labels the points this many pixels from it on the same surface
+    #: (``BuildConfig.spread_radius_px``; 0: none, as the paper), shown ``spread_weight`` times
+    #: per epoch each.
+    spread_radius_px: int = 0
+    spread_weight: float = 1.0
 
     def __post_init__(self) -> None:
         _check("sgpa", {
+            "spread_radius_px": (isinstance(self.spread_radius_px, int) and 0 <= self.spread_radius_px <= 16,
+                                 self.spread_radius_px),
+            "spread_weight": (0 <= self.spread_weight <= 100, self.spread_weight),
             "pick_weight": (0 <= self.pick_weight <= 100, self.pick_weight),
             "probe_weight": (0 <= self.probe_weight <= 100 and self.pick_weight + self.probe_weight > 0,
                              self.probe_weight),

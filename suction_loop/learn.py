@@ -366,7 +366,8 @@ def build_config(config: LearnConfig) -> BuildConfig:
     take (``fre.point_rules``)."""
     rules = config.detector.rules if config.fre.point_rules else None
     return BuildConfig(split_by="attempt", fre_label=config.fre.label, fre_rules=rules,
-                       fre_skip_repeats=config.fre.repeats == "skip")  # fmt: skip
+                       fre_skip_repeats=config.fre.repeats == "skip",
+                       spread_radius_px=config.sgpa.spread_radius_px)  # fmt: skip
 
 
 def loop_cup(config: LearnConfig) -> CupConfig:
@@ -386,7 +387,8 @@ def round_train_config(config: LearnConfig, run: Path, r: int, task: Task) -> Tr
     if task == "sgpa":
         t = config.sgpa
         extra = {"balance_classes": t.balance_classes or None, "keep": t.keep, "augment": t.augment,
-                 "pick_weight": t.pick_weight, "probe_weight": t.probe_weight, "model": config.sgpa.model}  # fmt: skip
+                 "pick_weight": t.pick_weight, "probe_weight": t.probe_weight, "spread_weight": t.spread_weight,
+                 "model": config.sgpa.model}  # fmt: skip
     else:
         t = config.fre  # type: ignore[assignment]
         loss = config.fre.loss

@@ -62,11 +62,14 @@ class TrainConfig:
     #: which is all the detector reads of FRE-Net, and batches hold whole frames.
     fre_loss: Literal["bce", "mse", "rank"] = "bce"
     #: SGPA only: how often each training row is shown per epoch, by where its label comes from
-    #: (``label_source``): a pick's vacuum reading or a probe's verdict (simulation's checks at a
-    #: pixel, without a pick). A weight w shows a row floor(w) times plus once more with
-    #: probability w - floor(w), drawn per epoch; 0 leaves the source out, validation included.
+    #: (``label_source``): a pick's vacuum reading, a probe's verdict (simulation's checks at a
+    #: pixel, without a pick), or a pick's reading spread to a point beside it on the same surface
+    #: (``BuildConfig.spread_radius_px``; training split only). A weight w shows a row floor(w)
+    #: times plus once more with probability w - floor(w), drawn per epoch; 0 leaves the source
+    #: out, validation included.
     pick_weight: float = 1.0
     probe_weight: float = 1.0
+    spread_weight: float = 1.0
 
     def __post_init__(self) -> None:
         # Imported here: the models bring torch, which the CLI's start (`suction --help`) need not load.
@@ -90,12 +93,18 @@ class TrainConfig:
             "fre_loss": self.fre_loss == "bce" or (self.fre_loss in ("mse", "rank") and self.task == "fre"),
             "pick_weight": 0 <= self.pick_weight <= 100 and (self.pick_weight == 1 or self.task == "sgpa"),
             "probe_weight": 0 <= self.probe_weight <= 100 and (self.probe_weight == 1 or self.task == "sgpa"),
+            "spread_weight": 0 <= self.spread_weight <= 100 and (self.spread_weight == 1 or self.task == "sgpa"),
         }
         for name, ok in checks.items():
             if not ok:
                 raise TrainError(f"train config {name}={getattr(self, name)!r} is not valid")
         if self.pick_weight + self.probe_weight == 0:
             raise TrainError("train config: pick_weight and probe_weight are both 0, which leaves no row")
+
+    @property
+    def weights(self) -> tuple[float, float, float]:
+        """(pick, probe, spread): ``data.ShardStream``'s weights."""
+        return (self.pick_weight, self.probe_weight, self.spread_weight)
 
     @property
     def loss(self) -> str:
@@ -109,7 +118,8 @@ class TrainConfig:
             # Left out while off, so the config.json of a run from scratch is what it was before
             # the option, and such runs still resume.
             del doc["init_from"]
-        for key, off in (("augment", "none"), ("fre_loss", "bce"), ("pick_weight", 1.0), ("probe_weight", 1.0)):
+        for key, off in (("augment", "none"), ("fre_loss", "bce"), ("pick_weight", 1.0), ("probe_weight", 1.0),
+                         ("spread_weight", 1.0)):
             if doc[key] == off:
                 del doc[key]  # likewise
         return doc

@@ -23,7 +23,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 from suction_data.dataset import read_manifest
 from suction_data.dataset.manifest import sha256_file
 from suction_data.dataset.normalize import depth_to_metres, patch_input, region_input
-from suction_data.dataset.stats import probe_mask
+from suction_data.dataset.stats import source_mask
 from suction_train.errors import TrainError
 
 Batch = tuple[torch.Tensor, torch.Tensor, torch.Tensor]
@@ -125,7 +125,7 @@ class ShardStream(IterableDataset):
         shuffle_buffer: int = 4096,
         cache: bool = True,
         augment: str = "none",
-        weights: tuple[float, float] = (1.0, 1.0),
+        weights: tuple[float, float, float] = (1.0, 1.0, 1.0),
         depth_input: str = "relative",
         frames: bool = False,
     ) -> None:
@@ -140,8 +140,8 @@ class ShardStream(IterableDataset):
         self.input_size, self.shuffle, self.seed = input_size, shuffle, seed
         self.rank, self.world, self.steps = rank, world, steps
         self.shuffle_buffer, self.cache, self.augment = shuffle_buffer, cache, augment
-        #: (pick, probe): rows shown per epoch by label source (``TrainConfig.pick_weight``).
-        self.weights = weights
+        #: (pick, probe, spread): rows shown per epoch by label source (``TrainConfig.pick_weight``).
+        self.weights = tuple(weights)
         #: SGPA only: how its network takes depth (``ModelSpec.depth_input``).
         self.depth_input = depth_input
         #: FRE only: keep each frame's regions together, in their order, and batch whole frames
@@ -167,10 +167,16 @@ class ShardStream(IterableDataset):
         if self.kind == "fre":
             return sum(g.rows for g in self.groups) * self.regions_per_frame
         total = sum(g.rows for g in self.groups)
-        if self.weights == (1.0, 1.0):
-            return total
-        probes = self._counts.get("probe_points", 0) * self._rotations
-        return round((total - probes) * self.weights[0] + probes * self.weights[1])
+        if self._weighted:
+            probes = self._counts.get("probe_points", 0) * self._rotations
+            spread = self._counts.get("spread_points", 0) * self._rotations
+            wp, wq, ws = self.weights
+            return round((total - probes - spread) * wp + probes * wq + spread * ws)
+        return total
+
+    @property
+    def _weighted(self) -> bool:
+        return self.kind == "sgpa" and any(w != 1.0 for w in self.weights)
 
     def _load(self, group: RowGroup) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hit = self._cache.get(group)
@@ -185,10 +191,11 @@ class ShardStream(IterableDataset):
         )
         if self.frames and any(len(r) != self.regions_per_frame for r in table.column("regions").to_pylist()):
             raise _shard_error(self.root, group.path, f"has frames without {self.regions_per_frame} regions")
-        if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+        if self._weighted:
             # The weights' repeats are drawn per epoch (``_weigh``); a source weighted 0 is dropped here.
-            probe = np.asarray(probe_mask(table), dtype=bool)
-            w = np.where(probe, self.weights[1], self.weights[0])
+            w = np.zeros(table.num_rows)
+            for source, weight in zip(("pick", "probe", "spread"), self.weights, strict=True):
+                w[np.asarray(source_mask(table, source), dtype=bool)] = weight
             keep = w > 0
             arrays = (*(a[keep] for a in arrays), w[keep])  # type: ignore[assignment]
         if self.cache:
@@ -235,7 +242,7 @@ class ShardStream(IterableDataset):
             if held < self.shuffle_buffer and not last:
                 continue
             rgb, depth, target = (np.concatenate([b[k] for b in buf]) for k in range(3))
-            if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+            if self._weighted:
                 shown = self._weigh(np.concatenate([b[3] for b in buf]), rng)  # type: ignore[misc]
                 rgb, depth, target = rgb[shown], depth[shown], target[shown]
             if self.shuffle:
@@ -260,7 +267,7 @@ class ShardStream(IterableDataset):
                     target[s : s + self.batch_size],
                 )
             rest = (rgb[cut:], depth[cut:], target[cut:])
-            if self.kind == "sgpa" and self.weights != (1.0, 1.0):
+            if self._weighted:
                 rest = (*rest, np.ones(len(target) - cut))  # type: ignore[assignment]  # shown already: once more
             buf = [rest] if cut < len(target) else []
             held = len(target) - cut

@@ -195,10 +195,13 @@ def _loss(config: TrainConfig, dataset: Path, device: torch.device) -> nn.Module
     if not config.balance_classes:
         return nn.CrossEntropyLoss()
     train = read_manifest(dataset)["counts"]["per_split"]["train"]
-    # The classes as training shows them: picks and probed points, each by its source's weight.
-    wp, wq = config.pick_weight, config.probe_weight
-    pos = max(train["positive"] * wp + train["probe_passing"] * wq, 1)
-    neg = max((train["attempts"] - train["positive"]) * wp + (train["probe_points"] - train["probe_passing"]) * wq, 1)
+    # The classes as training shows them: picks, probed points and spread points, each by its
+    # source's weight.
+    wp, wq, ws = config.weights
+    spread, spread_pos = train.get("spread_points", 0), train.get("spread_positive", 0)
+    pos = max(train["positive"] * wp + train["probe_passing"] * wq + spread_pos * ws, 1)
+    neg = max((train["attempts"] - train["positive"]) * wp + (train["probe_points"] - train["probe_passing"]) * wq
+              + (spread - spread_pos) * ws, 1)  # fmt: skip
     weights = torch.tensor([0.5 * (pos + neg) / neg, 0.5 * (pos + neg) / pos], device=device)
     return nn.CrossEntropyLoss(weight=weights)
 
@@ -316,7 +319,7 @@ def train(
     train_stream = ShardStream(
         dataset, config.task, "train", config.batch_size, input_size=size, seed=config.seed,
         start_epoch=state["epoch"], rank=rt.rank, world=rt.world, shuffle_buffer=config.shuffle_buffer,
-        augment=config.augment, weights=(config.pick_weight, config.probe_weight),
+        augment=config.augment, weights=config.weights,
         depth_input=model.spec.depth_input, frames=ranked,
     )  # fmt: skip
     if rt.world > 1:
@@ -324,7 +327,7 @@ def train(
     val_stream = None
     if row_groups(dataset, config.task, "val"):
         val_stream = ShardStream(dataset, config.task, "val", 256, input_size=size, shuffle=False,
-                                 weights=(config.pick_weight, config.probe_weight),
+                                 weights=config.weights,
                                  depth_input=model.spec.depth_input, frames=ranked)  # fmt: skip
     else:
         # A small dataset split by hash can leave validation empty (a loop's first round of a few

@@ -33,12 +33,14 @@ FIXTURE_1_0 = Path(__file__).parent / "data" / "dataset-v1.0"
 FIXTURE_1_1 = Path(__file__).parent / "data" / "dataset-v1.1"
 FIXTURE_1_2 = Path(__file__).parent / "data" / "dataset-v1.2"
 FIXTURE_1_3 = Path(__file__).parent / "data" / "dataset-v1.3"
+FIXTURE_1_4 = Path(__file__).parent / "data" / "dataset-v1.4"
 #: Every fixture and the steps that upgrade it to the current version.
 FIXTURES = {
-    FIXTURE_1_0: ["1.0 -> 1.1", "1.1 -> 1.2", "1.2 -> 1.3", "1.3 -> 1.4"],
-    FIXTURE_1_1: ["1.1 -> 1.2", "1.2 -> 1.3", "1.3 -> 1.4"],
-    FIXTURE_1_2: ["1.2 -> 1.3", "1.3 -> 1.4"],
-    FIXTURE_1_3: ["1.3 -> 1.4"],
+    FIXTURE_1_0: ["1.0 -> 1.1", "1.1 -> 1.2", "1.2 -> 1.3", "1.3 -> 1.4", "1.4 -> 1.5"],
+    FIXTURE_1_1: ["1.1 -> 1.2", "1.2 -> 1.3", "1.3 -> 1.4", "1.4 -> 1.5"],
+    FIXTURE_1_2: ["1.2 -> 1.3", "1.3 -> 1.4", "1.4 -> 1.5"],
+    FIXTURE_1_3: ["1.3 -> 1.4", "1.4 -> 1.5"],
+    FIXTURE_1_4: ["1.4 -> 1.5"],
 }
 ROT = 16
 
@@ -467,7 +469,7 @@ def test_cli_merge_filter_export_upgrade(
     copy = tmp_path / "old"
     shutil.copytree(FIXTURE_1_0, copy)
     code, out, _ = run(["dataset", "upgrade", str(copy)], capsys)
-    assert code == 0 and "format 1.0 -> 1.4 (1.0 -> 1.1, 1.1 -> 1.2, 1.2 -> 1.3, 1.3 -> 1.4)" in out
+    assert code == 0 and "format 1.0 -> 1.5 (1.0 -> 1.1, 1.1 -> 1.2, 1.2 -> 1.3, 1.3 -> 1.4, 1.4 -> 1.5)" in out
     code, out, _ = run(["dataset", "push", str(tmp_path / "hf"), "--repo", "bad"], capsys)
     assert code == 1
     build_dataset(labs["b"][:1], tmp_path / "metres", dataclasses.replace(CONFIG, depth_unit="m"))

@@ -16,7 +16,7 @@ from sim_collect.collector import CollectConfig, collect
 from sim_collect.probe import ProbeConfig
 from sim_collect.scene import SceneConfig
 from suction_data.dataset import BuildConfig, build_dataset, read_manifest
-from suction_data.dataset.format import DatasetError
+from suction_data.dataset.format import DATASET_FORMAT_VERSION, DatasetError
 from suction_data.dataset.schema import consistency_problems
 from suction_data.dataset.share import merge_datasets
 from suction_data.dataset.stats import shard_counts
@@ -166,7 +166,7 @@ def test_resume_refuses_other_probes_and_reads_older_collections_as_without(tmp_
 
 def test_probes_become_sgpa_rows_marked_and_counted_apart(probed: Path) -> None:
     m = read_manifest(probed)
-    assert m["format"]["version"] == "1.4" and validate_dataset(probed).ok
+    assert m["format"]["version"] == DATASET_FORMAT_VERSION and validate_dataset(probed).ok
     per = m["counts"]["per_split"]
     assert sum(s["probe_points"] for s in per.values()) == 6 * 4 * 5
     assert sum(s["attempts"] for s in per.values()) == 6 * 4
@@ -287,7 +287,8 @@ def test_a_format_1_3_dataset_reads_as_picks_and_filtering_it_writes_the_column(
 
 
 def _shown(root: Path, weights: tuple[float, float], split: str = "train", shuffle: bool = True) -> int:
-    stream = ShardStream(root, "sgpa", split, 16, input_size=32, shuffle=shuffle, weights=weights)
+    """Rows one epoch shows with (pick, probe) weights."""
+    stream = ShardStream(root, "sgpa", split, 16, input_size=32, shuffle=shuffle, weights=(*weights, 1.0))
     return sum(len(t) for _, _, t in stream)
 
 

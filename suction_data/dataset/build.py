@@ -370,6 +370,37 @@ def _add_attempt(
         cols.add("sgpa", split, {**base, **row, "label": int(label), "label_original": int(held),
                                  "relabelled": relabelled, "policy": attempt.action.policy,
                                  "sim_outcome": sim_outcome, "label_source": "pick"})  # fmt: skip
+    # Training only: validation scores the network against what was measured.
+    for su, sv in spread_points(raw, u, v, cfg, k.width, k.height, side) if split == "train" else ():
+        rows, measure = _patch_rows(frame, raw, su, sv, meta, cfg, angles, side, lo)
+        label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
+        counts["spread_points"] += 1
+        counts["spread_positive"] += label
+        counts["sgpa_rows"] += len(angles)
+        for row in rows:
+            cols.add("sgpa", split, {**base, **row, "label": int(label), "label_original": int(held),
+                                     "relabelled": relabelled, "policy": attempt.action.policy,
+                                     "sim_outcome": sim_outcome, "label_source": "spread"})  # fmt: skip
+
+
+#: Directions of the points a pick's label is spread to: eight about a circle.
+SPREAD_DIRECTIONS = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], axis=1)
+
+
+def spread_points(
+    raw: np.ndarray, u: int, v: int, cfg: BuildConfig, width: int, height: int, side: int
+) -> list[tuple[int, int]]:
+    """The pixels ``cfg.spread_radius_px`` from the pick at (u, v) that take its label: those with a
+    depth reading within ``cfg.spread_max_step_mm`` of the pick's, whose patch fits in the image;
+    none where the pick itself has no reading (there is no surface to follow)."""
+    if cfg.spread_radius_px == 0:
+        return []
+    offsets = np.rint(SPREAD_DIRECTIONS * cfg.spread_radius_px).astype(int).tolist()
+    near = [(u + du, v + dv) for du, dv in offsets if fits(width, height, u + du, v + dv, side)]
+    z = depth_to_metres(np.array([raw[v, u], *(raw[sv, su] for su, sv in near)]), cfg.depth_unit) * 1000.0
+    if not np.isfinite(z[0]):
+        return []
+    return [p for p, zs in zip(near, z[1:], strict=True) if np.isfinite(zs) and abs(zs - z[0]) <= cfg.spread_max_step_mm]
 
 
 def _patch_rows(
@@ -468,6 +499,8 @@ class BuildReport:
             + (f", {len(self.superseded)} cut copies of episodes held whole left out" if self.superseded else "")
             + f"); {c['episodes']} episodes, {c['attempts_used']} attempts, "
             + (f"{probes} probed points, " if (probes := sum(s["probe_points"] for s in c["per_split"].values())) else "")
+            + (f"{spread} points labelled by a pick beside them, "
+               if (spread := sum(s.get("spread_points", 0) for s in c["per_split"].values())) else "")
             + f"{sum(s['sgpa_rows'] for s in c['per_split'].values())} SGPA rows"
             + (f"; {self.fre_relabelled_frames} FRE frames labelled by {scorer_id}" if scorer_id else "")
             + (f"; {repeats} FRE frames left out as repeats of the one before"

@@ -112,6 +112,16 @@ def held_out(cfg: dict[str, Any]) -> str:
     return f"; {n} chosen episode{'s' if n != 1 else ''} (by file sha256) held out for validation" if n else ""
 
 
+def spread(cfg: dict[str, Any]) -> str:
+    """The card's words for pick labels spread to the points beside them (``spread_radius_px``)."""
+    r = cfg.get("spread_radius_px", 0)
+    if not r:
+        return ""
+    return (f"\n- Each pick's reading also labels the points {r} px from it, eight about a circle, whose depth "
+            f"is within {cfg.get('spread_max_step_mm', 2.0):g} mm of the pick's (the same surface), each relabelled "
+            "by its own slope: rows with `label_source = spread`.")
+
+
 def _frame_stride(cfg: dict[str, Any]) -> str:
     every = cfg.get("fre_frame_every", 1)
     which = "each episode not held out" if cfg.get("val_episodes") else "each episode"
@@ -172,7 +182,7 @@ FRE labels: {_fre_labeller(fre_model)}.
   {cfg["gradient_percentile"]:g}th percentile within {f"{cfg['gradient_radius_px']} px" if cfg["gradient_radius_px"] else "the cup's footprint"}) exceeds
   {cfg["gradient_threshold_deg"]:g} degrees is relabelled 0 (`label_original` and `relabelled` keep
   the record). Each sample appears in {cfg["rotations"]} rotations, cut from a larger crop so no
-  corner is blank (depth by nearest neighbour: every stored depth was measured).
+  corner is blank (depth by nearest neighbour: every stored depth was measured).{spread(cfg)}
 - Depth is stored losslessly as {"uint16 millimetres" if cfg["depth_unit"] == "mm" else "float32 metres"}, 0 = no reading.
 - Split {1 - cfg["val_fraction"]:.0%} / {cfg["val_fraction"]:.0%} by {cfg["split_by"]}, by a seeded hash
   (seed {cfg["split_seed"]}), so rotations of one attempt never straddle the split{held_out(cfg)}.

@@ -37,6 +37,8 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "fre_ring_pits": False,
     "fre_clearance_mm": PointRules.clearance_mm,
     "fre_skip_repeats": False,
+    "spread_radius_px": 0,
+    "spread_max_step_mm": 2.0,
 }
 
 #: How ``fre_rules`` is stored: one key per rule, named as the point rules were before they were
@@ -112,6 +114,14 @@ class BuildConfig:
     #: same label. Such a frame does not count towards ``fre_frame_every``; its SGPA samples are
     #: kept (another point was tried). A real camera's frames always differ: it changes nothing there.
     fre_skip_repeats: bool = False
+    #: A pick's label also labels the points this many pixels from it, eight about a circle, that
+    #: lie on the same surface (``label_source = "spread"``; 0: none). A pick labels one point of
+    #: a surface whose neighbours a cup a few millimetres over would meet alike; each neighbour
+    #: gets the pick's reading, relabelled by its own slope as the pick is.
+    spread_radius_px: int = 0
+    #: A neighbour is on the pick's surface when its depth is within this many millimetres of the
+    #: pick's (and it has a reading).
+    spread_max_step_mm: float = 2.0
     #: Rows per Parquet row group: the unit of random access and of splitting across workers.
     row_group_rows: int = 256
 
@@ -154,6 +164,10 @@ class BuildConfig:
             raise bad("fre_frame_every", "must be an integer, at least 1")
         if not isinstance(self.fre_skip_repeats, bool):
             raise bad("fre_skip_repeats", "must be true or false")
+        if not (isinstance(self.spread_radius_px, int) and 0 <= self.spread_radius_px <= self.patch_size // 2):
+            raise bad("spread_radius_px", f"must be an integer in 0..{self.patch_size // 2}")
+        if not 0 < self.spread_max_step_mm <= 100:
+            raise bad("spread_max_step_mm", "must be in (0, 100] millimetres")
         if self.row_group_rows < 1:
             raise bad("row_group_rows", "must be at least 1")
 

@@ -24,7 +24,10 @@ DATASET_MAJOR = 1
 #: 1.4: SGPA rows may come from probes (the simulator's checks at a pixel, without a pick): the
 #: ``label_source`` column says which ("pick" or "probe"), and each split's counts gain
 #: ``probe_points`` and ``probe_passing``; a 1.3 shard, without the column, holds picks only.
-DATASET_MINOR = 4
+#: 1.5: a pick's label may be spread to points beside it on the same surface (``label_source =
+#: "spread"``, ``BuildConfig.spread_radius_px``), and each split's counts gain ``spread_points``
+#: and ``spread_positive``.
+DATASET_MINOR = 5
 DATASET_FORMAT_VERSION = f"{DATASET_MAJOR}.{DATASET_MINOR}"
 
 MANIFEST = "manifest.json"
@@ -95,8 +98,9 @@ SGPA_SCHEMA = pa.schema(
         pa.field("label_source", pa.string()),
     ]
 )
-#: Where an SGPA row's label comes from: a pick's vacuum reading, or a probe's verdict.
-LABEL_SOURCES = ("pick", "probe")
+#: Where an SGPA row's label comes from: a pick's vacuum reading, a probe's verdict, or a pick's
+#: label spread to a point beside it.
+LABEL_SOURCES = ("pick", "probe", "spread")
 
 FRE_SCHEMA = pa.schema(
     [

@@ -181,7 +181,7 @@ def both(*checks: Check) -> Check:
 
 
 #: Count keys a minor version added, and since when they are required.
-ADDED_COUNTS = {"probe_points": (1, 4), "probe_passing": (1, 4)}
+ADDED_COUNTS = {"probe_points": (1, 4), "probe_passing": (1, 4), "spread_points": (1, 5), "spread_positive": (1, 5)}
 
 
 @cache

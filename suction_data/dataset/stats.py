@@ -28,21 +28,27 @@ def _split_rule(cfg: dict[str, Any]) -> dict[str, Any]:
 
 
 def empty_counts() -> dict[str, int]:
-    """A split's counts: pick attempts and their labels, then the probed points (format 1.4)."""
+    """A split's counts: pick attempts and their labels, then the probed points (format 1.4), then
+    the points a pick's label was spread to (format 1.5)."""
     return {"attempts": 0, "held": 0, "positive": 0, "relabelled": 0, "sgpa_rows": 0, "fre_frames": 0,
-            "probe_points": 0, "probe_passing": 0}  # fmt: skip
+            "probe_points": 0, "probe_passing": 0, "spread_points": 0, "spread_positive": 0}  # fmt: skip
 
 
 #: What ``table_counts`` reads of an SGPA shard (``label_source`` where the shard has it).
 LABEL_COLUMNS = ("label", "label_original", "relabelled", "label_source")
 
 
-def probe_mask(table: pa.Table) -> pa.Array:
-    """(N,) bool: the SGPA rows whose label is a probe's; a table without ``label_source`` (a
+def source_mask(table: pa.Table, source: str) -> pa.Array:
+    """(N,) bool: the SGPA rows whose ``label_source`` is ``source``; a table without the column (a
     shard from before format 1.4) holds picks only."""
     if "label_source" not in table.column_names:
-        return pa.array([False] * table.num_rows, pa.bool_())
-    return pc.fill_null(pc.equal(table.column("label_source"), "probe"), False)
+        return pa.array([source == "pick"] * table.num_rows, pa.bool_())
+    return pc.fill_null(pc.equal(table.column("label_source"), source), source == "pick")
+
+
+def probe_mask(table: pa.Table) -> pa.Array:
+    """(N,) bool: the SGPA rows whose label is a probe's."""
+    return source_mask(table, "probe")
 
 
 def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
@@ -52,8 +58,7 @@ def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
     if kind == "fre":
         return {"fre_frames": table.num_rows}
     rows = table.num_rows
-    probe = probe_mask(table)
-    probes, picks = table.filter(probe), table.filter(pc.invert(probe))
+    picks, probes, spread = (table.filter(source_mask(table, s)) for s in ("pick", "probe", "spread"))
 
     def ones(t: pa.Table, name: str) -> int:
         return int(pc.sum(t.column(name).cast(pa.int64())).as_py() or 0)
@@ -66,6 +71,8 @@ def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
         "relabelled": ones(picks, "relabelled") // rotations,
         "probe_points": probes.num_rows // rotations,
         "probe_passing": ones(probes, "label") // rotations,
+        "spread_points": spread.num_rows // rotations,
+        "spread_positive": ones(spread, "label") // rotations,
     }
 
 

@@ -81,7 +81,15 @@ def _1_2_to_1_3(m: Manifest) -> None:
 def _1_3_to_1_4(m: Manifest) -> None:
     # 1.3 had no probes: every split's counts gain zero probed points (its shards, without the
     # label_source column, read as picks).
-    added = {"probe_points": 0, "probe_passing": 0}
+    _add_counts(m, {"probe_points": 0, "probe_passing": 0})
+
+
+def _1_4_to_1_5(m: Manifest) -> None:
+    # 1.4 spread no label: every split's counts gain zero spread points.
+    _add_counts(m, {"spread_points": 0, "spread_positive": 0})
+
+
+def _add_counts(m: Manifest, added: dict[str, int]) -> None:
     splits = [c for e in m["episodes"] for c in e["counts"].values()]
     per_split = (m.get("counts") or {}).get("per_split") or {}
     for counts in [*splits, *(c for c in per_split.values() if isinstance(c, dict))]:
@@ -96,6 +104,7 @@ STEPS: dict[tuple[int, int], Step] = {
     (1, 1): Step((1, 2), _1_1_to_1_2),
     (1, 2): Step((1, 3), _1_2_to_1_3),
     (1, 3): Step((1, 4), _1_3_to_1_4),
+    (1, 4): Step((1, 5), _1_4_to_1_5),
 }
 
 CURRENT = (DATASET_MAJOR, DATASET_MINOR)
