@@ -152,3 +152,41 @@ def test_the_class_weights_count_spread_rows_by_their_weight(spread: Path) -> No
         loss = _loss(preset("smoke", "sgpa", balance_classes=True, spread_weight=w), spread, torch.device("cpu"))
         expected = [0.5 * (pos + neg) / neg, 0.5 * (pos + neg) / pos]
         assert torch.allclose(loss.weight, torch.tensor(expected, dtype=loss.weight.dtype))
+
+
+def _rewrite_source(ds: Path, split: str, source: str) -> None:
+    """Give every row of one ``split`` SGPA shard ``label_source = source``, and make the manifest
+    agree with the new file's hash, as a careful sender would."""
+    import hashlib
+    import json
+
+    import pyarrow as pa
+
+    m = json.loads((ds / "manifest.json").read_text())
+    shard = next(s for s in m["shards"] if s["kind"] == "sgpa" and s["split"] == split)
+    path = ds / shard["path"]
+    pf = pq.ParquetFile(path)
+    table = pf.read()
+    i = table.schema.get_field_index("label_source")
+    table = table.set_column(i, "label_source", pa.array([source] * table.num_rows, pa.string()))
+    pq.write_table(table.replace_schema_metadata(pf.schema_arrow.metadata), path)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    for entry in [*m["shards"], *(s for e in m["episodes"] for s in e["shards"])]:
+        if entry["path"] == shard["path"]:
+            entry.update(sha256=digest, bytes=path.stat().st_size)
+    (ds / "manifest.json").write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize(("split", "source", "problem"), [
+    ("train", "oracle", "label_source ['oracle'], not one of pick, probe, spread"),
+    ("val", "spread", "spread labels in the val split (training only)"),
+])  # fmt: skip
+def test_validate_names_a_label_source_it_does_not_know_and_spread_validation(
+    tmp_path: Path, spread: Path, split: str, source: str, problem: str
+) -> None:
+    import shutil
+
+    ds = tmp_path / "ds"
+    shutil.copytree(spread, ds)
+    _rewrite_source(ds, split, source)
+    assert any(problem in p for p in validate_dataset(ds).problems), validate_dataset(ds).problems

@@ -13,6 +13,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from suction_data.dataset.format import (
+    LABEL_SOURCES,
     PARQUET_META_KEY,
     DatasetError,
     check_version,
@@ -118,4 +119,11 @@ def _check_shard(
     splits = set(table.column("split").to_pylist())
     if splits - {shard["split"]}:
         problems.append(f"{rel}: rows of split(s) {sorted(splits)} in a {shard['split']} shard")
+    if "label_source" in table.column_names:
+        sources = set(table.column("label_source").to_pylist())
+        if unknown := sources - set(LABEL_SOURCES):
+            problems.append(f"{rel}: label_source {sorted(map(str, unknown))}, not one of {', '.join(LABEL_SOURCES)}")
+        if "spread" in sources and shard["split"] != "train":
+            # Validation scores a network against what was measured, never against a spread label.
+            problems.append(f"{rel}: spread labels in the {shard['split']} split (training only)")
     return problems, table_counts(table, shard["kind"], rotations), table.num_rows
