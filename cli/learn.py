@@ -13,7 +13,7 @@ from rich.progress import TextColumn
 from cli.console import TimeLeftColumn, err, out, progress
 from cli.settings import BackendOpt, CameraOpt, ConfigOpt, RayAddressOpt, SetOpt, backend_of
 
-PresetOpt = Annotated[str | None, typer.Option("--preset", help="paper, cpu, demo or smoke (default cpu).")]
+PresetOpt = Annotated[str | None, typer.Option("--preset", help="paper, cpu, learned (cpu without hand-written rules), demo or smoke (default cpu).")]
 
 
 def learn(

@@ -317,6 +317,17 @@ def _cpu() -> dict[str, Any]:
     return {"fre": {"epochs": 10, "max_frames": 150}}
 
 
+def _learned() -> dict[str, Any]:
+    # The cpu preset with the learned detector: no hand-written rule, only the simulated bin's
+    # floor and walls (the sealed benchmark's ``learned`` row), so that the networks pick every
+    # greedy pick, and on a noisy camera, where the rules rule out every point, pick at all.
+    from suction_loop.points import learned_detector
+
+    d = learned_detector()
+    return {**_cpu(), "loop": {"preset": "learned"}, "detector": {"selection": d.selection, "max_covered_edge": d.max_covered_edge,
+                                   "rules": to_table(d.rules)}}  # fmt: skip
+
+
 def _demo() -> dict[str, Any]:
     return {"loop": {"preset": "demo", "budget": 200, "round_picks": 100, "test_picks": 30, "final_picks": 50},
             "sgpa": {"epochs": 6}, "fre": {"epochs": 6, "max_frames": 50}}  # fmt: skip
@@ -330,7 +341,7 @@ def _smoke() -> dict[str, Any]:
 
 
 #: Presets as the tables they change from ``LearnConfig()``'s defaults.
-LEARN_PRESETS = {"paper": _paper, "cpu": _cpu, "demo": _demo, "smoke": _smoke}
+LEARN_PRESETS = {"paper": _paper, "cpu": _cpu, "learned": _learned, "demo": _demo, "smoke": _smoke}
 
 
 def learn_preset(name: str, sets: list[str] | tuple[str, ...] = ()) -> LearnConfig:

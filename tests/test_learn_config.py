@@ -222,3 +222,14 @@ def test_the_paper_preset_is_the_paper_end_to_end() -> None:
     small = learn_preset("paper", ["sgpa.preset=cpu", "fre.preset=cpu"])  # at CPU scale: the same loss
     assert round_train_config(small, Path("run"), 1, "fre").fre_loss == "mse"
     assert round_train_config(learn_preset("cpu"), Path("run"), 1, "fre").fre_loss == "bce"
+
+
+def test_the_learned_preset_is_cpu_with_the_benchmarks_learned_detector() -> None:
+    from dataclasses import replace
+
+    from suction_loop.benchmark import ROWS
+
+    config, cpu = learn_preset("learned"), learn_preset("cpu")
+    assert config.detector == ROWS["learned"].detector(cpu.detector)  # type: ignore[misc]
+    assert replace(config, detector=cpu.detector, loop=cpu.loop) == cpu and config.loop.preset == "learned"
+    assert config.detector.rules.bin_walls_m is not None and config.detector.rules.max_slope_deg is None
