@@ -510,3 +510,17 @@ def test_fre_frames_that_repeat_the_one_before_can_be_left_out(tmp_path: Path, e
     assert strided.manifest["episodes"][0]["fre_repeats"] == 2
     with pytest.raises(SuctionError, match="fre_skip_repeats"):
         BuildConfig(fre_skip_repeats="yes")  # type: ignore[arg-type]
+
+
+def test_a_build_with_the_bins_walls_grows_with_the_same_config(tmp_path: Path, episodes: list[Path]) -> None:
+    from suction_data.dataset.point_rules import PointRules
+
+    walls = PointRules.off(floor_z=0.0, bin_walls_m=(-0.25, -0.15, 0.25, 0.15))
+    cfg = BuildConfig(split_by="attempt", fre_rules=walls)
+    root = tmp_path / "walls"
+    first = build_dataset(episodes[:2], root, cfg).manifest
+    # Read back from the manifest, the config is the one given: the next build extends the dataset.
+    assert BuildConfig.from_json(first["build_config"]) == cfg
+    assert "clear of the bin's walls" in cfg.fre_label_rule
+    assert build_dataset(episodes[2:3], root, cfg).manifest["counts"]["episodes"] == 3
+    assert BuildConfig(fre_rules=PointRules.off(floor_z=0.0)).to_json().get("fre_bin_walls_m") is None

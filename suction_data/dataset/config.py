@@ -39,6 +39,7 @@ ADDED_OPTIONAL: dict[str, Any] = {
     "fre_skip_repeats": False,
     "spread_radius_px": 0,
     "spread_max_step_mm": 2.0,
+    "fre_bin_walls_m": None,
 }
 
 #: How ``fre_rules`` is stored: one key per rule, named as the point rules were before they were
@@ -53,6 +54,7 @@ _RULE_KEYS = {
     "fre_max_ring_gap_mm": "max_ring_gap_mm",
     "fre_ring_pits": "ring_pits",
     "fre_clearance_mm": "clearance_mm",
+    "fre_bin_walls_m": "bin_walls_m",
 }
 
 
@@ -187,6 +189,8 @@ class BuildConfig:
             if r.max_ring_gap_mm is not None:
                 rules += f", lip's circle under {r.max_ring_gap_mm:g} mm ({RING_NOISE_SIGMAS:g} sd)"
                 rules += " with pits" if r.ring_pits else ""
+            if r.bin_walls_m is not None:
+                rules += ", clear of the bin's walls"
             if r.max_obstacle_mm is not None:
                 # The pixel count names the rule's form: frames labelled before it are labelled again.
                 rules += f", nothing {r.max_obstacle_mm:g} mm higher in reach ({OBSTACLE_PIXELS} px)"
@@ -225,6 +229,8 @@ class BuildConfig:
         if not stored.get("fre_point_rules", True):
             return replace(base, fre_rules=None)
         settings = {name: stored.get(key, ADDED_OPTIONAL.get(key, ADDED_SINCE_1_1.get(key))) for key, name in _RULE_KEYS.items()}
+        if isinstance(walls := settings["bin_walls_m"], list):  # JSON has no tuple
+            settings["bin_walls_m"] = tuple(walls)
         settings["max_slope_deg"] = stored.get("fre_max_slope_deg", base.gradient_threshold_deg)
         settings["percentile"] = stored.get("fre_percentile", base.gradient_percentile)
         try:
