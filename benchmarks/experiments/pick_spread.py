@@ -5,7 +5,7 @@ from the same picks? Scored against the simulator's truth and in picks, on devel
         [--variants none spread3w0.25] [--frames 10] [--picks 20] [--cameras d435-overhead ...]
 
 For each finished ``suction learn`` RUN, and each variant ``none`` or ``spreadRwW`` (radius R px,
-weight W), every step kept in ``DIR`` and skipped when rerun:
+weight W), with ``sN`` after it for the training seed moved by N, every step kept in ``DIR`` and skipped when rerun:
 
 1. ``RUN/VARIANT/dataset``: ``suction build-dataset`` of every episode the run collected, as the
    run's own build splits them (by attempt, the same hash: the same validation picks), with
@@ -55,14 +55,16 @@ from suction_train.train import train
 
 SUITE = "demo"
 POINT_ROWS = ("learned", "default")
-VARIANT = re.compile(r"none|spread(\d+)w([0-9.]+)")
+VARIANT = re.compile(r"(?:none|spread(\d+)w([0-9.]+))(?:s(\d+))?")
 
 
-def parse_variant(name: str) -> tuple[int, float]:
+def parse_variant(name: str) -> tuple[int, float, int]:
+    """(radius, weight, training seed offset) of ``none``, ``spreadRwW``, either with ``sN``."""
     m = VARIANT.fullmatch(name)
     if m is None:
-        raise SystemExit(f"variant {name!r}: 'none' or 'spreadRwW' (spread3w0.25)")
-    return (0, 1.0) if name == "none" else (int(m.group(1)), float(m.group(2)))
+        raise SystemExit(f"variant {name!r}: 'none' or 'spreadRwW' (spread3w0.25), then 'sN' for another seed")
+    radius, weight, seed = m.groups()
+    return (int(radius or 0), float(weight or 1.0), int(seed or 0))
 
 
 def build(run: Path, out: Path, radius: int) -> Path:
@@ -74,18 +76,20 @@ def build(run: Path, out: Path, radius: int) -> Path:
     return out
 
 
-def retrain(run: Path, dataset: Path, weight: float, out: Path) -> float:
-    """SGPA-Net as the run's last round trained it, on ``dataset``; the seconds it took (0: done before)."""
+def retrain(run: Path, dataset: Path, weight: float, seed: int, out: Path) -> float:
+    """SGPA-Net as the run's last round trained it, on ``dataset``, its training seed moved by
+    ``seed``; the seconds it took (0: done before)."""
     done = out / "result.json"
     if done.is_file():
         return 0.0
     config = from_toml(run / "learn.toml")
     r = int(last_trained_round(run).name[1:])
-    cfg = replace(round_train_config(config, run, r, "sgpa"), spread_weight=weight)
+    cfg = round_train_config(config, run, r, "sgpa")
+    cfg = replace(cfg, spread_weight=weight, seed=cfg.seed + seed)
     t0 = time.perf_counter()
     train(dataset, out, cfg, preset=config.sgpa.preset)
     seconds = time.perf_counter() - t0
-    done.write_text(json.dumps({"seconds": seconds, "spread_weight": weight}))
+    done.write_text(json.dumps({"seconds": seconds, "spread_weight": weight, "seed": cfg.seed}))
     return seconds
 
 
@@ -146,10 +150,12 @@ def main() -> None:
     trained: dict[str, dict[str, Any]] = {}
     for run in args.runs:
         models: dict[str, Path | None] = {"run": None}
-        for name, (radius, weight) in variants.items():
+        for name, (radius, weight, seed) in variants.items():
             folder = args.out / run.name / name
-            dataset = build(run, folder / "dataset", radius)
-            seconds = retrain(run, dataset, weight, folder / "networks" / "sgpa")
+            # A variant of another training seed trains on its seed-0 variant's dataset.
+            dataset = build(run, args.out / run.name / name.rsplit("s", 1)[0] / "dataset" if seed else folder / "dataset",
+                            radius)
+            seconds = retrain(run, dataset, weight, seed, folder / "networks" / "sgpa")
             counts = json.loads((dataset / "manifest.json").read_text())["counts"]["per_split"]["train"]
             trained[f"{run.name}/{name}"] = {"seconds": seconds, "train": counts}
             models[name] = folder / "networks"

@@ -358,29 +358,26 @@ def _add_attempt(
         entry["border_skipped"] += 1
         return
     held = bool(attempt.vacuum.held)
-    rows, measure = _patch_rows(frame, raw, u, v, meta, cfg, angles, side, lo)
-    label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
     counts["attempts"] += 1
     counts["held"] += held
-    counts["positive"] += label
-    counts["relabelled"] += relabelled
-    counts["sgpa_rows"] += len(angles)
     sim_outcome = attempt.sim.outcome if attempt.sim is not None else None
-    for row in rows:
-        cols.add("sgpa", split, {**base, **row, "label": int(label), "label_original": int(held),
-                                 "relabelled": relabelled, "policy": attempt.action.policy,
-                                 "sim_outcome": sim_outcome, "label_source": "pick"})  # fmt: skip
-    # Training only: validation scores the network against what was measured.
-    for su, sv in spread_points(raw, u, v, cfg, k.width, k.height, side) if split == "train" else ():
-        rows, measure = _patch_rows(frame, raw, su, sv, meta, cfg, angles, side, lo)
+    # The pick's point, then (training only: validation scores against what was measured) the
+    # points its reading spreads to, each patch relabelled by its own slope.
+    spread = spread_points(raw, u, v, cfg, k.width, k.height, side) if split == "train" else []
+    for (pu, pv), source in [((u, v), "pick"), *((p, "spread") for p in spread)]:
+        rows, measure = _patch_rows(frame, raw, pu, pv, meta, cfg, angles, side, lo)
         label, relabelled = relabel(held, measure, cfg.gradient_threshold_deg)
-        counts["spread_points"] += 1
-        counts["spread_positive"] += label
+        if source == "pick":
+            counts["positive"] += label
+            counts["relabelled"] += relabelled
+        else:
+            counts["spread_points"] += 1
+            counts["spread_positive"] += label
         counts["sgpa_rows"] += len(angles)
         for row in rows:
             cols.add("sgpa", split, {**base, **row, "label": int(label), "label_original": int(held),
                                      "relabelled": relabelled, "policy": attempt.action.policy,
-                                     "sim_outcome": sim_outcome, "label_source": "spread"})  # fmt: skip
+                                     "sim_outcome": sim_outcome, "label_source": source})  # fmt: skip
 
 
 #: Directions of the points a pick's label is spread to: eight about a circle.
