@@ -80,6 +80,22 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
     return path
 
 
+#: Learn presets whose runs pick without hand-written rules while they train.
+RULE_FREE = ("paper", "learned")
+
+
+def trained_how(runs: list[dict]) -> list[str]:
+    """What the ``learned`` and ``paper`` rows of these runs are: networks trained with the rules
+    on, taken away for the row, or networks that picked without them all along."""
+    with_rules = [r["name"] for r in runs if r.get("preset") not in RULE_FREE]
+    if not with_rules:
+        return ["These runs trained without hand-written rules (presets " + ", ".join(f"`{p}`" for p in RULE_FREE)
+                + "): their greedy picks were the networks' own."]
+    which = "These runs were" if len(with_rules) == len(runs) else f"Runs {', '.join(with_rules)} were"
+    return [f"{which} trained with the geometric rules on: their `learned` and `paper` rows are the same",
+            "networks with the rules taken away, not networks trained without them."]
+
+
 def render_benchmark(doc: dict) -> list[str]:
     b = doc["benchmark"]
     return [
@@ -89,10 +105,9 @@ def render_benchmark(doc: dict) -> list[str]:
         "",
         *summary_tables(b, level=3),
         "",
-        "These runs were trained with the geometric rules on: their `learned` and `paper` rows are the",
-        "same networks with the rules taken away, not networks trained without them. Decision times",
-        "are those of the benchmark's machine beside other jobs; the detector's speed is measured in",
-        "[benchmarks.md](benchmarks.md).",
+        *trained_how(b["runs"]),
+        "Decision times are those of the benchmark's machine beside other jobs; the detector's speed",
+        "is measured in [benchmarks.md](benchmarks.md).",
         "",
         f"![success by row](figures/benchmark-{doc['name']}.png)",
         "",
@@ -112,6 +127,12 @@ def render() -> str:
         "The sealed benchmark's sections come first: its test scenes are played by nothing else, and",
         "no default was chosen on them ([benchmark.md](benchmark.md)). A run's own final tests replay",
         "its fixed development scenes (seed 10,000), on which the detector's defaults were chosen.",
+        "",
+        "The default detector (presets `cpu` and `demo`) is the two-step detector with the geometric",
+        "rules: on development scenes with clean depth it holds more picks than the same networks without",
+        "them (the `default` and `learned` rows of each learning curve below). On the noisy camera it makes",
+        "no pick at all (its rows say so): there the networks alone are the toolkit's answer (`--preset",
+        "learned`, [learn.md](learn.md#presets)).",
         "",
     ]
     docs = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("*.json"))]

@@ -1,0 +1,30 @@
+"""docs/results.md's generator: what it says of how a benchmark's runs were trained."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _page():  # type: ignore[no-untyped-def]
+    sys.path.insert(0, str(ROOT / "benchmarks"))  # the page imports its neighbour machine.py
+    spec = importlib.util.spec_from_file_location("results_page", ROOT / "benchmarks" / "results_page.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_benchmark_says_which_runs_trained_with_the_rules() -> None:
+    page = _page()
+    ruled = " ".join(page.trained_how([{"name": "a", "preset": "cpu"}, {"name": "b", "preset": "demo"}]))
+    assert ruled.startswith("These runs were trained with the geometric rules on")
+    free = " ".join(page.trained_how([{"name": "p", "preset": "paper"}, {"name": "l", "preset": "learned"}]))
+    assert "trained without hand-written rules" in free and "rules on" not in free
+    mixed = " ".join(page.trained_how([{"name": "c", "preset": "cpu"}, {"name": "l", "preset": "learned"}]))
+    assert mixed.startswith("Runs c were trained with the geometric rules on")
+    # Every file the page is made from renders, and the page in the repository is what they make.
+    assert page.render() == (ROOT / "docs" / "results.md").read_text()
