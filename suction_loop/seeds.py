@@ -34,3 +34,9 @@ def suite_seed(split: str, run_seed: int) -> int:
     if split == "dev":
         return DEV.start + len(DEV) // 2 + run_seed
     raise ConfigError(f"unknown split {split!r}; one of dev, test")
+
+
+def benchmark_dev_seed(run_seed: int) -> int:
+    """The sealed benchmark's ``dev`` scenes for a run of ``run_seed``, for an experiment that
+    plays them outside the benchmark: it can name no test scene."""
+    return suite_seed("dev", run_seed)

@@ -1067,7 +1067,9 @@ def test_the_test_scenes_are_read_by_the_benchmark_alone() -> None:
     assert naming == {"suction_loop/seeds.py"}
     asking = {p.relative_to(root).as_posix() for p in sources if re.search(r"suite_seed\(", p.read_text())}
     assert asking == {"suction_loop/seeds.py", "suction_loop/benchmark.py"}
-    from suction_loop.seeds import DEV, TEST, TRAIN, dev_seed, suite_seed
+    from suction_loop.seeds import DEV, TEST, TRAIN, benchmark_dev_seed, dev_seed, suite_seed
+
+    assert benchmark_dev_seed(3) == suite_seed("dev", 3) and benchmark_dev_seed(3) in DEV
 
     assert not set(TEST) & set(DEV) and not set(TEST) & set(TRAIN)
     assert suite_seed("test", 999) in TEST and suite_seed("dev", 0) in DEV and dev_seed(999_999) in DEV

@@ -17,7 +17,7 @@ weight W), with ``sN`` after it for the training seed moved by N, every step kep
 3. the point-level score (``suction_loop.points``: AUC, chosen point, precision@10 against the
    simulator's checks at every point) of the ``learned`` row (no rule) and the ``default`` row (the
    run's rules) on ``--frames`` truth frames of the sealed benchmark's ``dev`` scenes for the run
-   (``seeds.suite_seed("dev", seed)``; shared by every variant), per camera and object set;
+   (``seeds.benchmark_dev_seed(seed)``; shared by every variant), per camera and object set;
 4. ``--picks`` picks of the ``learned`` row there (the two-step detector with the run's FRE-Net).
 
 Prints Markdown and writes ``DIR/pick-spread.json`` with the CPU model.
@@ -50,7 +50,7 @@ from suction_loop.evaluate import PolicyResult, evaluate_policy
 from suction_loop.learn import last_trained_round, loop_cup, round_train_config
 from suction_loop.points import score_frame, truth_frames
 from suction_loop.points import summarise as points_summary
-from suction_loop.seeds import suite_seed
+from suction_loop.seeds import benchmark_dev_seed
 from suction_train.train import train
 
 SUITE = "demo"
@@ -109,7 +109,7 @@ def score(t: TrainedRun, frames_root: Path, camera: str, objects: str, n: int, o
         return json.loads(path.read_text())
     s = suite(SUITE)
     frames = truth_frames(frames_root / t.path.name / camera / objects, objects=objects, camera=camera,
-                          scenes=suite_seed("dev", t.seed), frames=n, cup=loop_cup(t.config),
+                          scenes=benchmark_dev_seed(t.seed), frames=n, cup=loop_cup(t.config),
                           rearrange_every=s.rearrange_every)  # fmt: skip
     doc = {row: [score_frame(point_detector(ROWS[row], t), f) for f in frames] for row in POINT_ROWS}
     out.mkdir(parents=True, exist_ok=True)
@@ -124,7 +124,7 @@ def picks(t: TrainedRun, camera: str, objects: str, n: int, out: Path) -> Policy
     s = suite(SUITE)
     row = ROWS["learned"]
     result = evaluate_policy(row_policy(row, t), row.policy, objects=objects, picks=n, seed=t.seed, out=out / "episodes",
-                             cup=loop_cup(t.config), camera=camera, scenes=suite_seed("dev", t.seed),
+                             cup=loop_cup(t.config), camera=camera, scenes=benchmark_dev_seed(t.seed),
                              rearrange_every=s.rearrange_every)  # fmt: skip
     done.write_text(json.dumps(result.to_json(), indent=1, sort_keys=True))
     return result
