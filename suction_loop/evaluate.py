@@ -191,6 +191,8 @@ def policy_identity(policy: Policy, name: str) -> str:
         # The two kernels there were before the kernel was recorded stay unnamed, so their folders
         # keep matching (the paper's printed E comes with its own no-fallback policy).
         parts.append(f"kernel={kernel_name}")
+    if getattr(inner, "on_probability", False):
+        parts.append("kernel_input=probability")
     grid = getattr(inner, "grid", GRID_SIZE)
     if grid != GRID_SIZE:
         parts.append(f"grid={grid}")

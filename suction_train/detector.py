@@ -127,6 +127,7 @@ class TwoStepDetector:
         self.best_guess = config.best_guess
         self.good_threshold = config.good_threshold
         self.kernel = kernel(config.kernel)
+        self.on_probability = config.kernel_input == "probability"
         self.kernel_name = config.kernel
         rt = runtime_for(runtime.precision, runtime.device)
         self.fre = (
@@ -275,7 +276,7 @@ class TwoStepDetector:
         flat, cols = good.reshape(-1), good.shape[1]
         centring = self.selection in CENTRING
         while True:
-            choice = select_point(good, prob, self.kernel)
+            choice = select_point(good, prob, self.kernel, self.on_probability)
             if choice is None or depth_m is None or not (centring or self.max_covered_edge is not None):
                 return good, choice, None
             found = surface_extent(depth_m, tuple(points[choice[0] * cols + choice[1]]))
@@ -317,10 +318,11 @@ class TwoStepDetector:
         area as large as itself, so between such regions the probability decides, as it does over
         the whole bin."""
         good = self._good_map(prob, points, exclude, blocked)
-        choice = select_point(good, prob, self.kernel)
+        choice = select_point(good, prob, self.kernel, self.on_probability)
         if choice is None:
             return -1.0, -1.0
-        return round(float(selection_map(good, self.kernel)[choice]), 6), float(prob[choice])
+        weights = prob if self.on_probability else None
+        return round(float(selection_map(good, self.kernel, weights)[choice]), 6), float(prob[choice])
 
     # -- the detector -----------------------------------------------------------------------------
 

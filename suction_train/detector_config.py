@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from suction_data.dataset.point_rules import PointRules
 from suction_data.geometry import GRID_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 from suction_train.errors import TrainError
-from suction_train.selection import KERNELS, SELECTIONS
+from suction_train.selection import KERNEL_INPUTS, KERNELS, SELECTIONS
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,9 @@ class DetectorConfig:
     #: "point" (none: the most probable good point), or "distance" (the good point farthest from
     #: any that is not: ``selection.DistanceKernel``).
     kernel: str = "symmetric"
+    #: What the kernel is convolved with: "good", the binary map of good points (the paper's), or
+    #: "probability", SGPA-Net's probability at them, so that of two good areas the surer wins.
+    kernel_input: str = "good"
     #: SGPA-Net's P(good) above which a point is good (at or below 0 every allowed point is good:
     #: the detector's cost with every point searched).
     good_threshold: float = 0.5
@@ -62,6 +65,7 @@ class DetectorConfig:
                 f"a whole number from 1 to {regions}",
             ),
             "kernel": (self.kernel in KERNELS, f"one of {', '.join(KERNELS)}"),
+            "kernel_input": (self.kernel_input in KERNEL_INPUTS, f"one of {', '.join(KERNEL_INPUTS)}"),
             "grid": (isinstance(self.grid, int) and 3 <= self.grid <= REGION_SIZE, f"a whole number from 3 to {REGION_SIZE}"),
             "good_threshold": (self.good_threshold < 1, "below 1"),
             "max_covered_edge": (

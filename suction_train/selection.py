@@ -45,11 +45,22 @@ def kernel(name: str) -> Kernel:
         raise TrainError(f"unknown selection kernel {name!r}; known: {', '.join(KERNELS)}") from None
 
 
-def selection_map(good: np.ndarray, e: Kernel = KERNEL_SYMMETRIC) -> np.ndarray:
-    """The good map (1 = good) convolved with E; points outside the map count as not good.
+#: What the kernel is convolved with: the binary map of good points (the paper's), or SGPA-Net's
+#: probability at the good points (0 elsewhere), so that of two good areas the surer one wins.
+KERNEL_INPUTS = ("good", "probability")
+
+
+def selection_map(good: np.ndarray, e: Kernel = KERNEL_SYMMETRIC, prob: np.ndarray | None = None) -> np.ndarray:
+    """The good map (1 = good) convolved with E, or with ``prob`` the probabilities of the good
+    points; points outside the map count as not good.
 
     Only good points may win, so the map is masked to them.
     """
+    if prob is not None and not isinstance(e, DistanceKernel):
+        weighted = np.where(good > 0, prob, 0.0).astype(np.float32)
+        flipped = cv2.flip(e, -1)
+        conv = cv2.filter2D(weighted, -1, flipped, borderType=cv2.BORDER_CONSTANT)
+        return np.where(good > 0, conv, 0.0).astype(np.float32)
     if isinstance(e, DistanceKernel):
         padded = np.pad((good > 0).astype(np.uint8), 1)
         depth = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
@@ -60,14 +71,15 @@ def selection_map(good: np.ndarray, e: Kernel = KERNEL_SYMMETRIC) -> np.ndarray:
 
 
 def select_point(
-    good: np.ndarray, prob: np.ndarray, e: Kernel = KERNEL_SYMMETRIC
+    good: np.ndarray, prob: np.ndarray, e: Kernel = KERNEL_SYMMETRIC, on_probability: bool = False
 ) -> tuple[int, int] | None:
-    """(row, col) of the chosen point, or None when no point is good. Ties in the convolved map go
-    (for the distance kernel, first to the tied point nearest their mean) to the higher SGPA
-    probability, then to the first in row-major order."""
+    """(row, col) of the chosen point, or None when no point is good. ``on_probability``: the
+    kernel weighs the good points by their probability (``KERNEL_INPUTS``; the distance kernel
+    has no weights). Ties in the convolved map go (for the distance kernel, first to the tied
+    point nearest their mean) to the higher SGPA probability, then to the first in row-major order."""
     if not good.any():
         return None
-    scores = selection_map(good, e)
+    scores = selection_map(good, e, prob if on_probability else None)
     best = scores.max()
     tied = np.argwhere(np.isclose(scores, best) & (good > 0))
     if isinstance(e, DistanceKernel) and len(tied) > 1:

@@ -818,3 +818,20 @@ def test_the_rules_judge_the_cup_that_picks() -> None:
     assert wide.rules.cup_diameter_mm == 30.0 and wide.config.rules.cup_diameter_mm == 20.0
     with pytest.raises(Exception, match="cup_diameter_mm must be positive"):
         make_detector(fre, sgpa, cup_diameter_mm=-1.0)
+
+
+def test_the_kernel_on_probabilities_prefers_the_surer_of_two_good_areas() -> None:
+    from suction_train.detector_config import DetectorConfig
+
+    good = np.zeros((17, 17), np.uint8)
+    prob = np.zeros((17, 17), np.float32)
+    good[2:9, 2:9], prob[2:9, 2:9] = 1, 0.55  # a large area, barely good
+    good[11:15, 11:15], prob[11:15, 11:15] = 1, 0.99  # a smaller one the network is sure of
+    row, col = select_point(good, prob, KERNEL_SYMMETRIC)  # type: ignore[misc]
+    assert 3 <= row <= 7 and 3 <= col <= 7  # the paper's: inside the larger area
+    row, col = select_point(good, prob, KERNEL_SYMMETRIC, on_probability=True)  # type: ignore[misc]
+    assert 11 <= row < 15 and 11 <= col < 15
+    weighted = selection_map(good, KERNEL_SYMMETRIC, prob)
+    assert (weighted[good == 0] == 0).all() and weighted.max() > 0
+    with pytest.raises(Exception, match="kernel_input"):
+        DetectorConfig(kernel_input="logits")
