@@ -11,6 +11,7 @@ import typer
 from cli.console import err, out, progress
 from cli.settings import BackendOpt, RayAddressOpt, SetOpt, backend_of
 from suction_data.dataset.format import DatasetError
+from suction_data.geometry import PATCH_SIZE
 
 app = typer.Typer(
     help="Inspect, check, merge, filter, export, push and upgrade dataset folders.", no_args_is_help=True
@@ -112,7 +113,7 @@ def build(
     spread_radius: Annotated[
         int | None,
         typer.Option(
-            min=0, max=16,
+            min=0, max=PATCH_SIZE // 2,
             help="A pick's label also labels the training points this many pixels from it, eight about a "
             "circle, on the same surface (default 0: none).",
         ),

@@ -21,6 +21,7 @@ from sim_collect.seal import SURFACES as SEAL_SURFACES
 from suction_data.dataset.fre import FRE_LABELS, TRUTH_LABELS
 from suction_data.documents import Chain, Document, parse_version
 from suction_data.errors import SuctionError
+from suction_data.geometry import PATCH_SIZE
 from suction_data.settings import apply_sets, dump_toml, from_table, to_table
 from suction_train.config import AUGMENTS
 from suction_train.config import PRESETS as TRAIN_PRESETS
@@ -169,7 +170,8 @@ class SGPASettings:
 
     def __post_init__(self) -> None:
         _check("sgpa", {
-            "spread_radius_px": (isinstance(self.spread_radius_px, int) and 0 <= self.spread_radius_px <= 16,
+            # Within a patch, as the build config asks, but checked before the run's first pick.
+            "spread_radius_px": (isinstance(self.spread_radius_px, int) and 0 <= self.spread_radius_px <= PATCH_SIZE // 2,
                                  self.spread_radius_px),
             "spread_weight": (0 <= self.spread_weight <= 100, self.spread_weight),
             "pick_weight": (0 <= self.pick_weight <= 100, self.pick_weight),

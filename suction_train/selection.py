@@ -52,21 +52,17 @@ KERNEL_INPUTS = ("good", "probability")
 
 def selection_map(good: np.ndarray, e: Kernel = KERNEL_SYMMETRIC, prob: np.ndarray | None = None) -> np.ndarray:
     """The good map (1 = good) convolved with E, or with ``prob`` the probabilities of the good
-    points; points outside the map count as not good.
+    points (the distance kernel has no weights); points outside the map count as not good.
 
     Only good points may win, so the map is masked to them.
     """
-    if prob is not None and not isinstance(e, DistanceKernel):
-        weighted = np.where(good > 0, prob, 0.0).astype(np.float32)
-        flipped = cv2.flip(e, -1)
-        conv = cv2.filter2D(weighted, -1, flipped, borderType=cv2.BORDER_CONSTANT)
-        return np.where(good > 0, conv, 0.0).astype(np.float32)
     if isinstance(e, DistanceKernel):
         padded = np.pad((good > 0).astype(np.uint8), 1)
         depth = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1]
         return np.where(good > 0, depth, 0.0).astype(np.float32)
+    weights = good if prob is None else np.where(good > 0, prob, 0.0)
     flipped = cv2.flip(e, -1)  # filter2D correlates; flipping makes it a true convolution
-    conv = cv2.filter2D(good.astype(np.float32), -1, flipped, borderType=cv2.BORDER_CONSTANT)
+    conv = cv2.filter2D(weights.astype(np.float32), -1, flipped, borderType=cv2.BORDER_CONSTANT)
     return np.where(good > 0, conv, 0.0).astype(np.float32)
 
 

@@ -55,16 +55,17 @@ from suction_train.train import train
 
 SUITE = "demo"
 POINT_ROWS = ("learned", "default")
-VARIANT = re.compile(r"(?:none|spread(\d+)w([0-9.]+))(?:s(\d+))?")
+VARIANT = re.compile(r"(none|spread(\d+)w([0-9.]+))(?:s(\d+))?")
 
 
-def parse_variant(name: str) -> tuple[int, float, int]:
-    """(radius, weight, training seed offset) of ``none``, ``spreadRwW``, either with ``sN``."""
+def parse_variant(name: str) -> tuple[str, int, float, int]:
+    """(the variant without its seed, radius, weight, training seed offset) of ``none`` or
+    ``spreadRwW``, either with ``sN``."""
     m = VARIANT.fullmatch(name)
     if m is None:
         raise SystemExit(f"variant {name!r}: 'none' or 'spreadRwW' (spread3w0.25), then 'sN' for another seed")
-    radius, weight, seed = m.groups()
-    return (int(radius or 0), float(weight or 1.0), int(seed or 0))
+    data, radius, weight, seed = m.groups()
+    return data, int(radius or 0), float(weight or 1.0), int(seed or 0)
 
 
 def build(run: Path, out: Path, radius: int) -> Path:
@@ -150,11 +151,10 @@ def main() -> None:
     trained: dict[str, dict[str, Any]] = {}
     for run in args.runs:
         models: dict[str, Path | None] = {"run": None}
-        for name, (radius, weight, seed) in variants.items():
+        for name, (data, radius, weight, seed) in variants.items():
             folder = args.out / run.name / name
             # A variant of another training seed trains on its seed-0 variant's dataset.
-            dataset = build(run, args.out / run.name / name.rsplit("s", 1)[0] / "dataset" if seed else folder / "dataset",
-                            radius)
+            dataset = build(run, args.out / run.name / data / "dataset", radius)
             seconds = retrain(run, dataset, weight, seed, folder / "networks" / "sgpa")
             counts = json.loads((dataset / "manifest.json").read_text())["counts"]["per_split"]["train"]
             trained[f"{run.name}/{name}"] = {"seconds": seconds, "train": counts}

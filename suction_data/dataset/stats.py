@@ -46,11 +46,6 @@ def source_mask(table: pa.Table, source: str) -> pa.Array:
     return pc.fill_null(pc.equal(table.column("label_source"), source), source == "pick")
 
 
-def probe_mask(table: pa.Table) -> pa.Array:
-    """(N,) bool: the SGPA rows whose label is a probe's."""
-    return source_mask(table, "probe")
-
-
 def table_counts(table: pa.Table, kind: str, rotations: int) -> dict[str, int]:
     """The counts one shard contributes; an SGPA shard needs ``label``, ``label_original`` and
     ``relabelled``, and ``label_source`` if it holds probes (every rotation of an attempt or a
