@@ -81,16 +81,26 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
 
 
 #: Learn presets whose runs pick without hand-written rules while they train.
+#: Presets whose detector has no hand-written rule: how runs recorded before ``trained_rules``
+#: (loop files 1.5) are told apart.
 RULE_FREE = ("paper", "learned")
+
+
+def trained_rules(run: dict) -> list[str] | None:
+    """The hand-written rules a benchmark's run trained with (its greedy picks'), from its record,
+    or by its preset for records that predate ``trained_rules`` (None: a preset that had them)."""
+    if "trained_rules" in run:
+        return list(run["trained_rules"])
+    return [] if run.get("preset") in RULE_FREE else None
 
 
 def trained_how(runs: list[dict]) -> list[str]:
     """What the ``learned`` and ``paper`` rows of these runs are: networks trained with the rules
     on, taken away for the row, or networks that picked without them all along."""
-    with_rules = [r["name"] for r in runs if r.get("preset") not in RULE_FREE]
+    with_rules = [r["name"] for r in runs if trained_rules(r) != []]
     if not with_rules:
-        return ["These runs trained without hand-written rules (presets " + ", ".join(f"`{p}`" for p in RULE_FREE)
-                + "): their greedy picks were the networks' own."]
+        return ["These runs trained without hand-written rules (their greedy picks' detector had none):",
+                "their greedy picks were the networks' own."]
     which = "These runs were" if len(with_rules) == len(runs) else f"Runs {', '.join(with_rules)} were"
     return [f"{which} trained with the geometric rules on: their `learned` and `paper` rows are the same",
             "networks with the rules taken away, not networks trained without them."]

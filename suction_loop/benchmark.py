@@ -309,7 +309,8 @@ def play_row(row_name: str, run: str, camera: str, objects: str, split: str, sui
 
 def _run_record(t: TrainedRun) -> dict[str, Any]:
     return {"name": t.path.name, "path": str(t.path), "seed": t.seed, "preset": t.config.loop.preset,
-            "trained_camera": t.config.collect.camera, "networks": str(t.networks)}  # fmt: skip
+            "trained_camera": t.config.collect.camera, "networks": str(t.networks),
+            "trained_rules": t.config.detector.hand_written_rules()}  # fmt: skip
 
 
 def _check_suite(out: Path, s: Suite, split: str) -> None:

@@ -77,6 +77,17 @@ class DetectorConfig:
             if not ok:
                 raise TrainError(f"detector {name} = {getattr(self, name)!r}: must be {want}")
 
+    def hand_written_rules(self) -> list[str]:
+        """The hand-written geometric judgements this detector makes beside SGPA-Net: the point
+        rules that are on (``PointRules.hand_written``), the covered-face rule, and a selection
+        that moves the kernel's choice to the centre of its surface. Empty: the networks choose."""
+        rules = [f"rules.{name}" for name in self.rules.hand_written()]
+        if self.max_covered_edge is not None:
+            rules.append("max_covered_edge")
+        if self.selection != "kernel":
+            rules.append(f"selection = {self.selection}")
+        return rules
+
 
 #: ``RuntimeConfig.precision``'s values: "auto" is bf16 autocast with channels-last where the
 #: hardware runs it faster (CUDA, a CPU with AMX or AVX-512 BF16), fp32 elsewhere.

@@ -233,3 +233,13 @@ def test_the_learned_preset_is_cpu_with_the_benchmarks_learned_detector() -> Non
     assert config.detector == ROWS["learned"].detector(cpu.detector)  # type: ignore[misc]
     assert replace(config, detector=cpu.detector, loop=cpu.loop) == cpu and config.loop.preset == "learned"
     assert config.detector.rules.bin_walls_m is not None and config.detector.rules.max_slope_deg is None
+
+
+def test_a_detector_names_the_hand_written_rules_it_keeps() -> None:
+    assert learn_preset("learned").detector.hand_written_rules() == []
+    assert learn_preset("paper").detector.hand_written_rules() == []
+    cpu = learn_preset("cpu").detector.hand_written_rules()
+    assert {"rules.max_slope_deg", "rules.ring_pits", "max_covered_edge", "selection = surface-centre"} <= set(cpu)
+    # One rule back on, by --set, makes the learned preset a detector with rules.
+    slope = learn_preset("learned", ["detector.rules.max_slope_deg=40"]).detector.hand_written_rules()
+    assert slope == ["rules.max_slope_deg"]

@@ -26,5 +26,9 @@ def test_a_benchmark_says_which_runs_trained_with_the_rules() -> None:
     assert "trained without hand-written rules" in free and "rules on" not in free
     mixed = " ".join(page.trained_how([{"name": "c", "preset": "cpu"}, {"name": "l", "preset": "learned"}]))
     assert mixed.startswith("Runs c were trained with the geometric rules on")
+    # A record says which rules the run trained with, whatever its preset is called.
+    recorded = [{"name": "c", "preset": "cpu", "trained_rules": []},
+                {"name": "l", "preset": "learned", "trained_rules": ["rules.max_slope_deg"]}]  # fmt: skip
+    assert " ".join(page.trained_how(recorded)).startswith("Runs l were trained with the geometric rules on")
     # Every file the page is made from renders, and the page in the repository is what they make.
     assert page.render() == (ROOT / "docs" / "results.md").read_text()

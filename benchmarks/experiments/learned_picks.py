@@ -5,7 +5,7 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
     .venv/bin/python benchmarks/experiments/learned_picks.py --probes DIR --out DIR [--picks 50]
         [--seeds 0 1] [--best-guess true false] [--cameras d435-overhead d435-overhead-noisy]
         [--rows compact-g17 dense-g25 dense-g17] [--precision auto|fp32|bf16] [--kernels symmetric point]
-        [--good-threshold 0.5]
+        [--good-threshold 0.5] [--kernel-inputs good probability]
 
 ``--probes`` is the folder of ``probe_pretraining.py --model sgpa-compact --model sgpa-dense``
 (its ``collect/``, ``sgpa/`` and ``sgpa-sgpa-dense/``), and for the ``wide-g25`` row a
@@ -24,7 +24,9 @@ both, on development scenes only, clean and noisy depth. Every stage is the CLI 
    with a context branch over the whole bin, ``sgpa-dense-context``); with the best guess (a pick at the most
    probable point when none is good) and, for ``--best-guess false``, without it (the detector
    declines, and the bin is rearranged); for each of ``--kernels`` (``symmetric``, the kernel E,
-   by default; ``point``: the most probable good point, row suffix ``-kpoint``; ``distance``).
+   by default; ``point``: the most probable good point, row suffix ``-kpoint``; ``distance``);
+   and for each of ``--kernel-inputs`` (``good``, the binary map, by default; ``probability``:
+   the kernel over SGPA-Net's probabilities at the good points, row suffix ``-wprob``).
 
 ``--precision``: the detector's (``runtime.precision``; ``auto`` is bf16 on a CPU with bf16
 matrix instructions). An evaluation folder does not record it: give each precision its own
@@ -56,7 +58,7 @@ from machine import cpu_model
 from suction_loop.config import learn_preset, to_toml
 from suction_loop.evaluate import wilson
 from suction_loop.points import learned_detector
-from suction_train.selection import KERNELS
+from suction_train.selection import KERNEL_INPUTS, KERNELS
 
 CAMERAS = ("d435-overhead", "d435-overhead-noisy")
 OBJECTS = ("seen", "unseen")
@@ -80,8 +82,13 @@ def main() -> None:
     ap.add_argument("--cameras", nargs="+", default=list(CAMERAS), choices=list(CAMERAS))
     ap.add_argument("--best-guess", nargs="+", default=["true"], choices=["true", "false"])
     ap.add_argument("--kernels", nargs="+", default=["symmetric"], choices=list(KERNELS))
-    ap.add_argument("--good-threshold", type=float, default=0.5,
-                    help="the detector's good_threshold (rows and files suffixed -tVALUE where not 0.5)")
+    ap.add_argument("--kernel-inputs", nargs="+", default=["good"], choices=list(KERNEL_INPUTS))
+    ap.add_argument(
+        "--good-threshold",
+        type=float,
+        default=0.5,
+        help="the detector's good_threshold (rows and files suffixed -tVALUE where not 0.5)",
+    )
     args = ap.parse_args()
     probes, out = args.probes, args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -96,13 +103,16 @@ def main() -> None:
         for objects in OBJECTS:
             for row in args.rows:
                 sgpa, grid = ROWS[row]
-                for guess, kern in ((g, k) for g in args.best_guess for k in args.kernels):
+                for guess, kern, given in ((g, k, i) for g in args.best_guess for k in args.kernels
+                                           for i in args.kernel_inputs):  # fmt: skip
                     t = "" if args.good_threshold == 0.5 else f"-t{args.good_threshold:g}"
-                    name = row + ("" if kern == "symmetric" else f"-k{kern}") + ("" if guess == "true" else "-no-guess") + t
+                    w = "" if given == "good" else "-wprob"
+                    name = (row + ("" if kern == "symmetric" else f"-k{kern}") + w
+                            + ("" if guess == "true" else "-no-guess") + t)  # fmt: skip
                     config = out / (f"learned-grid{grid}-guess-{guess}" + ("" if kern == "symmetric" else f"-{kern}")
-                                    + t + ".toml")  # fmt: skip
+                                    + w + t + ".toml")  # fmt: skip
                     learned = replace(learned_detector(), grid=grid, best_guess=guess == "true", kernel=kern,
-                                      good_threshold=args.good_threshold)  # fmt: skip
+                                      good_threshold=args.good_threshold, kernel_input=given)  # fmt: skip
                     config.write_text(to_toml(replace(learn_preset("cpu"), detector=learned)))
                     folder = out / "eval" / camera / objects / name
                     if not (folder / "results.json").is_file():

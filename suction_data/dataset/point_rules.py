@@ -114,6 +114,13 @@ class PointRules:
                    ring_pits=False, max_obstacle_mm=None)  # fmt: skip
         return replace(base, **settings)  # type: ignore[arg-type]
 
+    def hand_written(self) -> list[str]:
+        """The rules that are on and judge what a point looks like (slope, lip, ring, pits,
+        neighbours); the floor and the bin's walls are the cell's known geometry, not a judgement."""
+        on = [name for name in ("max_slope_deg", "max_planarity_mm", "max_ring_gap_mm", "max_obstacle_mm")
+              if getattr(self, name) is not None]  # fmt: skip
+        return on + (["ring_pits"] if self.ring_pits else [])
+
     def __post_init__(self) -> None:
         if self.max_obstacle_mm is not None and not self.max_obstacle_mm > 0:
             raise ConfigError(f"max_obstacle_mm must be positive, got {self.max_obstacle_mm}")
