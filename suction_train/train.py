@@ -19,7 +19,7 @@ from torch.utils.data import DataLoader
 
 from suction_data._version import __version__
 from suction_data.dataset import read_manifest
-from suction_data.dataset.manifest import manifest_digest, write_atomic
+from suction_data.dataset.manifest import manifest_digest, manifest_digests, write_atomic
 from suction_data.episode.records import utc_now
 from suction_train import checkpoint as ck
 from suction_train.config import TrainConfig
@@ -105,7 +105,10 @@ def _config_doc(config: TrainConfig, preset: str, dataset: Path, model: TwoStrea
     }  # fmt: skip
 
 
-def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
+def _same_run(old: dict[str, Any], new: dict[str, Any], digests: list[str]) -> str | None:
+    """What differs between a run folder's recorded ``config.json`` and this call's (None: the
+    same run). ``digests``: the dataset's identities under every toolkit that could have read it
+    (``manifest_digests``), so that a run trained before the dataset format gained a minor resumes."""
     old = dict(old)
     if isinstance(old.get("train"), dict) and "keep" not in old["train"]:
         # Written before ``keep`` existed: that run kept its best epoch, and resumes so.
@@ -117,7 +120,7 @@ def _same_run(old: dict[str, Any], new: dict[str, Any]) -> str | None:
     for key, what in (("task", "task"), ("model", "model"), ("train", "training config")):
         if old.get(key) != new.get(key):
             return what
-    if old["dataset"]["manifest_digest"] != new["dataset"]["manifest_digest"]:
+    if old["dataset"]["manifest_digest"] not in digests:
         return "dataset (its manifest changed)"
     if (old.get("init") or {}).get("model_id") != (new.get("init") or {}).get("model_id"):
         return "initial weights (init_from's model changed)"
@@ -301,7 +304,7 @@ def train(
     state: dict[str, Any] = {"epoch": 0, "best": None}
     if (run / ck.CONFIG).exists():
         old = ck.read_config(run)
-        differs = _same_run(old, doc)
+        differs = _same_run(old, doc, manifest_digests(dataset))
         if differs:
             raise TrainError(f"{run} holds a run with another {differs}; choose a new --out or delete it")
         doc["created"] = old["created"]

@@ -22,7 +22,7 @@ from suction_data.dataset import (
 )
 from suction_data.dataset.format import DatasetVersionError
 from suction_data.dataset.hub import push_dataset
-from suction_data.dataset.manifest import manifest_digest
+from suction_data.dataset.manifest import digest_of, manifest_digest, manifest_digests
 from suction_data.dataset.share import DatasetFilter, export_dataset, filter_dataset, merge_datasets
 from suction_data.dataset.upgrade import upgrade_dataset
 from suction_data.dataset.validate import validate_dataset
@@ -376,6 +376,12 @@ def test_each_fixture_reads_and_upgrades(tmp_path: Path, fixture: Path) -> None:
     assert validate_dataset(copy).ok
     assert on_disk["counts"] == old["counts"] and on_disk["fre_label_model"] == old["fre_label_model"]
     assert manifest_digest(copy) == manifest_digest(fixture)
+    # Its identity under each toolkit that read it: first as its own version's reader saw it (the
+    # manifest as stored), then one per minor since, today's last; once upgraded, only today's.
+    digests = manifest_digests(fixture)
+    assert digests[0] == digest_of(json.loads((fixture / "manifest.json").read_text()))
+    assert digests[-1] == manifest_digest(fixture) and len(set(digests)) == len(digests) > 1
+    assert manifest_digests(copy) == [manifest_digest(copy)]
     assert shard_bytes(copy) == shard_bytes(fixture)
     assert not upgrade_dataset(copy).changed
     # Into a new folder, the source untouched.

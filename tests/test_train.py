@@ -301,6 +301,27 @@ def test_resume_gives_the_same_weights_as_an_uninterrupted_run(tmp_path: Path, d
         train(dataset, tmp_path / "killed", preset("smoke", "sgpa", epochs=4, lr=0.5))
 
 
+@pytest.mark.filterwarnings("ignore::suction_train.train.NoValidationWarning")
+def test_a_run_trained_when_its_dataset_was_read_as_an_older_format_resumes(tmp_path: Path) -> None:
+    import shutil
+
+    from suction_data.dataset.manifest import digest_of
+
+    data = tmp_path / "ds"
+    shutil.copytree(Path(__file__).parent / "data" / "dataset-v1.4", data)
+    config = preset("smoke", "sgpa", epochs=2)
+    train(data, tmp_path / "run", config, stop_after=1)
+    # The toolkit that read this dataset as format 1.4, its current version then, recorded this:
+    doc = json.loads((tmp_path / "run" / "config.json").read_text())
+    doc["dataset"]["manifest_digest"] = digest_of(json.loads((data / "manifest.json").read_text()))
+    (tmp_path / "run" / "config.json").write_text(json.dumps(doc))
+    assert train(data, tmp_path / "run", config).resumed_from == 1
+    doc["dataset"]["manifest_digest"] = "0" * 64  # another dataset
+    (tmp_path / "run" / "config.json").write_text(json.dumps(doc))
+    with pytest.raises(TrainError, match="another dataset"):
+        train(data, tmp_path / "run", config)
+
+
 def test_keep_last_keeps_the_last_epoch_and_runs_from_before_it_resume(tmp_path: Path, dataset: Path) -> None:
     result = train(dataset, tmp_path / "last", preset("smoke", "sgpa", epochs=3, keep="last"))
     lines = [json.loads(x) for x in (tmp_path / "last" / "metrics.jsonl").read_text().splitlines()]

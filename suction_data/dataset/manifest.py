@@ -26,7 +26,7 @@ from suction_data.dataset.schema import (
     path_problems,
     structure_problems,
 )
-from suction_data.dataset.versions import CURRENT, check_writable, normalise, stored_version
+from suction_data.dataset.versions import CURRENT, check_writable, normalise, reader_forms, stored_version
 
 
 def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
@@ -108,6 +108,16 @@ def manifest_digest(root: Path) -> str:
     toolkit version that last wrote it (a rebuild of the same data, an exported copy or an
     upgraded older version is the same dataset; any change to a shard, count or setting is not)."""
     return digest_of(read_manifest(root))
+
+
+def manifest_digests(root: Path) -> list[str]:
+    """Every ``manifest_digest`` the dataset has had, one per toolkit that could have read it as
+    stored: under the reader of its stored version, then of each later minor (``reader_forms``),
+    the current one (``manifest_digest``) last. A training run recorded the digest of the toolkit
+    it ran with; when that toolkit read an older format, the run's digest is an earlier one of
+    these, and the dataset is the same."""
+    read_manifest(root)  # only a sound manifest has an identity
+    return [digest_of(form) for form in reader_forms(read_stored_manifest(root), str(root / MANIFEST))]
 
 
 def digest_of(manifest: dict[str, Any]) -> str:

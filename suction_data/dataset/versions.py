@@ -9,6 +9,7 @@ readers refuse other majors, and ``upgrade.upgrade_dataset`` converts an older o
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -123,6 +124,27 @@ def steps_from(version: tuple[int, int]) -> list[Step]:
     except ConfigError as exc:
         raise DatasetVersionError(str(exc)) from None
     return [step for _, step in path]  # type: ignore[misc]
+
+
+def reader_forms(manifest: Manifest, what: str) -> list[Manifest]:
+    """A stored manifest as each toolkit since its version has read it: first as a reader of its
+    own version did, then after each step up to the current minor (each a copy, with that reader's
+    ``format``). A newer minor has one form, as it is stored: no reader here knew another."""
+    stored_version(manifest, what)
+    at = check_version(manifest["format"]["version"], what)  # another major has no forms here
+    form = copy.deepcopy(manifest)
+    if at > CURRENT:
+        form["format"] = {"name": DATASET_FORMAT_NAME, "version": manifest["format"]["version"]}
+        return [form]
+    forms = []
+    while True:
+        form["format"] = {"name": DATASET_FORMAT_NAME, "version": f"{at[0]}.{at[1]}"}
+        forms.append(copy.deepcopy(form))
+        if at >= CURRENT:
+            return forms
+        if at in STEPS:
+            STEPS[at](form)
+        at = (at[0], at[1] + 1)
 
 
 def stored_version(manifest: Manifest, what: str) -> tuple[int, int]:
