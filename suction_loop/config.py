@@ -81,6 +81,13 @@ class LoopSettings:
     #: and every round's training fine-tunes the previous round's networks, the first round theirs
     #: (for ``warm_epochs``, else ``epochs``). A sim-pretrained pair, fine-tuned on picks.
     init: str | None = None
+    #: A folder of episodes recorded elsewhere (the simulated probe collection a pretrained pair
+    #: learned from, say; none: the run's own picks only). They join the run's dataset in its
+    #: first round, so that every round's SGPA-Net trains on them beside the run's picks (each
+    #: label source shown ``sgpa.pick_weight`` / ``sgpa.probe_weight`` times per epoch): fine-tuned
+    #: on picks alone, a probe-pretrained network forgets what the probes taught it
+    #: (docs/experiments/learned-detector.md). FRE-Net trains on the run's frames only.
+    replay: str | None = None
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.baselines) - set(POLICY_NAMES))

@@ -216,6 +216,8 @@ def prepare_run(out: Path, config: LearnConfig) -> LearnConfig:
     else:
         if config.loop.init is not None:
             init_networks(config)  # a missing folder fails before the run folder exists
+        if config.loop.replay is not None:
+            replay_episodes(config)
         # A misspelt object set fails here, before the folder holds a learn.toml that would refuse
         # the corrected command as "other settings".
         check_catalog_name(config.collect.objects)
@@ -305,9 +307,12 @@ def _round(
         return {**_picks_summary(folder), "greedy_probability_at_start": p(picks_done)}
 
     def do_build() -> dict[str, Any]:
-        report = build_dataset(_episodes(rd / "collect"), dataset, build, mapper=backend.map if backend.remote else None)
+        replayed = replay_episodes(config) if r == 1 and config.loop.replay is not None else []
+        report = build_dataset([*replayed, *_episodes(rd / "collect")], dataset, build,
+                               mapper=backend.map if backend.remote else None)  # fmt: skip
         return {"problems": report.problems, "counts": report.manifest["counts"],
-                "class_balance": report.manifest["class_balance"]["all"]}  # fmt: skip
+                "class_balance": report.manifest["class_balance"]["all"],
+                **({"replayed_episodes": len(replayed)} if replayed else {})}  # fmt: skip
 
     def do_sgpa() -> dict[str, Any]:
         result = train(
@@ -418,6 +423,16 @@ def init_networks(config: LearnConfig) -> Path:
             "sgpa/ and fre/ run folders, a round of a suction learn run, or a learn run)"
         )
     return folder
+
+
+def replay_episodes(config: LearnConfig) -> list[Path]:
+    """``loop.replay``'s episodes (its ``*.mcap``, in name order)."""
+    assert config.loop.replay is not None
+    folder = Path(config.loop.replay)
+    found = _episodes(folder) if folder.is_dir() else []
+    if not found:
+        raise TrainError(f"loop.replay = {config.loop.replay}: no episodes (*.mcap) in that folder")
+    return found
 
 
 def fre_val_config(fre_config: BuildConfig, held: list[Path]) -> BuildConfig:

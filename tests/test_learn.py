@@ -275,6 +275,20 @@ def test_a_run_starts_from_given_networks_and_collects_probes(smoke_run: Path, t
     with pytest.raises(TrainError, match="no sgpa or fre run"):
         learn(learn_preset("smoke", [f"loop.init={tmp_path}"]), tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
+    # Episodes recorded elsewhere (these probed ones) join the first round's dataset beside its
+    # own picks, so that every round trains on them; this run probes nothing itself.
+    recorded = run / "rounds" / "r01" / "collect"
+    replayed = learn(learn_preset("smoke", ["loop.budget=6", f"loop.replay={recorded}"]), tmp_path / "replayed")
+    manifest = json.loads((tmp_path / "replayed" / "dataset" / "manifest.json").read_text())
+    own = list((tmp_path / "replayed" / "rounds" / "r01" / "collect").glob("*.mcap"))
+    assert replayed["rounds"][0]["build"]["replayed_episodes"] == len(list(recorded.glob("*.mcap"))) > 0
+    assert len(manifest["episodes"]) == len(own) + len(list(recorded.glob("*.mcap")))
+    assert sum(s["probe_points"] for s in manifest["counts"]["per_split"].values()) == sum(
+        len(a.probes or ()) for a in attempts)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(TrainError, match="no episodes"):
+        learn(learn_preset("smoke", [f"loop.replay={tmp_path / 'empty'}"]), tmp_path / "bad")
+    assert not (tmp_path / "bad").exists()
 
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
