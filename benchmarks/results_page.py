@@ -100,7 +100,8 @@ def trained_how(runs: list[dict]) -> list[str]:
     with_rules = [r["name"] for r in runs if trained_rules(r) != []]
     if not with_rules:
         return ["These runs trained without hand-written rules (their greedy picks' detector had none):",
-                "their greedy picks were the networks' own."]
+                "their greedy picks were the networks' own, and their `default` row, their own detector, is",
+                "their `learned` row."]
     which = "These runs were" if len(with_rules) == len(runs) else f"Runs {', '.join(with_rules)} were"
     return [f"{which} trained with the geometric rules on: their `learned` and `paper` rows are the same",
             "networks with the rules taken away, not networks trained without them."]
