@@ -645,16 +645,17 @@ def test_evaluation_folders_of_catalog_folders_stay_inside_out(tmp_path: Path) -
 
 def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) -> None:
     from suction_loop.evaluate import read_results
-    from suction_loop.files import RESULTS, SUMMARY, read_json, write_json
+    from suction_loop.files import LOOP_FILES_VERSION, RESULTS, SUMMARY, read_json, write_json
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
-    assert (doc["format"], doc["version"]) == (SUMMARY, "1.5")
+    assert (doc["format"], doc["version"]) == (SUMMARY, LOOP_FILES_VERSION)
     assert read_json(tmp_path / "s.json", SUMMARY) == {"rounds": []}
     with pytest.raises(TrainError, match="is not a suction-learn-state file"):
         read_json(tmp_path / "s.json", "suction-learn-state")
     (tmp_path / "new.json").write_text(json.dumps({"format": SUMMARY, "version": "2.0"}))
-    with pytest.raises(TrainError, match=r"new.json \(suction-learn-summary\) is loop file 2.0, newer than this toolkit reads \(1.4\)"):
+    newer = rf"new.json \(suction-learn-summary\) is loop file 2.0, newer than this toolkit reads \({LOOP_FILES_VERSION}\)"
+    with pytest.raises(TrainError, match=newer):
         read_json(tmp_path / "new.json", SUMMARY)
     # Before 1.0 the files had no format; results were a bare list.
     (tmp_path / "results.json").write_text("[]")
