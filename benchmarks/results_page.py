@@ -80,7 +80,6 @@ def add_benchmark(name: str, out: Path, command: str, made_at: str | None = None
     return path
 
 
-#: Learn presets whose runs pick without hand-written rules while they train.
 #: Presets whose detector has no hand-written rule: how runs recorded before ``trained_rules``
 #: (loop files 1.5) are told apart.
 RULE_FREE = ("paper", "learned")

@@ -346,7 +346,7 @@ def clustered_interval(groups: list[list[list[int]]], rng: np.random.Generator) 
     return (float(lo), float(hi))
 
 
-def _interval(groups: list[list[list[int]]], held: int, picks: int, rng: np.random.Generator) -> tuple[float, float]:
+def pooled_interval(groups: list[list[list[int]]], held: int, picks: int, rng: np.random.Generator) -> tuple[float, float]:
     """The wider of the clustered bootstrap and Wilson's interval: with a handful of
     arrangements alike, the bootstrap alone can shrink to a point."""
     lo, hi = clustered_interval(groups, rng)
@@ -372,7 +372,7 @@ def summarise(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         out.append({
             "camera": camera, "objects": objects, "row": row, "runs": len(rs), "picks": picks, "successes": held,
             "success_rate": held / picks if picks else None,
-            "ci95": _interval([r.scenes for r in rs], held, picks, rng) if picks else None,
+            "ci95": pooled_interval([r.scenes for r in rs], held, picks, rng) if picks else None,
             "omission_rate": statistics.mean(r.omission_rate or 0.0 for r in with_region) if with_region else None,
             "failures": {k: v for k, v in outcomes.most_common() if k != "held"},
             "decision_ms_median": statistics.median(decide) if decide else None,
@@ -494,7 +494,7 @@ def learning_curve(
         picks, held = sum(x["picks"] for x in rs), sum(x["successes"] for x in rs)
         summary.append({"round": r, "row": row, "runs": len(rs), "training_picks": rs[0]["training_picks"],
                         "picks": picks, "successes": held, "success_rate": held / picks if picks else None,
-                        "ci95": _interval([x["scenes"] for x in rs], held, picks, rng) if picks else None})  # fmt: skip
+                        "ci95": pooled_interval([x["scenes"] for x in rs], held, picks, rng) if picks else None})  # fmt: skip
     doc = {"suite": asdict(s), "objects": s.objects[0], "runs": [_run_record(t) for t in trained],
            "results": results, "summary": summary}  # fmt: skip
     (out / "curve").mkdir(parents=True, exist_ok=True)
@@ -565,6 +565,7 @@ __all__ = [
     "clustered_interval",
     "learning_curve",
     "play",
+    "pooled_interval",
     "read_benchmark",
     "summarise",
     "summary_tables",

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from suction_data.dataset.point_rules import PointRules
 from suction_data.geometry import GRID_SIZE, REGION_COLS, REGION_ROWS, REGION_SIZE
 from suction_train.errors import TrainError
-from suction_train.selection import KERNEL_INPUTS, KERNELS, SELECTIONS
+from suction_train.selection import CENTRING, KERNEL_INPUTS, KERNELS, SELECTIONS
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,7 @@ class DetectorConfig:
         rules = [f"rules.{name}" for name in self.rules.hand_written()]
         if self.max_covered_edge is not None:
             rules.append("max_covered_edge")
-        if self.selection != "kernel":
+        if self.selection in CENTRING:
             rules.append(f"selection = {self.selection}")
         return rules
 

@@ -35,10 +35,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from machine import cpu_model
 
 from sim_collect.camera import DEFAULT_CAMERA, NOISY_CAMERA
-from sim_collect.policies import AvoidRepeats
 from suction_data.atomic import write_atomic
-from suction_loop.benchmark import ROWS, TrainedRun, clustered_interval, suite
-from suction_loop.evaluate import PolicyResult, evaluate_policy, wilson
+from suction_loop.benchmark import ROWS, TrainedRun, pooled_interval, row_policy, suite
+from suction_loop.evaluate import PolicyResult, evaluate_policy
 from suction_loop.learn import loop_cup
 from suction_loop.points import FP32, score_frame, truth_frames
 from suction_loop.points import summarise as points_summary
@@ -57,12 +56,10 @@ def play_picks(t: TrainedRun, variant: str, camera: str, objects: str, n: int, o
     done = out / "result.json"
     if done.is_file():
         return PolicyResult.from_json(json.loads(done.read_text()))
-    s, row = suite("demo"), ROWS["learned"]
+    s, learned = suite("demo"), ROWS["learned"]
     kern, on = VARIANTS[variant]
-    config = replace(row.detector(t.config.detector), kernel=kern, kernel_input=on)  # type: ignore[misc]
-    det = TwoStepDetector.from_runs(t.networks / "fre", t.networks / "sgpa", config, mode="two-step",
-                                    cup_diameter_mm=loop_cup(t.config).diameter_mm)  # fmt: skip
-    result = evaluate_policy(AvoidRepeats(det), row.policy, objects=objects, picks=n, seed=t.seed, out=out / "episodes",
+    row = replace(learned, detector=lambda c: replace(learned.detector(c), kernel=kern, kernel_input=on))  # type: ignore[misc]
+    result = evaluate_policy(row_policy(row, t), row.policy, objects=objects, picks=n, seed=t.seed, out=out / "episodes",
                              cup=loop_cup(t.config), camera=camera, scenes=benchmark_dev_seed(t.seed),
                              rearrange_every=s.rearrange_every)  # fmt: skip
     write_atomic(done, (json.dumps(result.to_json(), indent=1, sort_keys=True) + "\n").encode())
@@ -70,11 +67,10 @@ def play_picks(t: TrainedRun, variant: str, camera: str, objects: str, n: int, o
 
 
 def picks_line(results: list[PolicyResult], rng: np.random.Generator) -> dict:
-    """Pooled success of one variant and cell over runs, with the wider of the two intervals."""
+    """Pooled success of one variant and cell over runs, with the benchmark's interval."""
     held, n = sum(r.successes for r in results), sum(r.picks for r in results)
-    lo, hi = wilson(held, n)
-    blo, bhi = clustered_interval([r.scenes for r in results], rng) if n else (lo, hi)
-    return {"picks": n, "held": held, "success": held / n if n else None, "ci95": [min(lo, blo), max(hi, bhi)],
+    return {"picks": n, "held": held, "success": held / n if n else None,
+            "ci95": list(pooled_interval([r.scenes for r in results], held, n, rng)) if n else None,
             "best_guesses": sum(r.best_guesses or 0 for r in results),
             "no_object": sum(r.outcomes.get("no_object", 0) for r in results)}  # fmt: skip
 
