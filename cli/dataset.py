@@ -44,8 +44,9 @@ def episode_files(paths: list[Path] | list[str], cache_dir: Path | None = None) 
     return files
 
 
-def _held_out(paths: list[Path] | None) -> tuple[str, ...] | None:
-    """``--val-episode``: the sha256 of each file given (of each episode in a folder given)."""
+def _by_content(paths: list[Path] | None) -> tuple[str, ...] | None:
+    """``--val-episode``, ``--probes-only``: the sha256 of each file given (of each episode in a
+    folder given)."""
     if not paths:
         return None
     from suction_data.dataset.manifest import sha256_file
@@ -84,6 +85,15 @@ def build(
             "--val-episode",
             help="An episode file (or folder of them) whose samples all go to validation, whatever the split "
             "rule says; repeat for more. Held by content (sha256), so a renamed copy stays held out.",
+            exists=True,
+        ),
+    ] = None,
+    probes_only: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--probes-only",
+            help="An episode file (or folder of them) that gives its probes' rows and FRE frames but no pick rows "
+            "(an oracle's picks beside your own); repeat for more. Held by content (sha256).",
             exists=True,
         ),
     ] = None,
@@ -131,12 +141,15 @@ def build(
     config = resolve_build_config(out_dir, {
         "gradient_threshold_deg": gradient_threshold, "val_fraction": val_fraction, "split_seed": split_seed,
         "split_by": split_by, "depth_unit": depth_unit, "fre_label": fre_label,
-        "val_episodes": _held_out(val_episode), "fre_frame_every": fre_every, "spread_radius_px": spread_radius,
+        "val_episodes": _by_content(val_episode), "probes_only": _by_content(probes_only), "fre_frame_every": fre_every, "spread_radius_px": spread_radius,
     }, point_rules, sets or [])  # fmt: skip
     files = episode_files(episodes or [])
-    # A held-out episode is built whether or not it is also among the episodes given.
+    # An episode named by content is built whether or not it is also among the episodes given.
     listed = {f.resolve() for f in files}
-    files += [f for f in episode_files(val_episode or []) if f.resolve() not in listed]
+    for f in episode_files([*(val_episode or []), *(probes_only or [])]):
+        if f.resolve() not in listed:
+            files.append(f)
+            listed.add(f.resolve())
     where = backend_of(backend, ray_address)
     scorer = None
     if sgpa_model is not None:

@@ -88,6 +88,10 @@ class LoopSettings:
     #: on picks alone, a probe-pretrained network forgets what the probes taught it
     #: (docs/experiments/learned-detector.md). FRE-Net trains on the run's frames only.
     replay: str | None = None
+    #: The replayed episodes' own picks join the run's pick rows (false: only their probes do).
+    #: A probe collection's picks were made by whatever policy chose them (an oracle's, say), not
+    #: by the run: false keeps the run's pick rows its own, so that what replay adds is the probes'.
+    replay_picks: bool = True
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.baselines) - set(POLICY_NAMES))
@@ -101,6 +105,9 @@ class LoopSettings:
             "seed": (0 <= self.seed < 1000, self.seed),
             "baselines": (not unknown, ", ".join(unknown)),
         })  # fmt: skip
+        if not self.replay_picks and self.replay is None:
+            raise TrainError("learn config loop.replay_picks = false leaves out the picks of replayed episodes; "
+                             "it needs loop.replay (a folder of them)")
 
     @property
     def rounds(self) -> int:

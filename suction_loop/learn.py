@@ -368,11 +368,13 @@ def build_config(config: LearnConfig) -> BuildConfig:
     """The build of the run's dataset and of each round's FRE frames. It splits by attempt: a
     round of 100 picks is only two episodes, and every training needs a validation side (the real
     test is the greedy test in unseen scenes). FRE labels count the points the run's detector may
-    take (``fre.point_rules``)."""
+    take (``fre.point_rules``). ``loop.replay_picks = false``: the replayed episodes give their
+    probes' rows only."""
     rules = config.detector.rules if config.fre.point_rules else None
+    probes_only = () if config.loop.replay_picks else tuple(sha256_file(p) for p in replay_episodes(config))
     return BuildConfig(split_by="attempt", fre_label=config.fre.label, fre_rules=rules,
                        fre_skip_repeats=config.fre.repeats == "skip",
-                       spread_radius_px=config.sgpa.spread_radius_px)  # fmt: skip
+                       spread_radius_px=config.sgpa.spread_radius_px, probes_only=probes_only)  # fmt: skip
 
 
 def loop_cup(config: LearnConfig) -> CupConfig:

@@ -113,6 +113,12 @@ def test_build_dataset_info_and_validate(tmp_path: Path, capsys: pytest.CaptureF
     manifest = json.loads((held / "manifest.json").read_text())
     (entry,) = [e for e in manifest["episodes"] if e["name"] == "ep-2.mcap"]
     assert set(entry["counts"]) == {"val"} and len(manifest["split"]["val_episodes"]) == 1
+    # A probes-only episode named twice (listed and as --probes-only) is built once, its picks left out.
+    code, out, _ = run(["build-dataset", *one, "--out", str(tmp_path / "probes-only"), "--probes-only", one[0]], capsys)
+    assert code == 0 and "added 2 episodes" in out and "left out (probes only)" in out
+    manifest = json.loads((tmp_path / "probes-only" / "manifest.json").read_text())
+    (entry,) = [e for e in manifest["episodes"] if e["name"] == "ep-0.mcap"]
+    assert entry["picks_left_out"] == entry["attempts"] > 0 and len(manifest["build_config"]["probes_only"]) == 1
     strided = tmp_path / "strided"
     code, _, _ = run(["build-dataset", str(eps / "ep-0.mcap"), "--out", str(strided), "--fre-every", "3"], capsys)
     assert code == 0 and json.loads((strided / "manifest.json").read_text())["build_config"]["fre_frame_every"] == 3

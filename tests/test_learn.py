@@ -23,6 +23,7 @@ from suction_loop.evaluate import make_eval_policy, wilson
 from suction_loop.learn import (
     _stage,
     _State,
+    build_config,
     fre_frame_plan,
     fre_round_data,
     fre_val_config,
@@ -276,15 +277,23 @@ def test_a_run_starts_from_given_networks_and_collects_probes(smoke_run: Path, t
         learn(learn_preset("smoke", [f"loop.init={tmp_path}"]), tmp_path / "bad")
     assert not (tmp_path / "bad").exists()
     # Episodes recorded elsewhere (these probed ones) join the first round's dataset beside its
-    # own picks, so that every round trains on them; this run probes nothing itself.
+    # own picks, so that every round trains on them; this run probes nothing itself. Without
+    # their picks (replay_picks = false), the pick rows are the run's own.
     recorded = run / "rounds" / "r01" / "collect"
-    replayed = learn(learn_preset("smoke", ["loop.budget=6", f"loop.replay={recorded}"]), tmp_path / "replayed")
+    sets = ["loop.budget=6", f"loop.replay={recorded}", "loop.replay_picks=false"]
+    replayed = learn(learn_preset("smoke", sets), tmp_path / "replayed")
     manifest = json.loads((tmp_path / "replayed" / "dataset" / "manifest.json").read_text())
     own = list((tmp_path / "replayed" / "rounds" / "r01" / "collect").glob("*.mcap"))
     assert replayed["rounds"][0]["build"]["replayed_episodes"] == len(list(recorded.glob("*.mcap"))) > 0
     assert len(manifest["episodes"]) == len(own) + len(list(recorded.glob("*.mcap")))
-    assert sum(s["probe_points"] for s in manifest["counts"]["per_split"].values()) == sum(
-        len(a.probes or ()) for a in attempts)
+    per_split = manifest["counts"]["per_split"].values()
+    assert sum(s["probe_points"] for s in per_split) == sum(len(a.probes or ()) for a in attempts)
+    assert sum(s["attempts"] for s in per_split) == sum(len(read_episode(p).attempts) for p in own)
+    replayed_shas = tuple(sorted(sha256_file(p) for p in recorded.glob("*.mcap")))
+    assert build_config(learn_preset("smoke", sets)).probes_only == replayed_shas
+    assert build_config(learn_preset("smoke", sets[:2])).probes_only == ()  # their picks too, by default
+    with pytest.raises(TrainError, match=r"needs loop\.replay"):
+        learn_preset("smoke", ["loop.replay_picks=false"])
     (tmp_path / "empty").mkdir()
     with pytest.raises(TrainError, match="no episodes"):
         learn(learn_preset("smoke", [f"loop.replay={tmp_path / 'empty'}"]), tmp_path / "bad")

@@ -193,6 +193,35 @@ def test_probes_become_sgpa_rows_marked_and_counted_apart(probed: Path) -> None:
     assert "do not add up" in " ".join(consistency_problems(m))
 
 
+def test_probes_only_episodes_give_their_probes_and_frames_not_their_picks(tmp_path: Path) -> None:
+    from suction_data.dataset.card import render_card
+    from suction_data.dataset.manifest import sha256_file
+
+    eps = [_episode_with_probes(tmp_path / f"ep{i}.mcap", 50 + i) for i in range(3)]
+    oracle = sha256_file(eps[0])
+    cfg = BuildConfig(rotations=4, val_fraction=0.0, probes_only=(oracle,))
+    report = build_dataset(eps, tmp_path / "ds", cfg)
+    m = report.manifest
+    t = pq.read_table(tmp_path / "ds" / "sgpa").to_pandas()
+    mine = t[t.episode_sha256 == oracle]
+    assert len(mine) == 4 * 5 * 4 and set(mine.label_source) == {"probe"}  # 4 frames x 5 probes x 4 rotations
+    others = t[t.episode_sha256 != oracle]
+    assert (others.label_source == "pick").sum() == 2 * 4 * 4 and (others.label_source == "probe").sum() == 2 * 4 * 5 * 4
+    # Its frames still become FRE samples.
+    fre = pq.read_table(tmp_path / "ds" / "fre").to_pandas()
+    assert (fre.episode_sha256 == oracle).sum() == 4
+    entry = next(e for e in m["episodes"] if e["sha256"] == oracle)
+    assert entry["picks_left_out"] == 4 and validate_dataset(tmp_path / "ds").ok
+    assert sum(s["attempts"] for s in m["counts"]["per_split"].values()) == 2 * 4
+    assert "the picks of 4 attempts left out (probes only)" in report.summary()
+    assert "1 chosen episode (by file sha256) gives the rows of its probes" in render_card(m)
+    assert BuildConfig.from_json(m["build_config"]) == cfg and build_dataset(eps, tmp_path / "ds").already_present
+    # Without the setting, the config (and its digest) is what it was before the setting existed.
+    assert "probes_only" not in BuildConfig().to_json()
+    with pytest.raises(ConfigError, match="probes_only"):
+        BuildConfig(probes_only=("ep0.mcap",))
+
+
 def test_probe_fraction_is_the_share_of_a_regions_probes_that_held() -> None:
     from suction_data.dataset.fre import probe_labels
     from suction_data.geometry import PixelBox

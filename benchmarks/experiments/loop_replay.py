@@ -1,15 +1,17 @@
 """Does replaying the pretraining probes in every round keep a probe-pretrained SGPA-Net from
 forgetting them while the loop fine-tunes it on picks? The same loop with and without
-``loop.replay``, on development scenes only (the loop's own final tests).
+``loop.replay``, on development scenes only (the loop's own final tests). And is it the probes that
+do it, or the replayed collection's own picks (an oracle's, nearly all held)?
 
     .venv/bin/python benchmarks/experiments/loop_replay.py --config LEARN_TOML --replay EPISODES
-        --out DIR [--seeds 0 1 2] [--probe-weight 0.25]
+        --out DIR [--seeds 0 1 2] [--probe-weight 0.25] [--variants picks replay probes]
 
 ``--config``: a ``suction learn`` configuration that starts from pretrained networks
 (``loop.init``), for example a run's ``learn.toml``. For each seed, ``suction learn --config
 LEARN_TOML --set loop.seed=S`` into ``DIR/picks-sS`` (fine-tuned on the run's picks alone) and
-the same with ``--set loop.replay=EPISODES --set sgpa.probe_weight=W`` into ``DIR/replay-sS``;
-a finished run is read back, an unfinished one resumes. The pretrained pair itself (``loop.init``,
+the same with ``--set loop.replay=EPISODES --set sgpa.probe_weight=W`` into ``DIR/replay-sS``,
+and with ``--set loop.replay_picks=false`` as well (the replayed episodes' probes without their
+picks) into ``DIR/probes-sS``; a finished run is read back, an unfinished one resumes. The pretrained pair itself (``loop.init``,
 no loop) plays the same final tests into ``DIR/pretrained`` (the final tests' scenes do not depend
 on the seed). Writes ``DIR/loop-replay.json`` (each
 run's round tests and final tests, with the CPU model) and prints Markdown: the final two-step
@@ -33,15 +35,17 @@ from suction_loop.config import from_toml
 from suction_loop.evaluate import PolicyResult, wilson
 from suction_loop.learn import final_test, init_networks
 
-VARIANTS = ("picks", "replay")
+VARIANTS = ("picks", "replay", "probes")
 
 
 def run(variant: str, seed: int, args: argparse.Namespace) -> dict:
     out = args.out / f"{variant}-s{seed}"
     if not (out / "summary.json").is_file():
         sets = ["--set", f"loop.seed={seed}"]
-        if variant == "replay":
+        if variant in ("replay", "probes"):
             sets += ["--set", f"loop.replay={args.replay}", "--set", f"sgpa.probe_weight={args.probe_weight}"]
+        if variant == "probes":
+            sets += ["--set", "loop.replay_picks=false"]
         suction = Path(sys.executable).parent / "suction"
         subprocess.run(
             [str(suction), "learn", "--config", str(args.config), *sets, "--out", str(out)], check=True
@@ -87,15 +91,16 @@ def main() -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--probe-weight", type=float, default=0.25)
+    ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
     args = ap.parse_args()
-    runs = [pretrained(args), *(run(v, s, args) for s in args.seeds for v in VARIANTS)]
+    runs = [pretrained(args), *(run(v, s, args) for s in args.seeds for v in args.variants)]
     doc = {"cpu": cpu_model(), "args": {k: str(v) for k, v in vars(args).items()}, "runs": runs}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "loop-replay.json").write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{doc['cpu']}; seeds {args.seeds}\n")
     print("| variant | final test | picks | success (95 % CI) | per seed |")
     print("|---|---|---|---|---|")
-    for variant in ("pretrained", *VARIANTS):
+    for variant in ("pretrained", *args.variants):
         mine = [r for r in runs if r["variant"] == variant]
         for test in ("two-step seen", "two-step unseen"):
             held = sum(r["final"][test][0] for r in mine)

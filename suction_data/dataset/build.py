@@ -353,6 +353,9 @@ def _add_attempt(
         counts["fre_frames"] += 1
     if attempt.probes is not None:
         _add_probes(attempt, raw, meta, cfg, counts, cols, base, split, angles, side, lo)
+    if sha in cfg.probes_only:
+        entry["picks_left_out"] = entry.get("picks_left_out", 0) + 1
+        return
     u, v = attempt.action.pixel
     if not fits(k.width, k.height, u, v, side):
         entry["border_skipped"] += 1
@@ -504,6 +507,8 @@ class BuildReport:
                if (repeats := sum(e.get("fre_repeats", 0) for e in self.manifest["episodes"])) else "")
             + (f"; {unprobed} FRE frames left out for want of a probe in every region"
                if (unprobed := sum(e.get("fre_without_probes", 0) for e in self.manifest["episodes"])) else "")
+            + (f"; the picks of {dropped} attempts left out (probes only)"
+               if (dropped := sum(e.get("picks_left_out", 0) for e in self.manifest["episodes"])) else "")
             + (f"; {c['per_split']['train']['fre_frames'] + c['per_split']['val']['fre_frames']} FRE frames labelled "
                "by their probes" if self.manifest["build_config"].get("fre_label") in TRUTH_LABELS else "")
         )

@@ -122,6 +122,16 @@ def spread(cfg: dict[str, Any]) -> str:
             "by its own slope: rows with `label_source = spread`.")
 
 
+def probes_only(cfg: dict[str, Any]) -> str:
+    """The card's words for episodes that give probe rows and no pick rows (``probes_only``)."""
+    n = len(cfg.get("probes_only", ()))
+    if not n:
+        return ""
+    episodes, give, its = ("episodes", "give", "their") if n != 1 else ("episode", "gives", "its")
+    return (f"\n- {n} chosen {episodes} (by file sha256) {give} the rows of {its} probes and {its} FRE frames, "
+            f"not those of {its} picks.")
+
+
 def _frame_stride(cfg: dict[str, Any]) -> str:
     every = cfg.get("fre_frame_every", 1)
     which = "each episode not held out" if cfg.get("val_episodes") else "each episode"
@@ -182,7 +192,7 @@ FRE labels: {_fre_labeller(fre_model)}.
   {cfg["gradient_percentile"]:g}th percentile within {f"{cfg['gradient_radius_px']} px" if cfg["gradient_radius_px"] else "the cup's footprint"}) exceeds
   {cfg["gradient_threshold_deg"]:g} degrees is relabelled 0 (`label_original` and `relabelled` keep
   the record). Each sample appears in {cfg["rotations"]} rotations, cut from a larger crop so no
-  corner is blank (depth by nearest neighbour: every stored depth was measured).{spread(cfg)}
+  corner is blank (depth by nearest neighbour: every stored depth was measured).{spread(cfg)}{probes_only(cfg)}
 - Depth is stored losslessly as {"uint16 millimetres" if cfg["depth_unit"] == "mm" else "float32 metres"}, 0 = no reading.
 - Split {1 - cfg["val_fraction"]:.0%} / {cfg["val_fraction"]:.0%} by {cfg["split_by"]}, by a seeded hash
   (seed {cfg["split_seed"]}), so rotations of one attempt never straddle the split{held_out(cfg)}.

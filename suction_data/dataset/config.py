@@ -31,6 +31,7 @@ ADDED_SINCE_1_1: dict[str, Any] = {
 ADDED_OPTIONAL: dict[str, Any] = {
     "fre_max_planarity_mm": None,
     "val_episodes": (),
+    "probes_only": (),
     "fre_frame_every": 1,
     "fre_max_obstacle_mm": None,
     "fre_max_ring_gap_mm": None,
@@ -86,6 +87,10 @@ class BuildConfig:
     #: whatever the rule above says: recordings held out on purpose, such as another day's bins
     #: or the loop's FRE frames of other arrangements than those it trains on.
     val_episodes: tuple[str, ...] = ()
+    #: Episodes (by the sha256 of their file) that give their probes' rows and their FRE frames but
+    #: no pick rows: a collection wanted for what its probes measured whose picks were made by
+    #: another policy (an oracle's, replayed beside a run's own picks) and would count as the run's.
+    probes_only: tuple[str, ...] = ()
     region_size: int = REGION_SIZE
     region_rows: int = REGION_ROWS
     region_cols: int = REGION_COLS
@@ -149,9 +154,10 @@ class BuildConfig:
             raise bad("split_by", "must be 'episode' or 'attempt'")
         # A list read back from JSON becomes the tuple that the config compares and hashes as;
         # sorted, so that the same episodes given in another order are the same config.
-        object.__setattr__(self, "val_episodes", tuple(sorted(set(self.val_episodes))))
-        if not all(isinstance(h, str) and re.fullmatch("[0-9a-f]{64}", h) for h in self.val_episodes):
-            raise bad("val_episodes", "must be the sha256 hex digests of episode files")
+        for name in ("val_episodes", "probes_only"):
+            object.__setattr__(self, name, tuple(sorted(set(getattr(self, name)))))
+            if not all(isinstance(h, str) and re.fullmatch("[0-9a-f]{64}", h) for h in getattr(self, name)):
+                raise bad(name, "must be the sha256 hex digests of episode files")
         if self.region_size < self.patch_size:
             raise bad("region_size", "must be at least the patch size")
         if min(self.region_rows, self.region_cols, self.grid_size) < 1:

@@ -232,7 +232,8 @@ def _episode(version: tuple[int, int]) -> Check:
     }
     added = {"build_config_digest": ((1, 1), HEX16), "calibration": ((1, 2), nullable(CALIBRATION))}
     optional: dict[str, Check] = {"header_sha256": HEX64, "fre_repeats": integer(0, MAX_ATTEMPTS),
-                                  "fre_without_probes": integer(0, MAX_ATTEMPTS)}
+                                  "fre_without_probes": integer(0, MAX_ATTEMPTS),
+                                  "picks_left_out": integer(0, MAX_ATTEMPTS)}
     for key, (since, check) in added.items():
         (required if version >= since else optional)[key] = check
     return record(required, optional)
