@@ -310,7 +310,7 @@ def play_row(row_name: str, run: str, camera: str, objects: str, split: str, sui
 def _run_record(t: TrainedRun) -> dict[str, Any]:
     return {"name": t.path.name, "path": str(t.path), "seed": t.seed, "preset": t.config.loop.preset,
             "trained_camera": t.config.collect.camera, "networks": str(t.networks),
-            "trained_rules": t.config.detector.hand_written_rules()}  # fmt: skip
+            "trained_rules": t.config.detector.hand_written_rules(), "beyond_picks": t.config.beyond_picks()}  # fmt: skip
 
 
 def _check_suite(out: Path, s: Suite, split: str) -> None:
@@ -387,13 +387,20 @@ def markdown(doc: dict[str, Any]) -> str:
     return "\n".join([*lines, "", "![success by row](success.png)", ""])
 
 
+def _beyond(run: dict[str, Any]) -> str:
+    """A run's description of what it learned from beside its own picks (records before loop
+    files 1.6 do not say)."""
+    used = run.get("beyond_picks")
+    return f"; learned from more than its picks: {', '.join(used)}" if used else ""
+
+
 def summary_tables(doc: dict[str, Any], level: int = 2) -> list[str]:
     """The benchmark's tables (one per camera) and its row legend, as Markdown lines."""
     s, runs = doc["suite"], doc["runs"]
     trained = sorted({r["trained_camera"] for r in runs})
     lines = [
         f"Suite {s['name']} v{s['version']}, {doc['split']} scenes. {len(runs)} run(s): "
-        + ", ".join(f"{r['name']} (preset {r['preset']}, seed {r['seed']})" for r in runs)
+        + ", ".join(f"{r['name']} (preset {r['preset']}, seed {r['seed']}{_beyond(r)})" for r in runs)
         + f"; trained on {', '.join(trained)}. {s['picks']} picks per row, object set, camera and run, "
         f"a new arrangement every {s['rearrange_every']} picks. 95 % intervals: bootstrap over runs and "
         "their arrangements, or Wilson's where wider.",

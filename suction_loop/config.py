@@ -269,6 +269,14 @@ class LearnConfig:
     fre: FRESettings = field(default_factory=FRESettings)
     detector: DetectorConfig = field(default_factory=DetectorConfig)
 
+    def beyond_picks(self) -> list[str]:
+        """The settings by which a run learns from more than its own picks, the paper's only
+        signal: its collections' probes (simulation's labels), networks trained elsewhere, episodes
+        recorded elsewhere. Empty: the paper's protocol, as a real robot would run it."""
+        used = {"collect.probe_points": self.collect.probe_points > 0, "loop.init": self.loop.init is not None,
+                "loop.replay": self.loop.replay is not None}  # fmt: skip
+        return [name for name, on in used.items() if on]
+
     def checked(self) -> LearnConfig:
         """This config, once its settings agree with each other; else a ``TrainError`` naming them.
 

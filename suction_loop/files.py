@@ -14,9 +14,10 @@ from suction_data.errors import ConfigError
 from suction_train.errors import TrainError
 
 #: ``MAJOR.MINOR`` as in ``docs/versioning.md``: a minor adds keys, a major changes what one means.
-LOOP_FILES_VERSION = "1.5"
-#: Minors 1.1-1.5 only added keys (1.4: results' ``camera`` and ``scenes``; the benchmark's file;
-#: 1.5: a benchmark run's ``trained_rules``), so no step is needed to read 1.0 on; a newer major is refused.
+LOOP_FILES_VERSION = "1.6"
+#: Minors 1.1-1.6 only added keys (1.4: results' ``camera`` and ``scenes``; the benchmark's file;
+#: 1.5: a benchmark run's ``trained_rules``; 1.6: its ``beyond_picks``), so no step is needed to
+#: read 1.0 on; a newer major is refused.
 LOOP_FILES = Chain("loop file", parse_version(LOOP_FILES_VERSION, "LOOP_FILES_VERSION"))
 STATE, SUMMARY, RESULTS = "suction-learn-state", "suction-learn-summary", "suction-evaluation-results"
 DECISIONS = "suction-evaluation-decisions"

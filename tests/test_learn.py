@@ -20,6 +20,7 @@ from suction_data.dataset.manifest import sha256_file
 from suction_data.settings import apply_sets
 from suction_loop.config import LearnConfig, from_toml, learn_preset
 from suction_loop.evaluate import make_eval_policy, wilson
+from suction_loop.files import LOOP_FILES_VERSION
 from suction_loop.learn import (
     _stage,
     _State,
@@ -302,7 +303,7 @@ def test_a_run_starts_from_given_networks_and_collects_probes(smoke_run: Path, t
 
 def test_smoke_run_end_to_end(smoke_run: Path) -> None:
     summary = json.loads((smoke_run / "summary.json").read_text())
-    assert summary["format"] == "suction-learn-summary" and summary["version"] == "1.5"
+    assert summary["format"] == "suction-learn-summary" and summary["version"] == LOOP_FILES_VERSION
     assert json.loads((smoke_run / "state.json").read_text())["format"] == "suction-learn-state"
     rounds = summary["rounds"]
     assert [r["picks"] for r in rounds] == [6, 12]
@@ -502,7 +503,7 @@ def test_cli_report_and_evaluate(smoke_run: Path, tmp_path: Path, capsys: pytest
               "--out", str(tmp_path / "eval")])  # fmt: skip
     assert e.value.code in (0, None)
     doc = json.loads((tmp_path / "eval" / "results.json").read_text())
-    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", "1.5")
+    assert (doc["format"], doc["version"]) == ("suction-evaluation-results", LOOP_FILES_VERSION)
     results = doc["results"]
     assert [r["policy"] for r in results] == ["two-step", "random-region", "one-random-region", "heuristic", "first-region"]
     assert all(r["picks"] == 2 for r in results)
@@ -654,7 +655,7 @@ def test_evaluation_folders_of_catalog_folders_stay_inside_out(tmp_path: Path) -
 
 def test_loop_files_carry_their_format_and_refuse_a_newer_major(tmp_path: Path) -> None:
     from suction_loop.evaluate import read_results
-    from suction_loop.files import LOOP_FILES_VERSION, RESULTS, SUMMARY, read_json, write_json
+    from suction_loop.files import RESULTS, SUMMARY, read_json, write_json
 
     write_json(tmp_path / "s.json", SUMMARY, {"rounds": []})
     doc = json.loads((tmp_path / "s.json").read_text())
@@ -935,6 +936,7 @@ def test_the_benchmark_plays_every_row_on_the_runs_own_scenes_and_resumes(
     assert [x["row"] for x in doc["summary"]] == list(suite.rows)
     assert all(x["picks"] == suite.picks for x in doc["summary"])
     assert doc["runs"][0]["trained_rules"] == learn_preset("smoke").detector.hand_written_rules() != []
+    assert doc["runs"][0]["beyond_picks"] == [] and "learned from more than" not in (out / "benchmark.md").read_text()
     seeds = {json.loads(f.read_text())["config"]["seed"] for f in out.rglob("collection.json")}
     assert seeds == {suite_seed("dev", 0)}  # every row of the run on the same scenes
     assert (out / "benchmark.md").read_text().startswith("# Benchmark: suite smoke v3, dev scenes")

@@ -222,6 +222,10 @@ def test_the_paper_preset_is_the_paper_end_to_end() -> None:
     small = learn_preset("paper", ["sgpa.preset=cpu", "fre.preset=cpu"])  # at CPU scale: the same loss
     assert round_train_config(small, Path("run"), 1, "fre").fre_loss == "mse"
     assert round_train_config(learn_preset("cpu"), Path("run"), 1, "fre").fre_loss == "bce"
+    # The paper's self-supervision is its picks alone; a run told to use more says which.
+    assert config.beyond_picks() == [] and learn_preset("cpu").beyond_picks() == []
+    pretrained = learn_preset("learned", ["loop.init=runs/pre", "loop.replay=runs/probes", "collect.probe_points=8"])
+    assert pretrained.beyond_picks() == ["collect.probe_points", "loop.init", "loop.replay"]
 
 
 def test_the_learned_preset_is_cpu_with_the_benchmarks_learned_detector() -> None:

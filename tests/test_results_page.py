@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -30,5 +31,12 @@ def test_a_benchmark_says_which_runs_trained_with_the_rules() -> None:
     recorded = [{"name": "c", "preset": "cpu", "trained_rules": []},
                 {"name": "l", "preset": "learned", "trained_rules": ["rules.max_slope_deg"]}]  # fmt: skip
     assert " ".join(page.trained_how(recorded)).startswith("Runs l were trained with the geometric rules on")
+    # A run that learned from more than its picks says so; records before loop files 1.6 do not.
+    from suction_loop.benchmark import summary_tables
+
+    doc = json.loads((ROOT / "docs" / "results" / "benchmark-learned-test.json").read_text())["benchmark"]
+    assert "more than its picks" not in summary_tables(doc)[0]
+    doc["runs"][0]["beyond_picks"] = ["loop.init", "loop.replay"]
+    assert "(preset learned, seed 0; learned from more than its picks: loop.init, loop.replay)" in summary_tables(doc)[0]
     # Every file the page is made from renders, and the page in the repository is what they make.
     assert page.render() == (ROOT / "docs" / "results.md").read_text()
