@@ -23,14 +23,12 @@ import os
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from machine import cpu_model
 
 from suction_loop.benchmark import TrainedRun
-from suction_loop.evaluate import evaluate_policies
+from suction_loop.evaluate import evaluate_policies, ms_quantiles
 from suction_loop.files import DECISIONS, read_json
 from suction_loop.settings_file import detector_settings
 
@@ -49,14 +47,14 @@ def cell(run: TrainedRun, precision: str, camera: str, args: argparse.Namespace)
         saved = read_json(record, DECISIONS)
         seconds += saved["seconds"]
         stages += saved["stages"]
-    ms = {"decide": np.array(seconds) * 1000}
+    ms = {"decide": ms_quantiles(seconds)}
     for stage in STAGES[1:]:
-        ms[stage] = np.array([s[stage] for s in stages if stage in s]) * 1000
+        ms[stage] = ms_quantiles([s[stage] for s in stages if stage in s])
     held = sum(r.successes for r in results)
     picks = sum(r.picks for r in results)
     return {
         "precision": precision, "camera": camera, "decisions": len(seconds), "picks": picks, "held": held,
-        "ms": {k: {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))} for k, v in ms.items() if len(v)},
+        "ms": {k: v for k, v in ms.items() if v},
     }  # fmt: skip
 
 
@@ -81,11 +79,11 @@ def main() -> None:
     print("| camera | precision | decisions | held / picks | decision ms (median / p95) | FRE ms | SGPA ms | select ms |")
     print("|---|---|---|---|---|---|---|---|")
     for c in cells:
-        stages = " | ".join(_quantiles(c["ms"], k) for k in STAGES)
+        stages = " | ".join(_cell_text(c["ms"], k) for k in STAGES)
         print(f"| {c['camera']} | {c['precision']} | {c['decisions']} | {c['held']} / {c['picks']} | {stages} |")
 
 
-def _quantiles(ms: dict[str, dict[str, float]], stage: str) -> str:
+def _cell_text(ms: dict[str, dict[str, float]], stage: str) -> str:
     return f"{ms[stage]['median']:.1f} / {ms[stage]['p95']:.1f}" if stage in ms else "-"
 
 

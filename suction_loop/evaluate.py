@@ -128,7 +128,8 @@ class PolicyResult:
         return cls(**kept)
 
 
-def _quantiles(values: list[float]) -> dict[str, float]:
+def ms_quantiles(values: list[float]) -> dict[str, float]:
+    """Median and 95th percentile, in milliseconds, of times in seconds (empty: none)."""
     arr = np.asarray(values) * 1e3
     return {"median": float(np.median(arr)), "p95": float(np.percentile(arr, 95))} if len(arr) else {}
 
@@ -284,11 +285,11 @@ def evaluate_policy(
             prev = a.vacuum.stamp_ns
     decide = sum(timed.seconds) / max(len(timed.seconds), 1)
     per_pick = sim_seconds / max(attempts, 1) + decide
-    decision = {"decide": _quantiles(timed.seconds)}
+    decision = {"decide": ms_quantiles(timed.seconds)}
     for stage in ("fre", "sgpa", "select", "total"):
         values = [s[stage] for s in timed.stages if stage in s]
         if values:
-            decision[stage] = _quantiles(values)
+            decision[stage] = ms_quantiles(values)
     return PolicyResult(
         policy=name,
         objects=objects,
