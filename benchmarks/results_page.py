@@ -106,6 +106,40 @@ def trained_how(runs: list[dict]) -> list[str]:
             "networks with the rules taken away, not networks trained without them."]
 
 
+#: The rows the page's overview shows: what learning adds (the networks alone, the paper's as
+#: printed), against the rules and a baseline without networks.
+OVERVIEW_ROWS = ("learned", "paper", "default", "rules-only", "heuristic")
+
+
+def overview(docs: list[dict]) -> list[str]:
+    """One table of the sealed benchmarks' main rows, success per object set, so that the
+    sections below need not be read to compare them; each cell is the section's own figure."""
+    benchmarks = [d for d in docs if "benchmark" in d]
+    if not benchmarks:
+        return []
+    objects = list(dict.fromkeys(o for d in benchmarks for o in d["benchmark"]["suite"]["objects"]))
+    lines = ["## Overview of the sealed benchmarks", "",
+             "Success on the test scenes (picks in brackets, pooled over the runs); every row, interval and",
+             "failure is in the benchmark's section below. `learned` and `paper`: the networks without",
+             "hand-written rules; `default`: the run's own detector; `rules-only`: its rules without SGPA-Net.", "",
+             f"| benchmark | runs | camera | row | {' | '.join(objects)} |",
+             "|---|---|---|---|" + "---|" * len(objects)]  # fmt: skip
+    for doc in benchmarks:
+        b = doc["benchmark"]
+        n = len(b["runs"])
+        runs = ", ".join(sorted({r["preset"] for r in b["runs"]})) + f", {n} seed{'s' if n != 1 else ''}"
+        if beyond := sorted({x for r in b["runs"] for x in r.get("beyond_picks", [])}):
+            runs += f" (+ {', '.join(beyond)})"
+        cells = {(x["camera"], x["row"], x["objects"]): x for x in b["summary"]}
+        for camera in b["suite"]["cameras"]:
+            for row in (r for r in OVERVIEW_ROWS if r in b["suite"]["rows"]):
+                got = [cells.get((camera, row, o)) for o in objects]
+                text = [f"{x['success_rate']:.1%} ({x['picks']})" if x and x["picks"] else "no pick" if x else "-"
+                        for x in got]  # fmt: skip
+                lines.append(f"| {doc['name']} | {runs} | {camera} | {row} | {' | '.join(text)} |")
+    return [*lines, ""]
+
+
 def render_benchmark(doc: dict) -> list[str]:
     b = doc["benchmark"]
     return [
@@ -148,6 +182,7 @@ def render() -> str:
     docs = [json.loads(p.read_text()) for p in sorted(RESULTS.glob("*.json"))]
     if not docs:
         lines.append("No run has been added yet (`--add NAME RUN`).")
+    lines += overview(docs)
     for doc in (d for d in docs if "benchmark" in d):
         lines += render_benchmark(doc)
     for doc in (d for d in docs if "summary" in d):

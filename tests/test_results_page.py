@@ -38,5 +38,11 @@ def test_a_benchmark_says_which_runs_trained_with_the_rules() -> None:
     assert "more than its picks" not in summary_tables(doc)[0]
     doc["runs"][0]["beyond_picks"] = ["loop.init", "loop.replay"]
     assert "(preset learned, seed 0; learned from more than its picks: loop.init, loop.replay)" in summary_tables(doc)[0]
+    # The overview's cells are the benchmark's own figures.
+    full = json.loads((ROOT / "docs" / "results" / "benchmark-learned-test.json").read_text())
+    first = full["benchmark"]["summary"][1]  # the learned row, seen objects, clean depth
+    assert first["row"] == "learned" and first["picks"] > 0
+    table = "\n".join(page.overview([full]))
+    assert f"| learned-test | learned, 1 seed | {first['camera']} | learned | {first['success_rate']:.1%} ({first['picks']}) |" in table
     # Every file the page is made from renders, and the page in the repository is what they make.
     assert page.render() == (ROOT / "docs" / "results.md").read_text()
