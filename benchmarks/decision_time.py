@@ -10,9 +10,9 @@ the time of each decision is what ``suction evaluate`` records (``decisions.json
 Each cell is ``suction evaluate --config RUN/learn.toml --set runtime.precision=P --camera C`` into
 ``DIR/P-C`` (rerun: the evaluations resume). The decisions of all seeds are pooled: median and
 95th percentile of the whole decision and of each stage, and the success (which should not depend
-on the precision). Run it with nothing
-else on the machine and ``OMP_NUM_THREADS`` set as the detector will run; the CPU model and the
-thread count are written beside the figures in ``DIR/decision-time.json``.
+on the precision). Run it with nothing else on the machine and ``OMP_NUM_THREADS`` set as the
+detector will run; the CPU model and the thread count are written beside the figures in
+``DIR/decision-time.json``.
 """
 
 from __future__ import annotations
