@@ -131,12 +131,14 @@ def overview(docs: list[dict]) -> list[str]:
         if beyond := sorted({x for r in b["runs"] for x in r.get("beyond_picks", [])}):
             runs += f" (+ {', '.join(beyond)})"
         cells = {(x["camera"], x["row"], x["objects"]): x for x in b["summary"]}
+        trained = {r["trained_camera"] for r in b["runs"]}
         for camera in b["suite"]["cameras"]:
+            seen_by = f"{camera} (trained on it)" if trained == {camera} else camera
             for row in (r for r in OVERVIEW_ROWS if r in b["suite"]["rows"]):
                 got = [cells.get((camera, row, o)) for o in objects]
                 text = [f"{x['success_rate']:.1%} ({x['picks']})" if x and x["picks"] else "no pick" if x else "-"
                         for x in got]  # fmt: skip
-                lines.append(f"| {doc['name']} | {runs} | {camera} | {row} | {' | '.join(text)} |")
+                lines.append(f"| {doc['name']} | {runs} | {seen_by} | {row} | {' | '.join(text)} |")
     return [*lines, ""]
 
 

@@ -43,6 +43,6 @@ def test_a_benchmark_says_which_runs_trained_with_the_rules() -> None:
     first = full["benchmark"]["summary"][1]  # the learned row, seen objects, clean depth
     assert first["row"] == "learned" and first["picks"] > 0
     table = "\n".join(page.overview([full]))
-    assert f"| learned-test | learned, 1 seed | {first['camera']} | learned | {first['success_rate']:.1%} ({first['picks']}) |" in table
+    assert f"| learned-test | learned, 1 seed | {first['camera']} (trained on it) | learned | {first['success_rate']:.1%} ({first['picks']}) |" in table
     # Every file the page is made from renders, and the page in the repository is what they make.
     assert page.render() == (ROOT / "docs" / "results.md").read_text()
